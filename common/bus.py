@@ -1,0 +1,246 @@
+"""The bus: publish, latest-value slots and callbacks, on topics of ``common.messages``.
+
+Nodes cannot tell which implementation they have (STYLE.md, habit 5):
+
+- :class:`InMemoryBus`: one process, virtual or wall clock, deterministic; optional
+  emulated link delay, jitter and loss from a seeded generator (:class:`Link`). It hands
+  message objects over without serialising them (``codec=True`` round-trips every
+  message through the msgpack codec instead, to exercise the wire path).
+- ``common.zenoh_bus.ZenohBus``: Eclipse Zenoh between processes and hosts.
+
+Both apply the same receive rules in :meth:`Bus._deliver`: a message older than or equal
+to the last one from the same sender (``seq``, duplicates, reordering) is dropped and
+counted; a much smaller seq means the sender restarted and is accepted.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections import Counter
+from dataclasses import dataclass
+from typing import Callable
+
+from common.clock import Clock, VirtualClock
+from common.errors import BusError, MessageError
+from common.messages import Message, decode, encode, message_type
+
+log = logging.getLogger("remanip.bus")
+
+#: a seq this far below the last one from a sender means that sender restarted
+RESTART_WINDOW = 1000
+
+
+class Slot:
+    """Latest value of a topic: ``value`` (None until the first message), ``t_rx`` [s] on the
+    receiver's clock, ``count`` of accepted messages."""
+
+    __slots__ = ("topic", "value", "t_rx", "count")
+
+    def __init__(self, topic: str) -> None:
+        self.topic = topic
+        self.value: Message | None = None
+        self.t_rx = float("-inf")
+        self.count = 0
+
+    def age(self, now: float) -> float:
+        """Seconds since the last accepted message (inf if none)."""
+        return now - self.t_rx
+
+
+class Publisher:
+    """Stamps and numbers messages of one topic, then hands them to the bus."""
+
+    __slots__ = ("topic", "_bus", "_sender", "seq")
+
+    def __init__(self, bus: "Bus", topic: str, sender: str) -> None:
+        self.topic = topic
+        self._bus = bus
+        self._sender = sender
+        self.seq = 0
+
+    def put(self, msg: Message) -> Message:
+        """Fill the header (seq, stamp = clock now, sender) and publish; returns ``msg``."""
+        self.seq += 1
+        msg.seq = self.seq  # type: ignore[attr-defined]
+        msg.stamp = self._bus.clock.now()  # type: ignore[attr-defined]
+        msg.sender = self._sender  # type: ignore[attr-defined]
+        self._bus._send(self.topic, msg)
+        return msg
+
+
+class Bus:
+    """Interface and shared receive logic. ``drops`` counts refused messages by (topic, reason)."""
+
+    def __init__(self, clock: Clock, node: str = "") -> None:
+        self.clock = clock
+        self.node = node
+        self.drops: Counter[tuple[str, str]] = Counter()
+        self._slots: dict[str, Slot] = {}
+        self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
+        self._last_seq: dict[tuple[str, str], int] = {}
+        self._warned: dict[tuple[str, str], float] = {}
+        self.warn_interval = 5.0  #: [s] at most one warning per (topic, reason) in this interval
+
+    # ---- interface used by nodes
+    def publisher(self, topic: str) -> Publisher:
+        """A publisher for ``topic`` (the topic must be known to ``common.messages``)."""
+        message_type(topic)
+        self._declare_publisher(topic)
+        return Publisher(self, topic, self.node)
+
+    def latest(self, topic: str) -> Slot:
+        """The latest-value slot of ``topic`` (one per topic per bus)."""
+        if topic not in self._slots:
+            message_type(topic)
+            self._slots[topic] = Slot(topic)
+            self._declare_subscriber(topic)
+        return self._slots[topic]
+
+    def subscribe(self, topic: str, callback: Callable[[Message], None]) -> None:
+        """Call ``callback(msg)`` for every accepted message (on a transport thread for Zenoh: keep it short)."""
+        message_type(topic)
+        first = topic not in self._callbacks and topic not in self._slots
+        self._callbacks.setdefault(topic, []).append(callback)
+        if first:
+            self._declare_subscriber(topic)
+
+    def close(self) -> None:
+        """Release transport resources."""
+
+    def drop_counts(self) -> dict[str, int]:
+        """Drops as ``{"<topic>:<reason>": n}`` (for health)."""
+        return {f"{t}:{r}": n for (t, r), n in self.drops.items()}
+
+    # ---- implementation hooks
+    def _declare_publisher(self, topic: str) -> None:
+        pass
+
+    def _declare_subscriber(self, topic: str) -> None:
+        pass
+
+    def _send(self, topic: str, msg: Message) -> None:  # pragma: no cover - interface
+        raise BusError(f"{type(self).__name__} cannot send")
+
+    # ---- shared receive path
+    def drop(self, topic: str, reason: str, detail: str = "") -> None:
+        """Count a refused message and warn, rate-limited per (topic, reason)."""
+        key = (topic, reason)
+        self.drops[key] += 1
+        now = self.clock.now()
+        if now - self._warned.get(key, float("-inf")) >= self.warn_interval:
+            self._warned[key] = now
+            log.warning("%s: dropped message on %s (%s) %s [%d so far]", self.node or "bus", topic, reason,
+                        detail, self.drops[key])
+
+    def _receive_bytes(self, topic: str, data: bytes) -> None:
+        """Decode, validate and deliver wire bytes; invalid input is counted, never raised."""
+        try:
+            msg = decode(message_type(topic), data)
+        except MessageError as e:
+            self.drop(topic, e.reason, e.detail)
+            return
+        self._deliver(topic, msg)
+
+    def _deliver(self, topic: str, msg: Message) -> None:
+        key = (topic, msg.sender)  # type: ignore[attr-defined]
+        last = self._last_seq.get(key)
+        seq = msg.seq  # type: ignore[attr-defined]
+        if last is not None and seq <= last and seq > last - RESTART_WINDOW:
+            self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
+            return
+        self._last_seq[key] = seq
+        slot = self._slots.get(topic)
+        if slot is not None:
+            slot.value = msg
+            slot.t_rx = self.clock.now()
+            slot.count += 1
+        cbs = self._callbacks.get(topic)
+        if cbs:
+            for cb in cbs:
+                cb(msg)
+
+
+@dataclass(frozen=True)
+class Link:
+    """Emulated link for the in-memory bus: delay [s], uniform jitter [s] in [0, jitter], loss probability."""
+
+    delay: float = 0.0
+    jitter: float = 0.0
+    loss: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.delay < 0 or self.jitter < 0 or not 0 <= self.loss < 1:
+            raise BusError(f"bad link emulation {self}: need delay, jitter >= 0 and 0 <= loss < 1")
+
+    @property
+    def ideal(self) -> bool:
+        return self.delay == 0 and self.jitter == 0 and self.loss == 0
+
+
+class InMemoryBus(Bus):
+    """All nodes of one process share one InMemoryBus; each node gets a :meth:`view` with its own name.
+
+    With an ideal link, delivery is synchronous inside ``put``. Otherwise delivery is an
+    event on the (virtual) clock at ``now + delay + U(0, jitter)``, lost with probability ``loss``.
+    """
+
+    def __init__(self, clock: Clock, link: Link | None = None, codec: bool = False,
+                 links: dict[str, Link] | None = None) -> None:
+        super().__init__(clock, node="")
+        self.link = link or Link()
+        self.links = links or {}  #: per-topic overrides of ``link``
+        self.codec = codec
+        self._rng = random.Random(self.link.seed)
+        self._views: list[_View] = []
+        self.sent: Counter[str] = Counter()
+        self.lost: Counter[str] = Counter()
+
+    def view(self, node: str) -> "Bus":
+        """The bus as seen by ``node``: publishers stamped with its name, its own slots."""
+        v = _View(self, node)
+        self._views.append(v)
+        return v
+
+    def _route(self, topic: str, msg: Message) -> None:
+        self.sent[topic] += 1
+        link = self.links.get(topic, self.link)
+        if link.ideal:
+            self._fanout(topic, msg)
+            return
+        if link.loss and self._rng.random() < link.loss:
+            self.lost[topic] += 1
+            return
+        if not isinstance(self.clock, VirtualClock):
+            raise BusError("link emulation needs a VirtualClock")
+        t = self.clock.now() + link.delay + (self._rng.random() * link.jitter if link.jitter else 0.0)
+        self.clock.call_at(t, lambda: self._fanout(topic, msg))
+
+    def _fanout(self, topic: str, msg: Message) -> None:
+        if self.codec:
+            data = encode(msg)
+            for v in self._views:
+                if v.wants(topic):
+                    v._receive_bytes(topic, data)
+            return
+        for v in self._views:
+            if v.wants(topic):
+                v._deliver(topic, msg)
+
+    def _send(self, topic: str, msg: Message) -> None:
+        self._route(topic, msg)
+
+
+class _View(Bus):
+    """One node's handle on an :class:`InMemoryBus`."""
+
+    def __init__(self, hub: InMemoryBus, node: str) -> None:
+        super().__init__(hub.clock, node)
+        self._hub = hub
+
+    def wants(self, topic: str) -> bool:
+        return topic in self._slots or topic in self._callbacks
+
+    def _send(self, topic: str, msg: Message) -> None:
+        self._hub._route(topic, msg)

@@ -1,0 +1,87 @@
+"""Clocks: a wall clock for processes, a virtual clock for in-process runs.
+
+A node never calls ``time.time()``: it is given a :class:`Clock` and reads ``now()``
+[s]. The virtual clock also owns the event queue of an in-process run, so emulated
+link delays and periodic tasks of every node share one deterministic time line.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from typing import Callable
+
+
+class Clock:
+    """What a node sees of time."""
+
+    virtual = False
+
+    def now(self) -> float:  # pragma: no cover - interface
+        """Current time [s] on this clock's time line."""
+        raise NotImplementedError("Clock is an interface; use WallClock or VirtualClock")
+
+
+class WallClock(Clock):
+    """Monotonic wall time [s]; ``sleep_until`` sleeps, then spins the last ``spin_s``."""
+
+    def __init__(self, spin_s: float = 0.0002) -> None:
+        self.spin_s = spin_s
+        self._t0 = time.monotonic()
+
+    def now(self) -> float:
+        return time.monotonic() - self._t0
+
+    def sleep_until(self, t: float) -> None:
+        """Return at absolute time ``t`` [s] (or at once if it has passed): sleep, then busy-wait."""
+        now = time.monotonic() - self._t0
+        gap = t - now - self.spin_s
+        if gap > 0:
+            time.sleep(gap)
+        while time.monotonic() - self._t0 < t:
+            pass
+
+
+class VirtualClock(Clock):
+    """Time that moves only when the event queue says so; deterministic by construction.
+
+    Events at the same time run in the order they were scheduled.
+    """
+
+    virtual = True
+
+    def __init__(self, t0: float = 0.0) -> None:
+        self.t = t0
+        self._queue: list[tuple[float, int, Callable[[], None]]] = []
+        self._order = 0
+
+    def now(self) -> float:
+        return self.t
+
+    def call_at(self, t: float, fn: Callable[[], None]) -> None:
+        """Run ``fn()`` when the clock reaches ``t`` [s] (never in the past)."""
+        self._order += 1
+        heapq.heappush(self._queue, (max(t, self.t), self._order, fn))
+
+    def run_until(self, t_end: float, stop: Callable[[], bool] | None = None,
+                  every: float = 0.0, on_progress: Callable[[float], None] | None = None) -> float:
+        """Process events up to and including ``t_end`` [s]; returns the time reached.
+
+        ``stop()`` is polled every ``every`` [s] of virtual time (and ``on_progress(t)``
+        called then); the run ends early when it returns True.
+        """
+        q = self._queue
+        pop = heapq.heappop
+        next_poll = self.t + every if every > 0 else float("inf")
+        while q and q[0][0] <= t_end:
+            t, _, fn = pop(q)
+            self.t = t
+            fn()
+            if t >= next_poll:
+                next_poll = t + every
+                if on_progress is not None:
+                    on_progress(t)
+                if stop is not None and stop():
+                    return self.t
+        self.t = max(self.t, t_end) if not q or q[0][0] > t_end else self.t
+        return self.t

@@ -1,0 +1,320 @@
+"""Bus messages (DESIGN.md, "Bus: key expressions and messages") and their msgpack codec.
+
+On the wire every message is a msgpack map::
+
+    {"v": SCHEMA_VERSION, "seq": int, "stamp": float [s], "sender": str, <fields>}
+
+Vectors are msgpack arrays of numbers, never binary blobs, so any language can speak
+it (docs/messages.md). :func:`decode` validates everything: version, presence and type
+of every field, vector lengths, finite numbers, payload size. Anything wrong raises
+:class:`~common.errors.MessageError` (and nothing else), which nodes count and drop.
+Keys a receiver does not know are ignored (forward compatibility within a version).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import msgpack
+import numpy as np
+
+from common.errors import MessageError
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD = 65536  #: [bytes] larger payloads are refused before parsing
+MAX_STR = 64  #: [chars] longest sender / key string
+MAX_SCAN = 4096  #: [-] most laser rays in one scan
+MAX_MAP_ITEMS = 256  #: [-] most keys in one health map (per level)
+
+# field kinds
+F = "f"  # finite float (ints accepted)
+I = "i"  # non-negative int  # noqa: E741
+B = "b"  # bool
+S = "s"  # short str
+M = "m"  # map of str -> number | str | bool | list of numbers | map (depth <= 3)
+
+
+def V(n: int) -> tuple[str, int]:
+    """A float vector of exactly ``n`` finite numbers."""
+    return ("v", n)
+
+
+def VV(n_max: int) -> tuple[str, int]:
+    """A float vector of at most ``n_max`` finite numbers."""
+    return ("vv", n_max)
+
+
+@dataclass(slots=True)
+class Message:
+    """Base of every message; the header is filled by the publisher."""
+
+    SPEC: ClassVar[dict[str, Any]] = {}
+
+    def header(self) -> tuple[int, float, str]:
+        return self.seq, self.stamp, self.sender  # type: ignore[attr-defined]
+
+
+@dataclass(slots=True)
+class JointState(Message):
+    """plant -> arm, 1 kHz: joint positions q [rad] and velocities dq [rad/s]; braked: brakes engaged."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    braked: bool = False
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"q": V(6), "dq": V(6), "braked": B}
+
+
+@dataclass(slots=True)
+class JointTorque(Message):
+    """arm -> plant, 1 kHz: joint torques tau [N m]; js_seq: the joint_state seq answered; brake: request brakes."""
+
+    tau: np.ndarray
+    js_seq: int = 0
+    brake: bool = False
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"tau": V(6), "js_seq": I, "brake": B}
+
+
+@dataclass(slots=True)
+class Odom(Message):
+    """plant -> arm, base, 5 Hz: base pose x, y [m], theta [rad] and velocity vx, vy [m/s], omega [rad/s] (world)."""
+
+    x: float
+    y: float
+    theta: float
+    vx: float = 0.0
+    vy: float = 0.0
+    omega: float = 0.0
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "vx": F, "vy": F, "omega": F}
+
+
+@dataclass(slots=True)
+class Scan(Message):
+    """plant -> base, 10 Hz: planar laser in the base frame; ranges [m], range_max means no return."""
+
+    angle_min: float
+    angle_step: float
+    ranges: np.ndarray
+    range_max: float = 8.0
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"angle_min": F, "angle_step": F, "ranges": VV(MAX_SCAN), "range_max": F}
+
+
+@dataclass(slots=True)
+class GripperRef(Message):
+    """arm -> base, 65 Hz: reference r_dg [m] (world), progress s, factor C, arm's estimate r_g [m] and r_b [m]."""
+
+    r_dg: np.ndarray
+    s: float
+    C: float
+    r_g: np.ndarray
+    r_b: np.ndarray
+    done: bool = False
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"r_dg": V(3), "s": F, "C": F, "r_g": V(3), "r_b": V(3), "done": B}
+
+
+@dataclass(slots=True)
+class CmdVel(Message):
+    """base -> plant, 2 Hz: base velocity vx, vy [m/s], omega [rad/s] (world frame)."""
+
+    vx: float
+    vy: float
+    omega: float = 0.0
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"vx": F, "vy": F, "omega": F}
+
+
+@dataclass(slots=True)
+class Truth(Message):
+    """plant -> telemetry, 65 Hz: ground truth. base = (x, y, theta) [m, rad]; v_b [m/s]; r_g [m] world;
+    q [rad]; clearance [m] from the base centre to the nearest obstacle surface; contact; limit_hits (count)."""
+
+    t: float
+    base: np.ndarray
+    v_b: np.ndarray
+    r_g: np.ndarray
+    q: np.ndarray
+    clearance: float
+    contact: bool = False
+    limit_hits: int = 0
+    braked: bool = False
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"t": F, "base": V(3), "v_b": V(2), "r_g": V(3), "q": V(6),
+                                      "clearance": F, "contact": B, "limit_hits": I, "braked": B}
+
+
+@dataclass(slots=True)
+class Health(Message):
+    """node -> anyone, 1 Hz: tasks = {task: loop statistics}; counters = {name: int} (drops, stale inputs...)."""
+
+    node: str
+    tasks: dict = field(default_factory=dict)
+    counters: dict = field(default_factory=dict)
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"node": S, "tasks": M, "counters": M}
+
+
+#: topic (after ``remanip/<robot>/``) -> message type; ``<node>/health`` is Health
+TOPICS: dict[str, type[Message]] = {
+    "plant/joint_state": JointState,
+    "arm/joint_torque": JointTorque,
+    "plant/odom": Odom,
+    "plant/scan": Scan,
+    "arm/gripper_ref": GripperRef,
+    "base/cmd_vel": CmdVel,
+    "plant/truth": Truth,
+}
+
+
+def message_type(topic: str) -> type[Message]:
+    """The message type carried on ``topic``; raises KeyError for an unknown topic."""
+    if topic in TOPICS:
+        return TOPICS[topic]
+    if topic.endswith("/health") and topic.count("/") == 1:
+        return Health
+    raise KeyError(f"unknown topic {topic!r}; known: {sorted(TOPICS)} and <node>/health")
+
+
+# ---------------------------------------------------------------- encoding
+
+def to_wire(msg: Message) -> dict[str, Any]:
+    """The msgpack-ready map of ``msg`` (header included)."""
+    d: dict[str, Any] = {"v": SCHEMA_VERSION, "seq": msg.seq, "stamp": msg.stamp, "sender": msg.sender}  # type: ignore[attr-defined]
+    for name, kind in msg.SPEC.items():
+        val = getattr(msg, name)
+        if isinstance(kind, tuple):
+            val = val.tolist() if isinstance(val, np.ndarray) else [float(x) for x in val]
+        elif kind == F:
+            val = float(val)
+        d[name] = val
+    return d
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise ``msg`` to msgpack bytes."""
+    return msgpack.packb(to_wire(msg), use_bin_type=True)
+
+
+# ---------------------------------------------------------------- decoding
+
+def _num(x: Any) -> bool:
+    t = type(x)
+    return (t is float or t is int) and math.isfinite(x)
+
+
+def _check_map(name: str, m: Any, depth: int) -> None:
+    if type(m) is not dict:
+        raise MessageError("type", f"{name}: expected a map")
+    if len(m) > MAX_MAP_ITEMS:
+        raise MessageError("length", f"{name}: more than {MAX_MAP_ITEMS} keys")
+    for k, v in m.items():
+        if type(k) is not str or len(k) > MAX_STR:
+            raise MessageError("type", f"{name}: keys must be strings of <= {MAX_STR} chars")
+        t = type(v)
+        if t is dict:
+            if depth >= 3:
+                raise MessageError("length", f"{name}.{k}: maps nested deeper than 3")
+            _check_map(f"{name}.{k}", v, depth + 1)
+        elif t is list:
+            if len(v) > MAX_MAP_ITEMS or not all(_num(x) for x in v):
+                raise MessageError("type", f"{name}.{k}: lists must hold <= {MAX_MAP_ITEMS} finite numbers")
+        elif t is str:
+            if len(v) > MAX_STR:
+                raise MessageError("length", f"{name}.{k}: string longer than {MAX_STR}")
+        elif t is bool:
+            pass
+        elif t is float or t is int:
+            if not math.isfinite(v):
+                raise MessageError("nonfinite", f"{name}.{k}: not finite")
+        else:
+            raise MessageError("type", f"{name}.{k}: unsupported value type {t.__name__}")
+
+
+def _field(name: str, kind: Any, val: Any) -> Any:
+    if isinstance(kind, tuple):
+        k, n = kind
+        if type(val) is not list:
+            raise MessageError("type", f"{name}: expected an array of numbers")
+        if (k == "v" and len(val) != n) or (k == "vv" and len(val) > n):
+            raise MessageError("length", f"{name}: expected {'exactly' if k == 'v' else 'at most'} {n} values, got {len(val)}")
+        for x in val:
+            t = type(x)
+            if t is not float and t is not int:
+                raise MessageError("type", f"{name}: expected numbers, got {t.__name__}")
+            if not math.isfinite(x):
+                raise MessageError("nonfinite", f"{name}: NaN or infinite value")
+        return np.array(val, dtype=float)
+    t = type(val)
+    if kind == F:
+        if t is not float and t is not int:
+            raise MessageError("type", f"{name}: expected a number, got {t.__name__}")
+        if not math.isfinite(val):
+            raise MessageError("nonfinite", f"{name}: NaN or infinite value")
+        return float(val)
+    if kind == I:
+        if t is not int or val < 0:
+            raise MessageError("type", f"{name}: expected a non-negative integer")
+        return val
+    if kind == B:
+        if t is not bool:
+            raise MessageError("type", f"{name}: expected a boolean")
+        return val
+    if kind == S:
+        if t is not str or len(val) > MAX_STR:
+            raise MessageError("type", f"{name}: expected a string of <= {MAX_STR} chars")
+        return val
+    if kind == M:
+        _check_map(name, val, 1)
+        return val
+    raise AssertionError(f"unknown field kind {kind!r}")  # pragma: no cover - programming error
+
+
+def from_wire(cls: type[Message], d: Any) -> Message:
+    """Validate a decoded map ``d`` as a ``cls`` message; raises MessageError."""
+    if type(d) is not dict:
+        raise MessageError("format", "payload is not a msgpack map")
+    v = d.get("v")
+    if v != SCHEMA_VERSION or type(v) is not int:
+        raise MessageError("version", f"schema version {v!r}, expected {SCHEMA_VERSION}")
+    kw: dict[str, Any] = {}
+    for name, kind in (("seq", I), ("stamp", F), ("sender", S)):
+        if name not in d:
+            raise MessageError("field", f"missing header field {name!r}")
+        kw[name] = _field(name, kind, d[name])
+    for name, kind in cls.SPEC.items():
+        if name not in d:
+            raise MessageError("field", f"{cls.__name__}: missing field {name!r}")
+        kw[name] = _field(name, kind, d[name])
+    return cls(**kw)
+
+
+def decode(cls: type[Message], data: bytes | bytearray | memoryview) -> Message:
+    """Parse and validate msgpack ``data`` as a ``cls`` message; raises only MessageError."""
+    if len(data) > MAX_PAYLOAD:
+        raise MessageError("size", f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD}")
+    try:
+        d = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+    except Exception as e:  # msgpack raises many types (ExtraData, ValueError, TypeError...)
+        raise MessageError("format", f"not valid msgpack: {type(e).__name__}") from None
+    return from_wire(cls, d)

@@ -1,0 +1,209 @@
+"""The node pattern (DESIGN.md, "One node, two ways to run it").
+
+A node is a thin shell: typed inputs (latest-value :class:`~common.bus.Slot` objects),
+periodic tasks registered with :meth:`Node.every`, message-triggered tasks registered
+with :meth:`Node.on_message`, and publishers. It gets a clock and a bus and never
+touches time or transport itself. The scheduler owns the rate (STYLE.md, habit 3).
+
+Two runners execute the same node objects:
+
+- :func:`run_virtual`: every node of one process on one :class:`~common.clock.VirtualClock`;
+- :func:`run_wall`: one node in its own process on a :class:`~common.clock.WallClock`,
+  absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack.
+
+All task bodies of one node run under the node's re-entrant lock, so a message-triggered
+task (on a transport thread) never interleaves with a periodic one.
+"""
+
+from __future__ import annotations
+
+import gc
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from common.bus import Bus, Publisher, Slot
+from common.clock import Clock, VirtualClock, WallClock
+from common.messages import Health, Message
+from common.stats import TaskStats
+
+
+@dataclass
+class Task:
+    """A periodic task: ``fn()`` every ``period`` [s], first at ``phase`` [s].
+
+    ``catch_up``: after a stall, run every missed tick back to back (fixed-step physics);
+    otherwise skip to the next future deadline and count the skipped ones.
+    """
+
+    name: str
+    period: float
+    fn: Callable[[], None]
+    phase: float = 0.0
+    catch_up: bool = False
+    stats: TaskStats | None = None
+    next_t: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.period > 0:
+            raise ValueError(f"task {self.name}: period must be > 0, got {self.period}")
+        self.stats = TaskStats(self.name, self.period)
+
+
+class Node:
+    """Base of PlantNode, ArmNode, BaseNode. Subclasses register tasks in ``__init__``."""
+
+    name = "node"
+
+    def __init__(self, clock: Clock, bus: Bus, health_hz: float = 1.0) -> None:
+        self.clock = clock
+        self.bus = bus
+        self.tasks: list[Task] = []
+        self.triggered: dict[str, TaskStats] = {}
+        self.counters: dict[str, int] = {}
+        self.lock = threading.RLock()
+        self._timed = not clock.virtual  # virtual runs stay deterministic: no exec-time measurement
+        self._health_pub = bus.publisher(f"{self.name}/health")
+        self.every(health_hz, self.publish_health, name="health")
+
+    # ---- declaration helpers
+    def every(self, rate_hz: float, fn: Callable[[], None], name: str | None = None,
+              phase: float = 0.0, catch_up: bool = False) -> Task:
+        """Register ``fn`` to run at ``rate_hz`` [Hz]."""
+        if not rate_hz > 0:
+            raise ValueError(f"{self.name}: rate must be > 0 Hz, got {rate_hz}")
+        task = Task(name or fn.__name__, 1.0 / rate_hz, fn, phase, catch_up)
+        self.tasks.append(task)
+        return task
+
+    def on_message(self, topic: str, fn: Callable[[Message], None], name: str | None = None) -> None:
+        """Run ``fn(msg)`` on every accepted message of ``topic`` (under the node lock, timed)."""
+        stats = TaskStats(name or fn.__name__, 1.0)
+        self.triggered[stats.name] = stats
+        timed = self._timed
+        lock = self.lock
+
+        def run(msg: Message) -> None:
+            with lock:
+                if timed:
+                    t0 = time.perf_counter()
+                    fn(msg)
+                    stats.record(0.0, time.perf_counter() - t0)
+                else:
+                    fn(msg)
+                    stats.record(0.0, 0.0)
+
+        self.bus.subscribe(topic, run)
+
+    def latest(self, topic: str) -> Slot:
+        return self.bus.latest(topic)
+
+    def publisher(self, topic: str) -> Publisher:
+        return self.bus.publisher(topic)
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Increment the counter ``name`` (published in health)."""
+        self.counters[name] = self.counters.get(name, 0) + n
+
+    # ---- life cycle hooks
+    def start(self) -> None:
+        """Called once before the first tick (warm publishers up here)."""
+
+    def stop(self) -> None:
+        """Called once on shutdown: publish a final safe command."""
+
+    def health(self) -> Health:
+        tasks = {t.name: t.stats.to_dict() for t in self.tasks if t.name != "health"}
+        tasks.update({n: s.to_dict() for n, s in self.triggered.items()})
+        counters = dict(self.counters)
+        counters.update(self.bus.drop_counts())
+        return Health(node=self.name, tasks=tasks, counters=counters)
+
+    def publish_health(self) -> None:
+        self._health_pub.put(self.health())
+
+
+# ---------------------------------------------------------------- runners
+
+def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
+                stop: Callable[[], bool] | None = None, poll_every: float = 0.1,
+                on_progress: Callable[[float], None] | None = None) -> float:
+    """Run ``nodes`` on ``clock`` until ``t_end`` [s] or ``stop()``; returns the time reached.
+
+    Nodes are started in the order given; at equal deadlines tasks run in registration order.
+    """
+    for node in nodes:
+        node.start()
+    t0 = clock.now()
+    for node in nodes:
+        for task in node.tasks:
+            _schedule_virtual(clock, node, task, t0 + task.phase)
+    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+
+
+def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> None:
+    fn, stats, period = task.fn, task.stats, task.period
+    assert stats is not None
+    k = [0]
+    t_first = t
+
+    def tick() -> None:
+        with node.lock:
+            fn()
+        stats.record(0.0, 0.0)
+        k[0] += 1
+        clock.call_at(t_first + k[0] * period, tick)  # no drift: deadlines from the first one
+
+    clock.call_at(t, tick)
+
+
+def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: bool = True,
+             duration: float | None = None) -> None:
+    """Run one node's periodic tasks on the wall clock until ``stop`` is set (or ``duration`` [s]).
+
+    Absolute deadlines ``t_k = t_0 + phase + k * period``; sleep-then-spin up to each; lateness
+    and execution time recorded per task. With ``gc_in_slack`` the cyclic garbage collector is
+    disabled and a young-generation collection runs only when the next deadline is at least
+    2 ms away. ``node.stop()`` is always called on the way out.
+    """
+    node.start()
+    tasks = node.tasks
+    t0 = clock.now()
+    for task in tasks:
+        task.next_t = t0 + task.phase
+    if gc_in_slack:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+    t_stop = t0 + duration if duration is not None else float("inf")
+    lock = node.lock
+    try:
+        while not stop.is_set():
+            task = min(tasks, key=_deadline)
+            t = task.next_t
+            if t > t_stop:
+                break
+            if gc_in_slack and t - clock.now() > 0.002:
+                gc.collect(0)
+            clock.sleep_until(t)
+            start = clock.now()
+            with lock:
+                task.fn()
+            end = clock.now()
+            stats = task.stats
+            assert stats is not None
+            stats.record(start - t, end - start)
+            task.next_t = t + task.period
+            if not task.catch_up and task.next_t < end:
+                missed = int((end - task.next_t) / task.period) + 1
+                stats.skipped += missed
+                task.next_t += missed * task.period
+    finally:
+        if gc_in_slack:
+            gc.enable()
+        node.stop()
+
+
+def _deadline(task: Task) -> float:
+    return task.next_t

@@ -1,0 +1,190 @@
+"""Parameters: the paper's values as defaults, one frozen object per concern.
+
+Every physical quantity carries its unit in its docstring line. Each dataclass
+validates itself in ``__post_init__`` and raises :class:`~common.errors.ParamError`
+naming the field and the rule. ``Params`` aggregates the sections; the scenario
+loader (``common.scenario``) builds it from TOML tables of the same names.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+from common.errors import ParamError
+
+
+def _positive(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        vals = v if isinstance(v, tuple) else (v,)
+        for x in vals:
+            if not (isinstance(x, (int, float)) and math.isfinite(x) and x > 0):
+                raise ParamError(f"{type(obj).__name__}.{n} must be a finite number > 0, got {v!r}")
+
+
+def _non_negative(obj: object, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        vals = v if isinstance(v, tuple) else (v,)
+        for x in vals:
+            if not (isinstance(x, (int, float)) and math.isfinite(x) and x >= 0):
+                raise ParamError(f"{type(obj).__name__}.{n} must be a finite number >= 0, got {v!r}")
+
+
+def _length(obj: object, n: int, *names: str) -> None:
+    for name in names:
+        v = getattr(obj, name)
+        if len(v) != n:
+            raise ParamError(f"{type(obj).__name__}.{name} must have {n} values, got {len(v)}")
+
+
+@dataclass(frozen=True, slots=True)
+class PaperParams:
+    """The method's parameters (PAPER.md, "Parameters"); defaults are the experiment's values."""
+
+    R_min: float = 0.40  #: [m] cylindrical; below it the reference point stops and waits
+    R_LA: float = 0.48  #: [m] cylindrical; below it the base backs off at full speed
+    R_LG: float = 0.56  #: [m] cylindrical; lower edge of the dead zone
+    R_UG: float = 0.64  #: [m] spherical; upper edge of the dead zone
+    R_UA: float = 0.72  #: [m] spherical; above it the base approaches at full speed
+    R_max: float = 0.80  #: [m] spherical; above it the reference point stops and waits
+    V_max: float = 0.2  #: [m/s] speed bound of both base behaviours
+    gamma: float = 0.05  #: [-] discrete gripper gain per Cartesian step, in (0, 1)
+    R_L: float = 0.3  #: [m] obstacle field is V_max inside R_L
+    R_U: float = 0.6  #: [m] obstacle field is zero outside R_U
+    v_ref: float = 0.05  #: [m/s] virtual-vehicle speed bound along the path (< V_max)
+    alpha: float = 10.0  #: [1/m] virtual-vehicle slow-down with tracking error: exp(-alpha ||r_g,err||)
+    C_ramp: float = 0.0  #: [m] width of an optional smooth ramp of C at R_min / R_max (0: the paper's step)
+
+    def __post_init__(self) -> None:
+        _positive(self, "R_min", "R_LA", "R_LG", "R_UG", "R_UA", "R_max", "V_max", "gamma", "R_L", "R_U", "v_ref")
+        _non_negative(self, "alpha", "C_ramp")
+        if not self.R_min < self.R_LA < self.R_LG:
+            raise ParamError(f"PaperParams: need R_min < R_LA < R_LG, got {self.R_min}, {self.R_LA}, {self.R_LG}")
+        if not self.R_UG < self.R_UA < self.R_max:
+            raise ParamError(f"PaperParams: need R_UG < R_UA < R_max, got {self.R_UG}, {self.R_UA}, {self.R_max}")
+        if not self.R_LG < self.R_UG:
+            raise ParamError(f"PaperParams: need R_LG < R_UG (a dead zone), got {self.R_LG}, {self.R_UG}")
+        if not self.R_L < self.R_U:
+            raise ParamError(f"PaperParams: need R_L < R_U, got {self.R_L}, {self.R_U}")
+        if not self.gamma < 1.0:
+            raise ParamError(f"PaperParams.gamma must be in (0, 1), got {self.gamma}")
+        if not self.v_ref < self.V_max:
+            raise ParamError(f"PaperParams: need v_ref < V_max so the base can keep up, got {self.v_ref}, {self.V_max}")
+
+    @property
+    def z_max(self) -> float:
+        """[m] height restriction |z_dg| <= sqrt(R_UG^2 - R_LG^2) (PAPER.md)."""
+        return math.sqrt(self.R_UG**2 - self.R_LG**2)
+
+
+@dataclass(frozen=True, slots=True)
+class Rates:
+    """Loop rates [Hz] (DESIGN.md, "Rates and loops")."""
+
+    plant_hz: float = 1000.0  #: [Hz] arm dynamics integration and joint encoders
+    plant_substeps: int = 1  #: [-] integration sub-steps per plant tick
+    pid_hz: float = 1000.0  #: [Hz] joint PID
+    cart_hz: float = 65.0  #: [Hz] virtual vehicle, gripper update, IK
+    odom_hz: float = 5.0  #: [Hz] odometry
+    scan_hz: float = 10.0  #: [Hz] laser scan
+    base_hz: float = 2.0  #: [Hz] base behaviours and arbitration
+    truth_hz: float = 65.0  #: [Hz] ground truth for telemetry
+    health_hz: float = 1.0  #: [Hz] health / loop statistics
+
+    def __post_init__(self) -> None:
+        _positive(self, *(f.name for f in fields(self)))
+        if int(self.plant_substeps) != self.plant_substeps:
+            raise ParamError(f"Rates.plant_substeps must be an integer, got {self.plant_substeps}")
+
+
+@dataclass(frozen=True, slots=True)
+class Safety:
+    """Fault thresholds (DESIGN.md, "Safety behaviour")."""
+
+    torque_timeout_s: float = 0.05  #: [s] plant: no torque for this long (on-time ticks) -> brakes
+    base_cmd_timeout_periods: float = 3.0  #: [-] plant: base periods without cmd_vel -> decelerate to rest
+    odom_stale_s: float = 0.5  #: [s] arm: odometry older -> C = 0 and hold
+    joint_state_stale_s: float = 0.01  #: [s] arm: joint state older -> hold policy
+    ref_stale_s: float = 0.5  #: [s] base: gripper reference older -> zero velocity
+    scan_stale_s: float = 0.5  #: [s] base: scan older -> zero velocity
+    ontime_tolerance_s: float = 0.005  #: [s] a receiver tick later than this is its own stall, not counted as silence
+
+    def __post_init__(self) -> None:
+        _positive(self, *(f.name for f in fields(self)))
+
+
+@dataclass(frozen=True, slots=True)
+class PlantParams:
+    """The simulated robot (PUMA560.md; XR4000 values are plausible choices, all parameters)."""
+
+    base_radius: float = 0.3  #: [m] base footprint radius (contact check)
+    base_lag_s: float = 0.1  #: [s] first-order velocity lag of the base
+    base_accel_max: float = 0.5  #: [m/s^2] translational acceleration limit
+    base_alpha_max: float = 1.0  #: [rad/s^2] rotational acceleration limit
+    mount_xy: tuple[float, float] = (0.0, 0.0)  #: [m] joint-1 axis in the base frame
+    mount_yaw: float = 0.0  #: [rad] arm base frame yaw relative to the base frame
+    odom_noise_pos: float = 0.002  #: [m] white noise std on odometry position
+    odom_noise_theta: float = 0.002  #: [rad] white noise std on odometry heading
+    odom_drift_scale: float = 0.01  #: [-] wheel scale error: odometry distance / true distance - 1
+    odom_drift_theta_rate: float = 0.002  #: [rad/s] heading drift while moving, per m/s
+    laser_rays: int = 720  #: [-] rays over 360 degrees (0.5 degree steps)
+    laser_range_max: float = 8.0  #: [m] maximum range; no return -> range_max
+    laser_noise: float = 0.005  #: [m] range noise std
+    friction: bool = True  #: viscous and Coulomb joint friction on/off
+    coulomb_smoothing: float = 0.01  #: [rad/s] tanh smoothing width of Coulomb friction near zero velocity
+    tau_max: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)  #: [N m] joint torque limits
+    brake_gain: float = 2000.0  #: [N m s/rad] brake damping (brakes hold by clamping joint velocity)
+
+    def __post_init__(self) -> None:
+        _positive(self, "base_radius", "base_lag_s", "base_accel_max", "base_alpha_max", "laser_rays",
+                  "laser_range_max", "tau_max", "brake_gain", "coulomb_smoothing")
+        _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise")
+        _length(self, 6, "tau_max")
+        _length(self, 2, "mount_xy")
+
+
+@dataclass(frozen=True, slots=True)
+class ArmParams:
+    """The arm controller (rt_arm): PID gains per joint and IK options."""
+
+    kp: tuple[float, ...] = (2500.0, 5000.0, 2500.0, 200.0, 150.0, 120.0)  #: [N m/rad]
+    ki: tuple[float, ...] = (500.0, 1000.0, 500.0, 40.0, 30.0, 20.0)  #: [N m/(rad s)]
+    kd: tuple[float, ...] = (150.0, 300.0, 120.0, 8.0, 6.0, 5.0)  #: [N m s/rad]
+    i_max: tuple[float, ...] = (40.0, 80.0, 40.0, 10.0, 8.0, 8.0)  #: [N m] integral term clamp (anti-windup)
+    gravity_ff: bool = False  #: add Pinocchio gravity torque as feed-forward (the paper used plain PID)
+    odometry_compensation: bool = False  #: predict the base pose between odometry samples (issue 10)
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "kp", "ki", "kd", "i_max")
+        _length(self, 6, "kp", "ki", "kd", "i_max")
+
+
+@dataclass(frozen=True, slots=True)
+class BaseParams:
+    """The base controller (base_host): perception and arbitration tuning."""
+
+    cluster_gap: float = 0.15  #: [m] consecutive returns farther apart start a new obstacle
+    min_cluster_points: int = 2  #: [-] smaller clusters are noise
+    range_min: float = 0.05  #: [m] returns closer than this are ignored (self-hits)
+    deadlock_tol: float = 0.05  #: [m/s] tolerance band of the anti-deadlock rule on ||v_ba + v_bo|| and ||v_ba|| - V_max
+    boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise
+
+    def __post_init__(self) -> None:
+        _positive(self, "cluster_gap", "min_cluster_points", "deadlock_tol")
+        _non_negative(self, "range_min")
+        if self.boundary_side not in (1, -1):
+            raise ParamError(f"BaseParams.boundary_side must be +1 or -1, got {self.boundary_side}")
+
+
+@dataclass(frozen=True, slots=True)
+class Params:
+    """Everything configurable, one section per concern; TOML tables have the same names."""
+
+    paper: PaperParams = field(default_factory=PaperParams)
+    rates: Rates = field(default_factory=Rates)
+    safety: Safety = field(default_factory=Safety)
+    plant: PlantParams = field(default_factory=PlantParams)
+    arm: ArmParams = field(default_factory=ArmParams)
+    base: BaseParams = field(default_factory=BaseParams)
