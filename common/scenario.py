@@ -1,0 +1,219 @@
+"""Scenarios: TOML files (tomllib) describing path, obstacles, start, parameters and run settings.
+
+Layout of a file (every table optional except ``path``; defaults are the paper's)::
+
+    name = "paper"            # defaults to the file stem
+    description = "..."
+    seed = 1                  # noise seed (int >= 0)
+    duration = 120.0          # [s] longest run; a run also ends when s reaches 1
+    repeat = false            # restart the path when done (closed paths: soak runs)
+
+    [path]                    # type = "line" | "circle" | "sine" | "polyline" and that path's fields
+    [[obstacles]]             # type = "circle" (centre, radius) | "wall" (a, b, thickness)
+    [start]                   # base = [x, y, theta]; q = [6 joint angles] (optional: IK of the path start)
+    [paper] [rates] [safety] [plant] [arm] [base]    # fields of common.params, same names
+
+A bad file raises one :class:`~common.errors.ScenarioError` naming the field and the rule:
+unknown key, wrong type or length, overlapping obstacle fields (R_U), path above the height
+restriction, start out of reach or outside (R_min, R_max), base start inside an obstacle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from common import paths, world
+from common.errors import ParamError, ScenarioError
+from common.params import ArmParams, BaseParams, PaperParams, Params, PlantParams, Rates, Safety
+
+#: wrist-centre reach [m] from the shoulder and the least cylindrical distance (PUMA560.md)
+REACH = 0.877
+MIN_CYL = 0.15005
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A loaded, validated scenario."""
+
+    name: str
+    path: paths.Path
+    obstacles: tuple[world.Obstacle, ...] = ()
+    params: Params = field(default_factory=Params)
+    base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m, m, rad]
+    q_start: tuple[float, ...] | None = None  #: [rad]; None: IK of the path start
+    seed: int = 0
+    duration: float = 120.0  #: [s]
+    repeat: bool = False
+    description: str = ""
+    source: str = ""
+
+    def with_params(self, **sections: Any) -> "Scenario":
+        """A copy with parameter sections replaced, e.g. ``with_params(arm=ArmParams(...))``."""
+        return dataclasses.replace(self, params=dataclasses.replace(self.params, **sections))
+
+
+_SECTIONS = {"paper": PaperParams, "rates": Rates, "safety": Safety, "plant": PlantParams, "arm": ArmParams,
+             "base": BaseParams}
+_TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", *_SECTIONS}
+_PATHS: dict[str, tuple[type, dict[str, Any]]] = {
+    "line": (paths.Line, {"start": (float, 3), "end": (float, 3)}),
+    "circle": (paths.Circle, {"centre": (float, 3), "radius": float, "turns": float, "phase": float}),
+    "sine": (paths.Sine, {"start": (float, 2), "amplitude": float, "wavelength": float, "length": float,
+                          "height": float}),
+    "polyline": (paths.Polyline, {"points": ((float, 3), 0)}),
+}
+_OBSTACLES: dict[str, tuple[type, dict[str, Any]]] = {
+    "circle": (world.CircleObstacle, {"centre": (float, 2), "radius": float}),
+    "wall": (world.WallObstacle, {"a": (float, 2), "b": (float, 2), "thickness": float}),
+}
+
+
+def _typed(where: str, value: Any, kind: Any, src: str) -> Any:
+    """Check ``value`` against ``kind``: float, int, bool, str, or (kind, n) for a list of n (0: any n)."""
+    if isinstance(kind, tuple):
+        inner, n = kind
+        if not isinstance(value, list):
+            raise ScenarioError(where, f"must be a list, got {type(value).__name__}", src)
+        if n and len(value) != n:
+            raise ScenarioError(where, f"must have {n} values, got {len(value)}", src)
+        return tuple(_typed(f"{where}[{i}]", v, inner, src) for i, v in enumerate(value))
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(where, f"must be a number, got {type(value).__name__} {value!r}", src)
+        if not math.isfinite(value):
+            raise ScenarioError(where, "must be finite", src)
+        return float(value)
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(where, f"must be an integer, got {type(value).__name__} {value!r}", src)
+        return value
+    if not isinstance(value, kind):
+        raise ScenarioError(where, f"must be a {kind.__name__}, got {type(value).__name__} {value!r}", src)
+    return value
+
+
+def _known(where: str, table: Any, known: set[str] | dict[str, Any], src: str) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise ScenarioError(where, f"must be a table, got {type(table).__name__}", src)
+    for k in table:
+        if k not in known:
+            raise ScenarioError(f"{where}.{k}" if where else k, f"unknown key (known: {', '.join(sorted(known))})", src)
+    return table
+
+
+def _field_kind(tp: Any) -> Any:
+    if tp in (float, int, bool, str):
+        return tp
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is tuple:
+        return (args[0], 0 if len(args) == 2 and args[1] is Ellipsis else len(args))
+    raise TypeError(f"unsupported parameter type {tp!r}")  # pragma: no cover - programming error
+
+
+def _section(name: str, cls: type, table: Any, src: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    flds = {f.name: _field_kind(hints[f.name]) for f in dataclasses.fields(cls)}
+    _known(name, table, flds, src)
+    kw = {k: _typed(f"{name}.{k}", v, flds[k], src) for k, v in table.items()}
+    try:
+        return cls(**kw)
+    except ParamError as e:
+        raise ScenarioError(name, str(e), src) from None
+
+
+def _build(where: str, table: Any, kinds: dict[str, tuple[type, dict[str, Any]]], src: str) -> Any:
+    if not isinstance(table, dict):
+        raise ScenarioError(where, f"must be a table, got {type(table).__name__}", src)
+    t = table.get("type")
+    if t not in kinds:
+        raise ScenarioError(f"{where}.type", f"must be one of {', '.join(kinds)}, got {t!r}", src)
+    cls, spec = kinds[t]
+    _known(where, table, {"type", *spec}, src)
+    kw = {k: _typed(f"{where}.{k}", v, spec[k], src) for k, v in table.items() if k != "type"}
+    try:
+        return cls(**kw)
+    except (ParamError, TypeError) as e:
+        raise ScenarioError(where, str(e), src) from None
+
+
+def from_dict(d: dict[str, Any], name: str = "scenario", src: str = "") -> Scenario:
+    """Build and validate a scenario from a parsed TOML mapping."""
+    _known("", d, _TOP, src)
+    if "path" not in d:
+        raise ScenarioError("path", "is required", src)
+    path = _build("path", d["path"], _PATHS, src)
+    obstacles_raw = d.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        raise ScenarioError("obstacles", "must be an array of tables ([[obstacles]])", src)
+    obstacles = tuple(_build(f"obstacles[{i}]", o, _OBSTACLES, src) for i, o in enumerate(obstacles_raw))
+    params = Params(**{k: _section(k, cls, d[k], src) for k, cls in _SECTIONS.items() if k in d})
+    start = _known("start", d.get("start", {}), {"base", "q"}, src)
+    base_start = _typed("start.base", start.get("base", [0.0, 0.0, 0.0]), (float, 3), src)
+    q_start = _typed("start.q", start["q"], (float, 6), src) if "q" in start else None
+    sc = Scenario(
+        name=_typed("name", d.get("name", name), str, src),
+        description=_typed("description", d.get("description", ""), str, src),
+        path=path, obstacles=obstacles, params=params, base_start=base_start, q_start=q_start,
+        seed=_typed("seed", d.get("seed", 0), int, src),
+        duration=_typed("duration", d.get("duration", 120.0), float, src),
+        repeat=_typed("repeat", d.get("repeat", False), bool, src),
+        source=src,
+    )
+    validate(sc)
+    return sc
+
+
+def validate(sc: Scenario) -> None:
+    """The cross-field rules of DESIGN.md ("Scenarios"); raises ScenarioError."""
+    src, P = sc.source, sc.params.paper
+    if sc.seed < 0:
+        raise ScenarioError("seed", "must be >= 0", src)
+    if not sc.duration > 0:
+        raise ScenarioError("duration", "must be > 0 s", src)
+    z = sc.path.max_abs_z()
+    if z > P.z_max + 1e-12:
+        raise ScenarioError("path", f"height |z| = {z:.3f} m exceeds the height restriction "
+                            f"sqrt(R_UG^2 - R_LG^2) = {P.z_max:.3f} m", src)
+    for i, o1 in enumerate(sc.obstacles):
+        for j in range(i + 1, len(sc.obstacles)):
+            gap = world.pair_distance(o1, sc.obstacles[j])
+            if gap < 2 * P.R_U:
+                raise ScenarioError(f"obstacles[{j}]", f"its field overlaps that of obstacles[{i}]: surfaces "
+                                    f"{gap:.3f} m apart, need >= 2 R_U = {2 * P.R_U:.3f} m "
+                                    "(at most one obstacle may influence any base position)", src)
+    x, y, th = sc.base_start
+    rb = np.array([x, y, 0.0])
+    for i, o in enumerate(sc.obstacles):
+        if o.distance(rb) < sc.params.plant.base_radius:
+            raise ScenarioError("start.base", f"the base footprint overlaps obstacles[{i}]", src)
+    r_dgb = sc.path.p(0.0) - rb
+    d_sph, d_cyl = float(np.linalg.norm(r_dgb)), float(np.hypot(r_dgb[0], r_dgb[1]))
+    if d_sph > REACH or d_cyl < MIN_CYL:
+        raise ScenarioError("start", f"path start is out of the arm's reach from the base start "
+                            f"(spherical {d_sph:.3f} m, max {REACH}; cylindrical {d_cyl:.3f} m, min {MIN_CYL})", src)
+    if not (d_cyl > P.R_min and d_sph < P.R_max):
+        raise ScenarioError("start", f"path start must lie inside the bounds: cylindrical {d_cyl:.3f} m > R_min = "
+                            f"{P.R_min} and spherical {d_sph:.3f} m < R_max = {P.R_max}", src)
+
+
+def load(file: str | FilePath) -> Scenario:
+    """Load and validate a scenario TOML file; every user error is a ScenarioError."""
+    fp = FilePath(file)
+    src = str(fp)
+    try:
+        text = fp.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError("file", f"cannot read: {e.strerror or e}", src) from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError("file", f"not valid TOML: {e}", src) from None
+    return from_dict(d, name=fp.stem, src=src)
