@@ -1,0 +1,76 @@
+from pathlib import Path
+
+import pytest
+
+from common import paths, world
+from common.errors import ScenarioError
+from common.scenario import from_dict, load
+
+SCENARIOS = sorted((Path(__file__).parents[2] / "deploy" / "scenarios").glob("*.toml"))
+LINE = {"type": "line", "start": [0.6, 0.0, 0.0], "end": [1.6, 0.0, 0.0]}
+
+
+def test_shipped_scenarios_load():
+    names = {load(p).name for p in SCENARIOS}
+    assert {"paper", "line", "deadlock", "wall", "wait", "loop"} <= names
+
+
+def test_paper_scenario_matches_the_experiment():
+    sc = load(next(p for p in SCENARIOS if p.stem == "paper"))
+    assert isinstance(sc.path, paths.Sine)
+    assert 2.5 <= sc.path.length <= 3.5
+    assert len(sc.obstacles) == 1 and isinstance(sc.obstacles[0], world.CircleObstacle)
+    P, R = sc.params.paper, sc.params.rates
+    assert (P.R_L, P.R_U, R.odom_hz, R.base_hz, R.cart_hz, R.pid_hz) == (0.3, 0.6, 5.0, 2.0, 65.0, 1000.0)
+
+
+def test_defaults_come_from_params():
+    sc = from_dict({"path": LINE})
+    assert sc.params.paper.R_LG == 0.56 and sc.seed == 0 and sc.obstacles == ()
+    sc = from_dict({"path": LINE, "paper": {"V_max": 0.3}, "arm": {"gravity_ff": True}})
+    assert sc.params.paper.V_max == 0.3 and sc.params.arm.gravity_ff
+
+
+@pytest.mark.parametrize("d, field, rule", [
+    ({"path": LINE, "colour": "red"}, "colour", "unknown key"),
+    ({"path": {**LINE, "speed": 1}}, "path.speed", "unknown key"),
+    ({"path": LINE, "paper": {"Rmin": 0.3}}, "paper.Rmin", "unknown key"),
+    ({"path": LINE, "seed": "one"}, "seed", "integer"),
+    ({"path": LINE, "duration": True}, "duration", "number"),
+    ({"path": LINE, "duration": -1.0}, "duration", "> 0"),
+    ({"path": {**LINE, "end": [1.0, 0.0]}}, "path.end", "3 values"),
+    ({"path": {"type": "spiral"}}, "path.type", "one of"),
+    ({}, "path", "required"),
+    ({"path": LINE, "rates": {"pid_hz": -5.0}}, "rates", "pid_hz"),
+    ({"path": LINE, "paper": {"R_min": 0.5}}, "paper", "R_min < R_LA"),
+    ({"path": {"type": "line", "start": [0.6, 0.0, 0.35], "end": [1.6, 0.0, 0.35]}}, "path", "height restriction"),
+    ({"path": LINE, "obstacles": [{"type": "circle", "centre": [2.0, 1.0], "radius": 0.1},
+                                  {"type": "circle", "centre": [2.5, 1.0], "radius": 0.1}]},
+     "obstacles[1]", "overlaps"),
+    ({"path": LINE, "obstacles": [{"type": "circle", "centre": [0.1, 0.0], "radius": 0.1}]},
+     "start.base", "overlaps obstacles[0]"),
+    ({"path": LINE, "obstacles": {"type": "circle"}}, "obstacles", "array of tables"),
+    ({"path": LINE, "obstacles": [{"type": "circle", "centre": [3.0, 3.0], "radius": -1.0}]}, "obstacles[0]",
+     "radius"),
+    ({"path": {"type": "line", "start": [1.5, 0.0, 0.0], "end": [2.0, 0.0, 0.0]}}, "start", "out of the arm's reach"),
+    ({"path": {"type": "line", "start": [0.3, 0.0, 0.0], "end": [2.0, 0.0, 0.0]}}, "start", "R_min"),
+    ({"path": LINE, "start": {"base": [0.0, 0.0]}}, "start.base", "3 values"),
+    ({"path": LINE, "start": {"q": [0.0] * 5}}, "start.q", "6 values"),
+])
+def test_bad_scenarios_name_the_field_and_rule(d, field, rule):
+    with pytest.raises(ScenarioError) as e:
+        from_dict(d)
+    assert e.value.field == field
+    assert rule in e.value.rule
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("path = [")
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load(bad)
+    ok = tmp_path / "mine.toml"
+    ok.write_text('[path]\ntype = "line"\nstart = [0.6, 0.0, 0.0]\nend = [1.0, 0.0, 0.0]\n')
+    assert load(ok).name == "mine"
