@@ -1,0 +1,57 @@
+"""Building the nodes of a scenario: the one code path shared by ``simulate`` and ``run``.
+
+``remanip simulate`` builds every node here on one virtual clock and an in-memory bus;
+``remanip plant|arm|base`` builds one of them here on the wall clock and a Zenoh bus.
+Neither mode has control logic of its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.bus import Bus
+from common.clock import Clock
+from common.node import Node
+from common.scenario import Scenario
+
+KINDS = ("plant", "arm", "base")
+
+#: topics that cross between the two hosts of the two-host profile (rt: plant + arm; linux: base + telemetry);
+#: emulated link faults of the in-process simulation apply to these
+CROSS_HOST_TOPICS = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel")
+
+
+def initial_q(scenario: Scenario) -> np.ndarray:
+    """Joint angles [rad] the arm starts in: ``start.q`` or the IK of the path start from the base start."""
+    if scenario.q_start is not None:
+        return np.array(scenario.q_start, dtype=float)
+    from rt_arm import ik
+
+    x, y, th = scenario.base_start
+    pp = scenario.params.plant
+    c, s = math.cos(th), math.sin(th)
+    r_b = np.array([x + c * pp.mount_xy[0] - s * pp.mount_xy[1], y + s * pp.mount_xy[0] + c * pp.mount_xy[1], 0.0])
+    d = scenario.path.p(0.0) - r_b
+    a = -(th + pp.mount_yaw)
+    ca, sa = math.cos(a), math.sin(a)
+    p_shoulder = np.array([ca * d[0] - sa * d[1], sa * d[0] + ca * d[1], d[2]])
+    return ik.nearest_position(p_shoulder, ik.Q_HOME)
+
+
+def make_node(kind: str, clock: Clock, bus: Bus, scenario: Scenario) -> Node:
+    """One node of ``kind`` (plant, arm, base) for ``scenario`` on ``clock`` and ``bus``."""
+    if kind == "plant":
+        from sim_plant.node import PlantNode
+
+        return PlantNode(clock, bus, scenario, initial_q(scenario))
+    if kind == "arm":
+        from rt_arm.node import ArmNode
+
+        return ArmNode(clock, bus, scenario)
+    if kind == "base":
+        from base_host.node import BaseNode
+
+        return BaseNode(clock, bus, scenario)
+    raise ValueError(f"unknown node kind {kind!r}; one of {', '.join(KINDS)}")

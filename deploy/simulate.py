@@ -1,0 +1,97 @@
+"""``remanip simulate``: every node of a scenario in one process, on a virtual clock.
+
+The plant, arm and base nodes are the very classes ``remanip run`` starts as processes
+(:func:`deploy.nodes.make_node`); here they share one :class:`~common.clock.VirtualClock`
+and an :class:`~common.bus.InMemoryBus`, so a run is deterministic (same scenario and
+seed -> identical telemetry) and much faster than real time. Optional emulated link
+delay, jitter and loss apply to the topics that cross hosts in the two-host profile.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from common.bus import InMemoryBus, Link
+from common.clock import VirtualClock
+from common.messages import GripperRef
+from common.node import Node, run_virtual
+from common.scenario import Scenario
+from deploy.nodes import CROSS_HOST_TOPICS, KINDS, make_node
+
+#: [s] simulated time kept after the path is done, so the end state settles into the recording
+SETTLE_S = 1.0
+
+
+@dataclass
+class SimResult:
+    """What an in-process run leaves: its nodes (for inspection), time reached, wall time, and the files."""
+
+    scenario: Scenario
+    nodes: dict[str, Node]
+    t_end: float
+    wall_s: float
+    completed: bool
+    run_dir: Path | None = None
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.t_end / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def simulate(scenario: Scenario, duration: float | None = None, record: Path | None = None,
+             link: Link | None = None, codec: bool = False,
+             on_progress: Callable[[float, float], None] | None = None) -> SimResult:
+    """Run ``scenario`` in-process until the path is done (plus SETTLE_S) or ``duration`` [s].
+
+    ``record``: a directory that receives telemetry.rrd, summary.json and the scenario.
+    ``codec``: round-trip every message through the wire codec (slower; exercises validation).
+    """
+    t_max = scenario.duration if duration is None else duration
+    clock = VirtualClock()
+    links = {t: link for t in CROSS_HOST_TOPICS} if link is not None and not link.ideal else None
+    hub = InMemoryBus(clock, codec=codec, links=links, link=Link(seed=scenario.seed))
+    nodes: dict[str, Node] = {k: make_node(k, clock, hub.view(k), scenario) for k in KINDS}
+    bridge = None
+    if record is not None:
+        from deploy.telemetry import Sink, TelemetryBridge
+
+        record.mkdir(parents=True, exist_ok=True)
+        bridge = TelemetryBridge(clock, hub.view("telemetry"), scenario, Sink(save=record / "telemetry.rrd"))
+        nodes["telemetry"] = bridge
+    ref = hub.view("monitor").latest("arm/gripper_ref")
+    done_at: list[float] = []
+
+    def stop() -> bool:
+        msg = ref.value
+        if isinstance(msg, GripperRef) and msg.done and not scenario.repeat:
+            if not done_at:
+                done_at.append(clock.now())
+            return clock.now() >= done_at[0] + SETTLE_S
+        return False
+
+    wall0 = time.perf_counter()
+    t_end = run_virtual(clock, list(nodes.values()), t_max, stop=stop, poll_every=0.05,
+                        on_progress=(lambda t: on_progress(t, t_max)) if on_progress else None)
+    for node in nodes.values():
+        node.stop()
+    wall = time.perf_counter() - wall0
+    result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record)
+    if record is not None:
+        result.summary = finish_recording(record, scenario, wall)
+    return result
+
+
+def finish_recording(run_dir: Path, scenario: Scenario, wall_s: float) -> dict:
+    """Read the recording back, write summary.json and the scenario beside it; returns the summary."""
+    from deploy.recording import read_all
+    from deploy.summary import summarise, write_summary
+    from deploy.telemetry import save_run_metadata
+
+    save_run_metadata(run_dir, scenario)
+    summary = summarise(read_all(run_dir / "telemetry.rrd"), scenario, wall_s)
+    write_summary(run_dir, summary)
+    return summary
