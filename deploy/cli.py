@@ -150,5 +150,19 @@ def version() -> None:
     typer.echo(v("remanip"))
 
 
+def _register_more() -> None:
+    """Commands of the distributed system live in their own module (deploy/cli_run.py)."""
+    import importlib
+    import importlib.util
+
+    if importlib.util.find_spec("deploy.cli_run") is None:  # pragma: no cover - while it is being written
+        return
+    cli_run = importlib.import_module("deploy.cli_run")
+    cli_run.register(app, fail=fail, load_scenario=load_scenario)
+
+
+_register_more()
+
+
 def main() -> None:  # pragma: no cover - console entry
     app()
