@@ -1,0 +1,135 @@
+"""Gripper control: coordination factor, virtual vehicle, gripper update, frames (PAPER.md, "Gripper control").
+
+Pure functions, no I/O and no clock: the node (``rt_arm.node``) hands them the latest odometry,
+the path and ``dt``. Names are the paper's.
+
+Frames (PAPER.md, "Frames"): the world frame has its origin at shoulder height, z up. The base pose
+from odometry is (x, y, theta). The base position r_b is the point on the arm's joint-1 axis at
+shoulder height::
+
+    r_b = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0)
+
+and the arm's shoulder frame (the frame of ``common.puma560`` and ``rt_arm.ik``) sits at r_b, rotated
+by psi = theta + mount_yaw about z. A world point r maps to the shoulder frame as Rz(psi)^T (r - r_b).
+
+The arm is position-controlled: the node keeps the commanded gripper r_gb (= the commanded wrist
+centre) in the shoulder frame, so a new odometry sample changes what the arm *believes*, not what it
+physically holds. The gripper law is linear and rotation-invariant, so running it in the shoulder frame
+is the paper's law whenever theta is constant (the paper commands translation only).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.params import PaperParams
+from common.paths import Path
+
+#: [m per unit s] below this ||p'(s)|| the virtual vehicle treats the path as stationary (no division by ~0)
+MIN_PATH_SPEED = 1e-9
+
+
+# ---------------------------------------------------------------- frames
+
+def base_position(base_pose: tuple[float, float, float] | np.ndarray, mount_xy: tuple[float, float]) -> np.ndarray:
+    """r_b [m] (world): r_b = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0), for base_pose = (x, y, theta) [m, m, rad]."""
+    x, y, th = float(base_pose[0]), float(base_pose[1]), float(base_pose[2])
+    c, s = math.cos(th), math.sin(th)
+    mx, my = mount_xy
+    return np.array([x + c * mx - s * my, y + s * mx + c * my, 0.0])
+
+
+def world_to_base(r_world: np.ndarray, base_pose: tuple[float, float, float] | np.ndarray,
+                  mount_xy: tuple[float, float] = (0.0, 0.0), mount_yaw: float = 0.0) -> np.ndarray:
+    """A world point r [m] in the shoulder frame [m]: Rz(psi)^T (r - r_b), psi = theta + mount_yaw [rad]."""
+    d = np.asarray(r_world, dtype=float) - base_position(base_pose, mount_xy)
+    psi = float(base_pose[2]) + mount_yaw
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+
+
+def base_to_world(r_base: np.ndarray, base_pose: tuple[float, float, float] | np.ndarray,
+                  mount_xy: tuple[float, float] = (0.0, 0.0), mount_yaw: float = 0.0) -> np.ndarray:
+    """A shoulder-frame point p [m] in the world [m]: r_b + Rz(psi) p (the inverse of :func:`world_to_base`)."""
+    p = np.asarray(r_base, dtype=float)
+    psi = float(base_pose[2]) + mount_yaw
+    c, s = math.cos(psi), math.sin(psi)
+    r_b = base_position(base_pose, mount_xy)
+    return np.array([r_b[0] + c * p[0] - s * p[1], r_b[1] + s * p[0] + c * p[1], p[2]])
+
+
+def rotate_to_base(v_world: np.ndarray, theta: float, mount_yaw: float = 0.0) -> np.ndarray:
+    """A world *vector* (e.g. r_dgb) [m] in shoulder-frame axes: Rz(theta + mount_yaw)^T v."""
+    psi = theta + mount_yaw
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * v_world[0] + s * v_world[1], -s * v_world[0] + c * v_world[1], v_world[2]])
+
+
+# ---------------------------------------------------------------- the paper's laws
+
+def _smoothstep(x: float) -> float:
+    x = min(max(x, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def coordination_factor(r_dgb: np.ndarray, P: PaperParams) -> float:
+    """Coordination factor C [-] (PAPER.md, Figure 4).
+
+    .. math::  C = 1 \\text{ if } d_{cyl} > R_{min} \\text{ and } d_{sph} < R_{max}, \\text{ else } 0
+
+    with d_sph = ||r_dgb|| [m] and d_cyl = ||r~_dgb|| [m] (its xy projection). With ``P.C_ramp`` = w > 0
+    [m], C instead rises smoothly (smoothstep) from 0 at the bound to 1 at w inside it:
+    C = S((d_cyl - R_min) / w) S((R_max - d_sph) / w); it is still exactly 0 outside (R_min, R_max).
+    """
+    x, y, z = float(r_dgb[0]), float(r_dgb[1]), float(r_dgb[2])
+    d_cyl = math.sqrt(x * x + y * y)
+    d_sph = math.sqrt(x * x + y * y + z * z)
+    if not (d_cyl > P.R_min and d_sph < P.R_max):
+        return 0.0
+    w = P.C_ramp
+    if w <= 0.0:
+        return 1.0
+    return _smoothstep((d_cyl - P.R_min) / w) * _smoothstep((P.R_max - d_sph) / w)
+
+
+def virtual_vehicle(s: float, C: float, e_norm: float, path: Path, P: PaperParams, dt: float) -> float:
+    """One explicit-Euler step of the virtual vehicle; returns s[k+1] in [0, 1].
+
+    .. math::  \\dot s = C \\, v_{ref} \\, e^{-\\alpha \\|r_{g,err}\\|} / \\|p'(s)\\|
+
+    ``s`` [-], ``C`` [-], ``e_norm`` = ||r_g,err|| [m], ``dt`` [s] (the Cartesian period, 1/65 s).
+    The reference point p(s) then moves at most v_ref [m/s] along the path, slows down when the
+    gripper lags (alpha [1/m]) and stands still when C = 0.
+
+    Defaults (``PaperParams``): v_ref = 0.05 m/s, a quarter of the base's V_max = 0.2 m/s, so a base at
+    full speed always gains on the reference; alpha = 10 /m halves the reference speed at ~7 cm of
+    error. The steady lag of the gripper law at v_ref is v_ref T / gamma ~ 1.5 cm (Theorem 4.5),
+    where exp(-alpha e) ~ 0.87 already slows the reference to ~1.35 cm of lag.
+    """
+    if C <= 0.0:
+        return min(max(s, 0.0), 1.0)
+    speed = max(path.speed(s), MIN_PATH_SPEED)
+    s_next = s + dt * C * P.v_ref * math.exp(-P.alpha * e_norm) / speed
+    return min(max(s_next, 0.0), 1.0)
+
+
+def gripper_update(r_gb: np.ndarray, r_dgb: np.ndarray, gamma: float) -> np.ndarray:
+    """The discrete proportional gripper law (65 Hz, position-controlled arm); returns r_gb[k+1] [m].
+
+    .. math::  r_{gb}[k+1] = r_{gb}[k] + \\gamma \\, (r_{dgb}[k] - r_{gb}[k]), \\quad \\gamma \\in (0, 1)
+
+    Both vectors [m] in the same frame (the node uses the shoulder frame). The world-frame error
+    then obeys e[k+1] = (1 - gamma) e[k] + (r_dg[k+1] - r_dg[k]) (Theorem 4.5, discrete form).
+    """
+    return r_gb + gamma * (np.asarray(r_dgb, dtype=float) - r_gb)
+
+
+def tracking_bound(e0: float, k: int, gamma: float, step: float) -> float:
+    """Theorem 4.5, discrete form: ||e[k]|| <= (1-gamma)^k ||e[0]|| + (1 - (1-gamma)^k) step / gamma [m].
+
+    ``step`` [m] bounds the reference motion per Cartesian step (v T); ``e0`` [m] the initial error.
+    """
+    a = (1.0 - gamma) ** k
+    return a * e0 + (1.0 - a) * step / gamma

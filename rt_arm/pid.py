@@ -1,0 +1,101 @@
+"""Per-joint PID at 1 kHz on the joint set-points (PAPER.md, "The real system's split": 1 kHz joint PID).
+
+For each joint j, at the fixed period dt [s] (the PID is a discrete controller: it always integrates
+with its nominal period, also after a late tick):
+
+.. math::
+
+    e_j &= q^{set}_j - q_j \\qquad [rad] \\\\
+    I_j &\\leftarrow \\mathrm{clamp}(I_j + k_{i,j} \\, e_j \\, dt, \\pm I_{max,j}) \\qquad [N m] \\\\
+    u_j &= k_{p,j} e_j + I_j - k_{d,j} \\dot q_j + \\tau^{ff}_j \\\\
+    \\tau_j &= \\mathrm{clamp}(u_j, \\pm \\tau_{max,j}) \\qquad [N m]
+
+- derivative on measurement (-kd dq, dq [rad/s] from the encoders), so a 65 Hz step of the set-point
+  kicks only the proportional term;
+- anti-windup twice over: the integral is clamped to +-i_max, and it is not updated on a step whose
+  output saturates while the error pushes further into saturation (conditional integration);
+- tau_ff [N m] is an optional feed-forward (the node passes the gravity torque g(q_set) when
+  ``ArmParams.gravity_ff``; the paper used plain PID).
+
+The step works on plain Python floats: for 6-vectors that is ~3x faster than numpy ufuncs
+(measured by ``python -m deploy.bench.bench_arm``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from common.errors import ParamError
+from common.params import ArmParams, PlantParams
+
+
+class JointPID:
+    """Six independent PID loops with derivative on measurement, anti-windup and torque saturation.
+
+    ``kp`` [N m/rad], ``ki`` [N m/(rad s)], ``kd`` [N m s/rad], ``i_max`` [N m], ``tau_max`` [N m],
+    ``dt`` [s]. ``saturated`` counts joint-steps whose output was clipped to tau_max.
+    """
+
+    __slots__ = ("kp", "ki", "kd", "i_max", "tau_max", "dt", "_kidt", "integral", "saturated", "_n")
+
+    def __init__(self, kp: Sequence[float], ki: Sequence[float], kd: Sequence[float], i_max: Sequence[float],
+                 tau_max: Sequence[float], dt: float) -> None:
+        n = len(kp)
+        for name, v in (("ki", ki), ("kd", kd), ("i_max", i_max), ("tau_max", tau_max)):
+            if len(v) != n:
+                raise ParamError(f"JointPID.{name} must have {n} values like kp, got {len(v)}")
+        if not dt > 0:
+            raise ParamError(f"JointPID.dt must be > 0 s, got {dt}")
+        if any(not t > 0 for t in tau_max):
+            raise ParamError(f"JointPID.tau_max must be > 0 N m, got {tuple(tau_max)}")
+        self.kp = [float(x) for x in kp]
+        self.ki = [float(x) for x in ki]
+        self.kd = [float(x) for x in kd]
+        self.i_max = [float(x) for x in i_max]
+        self.tau_max = [float(x) for x in tau_max]
+        self.dt = float(dt)
+        self._kidt = [k * self.dt for k in self.ki]
+        self._n = n
+        self.integral = [0.0] * n  #: [N m] the integral terms I_j
+        self.saturated = 0
+
+    @classmethod
+    def from_params(cls, arm: ArmParams, plant: PlantParams, pid_hz: float) -> "JointPID":
+        """Gains from ``ArmParams``, actuator limits from ``PlantParams.tau_max``, dt = 1 / pid_hz."""
+        return cls(arm.kp, arm.ki, arm.kd, arm.i_max, plant.tau_max, 1.0 / pid_hz)
+
+    def reset(self) -> None:
+        """Clear the integral terms."""
+        self.integral = [0.0] * self._n
+
+    def step(self, q_set: Sequence[float], q: Sequence[float], dq: Sequence[float],
+             tau_ff: Sequence[float] | None = None) -> list[float]:
+        """One PID step; returns tau [N m] (a new list). Inputs are finite floats (the node checks)."""
+        kp, kidt, kd, i_max, tau_max, integral = self.kp, self._kidt, self.kd, self.i_max, self.tau_max, self.integral
+        tau = [0.0] * self._n
+        for j in range(self._n):
+            e = q_set[j] - q[j]
+            i = integral[j] + kidt[j] * e
+            m = i_max[j]
+            if i > m:
+                i = m
+            elif i < -m:
+                i = -m
+            u = kp[j] * e + i - kd[j] * dq[j]
+            if tau_ff is not None:
+                u += tau_ff[j]
+            tm = tau_max[j]
+            if u > tm:
+                u = tm
+                self.saturated += 1
+                if e < 0.0:  # integrate only out of saturation
+                    integral[j] = i
+            elif u < -tm:
+                u = -tm
+                self.saturated += 1
+                if e > 0.0:
+                    integral[j] = i
+            else:
+                integral[j] = i
+            tau[j] = u
+        return tau
