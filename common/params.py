@@ -147,18 +147,35 @@ class PlantParams:
 
 @dataclass(frozen=True, slots=True)
 class ArmParams:
-    """The arm controller (rt_arm): PID gains per joint and IK options."""
+    """The arm controller (rt_arm): PID gains per joint and IK options.
 
-    kp: tuple[float, ...] = (2500.0, 5000.0, 2500.0, 200.0, 150.0, 120.0)  #: [N m/rad]
-    ki: tuple[float, ...] = (500.0, 1000.0, 500.0, 40.0, 30.0, 20.0)  #: [N m/(rad s)]
-    kd: tuple[float, ...] = (150.0, 300.0, 120.0, 8.0, 6.0, 5.0)  #: [N m s/rad]
-    i_max: tuple[float, ...] = (40.0, 80.0, 40.0, 10.0, 8.0, 8.0)  #: [N m] integral term clamp (anti-windup)
+    Gains (tuned on sim_plant, tests/rt_arm/test_pid.py): with J the joint inertia including the armature
+    (about 3.8, 4.4, 0.94, 0.19, 0.17, 0.19 kg m^2), kp = J wn^2, kd = 2 zeta J wn, ki = 0.3 wn kp, with
+    wn = 60, 60, 75, 75, 75, 75 rad/s and zeta = 1.1, 1.15, 1, 1, 1, 1. i_max covers gravity (joint 2 up to
+    46 N m, joint 3 up to 9 N m) plus Coulomb friction (27, 14, 7, 1.3, 1.0, 0.8 N m), no more: a larger
+    clamp only adds overshoot. A 0.1 rad step settles within 2 % in under 0.25 s with under 5 % overshoot,
+    also with up to 5 ms of loop delay.
+    """
+
+    kp: tuple[float, ...] = (14000.0, 16000.0, 5300.0, 1100.0, 960.0, 1100.0)  #: [N m/rad]
+    ki: tuple[float, ...] = (250000.0, 290000.0, 120000.0, 24000.0, 22000.0, 24000.0)  #: [N m/(rad s)]
+    kd: tuple[float, ...] = (500.0, 610.0, 140.0, 28.0, 26.0, 28.0)  #: [N m s/rad]
+    i_max: tuple[float, ...] = (40.0, 75.0, 25.0, 3.0, 3.0, 2.0)  #: [N m] integral term clamp (anti-windup)
     gravity_ff: bool = False  #: add Pinocchio gravity torque as feed-forward (the paper used plain PID)
     odometry_compensation: bool = False  #: predict the base pose between odometry samples (issue 10)
+    pid_trigger: str = "joint_state"  #: "joint_state": PID on each joint_state (lowest latency); "clock": 1 kHz task
+    js_brake_s: float = 0.1  #: [s] joint state silent this long (own on-time ticks) -> request brakes
+    max_joint_step: float = 0.3  #: [rad] a set-point moving more than this in one Cartesian step is refused (held)
+    ws_margin: float = 0.005  #: [m] unreachable commands are clamped to the workspace shrunk by this margin
 
     def __post_init__(self) -> None:
         _non_negative(self, "kp", "ki", "kd", "i_max")
         _length(self, 6, "kp", "ki", "kd", "i_max")
+        _positive(self, "js_brake_s", "max_joint_step", "ws_margin")
+        if self.pid_trigger not in ("joint_state", "clock"):
+            raise ParamError(f"ArmParams.pid_trigger must be 'joint_state' or 'clock', got {self.pid_trigger!r}")
+        if not self.ws_margin < 0.1:
+            raise ParamError(f"ArmParams.ws_margin must be < 0.1 m, got {self.ws_margin}")
 
 
 @dataclass(frozen=True, slots=True)

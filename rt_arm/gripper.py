@@ -21,11 +21,15 @@ is the paper's law whenever theta is constant (the paper commands translation on
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
+from common.errors import KinematicsError, UnreachableError
 from common.params import PaperParams
 from common.paths import Path
+from common.puma560 import wrist_centre
+from rt_arm import ik
 
 #: [m per unit s] below this ||p'(s)|| the virtual vehicle treats the path as stationary (no division by ~0)
 MIN_PATH_SPEED = 1e-9
@@ -133,3 +137,45 @@ def tracking_bound(e0: float, k: int, gamma: float, step: float) -> float:
     """
     a = (1.0 - gamma) ** k
     return a * e0 + (1.0 - a) * step / gamma
+
+
+# ---------------------------------------------------------------- commanded wrist centre -> joint set-points
+
+OK, CLAMPED, FAILED, JUMP = "ok", "clamped", "failed", "jump"
+
+
+class SetPoint(NamedTuple):
+    """Result of :func:`joint_setpoints`: q [rad] (6 finite floats), the wrist centre p [m] it reaches
+    (shoulder frame), and ``status``: OK, CLAMPED (p moved into the workspace), FAILED or JUMP
+    (the previous set-point is kept)."""
+
+    q: list[float]
+    p: np.ndarray
+    status: str
+
+
+def joint_setpoints(p: np.ndarray, q_prev: list[float], max_step: float, margin: float = 0.005) -> SetPoint:
+    """Joint set-points [rad] for the commanded wrist centre ``p`` [m] (shoulder frame), continuous from ``q_prev``.
+
+    Position-only IK with the fixed gripper orientation of :func:`rt_arm.ik.nearest_position` (the solution
+    nearest q_prev). An unreachable p is first clamped to the reachable workspace shrunk by ``margin`` [m]
+    (:func:`rt_arm.ik.clamp_to_workspace`) and solved again. Never NaN: when no solution exists (joint
+    limits, singularity), or when the answer is more than ``max_step`` [rad] from q_prev on some joint
+    (a branch switch), q_prev is kept and p is the wrist centre of q_prev.
+    """
+    status = OK
+    try:
+        try:
+            q = ik.nearest_position(p, q_prev)
+        except UnreachableError:
+            p = ik.clamp_to_workspace(p, margin)
+            status = CLAMPED
+            q = ik.nearest_position(p, q_prev)
+    except KinematicsError:
+        return SetPoint(list(q_prev), wrist_centre(q_prev), FAILED)
+    ql = q.tolist()
+    if not math.isfinite(sum(ql)):  # pragma: no cover - ik raises rather than return NaN
+        return SetPoint(list(q_prev), wrist_centre(q_prev), FAILED)
+    if max(abs(a - b) for a, b in zip(ql, q_prev)) > max_step:
+        return SetPoint(list(q_prev), wrist_centre(q_prev), JUMP)
+    return SetPoint(ql, np.asarray(p, dtype=float), status)

@@ -69,13 +69,16 @@ class JointPID:
         self.integral = [0.0] * self._n
 
     def step(self, q_set: Sequence[float], q: Sequence[float], dq: Sequence[float],
-             tau_ff: Sequence[float] | None = None) -> list[float]:
-        """One PID step; returns tau [N m] (a new list). Inputs are finite floats (the node checks)."""
+             tau_ff: Sequence[float] | None = None, integrate: bool = True) -> list[float]:
+        """One PID step; returns tau [N m] (a new list). Inputs are finite floats (the node checks).
+
+        ``integrate=False`` freezes the integral for this step (e.g. while the plant's brakes hold the arm).
+        """
         kp, kidt, kd, i_max, tau_max, integral = self.kp, self._kidt, self.kd, self.i_max, self.tau_max, self.integral
         tau = [0.0] * self._n
         for j in range(self._n):
             e = q_set[j] - q[j]
-            i = integral[j] + kidt[j] * e
+            i = integral[j] + kidt[j] * e if integrate else integral[j]
             m = i_max[j]
             if i > m:
                 i = m

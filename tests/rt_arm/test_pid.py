@@ -1,0 +1,161 @@
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from common.bus import InMemoryBus
+from common.clock import VirtualClock
+from common.errors import ParamError
+from common.messages import JointState, JointTorque
+from common.node import Node, run_virtual
+from common.params import ArmParams, PlantParams
+from common.paths import Line
+from common.scenario import Scenario
+from rt_arm import ik
+from rt_arm.pid import JointPID
+from sim_plant.node import PlantNode
+
+TAU_MAX = PlantParams().tau_max
+finite = st.floats(-10, 10)
+vec6 = st.lists(finite, min_size=6, max_size=6)
+
+
+def _pid(**kw):
+    a = dict(kp=[100.0] * 6, ki=[50.0] * 6, kd=[10.0] * 6, i_max=[5.0] * 6, tau_max=TAU_MAX, dt=0.001)
+    a.update(kw)
+    return JointPID(**a)
+
+
+# ---------------------------------------------------------------- the law
+
+def test_proportional_and_derivative_on_measurement():
+    pid = _pid(ki=[0.0] * 6)
+    q = [0.1, -0.2, 0.3, 0.0, 0.0, 0.0]
+    tau = pid.step([0.0] * 6, q, [0.0] * 6)
+    np.testing.assert_allclose(tau, [-100 * x for x in q])
+    # a set-point jump changes only the P term: no derivative kick
+    pid2 = _pid(ki=[0.0] * 6, kd=[1e6] * 6)
+    assert pid2.step([0.01] * 6, [0.0] * 6, [0.0] * 6) == pytest.approx([1.0] * 6)
+    # the D term acts on the measured velocity
+    assert pid.step([0.0] * 6, [0.0] * 6, [0.5] * 6) == pytest.approx([-5.0] * 6)
+
+
+def test_integral_accumulates_and_is_clamped():
+    pid = _pid(kp=[0.0] * 6, kd=[0.0] * 6)
+    e = [0.01, -0.01, 0.0, 0.02, 0.0, 0.0]
+    tau = pid.step(e, [0.0] * 6, [0.0] * 6)
+    np.testing.assert_allclose(tau, [50.0 * x * 0.001 for x in e])
+    for _ in range(15_000):
+        tau = pid.step(e, [0.0] * 6, [0.0] * 6)
+    np.testing.assert_allclose(tau, [5.0, -5.0, 0.0, 5.0, 0.0, 0.0])
+    pid.reset()
+    assert pid.integral == [0.0] * 6
+
+
+def test_no_integration_into_saturation_and_frozen_integral():
+    pid = _pid(kp=[1e5] * 6, i_max=[1e9] * 6)
+    for _ in range(1000):
+        tau = pid.step([1.0] * 6, [0.0] * 6, [0.0] * 6)
+    assert tau == pytest.approx(list(TAU_MAX))
+    assert pid.integral == [0.0] * 6  # saturated and pushing further: no wind-up
+    assert pid.saturated == 6000
+    # out of saturation it integrates again
+    pid.step([1e-4] * 6, [0.0] * 6, [0.0] * 6)
+    assert all(i > 0 for i in pid.integral)
+    frozen = list(pid.integral)
+    pid.step([1e-4] * 6, [0.0] * 6, [0.0] * 6, integrate=False)
+    assert pid.integral == frozen
+
+
+@given(q_set=vec6, q=vec6, dq=vec6, ff=vec6)
+def test_output_never_exceeds_the_actuator_limit(q_set, q, dq, ff):
+    pid = _pid(kp=[1e4] * 6, kd=[1e3] * 6)
+    for _ in range(3):
+        tau = pid.step(q_set, q, dq, ff)
+    assert all(abs(t) <= m for t, m in zip(tau, TAU_MAX))
+
+
+def test_bad_gains_are_refused():
+    with pytest.raises(ParamError, match="ki"):
+        _pid(ki=[1.0] * 5)
+    with pytest.raises(ParamError, match="dt"):
+        _pid(dt=0.0)
+    with pytest.raises(ParamError, match="tau_max"):
+        _pid(tau_max=[0.0] * 6)
+
+
+# ---------------------------------------------------------------- step response on the real plant
+
+class StepDriver(Node):
+    """The default-gain PID answering each joint_state, with a set-point step at t_step."""
+
+    name = "arm"
+
+    def __init__(self, clock, bus, q0, dq_step, t_step, gravity_ff=False):
+        super().__init__(clock, bus)
+        arm, plant = ArmParams(), PlantParams()
+        self.pid = JointPID.from_params(arm, plant, 1000.0)
+        self.q0, self.dq_step, self.t_step = list(q0), list(dq_step), t_step
+        self.pub = self.publisher("arm/joint_torque")
+        self.log: list[tuple[float, list[float]]] = []
+        self.on_message("plant/joint_state", self.on_js)
+
+    def on_js(self, msg: JointState) -> None:
+        t = self.clock.now()
+        q_set = [a + b for a, b in zip(self.q0, self.dq_step)] if t >= self.t_step else self.q0
+        tau = self.pid.step(q_set, msg.q.tolist(), msg.dq.tolist())
+        self.pub.put(JointTorque(tau=np.array(tau), js_seq=msg.seq))
+        self.log.append((t, msg.q.tolist()))
+
+
+def _step_response(q0, dq_step, t_step=0.3, t_end=0.75):
+    sc = Scenario(name="step", path=Line((0.5, -0.2, 0.0), (0.5, 0.2, 0.0)))
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    plant = PlantNode(clock, hub.view("plant"), sc, np.array(q0))
+    drv = StepDriver(clock, hub.view("arm"), q0, dq_step, t_step)
+    run_virtual(clock, [plant, drv], t_end)
+    t = np.array([x[0] for x in drv.log])
+    q = np.array([x[1] for x in drv.log])
+    return t - t_step, q, plant
+
+
+def _settling(t, y, band):
+    """Settling time [s] of the normalised response y (target 1) into +-band, and its overshoot."""
+    after = t >= 0
+    outside = np.nonzero(np.abs(y[after] - 1.0) > band)[0]
+    ts = t[after][outside[-1]] if len(outside) else 0.0
+    return float(ts), float(max(0.0, y[after].max() - 1.0))
+
+
+POSES = {"home": ik.Q_HOME, "up_left": ik.nearest_position(np.array([0.45, 0.3, 0.25]), ik.Q_HOME)}
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("pose", list(POSES))
+@pytest.mark.parametrize("sign", [1, -1])
+def test_a_tenth_of_a_radian_step_settles_in_0_3_s_without_10_percent_overshoot(pose, sign):
+    q0 = POSES[pose]
+    for j in range(6):
+        h = 0.1 * sign
+        dq = [0.0] * 6
+        dq[j] = h
+        t, q, plant = _step_response(q0, dq)
+        y = (q[:, j] - q0[j]) / h
+        ts, overshoot = _settling(t, y, band=0.02)
+        assert ts <= 0.3, f"joint {j + 1} ({pose}, {sign:+d}): settles (2 %) in {ts:.3f} s"
+        assert overshoot < 0.10, f"joint {j + 1} ({pose}, {sign:+d}): overshoot {overshoot:.1%}"
+        # the other joints hold (coupling and gravity are rejected)
+        others = np.delete(np.abs(q - q0), j, axis=1)
+        assert others[t > 0.3].max() < 0.005
+        assert plant.world.watchdog_trips == 0
+
+
+@pytest.mark.timeout(60)
+def test_all_joints_stepping_at_once_settle_too():
+    q0 = POSES["home"]
+    dq = [0.1, -0.1, 0.1, -0.1, 0.1, -0.1]
+    t, q, _ = _step_response(q0, dq)
+    for j in range(6):
+        ts, overshoot = _settling(t, (q[:, j] - q0[j]) / dq[j], band=0.02)
+        assert ts <= 0.3 and overshoot < 0.10, f"joint {j + 1}: {ts:.3f} s, {overshoot:.1%}"
