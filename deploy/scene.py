@@ -1,0 +1,116 @@
+"""Geometry of the telemetry scene and of the derived metrics: pure, vectorised over samples.
+
+Frames (PAPER.md, "Frames"): world z = 0 is shoulder height. The base pose is (x, y, theta)
+[m, m, rad]; the arm's joint-1 axis sits at ``mount_xy`` [m] in the base frame, so
+
+.. math:: r_b = (x, y, 0) + R_z(\\theta)\\,(m_x, m_y, 0)
+
+and the reference-base distances are :math:`\\|\\tilde r_{dgb}\\|` (cylindrical, xy only) and
+:math:`\\|r_{dgb}\\|` (spherical) with :math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is
+one pedestal height (0.672 m, PUMA560.md) below the shoulder; obstacles, their field circles,
+the base footprint and the laser points are drawn on the floor.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common import puma560
+from common.world import CircleObstacle, Obstacle, WallObstacle
+
+PEDESTAL = 0.672  #: [m] shoulder height above the floor (PUMA560.md, joint 1 "0.672 pedestal")
+FLOOR_Z = -PEDESTAL  #: [m] world z of the floor
+
+
+def r_b(base: np.ndarray, mount_xy: tuple[float, float]) -> np.ndarray:
+    """Base position r_b [m] (n, 3): joint-1 axis at shoulder height, from poses ``base`` (n, 3) [m, m, rad]."""
+    base = np.atleast_2d(base)
+    c, s = np.cos(base[:, 2]), np.sin(base[:, 2])
+    mx, my = mount_xy
+    return np.column_stack([base[:, 0] + c * mx - s * my, base[:, 1] + s * mx + c * my, np.zeros(len(base))])
+
+
+def ref_base_distances(r_dg: np.ndarray, rb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(||r~_dgb||, ||r_dgb||) [m]: cylindrical and spherical distance of the reference from the base, per row."""
+    d = np.atleast_2d(r_dg) - np.atleast_2d(rb)
+    cyl = np.hypot(d[:, 0], d[:, 1])
+    return cyl, np.sqrt(cyl * cyl + d[:, 2] * d[:, 2])
+
+
+def arm_points(base: np.ndarray, q: np.ndarray, mount_xy: tuple[float, float], mount_yaw: float) -> np.ndarray:
+    """Stick figure of the arm in the world [m], (n, 8, 3): pedestal foot, shoulder, DH frame origins 1..6.
+
+    The arm base frame is :math:`T_{w0} = T(r_b) R_z(\\theta + \\text{mount\\_yaw})` and DH link i is
+    :math:`A_i = R_z(q_i) T_z(d_i) T_x(a_i) R_x(\\alpha_i)` (common.puma560, standard convention).
+    """
+    base, q = np.atleast_2d(base), np.atleast_2d(q)
+    n = len(base)
+    T = np.zeros((n, 4, 4))
+    yaw = base[:, 2] + mount_yaw
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    T[:, :3, 3] = r_b(base, mount_xy)
+    out = np.empty((n, 8, 3))
+    out[:, 0] = T[:, :3, 3] + np.array([0.0, 0.0, FLOOR_Z])
+    out[:, 1] = T[:, :3, 3]
+    for i in range(6):
+        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
+        ca, sa = math.cos(puma560.DH_ALPHA[i]), math.sin(puma560.DH_ALPHA[i])
+        a, d = puma560.DH_A[i], puma560.DH_D[i]
+        A = np.zeros((n, 4, 4))
+        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st * ca, st * sa, a * ct
+        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st, ct * ca, -ct * sa, a * st
+        A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = sa, ca, d
+        A[:, 3, 3] = 1.0
+        T = T @ A
+        out[:, 2 + i] = T[:, :3, 3]
+    return out
+
+
+def circle(centre: tuple[float, float], radius: float, n: int = 96) -> np.ndarray:
+    """(n + 1, 2) closed polygon [m] of a circle."""
+    a = np.linspace(0.0, 2 * math.pi, n + 1)
+    return np.column_stack([centre[0] + radius * np.cos(a), centre[1] + radius * np.sin(a)])
+
+
+def outline(obstacle: Obstacle, margin: float, n: int = 96) -> np.ndarray:
+    """Closed planar contour [m], (m, 2), of the points at distance ``margin`` [m] from the obstacle's surface.
+
+    ``margin = 0`` is the obstacle itself; ``R_L`` and ``R_U`` give its field circles (PAPER.md,
+    "Obstacle avoidance": the field is measured from the closest point of the obstacle).
+    A wall's contour is a stadium around its axis.
+    """
+    if isinstance(obstacle, CircleObstacle):
+        return circle(obstacle.centre, obstacle.radius + margin, n)
+    if isinstance(obstacle, WallObstacle):
+        a, b = np.asarray(obstacle.a, dtype=float), np.asarray(obstacle.b, dtype=float)
+        r = 0.5 * obstacle.thickness + margin
+        phi = math.atan2(b[1] - a[1], b[0] - a[0])
+        k = max(n // 2, 8)
+        arc_b = phi - math.pi / 2 + np.linspace(0.0, math.pi, k)
+        arc_a = phi + math.pi / 2 + np.linspace(0.0, math.pi, k)
+        pts = np.vstack([b + r * np.column_stack([np.cos(arc_b), np.sin(arc_b)]),
+                         a + r * np.column_stack([np.cos(arc_a), np.sin(arc_a)])])
+        return np.vstack([pts, pts[:1]])
+    raise TypeError(f"unknown obstacle type {type(obstacle).__name__}")
+
+
+def scan_points(angle_min: float, angle_step: float, ranges: np.ndarray, range_max: float,
+                pose: np.ndarray, z: float = FLOOR_Z) -> np.ndarray:
+    """Laser returns in the world [m], (m, 3): rays at base-frame angles from the base centre ``pose``.
+
+    Rays at ``range_max`` (no return) are left out.
+    """
+    r = np.asarray(ranges, dtype=float)
+    hit = r < range_max
+    ang = pose[2] + angle_min + angle_step * np.flatnonzero(hit)
+    rr = r[hit]
+    return np.column_stack([pose[0] + rr * np.cos(ang), pose[1] + rr * np.sin(ang), np.full(len(rr), z)])
+
+
+def on_floor(xy: np.ndarray, z: float = FLOOR_Z) -> np.ndarray:
+    """Planar points (m, 2) lifted to 3-D at height ``z`` [m]."""
+    return np.column_stack([xy, np.full(len(xy), z)])
