@@ -1,0 +1,1 @@
+"""Benchmarks: figures and ratios printed, never asserted (python -m deploy.bench.<name>)."""

@@ -1,0 +1,74 @@
+"""Torque watchdog of the plant: brakes when torque commands stop (DESIGN.md, "Safety behaviour").
+
+A stock kernel on a shared machine stalls a process for tens of milliseconds now and then, the
+plant as often as the arm. Silence is therefore counted in the plant's own ticks, and only over
+its *on-time* ticks (lateness below ``tolerance_s``): the back-to-back catch-up ticks after a
+plant stall are not blamed on the sender. Both counts are kept and reported:
+
+- raw silence: plant ticks since the latest torque command, whatever their lateness;
+- on-time silence: the on-time ones among them.
+
+Brakes are due when on-time silence reaches ``timeout_s``, or (backstop, for a plant that is late
+on every tick) when raw silence reaches ``raw_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from common.errors import ParamError
+from common.stats import Histogram
+
+
+class TorqueWatchdog:
+    """Counts torque silence in ticks of ``dt`` [s]; :meth:`tick` says when the brakes are due."""
+
+    def __init__(self, timeout_s: float, tolerance_s: float, dt: float, raw_timeout_s: float) -> None:
+        if not (dt > 0 and timeout_s > 0 and tolerance_s > 0 and raw_timeout_s >= timeout_s):
+            raise ParamError(f"TorqueWatchdog: need dt, timeout_s, tolerance_s > 0 and raw_timeout_s >= timeout_s, "
+                             f"got {dt}, {timeout_s}, {tolerance_s}, {raw_timeout_s}")
+        self.dt = dt
+        self.tolerance_s = tolerance_s
+        self.timeout_ticks = max(1, math.ceil(timeout_s / dt - 1e-9))  #: on-time silent ticks that trip
+        self.raw_timeout_ticks = max(1, math.ceil(raw_timeout_s / dt - 1e-9))  #: raw silent ticks that trip
+        self.silence_raw = 0  #: [ticks] since the latest command
+        self.silence_ontime = 0  #: [ticks] on-time ticks since the latest command
+        self.late_ticks = 0  #: ticks whose lateness was >= tolerance_s (since start)
+        self.fed = False  #: a command has arrived at least once
+        self.gap_raw = Histogram()  #: [s] completed silences (command to command), raw
+        self.gap_ontime = Histogram()  #: [s] completed silences, on-time ticks only
+        self.max_raw = 0  #: [ticks] longest completed raw silence
+        self.max_ontime = 0  #: [ticks] longest completed on-time silence
+
+    def feed(self) -> None:
+        """A torque command arrived: close the current silence and start a new one."""
+        if self.fed:
+            self.gap_raw.add(self.silence_raw * self.dt)
+            self.gap_ontime.add(self.silence_ontime * self.dt)
+            if self.silence_raw > self.max_raw:
+                self.max_raw = self.silence_raw
+            if self.silence_ontime > self.max_ontime:
+                self.max_ontime = self.silence_ontime
+        self.fed = True
+        self.silence_raw = 0
+        self.silence_ontime = 0
+
+    def tick(self, lateness: float) -> bool:
+        """Count one plant tick that started ``lateness`` [s] after its nominal time; True: brakes are due."""
+        self.silence_raw += 1
+        if lateness < self.tolerance_s:
+            self.silence_ontime += 1
+        else:
+            self.late_ticks += 1
+        return self.silence_ontime >= self.timeout_ticks or self.silence_raw >= self.raw_timeout_ticks
+
+    def counters(self) -> dict[str, int]:
+        """Health counters: silences [ms] (current and longest completed) and late ticks."""
+        ms = 1000.0 * self.dt
+        return {
+            "torque_silence_raw_ms": round(self.silence_raw * ms),
+            "torque_silence_ontime_ms": round(self.silence_ontime * ms),
+            "torque_silence_raw_max_ms": round(self.max_raw * ms),
+            "torque_silence_ontime_max_ms": round(self.max_ontime * ms),
+            "late_ticks": self.late_ticks,
+        }

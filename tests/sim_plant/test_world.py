@@ -1,0 +1,134 @@
+import math
+
+import numpy as np
+import pytest
+
+from common import puma560
+from common.params import Params, PlantParams
+from common.paths import Line
+from common.scenario import Scenario
+from common.world import CircleObstacle, WallObstacle
+from sim_plant.world import NO_OBSTACLE_CLEARANCE, PlantWorld
+
+Q0 = np.array([0.2, 0.6, -0.4, 0.3, 0.5, -0.2])
+
+
+def scenario(obstacles=(), base=(0.0, 0.0, 0.0), **plant):
+    return Scenario(name="t", path=Line((0.5, 0.0, 0.0), (1.0, 0.0, 0.0)), obstacles=tuple(obstacles),
+                    params=Params(plant=PlantParams(**plant)), base_start=base, seed=2)
+
+
+def Rz(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def test_truth_gripper_position_follows_the_frames():
+    base = (1.0, -2.0, 0.7)
+    w = PlantWorld(scenario(base=base, mount_xy=(0.1, -0.05), mount_yaw=0.3), Q0)
+    tr = w.truth()
+    r_b = np.array([1.0, -2.0, 0.0]) + Rz(0.7) @ np.array([0.1, -0.05, 0.0])
+    np.testing.assert_allclose(tr.r_b, r_b, atol=1e-12)
+    # independent path: the full forward kinematics' translation (DH frame 6 origin = wrist centre)
+    wc = puma560.forward(Q0)[:3, 3]
+    np.testing.assert_allclose(tr.r_g, r_b + Rz(0.7 + 0.3) @ wc, atol=1e-12)
+    assert tr.base == pytest.approx(base) and tr.v_b == (0.0, 0.0) and tr.t == 0.0
+
+
+def test_clearance_and_contact():
+    obstacles = (CircleObstacle((1.0, 0.0), 0.1), WallObstacle((-3.0, 2.0), (3.0, 2.0), thickness=0.2))
+    w = PlantWorld(scenario(obstacles, base_radius=0.3), Q0)
+    tr = w.truth()
+    assert tr.clearance == pytest.approx(0.9) and not tr.contact
+    w = PlantWorld(scenario(obstacles, base=(0.0, 1.65, 0.0), base_radius=0.3), Q0)
+    assert w.truth().clearance == pytest.approx(0.25) and w.truth().contact
+    assert PlantWorld(scenario(), Q0).truth().clearance == NO_OBSTACLE_CLEARANCE
+
+
+def test_base_drives_into_contact_and_truth_tracks_it():
+    w = PlantWorld(scenario((CircleObstacle((1.0, 0.0), 0.1),), base_radius=0.3), Q0)
+    w.command_base(0.2, 0.0, 0.0)
+    contact_at = None
+    for _ in range(6000):
+        w.step()
+        if w.k % 50 == 0:
+            w.command_base(0.2, 0.0, 0.0)
+            tr = w.truth()
+            if tr.contact and contact_at is None:
+                contact_at = tr.base[0]
+    assert contact_at == pytest.approx(0.6, abs=0.02)
+    assert w.truth().v_b[0] == pytest.approx(0.2, rel=1e-3)
+
+
+def test_torque_silence_brakes_within_the_timeout_and_fresh_torque_releases():
+    w = PlantWorld(scenario(), Q0)
+    assert w.arm.braked  # until the first command
+    g = puma560.gravity(Q0)
+    w.command_torque(g)
+    assert not w.arm.braked
+    ticks = 0
+    while not w.arm.braked:
+        w.step()
+        ticks += 1
+        assert ticks <= 50
+    assert ticks * w.dt == pytest.approx(0.05) and w.watchdog_trips == 1
+    q_held = w.arm.q.copy()
+    w.run(0.5)
+    np.testing.assert_array_equal(w.arm.q, q_held)
+    assert w.watchdog_trips == 1  # one trip per silence
+    w.command_torque(g)
+    assert not w.arm.braked
+
+
+def test_late_ticks_do_not_trip_the_brakes():
+    """The plant's own stall (late ticks) is not the sender's silence."""
+    w = PlantWorld(scenario(), Q0)
+    g = puma560.gravity(Q0)
+    w.command_torque(g)
+    w.run(0.2, lateness=0.08)  # 200 late catch-up ticks, no torque in between
+    assert not w.arm.braked and w.watchdog_trips == 0
+    c = w.counters()
+    assert c["torque_silence_raw_ms"] == 200 and c["torque_silence_ontime_ms"] == 0 and c["late_ticks"] == 200
+    w.run(0.05)  # then 50 on-time silent ticks: brakes
+    assert w.arm.braked and w.watchdog_trips == 1
+
+
+def test_brake_requests_and_bad_commands():
+    w = PlantWorld(scenario(), Q0)
+    g = puma560.gravity(Q0)
+    w.command_torque(g)
+    w.command_torque(g, brake=True)
+    assert w.arm.braked and w.brake_requests == 1
+    w.run(0.01)
+    assert w.arm.braked
+    assert not w.command_torque(np.array([np.nan] * 6))
+    assert w.arm.braked and w.torque_rejected == 1
+    w.command_torque(g)
+    assert not w.arm.braked
+    assert not w.command_base(float("inf"), 0.0, 0.0) and w.cmd_rejected == 1
+    assert w.command_base(3.0, 4.0, 5.0) and w.cmd_limited == 1
+    assert w.base.cmd == pytest.approx((0.6, 0.8, 1.0))
+
+
+def test_hold_brakes_and_stops_the_base():
+    w = PlantWorld(scenario(), Q0)
+    w.command_torque(puma560.gravity(Q0))
+    w.command_base(0.2, 0.0, 0.0)
+    w.run(1.0)
+    w.command_torque(puma560.gravity(w.arm.q))
+    w.hold()
+    assert w.arm.braked
+    w.run(2.0)
+    assert w.truth().v_b == pytest.approx((0.0, 0.0), abs=1e-6)
+
+
+def test_sensors_are_deterministic_per_seed():
+    obs = (CircleObstacle((1.0, 0.5), 0.1),)
+    runs = []
+    for _ in range(2):
+        w = PlantWorld(scenario(obs), Q0)
+        w.command_base(0.1, 0.05, 0.1)
+        w.run(1.0)
+        runs.append((w.odom(), w.scan().copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
