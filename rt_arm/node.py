@@ -1,0 +1,245 @@
+"""ArmNode: the real-time arm process (PAPER.md, "The real system's split"; DESIGN.md, "Rates and loops").
+
+Declared interface (one place, for docs/ and ``--help``):
+
+=====================  ==========  ============================================================
+topic                  direction   use
+=====================  ==========  ============================================================
+plant/joint_state      in          q, dq for the PID (1 kHz) and the gripper estimate r_g
+plant/odom             in          base pose (x, y, theta) -> r_b and the shoulder frame (5 Hz)
+arm/joint_torque       out         tau [N m], js_seq answered, brake request (1 kHz)
+arm/gripper_ref        out         r_dg, s, C, r_g and r_b estimates, done (65 Hz)
+arm/health             out         task lateness / execution statistics, counters (1 Hz)
+=====================  ==========  ============================================================
+
+Tasks: the joint PID (``ArmParams.pid_trigger``) and the Cartesian step at ``Rates.cart_hz``:
+
+    odom -> r_b, theta;  r_dg = p(s);  r_dgb = r_dg - r_b;  C = C(r_dgb)
+    r_gb <- r_gb + gamma (r_dgb - r_gb)  (shoulder frame)  -> IK -> joint set-points for the PID
+    s <- virtual vehicle(s, C, ||r_dg - r_g,est||)
+
+PID trigger. ``"joint_state"`` (default): the PID runs on every joint_state as it arrives, so the
+torque answers exactly that state (its js_seq) with the least plant -> arm -> plant latency, and two
+1 kHz clocks in two processes never beat against each other (with ``"clock"``, a tick that finds no new
+state sends nothing and the plant applies the previous torque for one more step). ``"clock"``: a periodic
+1 kHz task reading the latest joint state, the loop DESIGN.md names; it is what a servo with its own timer
+does. Both use the fixed period 1 / Rates.pid_hz for the integral.
+
+Safety (DESIGN.md, "Safety behaviour"). Input silence is measured over this node's own on-time
+Cartesian ticks: time spent stalled itself (a tick later than its period plus
+``Safety.ontime_tolerance_s``) is not blamed on the sender.
+
+- before the first joint_state: brake requests (tau = 0, brake = True) at the Cartesian rate, no torques;
+- odometry older than ``Safety.odom_stale_s`` (or none yet): C = 0, s and the commanded gripper frozen:
+  the arm holds its pose (no gripper_ref before the first odometry);
+- joint state older than ``Safety.joint_state_stale_s``: hold: C = 0, set-points kept, no new torque
+  (the plant keeps the last one; its own 50 ms watchdog brakes); older than ``ArmParams.js_brake_s``:
+  brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
+  set-points (the integral is frozen while the plant reports its brakes engaged);
+- ``stop()``: a final JointTorque with brake = True and zero torque.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from common.bus import Bus, Slot
+from common.clock import Clock
+from common.messages import GripperRef, Health, JointState, JointTorque, Odom
+from common.node import Node
+from common.puma560 import gravity, wrist_centre
+from common.scenario import Scenario
+from rt_arm.gripper import (
+    CLAMPED,
+    OK,
+    base_position,
+    base_to_world,
+    coordination_factor,
+    gripper_update,
+    joint_setpoints,
+    rotate_to_base,
+    virtual_vehicle,
+)
+from rt_arm.pid import JointPID
+
+_ZERO6 = (0.0,) * 6
+
+
+class Freshness:
+    """Age [s] of an input slot, minus the time the receiver itself was stalled since that input last changed."""
+
+    __slots__ = ("slot", "_count", "_stall_at_rx")
+
+    def __init__(self, slot: Slot) -> None:
+        self.slot = slot
+        self._count = -1
+        self._stall_at_rx = 0.0
+
+    def age(self, now: float, stall_total: float) -> float:
+        if self.slot.count != self._count:
+            self._count = self.slot.count
+            self._stall_at_rx = stall_total
+        return self.slot.age(now) - (stall_total - self._stall_at_rx)
+
+
+class ArmNode(Node):
+    """The arm: joint PID, virtual vehicle, gripper update and IK (see the module docstring)."""
+
+    name = "arm"
+
+    def __init__(self, clock: Clock, bus: Bus, scenario: Scenario) -> None:
+        prm = scenario.params
+        super().__init__(clock, bus, health_hz=prm.rates.health_hz)
+        self.scenario = scenario
+        self.path = scenario.path
+        self.P, self.arm, self.safety, self.plant_p = prm.paper, prm.arm, prm.safety, prm.plant
+        self.dt_cart = 1.0 / prm.rates.cart_hz
+        self.wrap = scenario.repeat and scenario.path.closed
+        self.pid = JointPID.from_params(prm.arm, prm.plant, prm.rates.pid_hz)
+        self.js = self.latest("plant/joint_state")
+        self.odom = self.latest("plant/odom")
+        self._js_fresh, self._odom_fresh = Freshness(self.js), Freshness(self.odom)
+        self.pub_tau = self.publisher("arm/joint_torque")
+        self.pub_ref = self.publisher("arm/gripper_ref")
+        # state
+        self.s = 0.0  #: [-] path parameter
+        self.C = 0.0  #: [-] coordination factor of the last Cartesian step
+        self.r_gb: np.ndarray | None = None  #: [m] commanded wrist centre, shoulder frame
+        self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
+        self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
+        self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
+        self.mode = "wait"  #: wait (no joint state yet) | run | hold (input stale) | brake
+        self._last_js_seq = 0
+        self._pid_seen = 0  # slot.count of the last joint state the PID answered
+        self._t_cart: float | None = None
+        self._stall_total = 0.0  #: [s] this node's own lateness beyond tolerance, summed
+        if self.arm.pid_trigger == "clock":
+            self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
+        else:
+            self.on_message("plant/joint_state", self.on_joint_state, name="pid")
+        self.every(prm.rates.cart_hz, self.cart_step, name="cart")
+
+    # ---------------------------------------------------------------- 1 kHz: the joint PID
+    def on_joint_state(self, msg: JointState) -> None:
+        self._pid(msg)
+
+    def pid_tick(self) -> None:
+        slot = self.js
+        if slot.count == self._pid_seen:
+            return  # no new state since the last tick: the plant keeps the last torque
+        self._pid_seen = slot.count
+        self._pid(slot.value)  # type: ignore[arg-type]
+
+    def _pid(self, msg: JointState) -> None:
+        q, dq = msg.q.tolist(), msg.dq.tolist()
+        if not math.isfinite(sum(q) + sum(dq)):
+            self.count("joint_state_nonfinite")
+            return
+        self._last_js_seq = msg.seq
+        if self.q_set is None:
+            self.q_set = q  # the first command holds the measured pose
+            self._update_ff()
+        tau = self.pid.step(self.q_set, q, dq, self.tau_ff, integrate=not msg.braked)
+        self.pub_tau.put(JointTorque(tau=np.array(tau), js_seq=msg.seq, brake=False))
+
+    def _update_ff(self) -> None:
+        if self.arm.gravity_ff and self.q_set is not None:
+            self.tau_ff = gravity(np.array(self.q_set)).tolist()
+
+    # ---------------------------------------------------------------- 65 Hz: the Cartesian step
+    def _own_stall(self, now: float) -> None:
+        if self._t_cart is not None:
+            excess = now - self._t_cart - self.dt_cart - self.safety.ontime_tolerance_s
+            if excess > 0.0:
+                self._stall_total += excess
+                self.count("own_stall")
+        self._t_cart = now
+
+    def cart_step(self) -> None:
+        now = self.clock.now()
+        self._own_stall(now)
+        js: JointState | None = self.js.value  # type: ignore[assignment]
+        if js is None or self.q_set is None:
+            self.count("brake_no_joint_state")
+            self._brake()
+            return
+        js_age = self._js_fresh.age(now, self._stall_total)
+        if js_age > self.arm.js_brake_s:
+            self._enter("brake", "joint_state_lost")
+            self._brake()
+            return
+        if js_age > self.safety.joint_state_stale_s:
+            self._enter("hold", "joint_state_stale")
+            self.C = 0.0
+            self._publish_ref(js)
+            return
+        odom: Odom | None = self.odom.value  # type: ignore[assignment]
+        if self.r_gb is None:
+            self.r_gb = wrist_centre(self.q_set)  # the first commands don't jump
+        if odom is None:
+            self.count("waiting_odom")
+            return
+        if self._odom_fresh.age(now, self._stall_total) > self.safety.odom_stale_s:
+            self._enter("hold", "odom_stale")
+            self.C = 0.0
+            self._publish_ref(js)
+            return
+        self._enter("run", "")
+        pose = (odom.x, odom.y, odom.theta)
+        pp = self.plant_p
+        r_b = base_position(pose, pp.mount_xy)
+        r_dg = self.path.p(self.s)
+        r_dgb = r_dg - r_b
+        self.C = coordination_factor(r_dgb, self.P)
+        # gripper update in the shoulder frame -> IK -> set-points
+        target = gripper_update(self.r_gb, rotate_to_base(r_dgb, odom.theta, pp.mount_yaw), self.P.gamma)
+        sp = joint_setpoints(target, self.q_set, self.arm.max_joint_step, self.arm.ws_margin)
+        if sp.status != OK:
+            self.count(f"ik_{sp.status}")
+        if sp.status in (OK, CLAMPED):
+            self.r_gb = sp.p
+            self.q_set = sp.q
+            self._update_ff()
+        # virtual vehicle on the arm's own error estimate
+        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
+        self.e_norm = float(np.linalg.norm(r_dg - r_g))
+        s_used = self.s
+        self.s = virtual_vehicle(self.s, self.C, self.e_norm, self.path, self.P, self.dt_cart)
+        done = s_used >= 1.0
+        if self.wrap and self.s >= 1.0:
+            self.s -= 1.0
+            self.count("laps")
+        self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap))
+
+    def _enter(self, mode: str, reason: str) -> None:
+        if self.mode != mode:
+            self.mode = mode
+            if reason:
+                self.count(reason)
+
+    def _publish_ref(self, js: JointState) -> None:
+        """gripper_ref while holding (C = 0), from the last odometry if there is one."""
+        odom: Odom | None = self.odom.value  # type: ignore[assignment]
+        if odom is None:
+            return
+        pose, pp = (odom.x, odom.y, odom.theta), self.plant_p
+        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
+        r_dg = self.path.p(self.s)
+        self.pub_ref.put(GripperRef(r_dg=r_dg, s=self.s, C=0.0, r_g=r_g, r_b=base_position(pose, pp.mount_xy),
+                                    done=self.s >= 1.0 and not self.wrap))
+
+    def _brake(self) -> None:
+        self.pub_tau.put(JointTorque(tau=np.zeros(6), js_seq=self._last_js_seq, brake=True))
+
+    # ---------------------------------------------------------------- life cycle
+    def stop(self) -> None:
+        """The final safe command: zero torque, brakes on."""
+        with self.lock:
+            self._brake()
+
+    def health(self) -> Health:
+        h = super().health()
+        h.counters["pid_saturated"] = self.pid.saturated
+        return h

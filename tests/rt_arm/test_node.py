@@ -1,0 +1,226 @@
+"""ArmNode against the real plant (sim_plant.PlantNode) on the in-memory bus, base at rest (no base node)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from common.bus import InMemoryBus
+from common.clock import VirtualClock
+from common.messages import JointTorque
+from common.node import run_virtual
+from common.params import PaperParams
+from common.paths import Circle, Line
+from common.puma560 import Q_LIMITS, wrist_centre
+from common.scenario import Scenario
+from rt_arm import ik
+from rt_arm.gripper import world_to_base
+from rt_arm.node import ArmNode
+from sim_plant.node import PlantNode
+
+LINE = Line((0.5, -0.25, -0.1), (0.5, 0.25, 0.1))  # 0.54 m, cylindrical 0.50 to 0.56 m from the base
+
+
+class Plant(PlantNode):
+    """The real plant with switches to silence its outputs (fault injection)."""
+
+    odom_on = True
+    js_on = True
+
+    def publish_odom(self):
+        if self.odom_on:
+            super().publish_odom()
+
+    def _publish_joint_state(self):
+        if self.js_on:
+            super()._publish_joint_state()
+
+
+def _q0(sc):
+    p = world_to_base(sc.path.p(0.0), sc.base_start)
+    return ik.nearest_position(p, ik.Q_HOME)
+
+
+class Rig:
+    """Plant + arm on one virtual clock; every gripper_ref is logged with the plant's ground truth."""
+
+    def __init__(self, sc, q0=None, arm_first=False):
+        self.sc = sc
+        self.clock = VirtualClock()
+        self.hub = InMemoryBus(self.clock)
+        self.plant = Plant(self.clock, self.hub.view("plant"), sc, _q0(sc) if q0 is None else q0)
+        self.arm = ArmNode(self.clock, self.hub.view("arm"), sc)
+        mon = self.hub.view("monitor")
+        self.ref = mon.latest("arm/gripper_ref")
+        self.torques: list[JointTorque] = []
+        mon.subscribe("arm/joint_torque", self.torques.append)
+        mon.subscribe("arm/gripper_ref", self._on_ref)
+        self.log: list[tuple] = []
+        self.nodes = [self.arm, self.plant] if arm_first else [self.plant, self.arm]
+        self._started = False
+
+    def _on_ref(self, r):
+        tr = self.plant.world.truth()
+        self.log.append((self.clock.now(), r.s, r.C, r.done, r.r_dg.copy(), tr.r_g.copy()))
+
+    def run(self, t_end):
+        if not self._started:
+            self._started = True
+            run_virtual(self.clock, self.nodes, t_end)
+        else:
+            self.clock.run_until(t_end)
+
+    @property
+    def r_g(self):
+        return self.plant.world.truth().r_g
+
+    def arrays(self, t0=0.0):
+        rows = [x for x in self.log if x[0] >= t0]
+        t = np.array([x[0] for x in rows])
+        s = np.array([x[1] for x in rows])
+        C = np.array([x[2] for x in rows])
+        e = np.array([np.linalg.norm(x[4] - x[5]) for x in rows])
+        return t, s, C, e
+
+
+def _scenario(path=LINE, repeat=False, **paper):
+    sc = Scenario(name="arm-test", path=path, repeat=repeat)
+    return sc.with_params(paper=PaperParams(**paper)) if paper else sc
+
+
+# ---------------------------------------------------------------- closed loop
+
+@pytest.mark.timeout(120)
+def test_tracks_a_half_metre_line_within_a_centimetre():
+    # v_ref = 0.02 m/s: the gripper law's own lag is v_ref T / gamma ~ 6 mm (Theorem 4.5)
+    rig = Rig(_scenario(v_ref=0.02))
+    rig.run(29.0)
+    t, s, C, e = rig.arrays(t0=2.0)
+    assert (C == 1.0).all()
+    assert np.all(np.diff(s) >= 0) and s[-1] == 1.0 and rig.ref.value.done
+    assert e.max() < 0.01, f"steady-state error {e.max() * 1000:.1f} mm"
+    w = rig.plant.world
+    assert w.watchdog_trips == 0 and w.arm.limit_hits == 0
+    assert not any(k.startswith("ik_") for k in rig.arm.counters)
+    assert all(np.all(np.isfinite(m.tau)) for m in rig.torques)
+    # the final pose is the end of the line
+    assert np.linalg.norm(rig.r_g - LINE.p(1.0)) < 0.01
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("trigger", ["joint_state", "clock"])
+def test_paper_speed_lag_stays_within_theorem_4_5(trigger):
+    sc = _scenario()
+    sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, pid_trigger=trigger))
+    rig = Rig(sc, arm_first=trigger == "clock")
+    rig.run(8.0)
+    t, s, C, e = rig.arrays(t0=2.0)
+    P = sc.params.paper
+    bound = P.v_ref / sc.params.rates.cart_hz / P.gamma  # v T / gamma, ~15 mm
+    servo_and_odometry = 0.005  # PID lag plus the 2 mm odometry noise the arm believes
+    assert e.max() < bound + servo_and_odometry, f"{e.max() * 1000:.1f} mm vs {bound * 1000:.1f} mm"
+    assert e.mean() > 0.5 * bound  # the lag is there: the law, not a shortcut, does the tracking
+    # the reference moves at most at v_ref
+    r = np.array([x[4] for x in rig.log])
+    assert np.linalg.norm(np.diff(r, axis=0), axis=1).max() <= P.v_ref / 65 * 1.01
+    if trigger == "clock":
+        assert rig.arm.tasks[-2].name == "pid"
+
+
+@pytest.mark.timeout(60)
+def test_closed_path_repeats():
+    path = Circle((0.55, 0.0, 0.0), 0.05)  # 0.31 m around, in front of the arm
+    rig = Rig(_scenario(path=path, repeat=True, v_ref=0.1, alpha=0.0))
+    rig.run(8.0)
+    t, s, C, e = rig.arrays(t0=1.0)
+    assert rig.arm.counters.get("laps", 0) >= 2
+    assert np.sum(np.diff(s) < -0.5) >= 2  # s wrapped from ~1 back to ~0
+    assert not rig.ref.value.done
+    assert e.max() < 0.04
+
+
+# ---------------------------------------------------------------- safety
+
+@pytest.mark.timeout(60)
+def test_brake_requests_before_the_first_joint_state_and_on_stop():
+    sc = _scenario()
+    rig = Rig(sc)
+    rig.plant.js_on = False
+    rig.run(0.5)
+    assert len(rig.torques) >= 0.5 * 65 - 2
+    assert all(m.brake and not np.any(m.tau) for m in rig.torques)
+    assert rig.ref.value is None  # nothing to coordinate yet
+    assert rig.plant.world.arm.braked
+    rig.plant.js_on = True
+    rig.run(1.0)
+    assert not rig.torques[-1].brake and not rig.plant.world.arm.braked
+    n = len(rig.torques)
+    rig.arm.stop()
+    assert len(rig.torques) == n + 1
+    last = rig.torques[-1]
+    assert last.brake and not np.any(last.tau) and np.all(np.isfinite(last.tau))
+
+
+@pytest.mark.timeout(60)
+def test_stale_odometry_stops_the_reference_and_holds_the_arm():
+    rig = Rig(_scenario())
+    rig.run(2.0)
+    rig.plant.odom_on = False
+    rig.run(2.6)  # the last odometry is now older than 0.5 s
+    q_hold = list(rig.arm.q_set)
+    r_g_hold = rig.r_g.copy()
+    rig.run(4.0)
+    t, s, C, _ = rig.arrays(t0=2.75)
+    assert (C == 0.0).all() and np.ptp(s) == 0.0
+    assert rig.arm.q_set == q_hold
+    assert np.linalg.norm(rig.r_g - r_g_hold) < 0.002
+    assert rig.arm.counters["odom_stale"] == 1
+    rig.plant.odom_on = True
+    rig.run(5.0)
+    t, s, C, _ = rig.arrays(t0=4.5)
+    assert (C == 1.0).all() and s[-1] > s[0]
+
+
+@pytest.mark.timeout(60)
+def test_joint_state_silence_holds_then_brakes_then_resumes():
+    sc = _scenario()
+    rig = Rig(sc)
+    rig.run(2.0)
+    # a short silence (30 ms > joint_state_stale_s): hold, no brake request
+    rig.plant.js_on = False
+    n = len(rig.torques)
+    s0 = rig.arm.s
+    rig.run(2.03)
+    rig.plant.js_on = True
+    assert rig.arm.counters.get("joint_state_stale", 0) >= 1
+    assert not any(m.brake for m in rig.torques[n:])
+    assert rig.arm.s - s0 < 2 * sc.params.paper.v_ref / 65 / LINE.arc_length  # s stood still (at most a tick)
+    rig.run(3.0)
+    # a long silence (300 ms > js_brake_s): brake requests, the plant brakes
+    rig.plant.js_on = False
+    n = len(rig.torques)
+    rig.run(3.3)
+    assert rig.arm.counters.get("joint_state_lost", 0) == 1
+    assert any(m.brake for m in rig.torques[n:]) and rig.plant.world.arm.braked
+    rig.plant.js_on = True
+    s1 = rig.arm.s
+    rig.run(4.5)
+    assert not rig.plant.world.arm.braked and rig.arm.s > s1
+    _, _, _, e = rig.arrays(t0=4.0)
+    assert e.max() < 0.03
+
+
+@pytest.mark.timeout(60)
+def test_an_unreachable_reference_is_clamped_never_nan():
+    path = Line((1.0, 0.0, 0.1), (1.2, 0.0, 0.1))  # beyond the 0.877 m reach from a base at rest
+    rig = Rig(_scenario(path=path), q0=ik.Q_HOME)
+    rig.run(3.0)
+    _, s, C, _ = rig.arrays()
+    assert (C == 0.0).all() and (s == 0.0).all()  # the reference waits for a base that never comes
+    assert rig.arm.counters["ik_clamped"] > 0
+    assert all(np.all(np.isfinite(m.tau)) for m in rig.torques)
+    q = rig.plant.world.arm.q
+    assert np.all(q >= Q_LIMITS[:, 0]) and np.all(q <= Q_LIMITS[:, 1])
+    # the arm stretched towards the reference, as far as the workspace allows
+    p = wrist_centre(q)
+    assert np.linalg.norm(p) > 0.85 and p[0] > 0.8
