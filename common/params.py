@@ -191,12 +191,15 @@ class BaseParams:
     cluster_gap: float = 0.15  #: [m] consecutive returns farther apart start a new obstacle
     min_cluster_points: int = 2  #: [-] smaller clusters are noise
     range_min: float = 0.05  #: [m] returns closer than this are ignored (self-hits)
-    deadlock_tol: float = 0.05  #: [m/s] tolerance band of the anti-deadlock rule on ||v_ba + v_bo|| and ||v_ba|| - V_max
-    boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise
+    closest_band: float = 0.02  #: [m] ~4x range noise: returns this near a cluster's shortest set its bearing
+    deadlock_tol: float = 0.05  #: [m/s] anti-deadlock tolerance band on ||v_ba + v_bo|| and V_max - ||v_ba||
+    boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise (when geometry ties)
+    side_lean_tol: float = 0.005  #: [m/s] tangential lean of v_ba below which the side is boundary_side
+    boundary_hold: bool = True  #: keep following the boundary while the obstacle blocks v_ba (False: paper's band only)
 
     def __post_init__(self) -> None:
         _positive(self, "cluster_gap", "min_cluster_points", "deadlock_tol")
-        _non_negative(self, "range_min")
+        _non_negative(self, "range_min", "side_lean_tol", "closest_band")
         if self.boundary_side not in (1, -1):
             raise ParamError(f"BaseParams.boundary_side must be +1 or -1, got {self.boundary_side}")
 

@@ -1,0 +1,138 @@
+"""BaseNode: the base process (the paper's Linux side), a thin shell round the base control laws.
+
+One task at ``Rates.base_hz`` (2 Hz) reads the latest odometry, laser scan and gripper reference,
+runs :func:`~base_host.behaviours.arm_coordination`, :func:`~base_host.behaviours.obstacle_avoidance`
+on the nearest obstacle of :func:`~base_host.perception.perceive`, and
+:func:`~base_host.arbitration.arbitrate`, and publishes ``base/cmd_vel``: world-frame (vx, vy) [m/s],
+omega = 0 (the paper commands translation only).
+
+=========================  =========  ==========================================================
+topic                      direction  use
+=========================  =========  ==========================================================
+``plant/odom``             in         base pose (x, y, theta): r_b and the scan's heading
+``plant/scan``             in         obstacles (base frame, from the base centre)
+``arm/gripper_ref``        in         r_dg (world)
+``base/cmd_vel``           out        v_b, world frame; omega = 0
+=========================  =========  ==========================================================
+
+Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
+the arm coordination, r_dgb = r_dg - r_b. The obstacle field is evaluated at the base centre (the
+laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
+v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
+
+Safety (DESIGN.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
+``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position is
+unknown), ``ref_stale`` (gripper reference missing or older than Safety.ref_stale_s), ``scan_stale``
+(scan missing or older than Safety.scan_stale_s), ``scan_<fault>`` (a malformed scan is a sensor
+fault, not free space) and ``nonfinite`` (never NaN to the actuator). A well-formed scan without
+returns is free space.
+
+Path finished (``gripper_ref.done``): the behaviours keep running. The reference then stands still
+at p(1), so the arm coordination brings the base into the dead zone, where its command is exactly
+zero and the base rests; obstacle avoidance stays active meanwhile.
+
+stop() publishes a zero CmdVel. Counters ``boundary`` (steps under the anti-deadlock rule) and
+``boundary_entries`` (times it was entered) show the rule at work in health.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from base_host.arbitration import BOUNDARY, arbitrate
+from base_host.behaviours import arm_coordination, obstacle_avoidance
+from base_host.perception import perceive
+from common.bus import Bus
+from common.clock import Clock
+from common.messages import CmdVel, GripperRef, Odom, Scan
+from common.node import Node
+from common.scenario import Scenario
+
+ZERO2 = np.zeros(2)
+
+
+class BaseStep(NamedTuple):
+    """One step of the base loop, kept as ``BaseNode.last`` for inspection and tests."""
+
+    t: float  #: [s] clock time of the step
+    v_b: np.ndarray  #: (2,) [m/s] command published
+    reason: str = ""  #: why the command was forced to zero ("" when the behaviours ran)
+    rule: str = ""  #: arbitration rule that fired (sum, bounded, boundary)
+    r_dgb: np.ndarray | None = None  #: (3,) [m]
+    v_ba: np.ndarray | None = None  #: (2,) [m/s]
+    v_bo: np.ndarray | None = None  #: (2,) [m/s]
+    d_obstacle: float = math.inf  #: [m] nearest obstacle point from the base centre
+
+
+def base_position(odom: Odom, mount_xy: tuple[float, float]) -> np.ndarray:
+    """r_b [m] = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0): the joint-1 axis at shoulder height."""
+    c, s = math.cos(odom.theta), math.sin(odom.theta)
+    mx, my = mount_xy
+    return np.array([odom.x + c * mx - s * my, odom.y + s * mx + c * my, 0.0])
+
+
+class BaseNode(Node):
+    """The base controller node: ``BaseNode(clock, bus, scenario)``, name ``base``."""
+
+    name = "base"
+    INPUTS = ("plant/odom", "plant/scan", "arm/gripper_ref")
+    OUTPUTS = ("base/cmd_vel",)
+
+    def __init__(self, clock: Clock, bus: Bus, scenario: Scenario) -> None:
+        p = scenario.params
+        super().__init__(clock, bus, health_hz=p.rates.health_hz)
+        self.P, self.B, self.safety = p.paper, p.base, p.safety
+        self.mount_xy = p.plant.mount_xy
+        self._odom = self.latest("plant/odom")
+        self._scan = self.latest("plant/scan")
+        self._ref = self.latest("arm/gripper_ref")
+        self._cmd = self.publisher("base/cmd_vel")
+        self.side = 0  #: boundary-following side handed from one arbitration to the next (0: none)
+        self.last: BaseStep | None = None
+        self.every(p.rates.base_hz, self.step, name="step")
+
+    # ---- the periodic task
+    def step(self) -> None:
+        """Compute and publish one base command."""
+        st = self.compute(self.clock.now())
+        if st.reason:
+            self.count(st.reason)
+        self.last = st
+        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=0.0))
+
+    def compute(self, now: float) -> BaseStep:
+        """The command at time ``now`` [s] from the latest inputs (updates the boundary side)."""
+        odom, ref, scan = self._odom.value, self._ref.value, self._scan.value
+        sf = self.safety
+        if not isinstance(odom, Odom):
+            return BaseStep(now, ZERO2, "no_odom")
+        if self._odom.age(now) > sf.odom_stale_s:
+            return BaseStep(now, ZERO2, "odom_stale")
+        if not isinstance(ref, GripperRef) or self._ref.age(now) > sf.ref_stale_s:
+            return BaseStep(now, ZERO2, "ref_stale")
+        if not isinstance(scan, Scan) or self._scan.age(now) > sf.scan_stale_s:
+            return BaseStep(now, ZERO2, "scan_stale")
+        seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
+        if seen.fault:
+            return BaseStep(now, ZERO2, f"scan_{seen.fault}")
+        r_dgb = np.asarray(ref.r_dg, dtype=float) - base_position(odom, self.mount_xy)
+        v_ba = arm_coordination(r_dgb, self.P)
+        v_bo = obstacle_avoidance(ZERO2, seen.r_ob, self.P)  # base centre at the origin, obstacle at r_ob
+        arb = arbitrate(v_ba, v_bo, self.P, self.B, self.side)
+        if not np.all(np.isfinite(arb.v_b)):
+            self.side = 0
+            return BaseStep(now, ZERO2, "nonfinite", arb.rule, r_dgb, v_ba, v_bo, seen.d)
+        if arb.rule == BOUNDARY:
+            self.count("boundary")
+            if self.side == 0:
+                self.count("boundary_entries")
+        self.side = arb.side
+        return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d)
+
+    # ---- life cycle
+    def stop(self) -> None:
+        """Final safe command: zero velocity."""
+        self._cmd.put(CmdVel(vx=0.0, vy=0.0, omega=0.0))

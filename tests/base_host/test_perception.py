@@ -1,0 +1,152 @@
+"""Laser perception on synthetic scans: closest points, walls, clustering, wrap-around, bad scans."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from base_host.perception import perceive, scan_fault
+from common.messages import Scan
+from common.params import BaseParams
+from common.world import CircleObstacle, WallObstacle
+
+B = BaseParams()
+fixture_ok = settings(suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+
+@fixture_ok
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi), st.floats(0.05, 1.2),
+       st.floats(-math.pi, math.pi), st.floats(0.05, 0.5), st.sampled_from([0.0, 0.005]))
+def test_circle_closest_point_within_a_centimetre(cast, x, y, th, gap, bearing, radius, noise):
+    """A disc at a known place: closest point and distance within 1 cm of the truth (1.5 cm with 5 mm
+    range noise, inside the field's reach R_U)."""
+    if noise and gap > 0.6:
+        return
+    tol = 0.015 if noise else 0.01
+    c = (x + (gap + radius) * math.cos(bearing), y + (gap + radius) * math.sin(bearing))
+    obs = CircleObstacle(c, radius)
+    seen = perceive(cast((x, y, th), [obs], noise=noise), (x, y, th), B)
+    base = np.array([x, y])
+    assert seen.fault == "" and seen.p_o is not None and len(seen.points) == 1
+    assert np.linalg.norm(seen.p_o - obs.closest_point(base)) < tol
+    assert abs(seen.d - obs.distance(base)) < tol
+    assert seen.r_ob == pytest.approx(seen.p_o - base, abs=1e-9)
+
+
+WALL = WallObstacle((0.0, 0.0), (2.0, 0.0), thickness=0.1)
+
+
+@fixture_ok
+@given(st.floats(0.3, 1.7), st.floats(0.1, 1.0), st.floats(-math.pi, math.pi), st.sampled_from([1, -1]),
+       st.sampled_from([0.0, 0.005]))
+def test_wall_closest_point_within_a_centimetre(cast, along, off, th, where, noise):
+    """Along a wall, away from its ends: within 1 cm (1.5 cm with noise, inside R_U); one obstacle, not many."""
+    if noise and off > 0.6:
+        return
+    base = np.array([along, where * off])
+    seen = perceive(cast((*base, th), [WALL], noise=noise), (*base, th), B)
+    assert len(seen.points) == 1
+    assert np.linalg.norm(seen.p_o - WALL.closest_point(base)) < (0.015 if noise else 0.01)
+    assert abs(seen.d - WALL.distance(base)) < 0.01
+
+
+@pytest.mark.parametrize("along", np.linspace(-0.4, 0.4, 17))
+@pytest.mark.parametrize("off", [0.2, 0.35, 0.6])
+def test_wall_end_leans_towards_the_face_within_the_documented_bound(cast, along, off):
+    """At a wall's end the band is one-sided: a few cm of lean (perception docstring); band 0 is exact."""
+    base = np.array([along, off])
+    scan = cast((*base, 0.3), [WALL])
+    truth = WALL.closest_point(base)
+    assert np.linalg.norm(perceive(scan, (*base, 0.3), B).p_o - truth) < 0.08 * off  # about 4 degrees
+    assert np.linalg.norm(perceive(scan, (*base, 0.3), BaseParams(closest_band=0.0)).p_o - truth) < 0.01
+    assert abs(perceive(scan, (*base, 0.3), B).d - WALL.distance(base)) < 0.01
+
+
+def test_world_frame_uses_the_odometry_pose_but_r_ob_only_its_heading(cast):
+    obs = CircleObstacle((1.0, 0.5), 0.2)
+    scan = cast((0.2, -0.1, 0.7), [obs])
+    a = perceive(scan, (0.2, -0.1, 0.7), B)
+    b = perceive(scan, (5.2, 3.9, 0.7), B)  # same scan, odometry drifted by (5, 4)
+    assert a.r_ob == pytest.approx(b.r_ob)
+    assert b.p_o == pytest.approx(a.p_o + [5.0, 4.0])
+    c = perceive(scan, (0.2, -0.1, 0.7 + math.pi / 2), B)  # heading error rotates r_ob
+    assert c.r_ob == pytest.approx([-a.r_ob[1], a.r_ob[0]])
+
+
+def test_two_obstacles_are_two_clusters_nearest_first(cast):
+    far, near = CircleObstacle((2.0, 0.0), 0.2), CircleObstacle((0.0, -0.8), 0.1)
+    seen = perceive(cast((0.0, 0.0, 0.0), [far, near]), (0.0, 0.0, 0.0), B)
+    assert len(seen.points) == 2
+    assert seen.points[0] == pytest.approx(near.closest_point(np.zeros(2)), abs=0.01)
+    assert seen.points[1] == pytest.approx(far.closest_point(np.zeros(2)), abs=0.01)
+    assert seen.d == pytest.approx(near.distance(np.zeros(2)), abs=0.01)
+
+
+@pytest.mark.parametrize("angle_min", [-math.pi, -math.pi + 0.3, 0.0])
+def test_obstacle_across_plus_minus_pi_is_one_cluster(cast, angle_min):
+    """Behind the base the scan's first and last rays meet: wrap-around merges them."""
+    obs = CircleObstacle((-0.7, 0.0), 0.3)
+    seen = perceive(cast((0.0, 0.0, 0.0), [obs], angle_min=angle_min), (0.0, 0.0, 0.0), B)
+    assert len(seen.points) == 1
+    assert seen.p_o == pytest.approx([-0.4, 0.0], abs=0.005)
+
+
+def test_no_wrap_for_a_partial_scan():
+    """A 180 degree scan does not wrap: returns at both ends stay separate obstacles."""
+    n = 360
+    r = np.full(n, 8.0)
+    r[:3] = r[-3:] = 1.0  # angles -pi/2 and +pi/2: 2 m apart
+    scan = Scan(angle_min=-math.pi / 2, angle_step=math.pi / n, ranges=r, range_max=8.0)
+    assert len(perceive(scan, (0, 0, 0), B).points) == 2
+
+
+def test_self_hits_and_lone_returns_are_ignored(cast):
+    scan = cast((0.0, 0.0, 0.0), [])
+    r = scan.ranges.copy()
+    r[10:14] = 0.02  # own body: below range_min
+    r[200] = 1.5  # one isolated return: noise
+    seen = perceive(Scan(scan.angle_min, scan.angle_step, r, scan.range_max), (0.0, 0.0, 0.0), B)
+    assert seen.fault == "" and seen.r_ob is None and seen.d == math.inf and len(seen.points) == 0
+
+
+def test_nothing_in_range_is_free_space_not_a_fault(cast):
+    seen = perceive(cast((0.0, 0.0, 0.0), [CircleObstacle((20.0, 0.0), 1.0)]), (0.0, 0.0, 0.0), B)
+    assert seen.fault == "" and seen.p_o is None and seen.d == math.inf
+
+
+@pytest.mark.parametrize("scan, fault", [
+    (Scan(0.0, 0.01, np.zeros(0)), "empty"),
+    (Scan(0.0, 0.01, np.ones((4, 4))), "shape"),
+    (Scan(0.0, 0.0, np.ones(10)), "angles"),
+    (Scan(0.0, 0.01, np.ones(1000)), "angles"),  # 1000 rays of 0.01 rad: more than a turn
+    (Scan(0.0, 0.01, np.array([1.0, np.nan, 1.0])), "nonfinite"),
+    (Scan(float("inf"), 0.01, np.ones(10)), "nonfinite"),
+    (Scan(0.0, 0.01, np.ones(10), range_max=0.0), "range_max"),
+    (Scan(0.0, 0.01, ["a", "b"]), "type"),  # type: ignore[arg-type]
+])
+def test_malformed_scans_are_refused_not_raised(scan, fault):
+    assert scan_fault(scan) == fault
+    seen = perceive(scan, (0.0, 0.0, 0.0), B)
+    assert seen.fault == fault and seen.r_ob is None and seen.p_o is None
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=800),
+       st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True),
+       st.floats(allow_nan=True, allow_infinity=True))
+def test_any_scan_never_raises_and_never_gives_nan(ranges, a0, step, rmax):
+    seen = perceive(Scan(a0, step, np.array(ranges, dtype=float), rmax), (0.0, 0.0, 0.0), B)
+    if seen.p_o is not None:
+        assert seen.fault == "" and np.all(np.isfinite(seen.p_o)) and math.isfinite(seen.d)
+
+
+def test_cluster_gap_separates_and_joins():
+    n = 720
+    step = 2 * math.pi / n
+    r = np.full(n, 8.0)
+    r[100:110] = 1.0
+    r[112:120] = 1.0  # two rays of dropout, 1.7 cm apart at 1 m: the same obstacle
+    r[140:150] = 1.0  # 0.26 m further round: another
+    seen = perceive(Scan(-math.pi, step, r, 8.0), (0.0, 0.0, 0.0), B)
+    assert sorted(seen.sizes.tolist()) == [10, 18]
