@@ -55,7 +55,6 @@ class Arm:
         self.dt, self.substeps, self.h = float(dt), int(substeps), float(dt) / int(substeps)
         self.q = q0.copy()
         self.dq = np.zeros(6)
-        self.tau = np.zeros(6)  #: [N m] latest command, already clipped
         self._tau_max = [float(x) for x in params.tau_max]
         self.friction = bool(params.friction)
         self._lo, self._hi = lo.tolist(), hi.tolist()
@@ -69,7 +68,7 @@ class Arm:
         self.limit_hits = 0  #: joint-stop entries since start
         self.tau_clipped = 0  #: torque commands with at least one joint above tau_max
         self.numeric_faults = 0  #: non-finite states caught (the arm is then braked at its last good pose)
-        self._tau_list = [0.0] * 6  #: the same, as floats for the step
+        self._tau_list = [0.0] * 6  #: [N m] latest command, already clipped (see :attr:`tau`)
 
     # ---- commands
     def set_torque(self, tau: np.ndarray | list[float]) -> bool:
@@ -92,9 +91,13 @@ class Arm:
                 self.tau_clipped += 1
                 tl = [min(max(x, -m[i]), m[i]) for i, x in enumerate(tl)]
                 break
-        self.tau[:] = tl
         self._tau_list = tl
         return True
+
+    @property
+    def tau(self) -> np.ndarray:
+        """[N m] the latest torque command, already clipped (a copy)."""
+        return np.array(self._tau_list)
 
     def engage_brakes(self) -> None:
         """Hold the arm where it is: velocity zero, position fixed."""
@@ -139,7 +142,8 @@ class Arm:
                 net.append(tau[i] - B[i] * x - a[i] * s - b[i] * abs(s))
             tn[:] = net
         else:
-            tn = self.tau
+            tn = self._tau_net
+            tn[:] = tau
         ddq = pin.aba(self.model, self.data, self.q, self.dq, tn).tolist()
         q_new, dq_new = [], []
         for i in range(6):

@@ -143,6 +143,7 @@ class PlantNode(Node):
         with self.lock:
             h = super().health()
             wd = self.world.watchdog
+            wd.flush()
             h.tasks["loop_latency"] = histogram_dict(self.loop_latency)
             h.tasks["torque_gap_raw"] = histogram_dict(wd.gap_raw)
             h.tasks["torque_gap_ontime"] = histogram_dict(wd.gap_ontime)

@@ -15,9 +15,10 @@ on every tick) when raw silence reaches ``raw_timeout_s``.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 
 from common.errors import ParamError
-from common.stats import Histogram
+from common.stats import EDGES, Histogram
 
 
 class TorqueWatchdog:
@@ -35,23 +36,40 @@ class TorqueWatchdog:
         self.silence_ontime = 0  #: [ticks] on-time ticks since the latest command
         self.late_ticks = 0  #: ticks whose lateness was >= tolerance_s (since start)
         self.fed = False  #: a command has arrived at least once
-        self.gap_raw = Histogram()  #: [s] completed silences (command to command), raw
-        self.gap_ontime = Histogram()  #: [s] completed silences, on-time ticks only
+        self.gap_raw = Histogram()  #: [s] completed silences (command to command), raw; call flush() first
+        self.gap_ontime = Histogram()  #: [s] completed silences, on-time ticks only; call flush() first
         self.max_raw = 0  #: [ticks] longest completed raw silence
         self.max_ontime = 0  #: [ticks] longest completed on-time silence
+        self._unit_gaps = 0  #: completed one-tick silences not yet in the histograms
 
     def feed(self) -> None:
         """A torque command arrived: close the current silence and start a new one."""
+        raw, ontime = self.silence_raw, self.silence_ontime
         if self.fed:
-            self.gap_raw.add(self.silence_raw * self.dt)
-            self.gap_ontime.add(self.silence_ontime * self.dt)
-            if self.silence_raw > self.max_raw:
-                self.max_raw = self.silence_raw
-            if self.silence_ontime > self.max_ontime:
-                self.max_ontime = self.silence_ontime
+            if raw == 1 and ontime == 1:
+                self._unit_gaps += 1  # the normal case: one per tick, recorded in bulk by flush()
+            else:
+                self.gap_raw.add(raw * self.dt)
+                self.gap_ontime.add(ontime * self.dt)
+                if raw > self.max_raw:
+                    self.max_raw = raw
+                if ontime > self.max_ontime:
+                    self.max_ontime = ontime
         self.fed = True
         self.silence_raw = 0
         self.silence_ontime = 0
+
+    def flush(self) -> None:
+        """Record the pending one-tick gaps in the gap histograms (before reading them)."""
+        k, self._unit_gaps = self._unit_gaps, 0
+        if k:
+            for h in (self.gap_raw, self.gap_ontime):
+                h.counts[bisect_right(EDGES, self.dt)] += k
+                h.n += k
+                h.total += k * self.dt
+                h.max = max(h.max, self.dt)
+            self.max_raw = max(self.max_raw, 1)
+            self.max_ontime = max(self.max_ontime, 1)
 
     def tick(self, lateness: float) -> bool:
         """Count one plant tick that started ``lateness`` [s] after its nominal time; True: brakes are due."""
@@ -64,6 +82,7 @@ class TorqueWatchdog:
 
     def counters(self) -> dict[str, int]:
         """Health counters: silences [ms] (current and longest completed) and late ticks."""
+        self.flush()
         ms = 1000.0 * self.dt
         return {
             "torque_silence_raw_ms": round(self.silence_raw * ms),

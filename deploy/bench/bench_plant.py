@@ -39,14 +39,16 @@ def scenario() -> Scenario:
                     base_start=(0.0, -0.6, 0.0), seed=1)
 
 
-def best_per_call(fn, n: int, repeat: int) -> float:
-    """Best mean wall time [s] per call of ``fn`` over ``repeat`` loops of ``n`` calls."""
-    best = float("inf")
+def interleaved_best(fns: dict[str, tuple], repeat: int) -> dict[str, float]:
+    """Best mean wall time [s] per call of each ``(fn, n)`` over ``repeat`` rounds; the rounds interleave
+    the candidates so the floor and the plant see the same machine load."""
+    best = {k: float("inf") for k in fns}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / n)
+        for k, (fn, n) in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best[k] = min(best[k], (time.perf_counter() - t0) / n)
     return best
 
 
@@ -59,7 +61,6 @@ def bench(seconds: float = 2.0, repeat: int = 5) -> dict[str, float]:
     model = puma560.build_model()
     data = model.createData()
     q, dq, tau = Q0.copy(), np.zeros(6), puma560.gravity(Q0)
-    floor = best_per_call(lambda: pin.aba(model, data, q, dq, tau), n, repeat)
 
     world = PlantWorld(sc, Q0)
     world.command_torque(puma560.gravity(Q0))
@@ -67,8 +68,6 @@ def bench(seconds: float = 2.0, repeat: int = 5) -> dict[str, float]:
     def arm_tick() -> None:
         world.command_torque(tau)
         world.step()
-
-    arm = best_per_call(arm_tick, n, repeat)
 
     clock = VirtualClock()
     hub = InMemoryBus(clock)
@@ -84,15 +83,19 @@ def bench(seconds: float = 2.0, repeat: int = 5) -> dict[str, float]:
         node._on_torque(msg)
         node.step()
 
-    tick = best_per_call(node_tick, n, repeat)
-    odom = best_per_call(node.publish_odom, 200, repeat)
-    scan = best_per_call(node.publish_scan, 200, repeat)
-    truth = best_per_call(node.publish_truth, 500, repeat)
-    sensors = (odom * rates.odom_hz + scan * rates.scan_hz + truth * rates.truth_hz) / rates.plant_hz
-    us = 1e6
-    return {"floor_aba": floor * us, "arm_step": arm * us, "node_tick": tick * us, "odom": odom * us,
-            "scan": scan * us, "truth": truth * us, "sensors_amortised": sensors * us,
-            "tick_total": (tick + sensors) * us}
+    b = interleaved_best({
+        "floor_aba": (lambda: pin.aba(model, data, q, dq, tau), n),
+        "arm_step": (arm_tick, n),
+        "node_tick": (node_tick, n),
+        "odom": (node.publish_odom, 100),
+        "scan": (node.publish_scan, 50),
+        "truth": (node.publish_truth, 200),
+    }, repeat)
+    sensors = (b["odom"] * rates.odom_hz + b["scan"] * rates.scan_hz + b["truth"] * rates.truth_hz) / rates.plant_hz
+    r = {k: v * 1e6 for k, v in b.items()}
+    r["sensors_amortised"] = sensors * 1e6
+    r["tick_total"] = r["node_tick"] + r["sensors_amortised"]
+    return r
 
 
 def main() -> None:  # pragma: no cover - manual tool

@@ -102,3 +102,23 @@ def test_bad_parameters_are_refused():
         BaseDynamics(0.0, ACC, ALPHA, DT)
     with pytest.raises(ParamError):
         Base((0.0, float("nan"), 0.0), BaseDynamics(LAG, ACC, ALPHA, DT), 1.0)
+
+
+cmds = st.tuples(st.floats(-2, 2), st.floats(-2, 2), st.floats(-3, 3))
+
+
+@given(st.lists(cmds, min_size=1, max_size=6))
+@settings(max_examples=25, deadline=None)
+def test_acceleration_limits_hold_for_any_command_sequence(seq):
+    b = make(timeout=100.0)
+    for k, c in enumerate(seq):
+        b.command(0.3 * k, *c)
+        for j in range(30):
+            v0 = (b.vx, b.vy, b.omega)
+            b.advance_to(0.3 * k + (j + 1) * DT)
+            assert math.hypot(b.vx - v0[0], b.vy - v0[1]) <= ACC * DT * (1 + 1e-9)
+            assert abs(b.omega - v0[2]) <= ALPHA * DT * (1 + 1e-9)
+    # and a held command is reached: the lag converges once the limits stop binding
+    b.command(b.t, *seq[-1])
+    b.advance_to(b.t + 10.0)  # 2.83 m/s at 0.5 m/s^2 takes 5.7 s
+    assert (b.vx, b.vy, b.omega) == pytest.approx(seq[-1], abs=1e-6)

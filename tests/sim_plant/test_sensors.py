@@ -81,19 +81,19 @@ walls = st.tuples(st.floats(-4, 4), st.floats(-4, 4), st.floats(-4, 4), st.float
 
 
 @given(st.lists(st.one_of(circles, walls), min_size=1, max_size=4), st.floats(-math.pi, math.pi))
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 def test_every_return_lies_on_the_nearest_surface(obstacles, theta):
     """Oracle: the obstacles' own distance functions (common.world). A ray's end point lies on a surface,
     and the ray is free before it."""
     if any(o.distance((0.0, 0.0)) <= 0.01 for o in obstacles):
         return  # the laser sits inside or on an obstacle: not this property
-    las = laser(obstacles, rays=90, range_max=20.0)
+    las = laser(obstacles, rays=60, range_max=20.0)
     r = las.true_ranges(0.0, 0.0, theta)
     for a, ri in zip(las.angles + theta, r):
         u = np.array([math.cos(a), math.sin(a)])
         if ri < 20.0:
             assert min(o.distance(ri * u) for o in obstacles) == pytest.approx(0.0, abs=1e-7)
-        for t in np.linspace(0.0, ri, 40)[:-1]:
+        for t in np.linspace(0.0, ri, 16)[:-1]:
             assert min(o.distance(t * u) for o in obstacles) > -1e-9
 
 

@@ -33,8 +33,13 @@ def test_feeding_keeps_it_quiet_and_records_the_gaps():
     for _ in range(30):
         w.tick(0.0)
     w.feed()
+    w.flush()
     assert w.max_raw == 30 and w.max_ontime == 30
     assert w.gap_raw.n == 1001 and w.gap_raw.max == pytest.approx(0.030)
+    assert w.gap_raw.quantile(0.5) == pytest.approx(DT, rel=0.26)  # the one-tick gaps, recorded in bulk
+    assert w.gap_raw.total == pytest.approx(1000 * DT + 0.030)
+    w.flush()
+    assert w.gap_raw.n == 1001
     c = w.counters()
     assert c["torque_silence_raw_max_ms"] == 30 and c["torque_silence_raw_ms"] == 0
 

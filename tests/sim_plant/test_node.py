@@ -1,0 +1,217 @@
+import numpy as np
+import pytest
+
+from common import puma560
+from common.bus import InMemoryBus
+from common.clock import Clock, VirtualClock
+from common.messages import CmdVel, Health, JointState, JointTorque, decode, encode
+from common.node import Node, run_virtual
+from common.params import Params
+from common.paths import Line
+from common.scenario import Scenario
+from common.world import CircleObstacle
+from sim_plant.node import PlantNode
+
+Q0 = np.array([0.2, 0.6, -0.4, 0.3, 0.5, -0.2])
+KP = np.array([2500.0, 5000.0, 2500.0, 200.0, 150.0, 120.0])
+KD = np.array([150.0, 300.0, 120.0, 8.0, 6.0, 5.0])
+
+
+def scenario(**kw):
+    return Scenario(name="t", path=Line((0.5, 0.0, 0.0), (1.0, 0.0, 0.0)),
+                    obstacles=(CircleObstacle((1.5, 0.0), 0.1),), base_start=(0.0, 0.0, 0.0), seed=5,
+                    params=Params(**kw))
+
+
+class PDArm(Node):
+    """A test driver on the other end of the bus: joint PD + gravity at 1 kHz, answering each joint state."""
+
+    name = "arm"
+
+    def __init__(self, clock, bus, q_ref, silent=(), brake_at=None):
+        super().__init__(clock, bus)
+        self.js = self.latest("plant/joint_state")
+        self.pub = self.publisher("arm/joint_torque")
+        self.q_ref, self.silent, self.brake_at = q_ref, silent, brake_at
+        self.every(1000.0, self.tick)
+
+    def tick(self):
+        m = self.js.value
+        t = self.clock.now()
+        if m is None or any(a <= t < b for a, b in self.silent):
+            return
+        tau = KP * (self.q_ref - m.q) - KD * m.dq + puma560.gravity(m.q)
+        brake = self.brake_at is not None and t >= self.brake_at
+        self.pub.put(JointTorque(tau, js_seq=m.seq, brake=brake))
+
+
+class Recorder(Node):
+    """Keeps every message of the given topics."""
+
+    name = "rec"
+
+    def __init__(self, clock, bus, topics):
+        super().__init__(clock, bus)
+        self.got = {t: [] for t in topics}
+        for t in topics:
+            bus.subscribe(t, self.got[t].append)
+
+
+def rig(codec=False, **kw):
+    clock = VirtualClock()
+    hub = InMemoryBus(clock, codec=codec)
+    sc = scenario(**kw)
+    plant = PlantNode(clock, hub.view("plant"), sc, Q0)
+    rec = Recorder(clock, hub.view("rec"), ["plant/joint_state", "plant/odom", "plant/scan", "plant/truth",
+                                            "plant/health"])
+    return clock, hub, plant, rec
+
+
+@pytest.mark.timeout(60)
+def test_publishes_at_its_rates_and_holds_a_pd_arm():
+    clock, hub, plant, rec = rig(codec=True)  # every message through the wire codec
+    arm = PDArm(clock, hub.view("arm"), Q0 + 0.05)
+    run_virtual(clock, [plant, arm, rec], 2.0)
+    g = rec.got
+    assert len(g["plant/joint_state"]) == pytest.approx(2001, abs=1)
+    assert len(g["plant/odom"]) == pytest.approx(11, abs=1)
+    assert len(g["plant/scan"]) == pytest.approx(21, abs=1)
+    assert len(g["plant/truth"]) == pytest.approx(2 * 65 + 1, abs=1)
+    assert len(g["plant/health"]) == pytest.approx(3, abs=1)
+    js = g["plant/joint_state"]
+    assert js[0].braked and not js[-1].braked  # braked until the first torque command
+    np.testing.assert_allclose(js[-1].q, Q0 + 0.05, atol=0.01)
+    tr = g["plant/truth"][-1]
+    assert tr.t == pytest.approx(2.0, abs=1e-3) and tr.clearance == pytest.approx(1.4) and not tr.contact
+    same_time = [m for m in js if abs(m.stamp - tr.t) < 1e-9]  # joint states are stamped with plant time
+    np.testing.assert_array_equal(tr.q, same_time[0].q)
+    sc = g["plant/scan"][-1]
+    assert len(sc.ranges) == 720 and sc.angle_min == pytest.approx(-np.pi)
+    assert sc.ranges[360] == pytest.approx(1.4, abs=0.03)  # the obstacle dead ahead
+    h = plant.health()
+    assert h.counters["watchdog_trips"] == 0 and h.counters["braked"] == 0
+    lat = h.tasks["loop_latency"]
+    assert lat["n"] == pytest.approx(2000, abs=2) and lat["max"] < 1e-3  # virtual time: answered within a tick
+    assert h.tasks["torque_gap_ontime"]["max"] <= 0.001 + 1e-12
+    assert isinstance(decode(Health, encode(h)), Health)  # health is valid on the wire
+
+
+@pytest.mark.timeout(60)
+def test_torque_silence_brakes_within_50ms_and_fresh_torque_releases():
+    clock, hub, plant, rec = rig()
+    arm = PDArm(clock, hub.view("arm"), Q0, silent=[(1.0, 1.5)])
+    run_virtual(clock, [plant, arm, rec], 2.0)
+    js = rec.got["plant/joint_state"]
+    braked = [m.stamp for m in js if m.braked and m.stamp > 0.5]
+    assert braked, "the brakes never engaged"
+    assert 1.0 < braked[0] <= 1.0 + 0.05 + 1e-9
+    assert braked[-1] < 1.5 + 0.002  # released by the first fresh torque
+    held = [m.q for m in js if m.braked and m.stamp > 0.5]
+    np.testing.assert_array_equal(held[0], held[-1])
+    c = plant.health().counters
+    assert c["watchdog_trips"] == 1 and c["torque_silence_ontime_max_ms"] == pytest.approx(500, abs=2)
+
+
+def test_brake_request_holds_the_arm():
+    clock, hub, plant, rec = rig()
+    arm = PDArm(clock, hub.view("arm"), Q0, brake_at=0.5)
+    run_virtual(clock, [plant, arm, rec], 1.0)
+    assert plant.world.arm.braked and plant.world.watchdog_trips == 0
+    assert plant.health().counters["brake_requests"] == pytest.approx(500, abs=2)
+
+
+def test_cmd_vel_moves_the_base_and_silence_brings_it_to_rest():
+    clock, hub, plant, rec = rig()
+    base_pub = hub.view("base").publisher("base/cmd_vel")
+    for k in range(4):  # 2 Hz commands for 2 s
+        clock.call_at(0.5 * k, lambda: base_pub.put(CmdVel(0.1, 0.0, 0.0)))
+    run_virtual(clock, [plant, rec], 2.95)
+    tr = rec.got["plant/truth"][-1]
+    assert tr.v_b[0] == pytest.approx(0.1, rel=1e-3)  # last command at 1.5 s, timeout 3 periods = 1.5 s
+    run_virtual(clock, [], 6.0)
+    tr = rec.got["plant/truth"][-1]
+    assert abs(tr.v_b[0]) < 1e-4 and plant.health().counters["base_cmd_timeouts"] == 1
+    odom = rec.got["plant/odom"][-1]
+    assert odom.x == pytest.approx(tr.base[0], abs=0.02)
+
+
+class ManualClock(Clock):
+    """A wall-like clock the test moves by hand (lateness is measured on non-virtual clocks)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+
+def test_a_plant_stall_is_not_blamed_on_the_arm():
+    clock = ManualClock()
+    hub = InMemoryBus(clock)
+    plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
+    torque = hub.view("arm").publisher("arm/joint_torque")
+    plant.start()
+    dt, n = plant.dt, 0
+
+    def tick(now):
+        nonlocal n
+        clock.t = now
+        plant.step()
+        n += 1
+
+    for _ in range(100):  # on time, answered
+        tick(n * dt)
+        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=plant._js_pub.seq))
+    t_stall = n * dt + 0.12  # the plant process stalls 120 ms: the runner catches up back to back
+    for _ in range(120):
+        tick(t_stall)
+    assert not plant.world.arm.braked
+    c = plant.health().counters
+    # lateness 120 ms down to 1 ms: only the last few (< 5 ms late) count as on time
+    assert c["late_ticks"] >= 110 and c["torque_silence_raw_ms"] == 120 and c["torque_silence_ontime_ms"] <= 5
+    for _ in range(60):  # on time again, still no torque: now it is the arm's silence
+        tick(n * dt)
+    assert plant.world.arm.braked and plant.world.watchdog_trips == 1
+
+
+def test_stop_brakes_and_says_so():
+    clock, hub, plant, rec = rig()
+    arm = PDArm(clock, hub.view("arm"), Q0)
+    run_virtual(clock, [plant, arm, rec], 0.2)
+    assert not plant.world.arm.braked
+    plant.stop()
+    assert plant.world.arm.braked and rec.got["plant/joint_state"][-1].braked
+    assert plant.world.base.cmd == (0.0, 0.0, 0.0)
+
+
+def test_bad_torque_objects_are_counted_not_applied():
+    clock, hub, plant, rec = rig()
+    pub = hub.view("arm").publisher("arm/joint_torque")
+    plant.start()
+    plant.step()
+    pub.put(JointTorque(np.array([np.nan] * 6)))
+    pub.put(JointTorque(np.zeros(4)))
+    assert plant.world.arm.braked and plant.health().counters["torque_rejected"] == 2
+    assert np.all(np.isfinite(plant.world.arm.tau))
+
+
+def test_runs_are_deterministic():
+    def run():
+        clock, hub, plant, rec = rig()
+        arm = PDArm(clock, hub.view("arm"), Q0 + 0.1)
+        base_pub = hub.view("base").publisher("base/cmd_vel")
+        clock.call_at(0.1, lambda: base_pub.put(CmdVel(0.1, 0.05, 0.2)))
+        run_virtual(clock, [plant, arm, rec], 1.0)
+        return ([(m.base.tolist(), m.r_g.tolist()) for m in rec.got["plant/truth"]],
+                [(m.x, m.y, m.theta) for m in rec.got["plant/odom"]],
+                [m.ranges.tolist() for m in rec.got["plant/scan"]])
+
+    assert run() == run()
+
+
+def test_joint_state_messages_are_snapshots():
+    clock, hub, plant, rec = rig()
+    arm = PDArm(clock, hub.view("arm"), Q0 + 0.1)
+    run_virtual(clock, [plant, arm, rec], 0.1)
+    js: list[JointState] = rec.got["plant/joint_state"]
+    assert not np.array_equal(js[10].q, js[-1].q)  # later steps did not overwrite earlier messages
