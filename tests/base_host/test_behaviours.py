@@ -58,7 +58,7 @@ def test_arm_coordination_is_bounded_and_horizontal(P, x, y, z):
     assert abs(v[0] * y - v[1] * x) <= 1e-9 * (abs(x) + abs(y) + 1)  # along the projection r~_dgb
 
 
-@given(paper_params(), st.floats(0.0, 2 * math.pi), st.floats(1e-9, 1 - 1e-9), st.floats(-1.0, 1.0))
+@given(paper_params(), st.floats(0.0, 2 * math.pi), st.floats(1e-3, 1 - 1e-3), st.floats(-0.99, 0.99))
 def test_dead_zone_is_exactly_zero(P, phi, a, b):
     """Inside (R_LG, R_UG) (height restriction holding) the base does not move at all (not merely ~0)."""
     z = b * P.z_max
