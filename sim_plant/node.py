@@ -20,6 +20,10 @@ n dt with the latest torque, then publishes the joint state, so plant time equal
 tick time. The step runs with ``catch_up=True``: after a stall the runner calls it back to back,
 fixed steps, and the watchdog counts those late ticks apart (``sim_plant.watchdog``).
 
+Sensor and truth tasks read the world at its plant time (``Truth.t``); message stamps are clock time.
+In a virtual run a task that shares a deadline with the step may run just before it and so report the
+state of the previous tick (1 ms earlier): ``Truth.t`` says which.
+
 ``loop_latency``: time from publishing the joint state with seq N to receiving the first torque
 command that answers it (js_seq = N), on this node's clock.
 """

@@ -152,13 +152,17 @@ class Laser:
         self.rays, self.range_max, self.noise, self.rng = int(rays), float(range_max), float(noise), rng
         self.angle_step = 2.0 * math.pi / self.rays
         self.angles = self.angle_min + self.angle_step * np.arange(self.rays)
+        self._cos, self._sin = np.cos(self.angles), np.sin(self.angles)  # base-frame ray directions
+        self._dirs = np.empty((self.rays, 2))
         self.circles, self.segments = obstacle_geometry(obstacles)
 
     def true_ranges(self, x: float, y: float, theta: float) -> np.ndarray:
         """Noise-free ranges [m] from the base pose (x, y [m], theta [rad])."""
-        phi = self.angles + theta
-        dirs = np.stack([np.cos(phi), np.sin(phi)], axis=1)
-        return ray_cast(x, y, dirs, self.circles, self.segments, self.range_max)
+        c, s = math.cos(theta), math.sin(theta)
+        d = self._dirs  # world-frame directions: the base-frame ones rotated by theta
+        np.subtract(c * self._cos, s * self._sin, out=d[:, 0])
+        np.add(s * self._cos, c * self._sin, out=d[:, 1])
+        return ray_cast(x, y, d, self.circles, self.segments, self.range_max)
 
     def scan(self, x: float, y: float, theta: float) -> np.ndarray:
         """Noisy ranges [m] from the base pose (x, y [m], theta [rad])."""

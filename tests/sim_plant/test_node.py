@@ -215,3 +215,34 @@ def test_joint_state_messages_are_snapshots():
     run_virtual(clock, [plant, arm, rec], 0.1)
     js: list[JointState] = rec.got["plant/joint_state"]
     assert not np.array_equal(js[10].q, js[-1].q)  # later steps did not overwrite earlier messages
+
+
+@pytest.mark.timeout(30)
+def test_runs_on_the_wall_clock():
+    """The same node under run_wall (no arm: it stays braked); no timing is asserted."""
+    import threading
+
+    from common.clock import WallClock
+    from common.node import run_wall
+
+    clock = WallClock()
+    hub = InMemoryBus(clock)
+    plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
+    rec = Recorder(clock, hub.view("rec"), ["plant/joint_state", "plant/truth"])
+    run_wall(plant, clock, threading.Event(), duration=0.2)
+    js = rec.got["plant/joint_state"]
+    assert len(js) > 10 and all(m.braked for m in js)
+    assert plant.world.k == len(js) - 2  # one integration per tick after the first; stop() adds one more
+    np.testing.assert_array_equal(js[-1].q, Q0)
+    c = plant.health().counters
+    assert c["late_ticks"] >= 0 and c["braked"] == 1
+
+
+def test_substeps_are_honoured():
+    from common.params import Rates
+
+    clock, hub, plant, rec = rig(rates=Rates(plant_substeps=4))
+    assert plant.world.arm.h == pytest.approx(0.00025)
+    arm = PDArm(clock, hub.view("arm"), Q0 + 0.05)
+    run_virtual(clock, [plant, arm, rec], 0.5)
+    np.testing.assert_allclose(plant.world.arm.q, Q0 + 0.05, atol=0.01)
