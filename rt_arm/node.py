@@ -37,6 +37,9 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
   set-points (the integral is frozen while the plant reports its brakes engaged);
 - ``stop()``: a final JointTorque with brake = True and zero torque.
+
+``ArmParams.odometry_compensation``: the base pose is extrapolated between odometry samples with the
+velocity they carry (``rt_arm.estimator``); off by default, as in the paper.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
+from rt_arm.estimator import predict_pose
 from rt_arm.gripper import (
     CLAMPED,
     OK,
@@ -187,7 +191,7 @@ class ArmNode(Node):
             self._publish_ref(js)
             return
         self._enter("run", "")
-        pose = (odom.x, odom.y, odom.theta)
+        pose = self._base_pose(odom, now)
         pp = self.plant_p
         r_b = base_position(pose, pp.mount_xy)
         r_dg = self.path.p(self.s)
@@ -219,12 +223,19 @@ class ArmNode(Node):
             if reason:
                 self.count(reason)
 
+    def _base_pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
+        """(x, y, theta) of the base: the last odometry, extrapolated when ``odometry_compensation``."""
+        pose = (odom.x, odom.y, odom.theta)
+        if not self.arm.odometry_compensation:
+            return pose
+        return predict_pose(pose, (odom.vx, odom.vy, odom.omega), self.odom.age(now), self.safety.odom_stale_s)
+
     def _publish_ref(self, js: JointState) -> None:
         """gripper_ref while holding (C = 0), from the last odometry if there is one."""
         odom: Odom | None = self.odom.value  # type: ignore[assignment]
         if odom is None:
             return
-        pose, pp = (odom.x, odom.y, odom.theta), self.plant_p
+        pose, pp = self._base_pose(odom, self.clock.now()), self.plant_p
         r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
         r_dg = self.path.p(self.s)
         self.pub_ref.put(GripperRef(r_dg=r_dg, s=self.s, C=0.0, r_g=r_g, r_b=base_position(pose, pp.mount_xy),
