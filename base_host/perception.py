@@ -98,7 +98,8 @@ def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseP
         return _none()
     rv = r[valid]
     a = float(scan.angle_min) + step * valid
-    xb, yb = rv * np.cos(a), rv * np.sin(a)
+    ca, sa = np.cos(a), np.sin(a)
+    xb, yb = rv * ca, rv * sa
     # 2. clusters of consecutive returns
     breaks = np.hypot(np.diff(xb), np.diff(yb)) > B.cluster_gap
     labels = np.concatenate(([0], np.cumsum(breaks)))
@@ -116,8 +117,8 @@ def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseP
         return _none()
     keep = keep[np.argsort(r_min[keep], kind="stable")]
     w = np.maximum(0.0, 1.0 - (rv - r_min[labels]) / max(B.closest_band, 1e-9))  # triangle kernel
-    alpha = np.arctan2(np.bincount(labels, weights=w * np.sin(a), minlength=k),
-                       np.bincount(labels, weights=w * np.cos(a), minlength=k))
+    alpha = np.arctan2(np.bincount(labels, weights=w * sa, minlength=k),
+                       np.bincount(labels, weights=w * ca, minlength=k))
     # distance: mean range of the returns within +-WINDOW_RAYS rays of that direction (noise / sqrt(5))
     near = np.abs(np.remainder(a - alpha[labels] + math.pi, TWO_PI) - math.pi) <= (WINDOW_RAYS + 0.5) * abs(step)
     cnt = np.bincount(labels, weights=near, minlength=k)

@@ -244,10 +244,12 @@ def test_stale_inputs_give_zero_velocity(stale, reason):
     h.feed(r_dg=(2.0, 0.0, 0.0))
     assert np.linalg.norm(h.step(at=0.3)) == pytest.approx(P.V_max)  # fresh enough: moving
     h.clock.t = 0.4
-    h.odom.put(Odom(0.0, 0.0, 0.0)) if stale != "odom" else None
-    h.ref.put(GripperRef(r_dg=np.array([2.0, 0, 0]), s=0.5, C=1.0, r_g=np.zeros(3), r_b=np.zeros(3))) \
-        if stale != "ref" else None
-    h.scan.put(Scan(-math.pi, 2 * math.pi / 720, np.full(720, 8.0))) if stale != "scan" else None
+    if stale != "odom":
+        h.odom.put(Odom(0.0, 0.0, 0.0))
+    if stale != "ref":
+        h.ref.put(GripperRef(r_dg=np.array([2.0, 0, 0]), s=0.5, C=1.0, r_g=np.zeros(3), r_b=np.zeros(3)))
+    if stale != "scan":
+        h.scan.put(Scan(-math.pi, 2 * math.pi / 720, np.full(720, 8.0)))
     assert np.all(h.step(at=0.6) == 0.0)  # the stale one is 0.6 s old (> 0.5 s)
     assert h.base.counters[reason] == 1
 

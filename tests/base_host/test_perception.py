@@ -93,6 +93,19 @@ def test_obstacle_across_plus_minus_pi_is_one_cluster(cast, angle_min):
     assert seen.p_o == pytest.approx([-0.4, 0.0], abs=0.005)
 
 
+def test_wrap_around_does_not_merge_two_obstacles(cast):
+    a, b = CircleObstacle((-0.7, 0.35), 0.1), CircleObstacle((-0.7, -0.35), 0.1)
+    seen = perceive(cast((0.0, 0.0, 0.0), [a, b]), (0.0, 0.0, 0.0), B)
+    assert len(seen.points) == 2
+
+
+def test_reversed_scan_direction_gives_the_same_obstacle(cast):
+    obs = CircleObstacle((0.3, 0.5), 0.1)
+    fwd = cast((0.0, 0.0, 0.2), [obs])
+    rev = Scan(fwd.angle_min + fwd.angle_step * 719, -fwd.angle_step, fwd.ranges[::-1].copy(), fwd.range_max)
+    assert perceive(rev, (0.0, 0.0, 0.2), B).p_o == pytest.approx(perceive(fwd, (0.0, 0.0, 0.2), B).p_o, abs=1e-9)
+
+
 def test_no_wrap_for_a_partial_scan():
     """A 180 degree scan does not wrap: returns at both ends stay separate obstacles."""
     n = 360

@@ -1,0 +1,120 @@
+"""Cost of one base step: ``python -m deploy.bench.bench_base [--calls N] [--repeat R]``.
+
+Measures, in one run on this machine (figures, never assertions: the VM is shared and noisy), per call:
+
+- floor: one bare numpy ufunc on a 720-element array (``np.cos``) [us];
+- perceive: :func:`base_host.perception.perceive` of a noisy 720-ray scan of the plant's own laser
+  (a circle and a wall in view) [us];
+- behaviours: arm coordination, obstacle avoidance and arbitration on fixed inputs [us];
+- step: one ``BaseNode.step()`` (staleness checks, perception, behaviours, arbitration, publishing
+  cmd_vel on the in-memory bus) with fresh inputs [us];
+
+p50 and p99 of each, and each p50 against the floor's. Target: step <= 2 ms (the 2 Hz loop has 500 ms).
+The candidates interleave round by round so they all see the same machine load; scans cycle through
+50 poses so no result is reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from base_host.arbitration import arbitrate
+from base_host.behaviours import arm_coordination, obstacle_avoidance
+from base_host.node import BaseNode
+from base_host.perception import perceive
+from common.bus import InMemoryBus
+from common.clock import VirtualClock
+from common.messages import GripperRef, Odom, Scan
+from common.paths import Line
+from common.scenario import Scenario
+from common.world import CircleObstacle, WallObstacle
+from sim_plant.sensors import Laser
+
+TARGET_US = 2000.0
+
+
+def scenario() -> Scenario:
+    """A circle close by and a wall in range, so the scan has two obstacles to cluster."""
+    return Scenario(name="bench", path=Line((0.5, 0.0, 0.0), (1.5, 0.0, 0.0)),
+                    obstacles=(CircleObstacle((1.0, -0.1), 0.1), WallObstacle((-1.0, -1.2), (3.0, -1.2))),
+                    base_start=(0.0, -0.6, 0.0), seed=1)
+
+
+def percentiles(samples: list[float]) -> tuple[float, float]:
+    """(p50, p99) [us] of durations [s]."""
+    a = np.asarray(samples) * 1e6
+    return float(np.percentile(a, 50)), float(np.percentile(a, 99))
+
+
+def bench(calls: int = 2000, repeat: int = 5) -> dict[str, tuple[float, float]]:
+    """(p50, p99) [us] per candidate: floor, perceive, behaviours, step."""
+    sc = scenario()
+    pp, B, P = sc.params.plant, sc.params.base, sc.params.paper
+    laser = Laser(sc.obstacles, pp.laser_rays, pp.laser_range_max, pp.laser_noise, np.random.default_rng(1))
+    poses = [(0.4 + 0.005 * i, -0.4, 0.1) for i in range(50)]
+    scans = [Scan(laser.angle_min, laser.angle_step, laser.scan(*p), laser.range_max) for p in poses]
+
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    node = BaseNode(clock, hub.view("base"), sc)
+    hub.view("plant").latest("base/cmd_vel")  # a subscriber, so commands are really delivered
+    feed = hub.view("feed")
+    odom_pub, scan_pub, ref_pub = (feed.publisher(t) for t in ("plant/odom", "plant/scan", "arm/gripper_ref"))
+    ref = GripperRef(r_dg=np.array([1.6, -0.2, 0.0]), s=0.3, C=1.0, r_g=np.zeros(3), r_b=np.zeros(3))
+    floor_x = np.linspace(-np.pi, np.pi, pp.laser_rays)
+    r_dgb, p_o = np.array([0.9, 0.3, 0.05]), np.array([0.25, 0.1])
+
+    def behaviours() -> None:
+        arbitrate(arm_coordination(r_dgb, P), obstacle_avoidance(np.zeros(2), p_o, P), P, B, 0)
+
+    samples: dict[str, list[float]] = {"floor": [], "perceive": [], "behaviours": [], "step": []}
+    pc = time.perf_counter
+    for _ in range(repeat):
+        for _i in range(calls):
+            t0 = pc()
+            np.cos(floor_x)
+            samples["floor"].append(pc() - t0)
+        for i in range(calls):
+            scan, pose = scans[i % len(scans)], poses[i % len(poses)]
+            t0 = pc()
+            perceive(scan, pose, B)
+            samples["perceive"].append(pc() - t0)
+        for _i in range(calls):
+            t0 = pc()
+            behaviours()
+            samples["behaviours"].append(pc() - t0)
+        for i in range(calls):
+            clock.t += 0.5
+            odom_pub.put(Odom(*poses[i % len(poses)]))
+            scan_pub.put(scans[i % len(scans)])
+            ref_pub.put(ref)
+            t0 = pc()
+            node.step()
+            samples["step"].append(pc() - t0)
+    assert node.last is not None and node.last.reason == "", node.last  # the full path ran, not a safety stop
+    return {k: percentiles(v) for k, v in samples.items()}
+
+
+def main() -> None:  # pragma: no cover - manual tool
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=2000, help="calls per candidate per round")
+    ap.add_argument("--repeat", type=int, default=5, help="interleaved rounds")
+    a = ap.parse_args()
+    r = bench(a.calls, a.repeat)
+    f50 = r["floor"][0]
+    print(f"base step cost ({a.repeat} rounds x {a.calls} calls, 720-ray scan)")
+    labels = {"floor": "floor: np.cos on 720 values", "perceive": "perceive (720 rays, 2 obstacles)",
+              "behaviours": "behaviours + arbitration", "step": "BaseNode.step (all, cmd_vel out)"}
+    for k, label in labels.items():
+        p50, p99 = r[k]
+        print(f"  {label:36s} p50 {p50:8.1f} us   p99 {p99:8.1f} us   {p50 / f50:7.1f} x floor")
+    step50, step99 = r["step"]
+    print(f"  target: step <= {TARGET_US:.0f} us -> {'met' if step99 <= TARGET_US else 'NOT met'} at p99 "
+          f"({step99 / TARGET_US:.1%} of target; the 2 Hz period is 500000 us)")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
