@@ -1,14 +1,15 @@
 """ArmNode against the real plant (sim_plant.PlantNode) on the in-memory bus, base at rest (no base node)."""
 
 import dataclasses
+import threading
 
 import numpy as np
 import pytest
 
 from common.bus import InMemoryBus
-from common.clock import VirtualClock
+from common.clock import VirtualClock, WallClock
 from common.messages import JointTorque
-from common.node import run_virtual
+from common.node import run_virtual, run_wall
 from common.params import PaperParams
 from common.paths import Circle, Line
 from common.puma560 import Q_LIMITS, wrist_centre
@@ -224,3 +225,20 @@ def test_an_unreachable_reference_is_clamped_never_nan():
     # the arm stretched towards the reference, as far as the workspace allows
     p = wrist_centre(q)
     assert np.linalg.norm(p) > 0.85 and p[0] > 0.8
+
+
+@pytest.mark.timeout(60)
+def test_runs_on_the_wall_clock_and_stops_safely():
+    """run_wall (the process runner's loop): without a plant the arm only asks for brakes, then stops braked."""
+    clock = WallClock()
+    hub = InMemoryBus(clock)
+    arm = ArmNode(clock, hub.view("arm"), _scenario())
+    got: list[JointTorque] = []
+    health = hub.view("monitor")
+    health.subscribe("arm/joint_torque", got.append)
+    h = health.latest("arm/health")
+    run_wall(arm, clock, threading.Event(), gc_in_slack=False, duration=1.2)
+    assert len(got) >= 10  # ~65 Hz brake requests (loose: the machine is shared)
+    assert all(m.brake and not np.any(m.tau) for m in got)
+    assert got[-1].js_seq == 0  # the final one from stop(): nothing was ever answered
+    assert h.value is not None and "cart" in h.value.tasks
