@@ -31,8 +31,10 @@ Path finished (``gripper_ref.done``): the behaviours keep running. The reference
 at p(1), so the arm coordination brings the base into the dead zone, where its command is exactly
 zero and the base rests; obstacle avoidance stays active meanwhile.
 
-stop() publishes a zero CmdVel. Counters ``boundary`` (steps under the anti-deadlock rule) and
-``boundary_entries`` (times it was entered) show the rule at work in health.
+A safety stop keeps the boundary-following side (``self.side``): the hold ends by itself once the
+obstacle no longer blocks the arm coordination. stop() publishes a zero CmdVel. Counters
+``boundary`` (steps under the anti-deadlock rule) and ``boundary_entries`` (times it was entered)
+show the rule at work in health.
 """
 
 from __future__ import annotations

@@ -13,16 +13,17 @@ least ``range_max`` means no return. The steps, all vectorised numpy:
    clusters of fewer than ``B.min_cluster_points`` returns are noise and dropped;
 3. closest point of each cluster. Near it the range is flat in angle (second order), so with range
    noise the single shortest return r_min lies centimetres to the side of the true closest point
-   (p95 about 3 cm for a disc or a wall at 0.1 to 0.6 m with 5 mm noise). Instead: its *bearing* is
-   the mean bearing of the returns within ``B.closest_band`` of r_min, weighted by a triangle kernel
-   (1 at r_min, 0 at r_min + band): for a disc, and for a wall away from its ends, those returns
-   form an arc symmetric about the true closest point (p95 error about 6 mm for a disc, 9 mm for a
-   wall). Its *distance* is the mean range of the returns within +-WINDOW_RAYS rays of that bearing
-   (unbiased, noise / sqrt(5); the shortest return alone is about 1.5 sigma short). Near a wall's
-   end the arc is one-sided (the cap side is far more curved than the face) and the bearing leans
-   towards the face: up to about 7 % of the distance (4 degrees of bearing), without noise. ``closest_band`` 0
-   gives the plain shortest return (exact without noise). Obstacles are ordered by r_min. Base frame
-   first, then the world frame with the odometry pose: ``p = (x, y) + Rz(theta) r_base``.
+   (p95 3 cm for a disc, 6 cm for a wall, at 0.1 to 0.6 m with 5 mm noise). Instead: its *bearing*
+   is the mean bearing of the returns within ``B.closest_band`` of r_min, weighted by a triangle
+   kernel (1 at r_min, 0 at r_min + band): for a disc, and for a wall away from its ends, those
+   returns form an arc symmetric about the true closest point (p95 error 6 mm for a disc, 9 mm
+   for a wall). Its *distance* is the mean range of the returns within +-WINDOW_RAYS rays of that
+   bearing (unbiased, noise / sqrt(5); the shortest return alone is about 1.5 sigma short). Near a
+   wall's end the arc is one-sided (the cap is far more curved than the face) and the bearing
+   leans towards the face: up to about 7 % of the distance (4 degrees), even without noise;
+   ``closest_band`` 0 gives the plain shortest return (exact without noise, poor with it).
+   Obstacles are ordered by r_min. Base frame first, then the world frame with the odometry pose:
+   ``p = (x, y) + Rz(theta) r_base``.
 
 The nearest cluster drives the obstacle field. Its offset ``r_ob`` from the base centre (world axes,
 Rz(theta) r_base) does not depend on the odometry *position*, only on its heading, so odometry
