@@ -16,6 +16,7 @@ Arm solution, with :math:`r^2 = p_x^2 + p_y^2`, :math:`L = \\sqrt{a_3^2 + d_4^2}
     u = \\pm\\sqrt{r^2 - d_3^2},\\quad q_1 = atan2(p_y, p_x) + atan2(d_3, u)
 
     \\cos\\beta = (u^2 + p_z^2 - a_2^2 - L^2) / (2 a_2 L),\\quad q_3 = \\beta - \\phi
+    \\quad (\\beta = \\pm\\arccos(\\cdot))
 
     q_2 = atan2(p_z, u) - atan2(L \\sin\\beta, a_2 + L \\cos\\beta)
 
@@ -24,10 +25,12 @@ with elbow up when :math:`u \\sin\\beta < 0`. Wrist: :math:`R_{36} = R_{03}^T R 
 Default configuration (:data:`DEFAULT_CONFIG`, :data:`Q_HOME`): right arm, elbow DOWN. With the
 joint-3 limit of +-135 deg the elbow-up right arm only bends 47.7 deg from full stretch, so it
 reaches wrist-centre distances of 0.79 m and more in the arm plane: useless for the task's 0.4 to
-0.8 m in front of the base at shoulder height. The elbow-down arm covers all of it (q2 from about
--96 to +10 deg, q3 from about -70 to +30 deg). Gripper orientation default :data:`R_FORWARD`:
-approach axis (z6) horizontal along +x of the shoulder frame, x6 down; pointing down would need
-|q5| > 90 deg with the elbow down, beyond joint 5's 100 deg over most of the workspace.
+0.8 m in front of the base at shoulder height. The elbow-down arm covers all of it: over cylindrical
+0.4 to 0.8 m (spherical <= 0.8 m), |z| <= 0.31 m and +-60 deg around +x, q2 stays in -96..-3 deg,
+q3 in -38..42 deg and q5 (with R_FORWARD) in -98.5..-6 deg: no singularity, no limit. Default gripper
+orientation :data:`R_FORWARD`: approach axis (z6) horizontal along +x of the shoulder frame, x6 down;
+pointing down would need |q5| > 90 deg with the elbow down, beyond joint 5's 100 deg over most of the
+workspace.
 
 Errors (common/errors.py), never NaN: :class:`UnreachableError` (closer than d3 to the joint-1 axis,
 beyond full stretch, inside the fold), :class:`SingularError` (the shoulder singularity u = 0, i.e.
@@ -65,6 +68,7 @@ _LIM5 = P.Q_LIMITS[4, 1]
 
 #: Default gripper orientation in the shoulder frame: z6 (approach) along +x, x6 down, y6 along +y.
 R_FORWARD = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+_R_FORWARD_ROWS = R_FORWARD.tolist()
 
 
 class Config(NamedTuple):
@@ -111,17 +115,25 @@ def _arm_branches(px: float, py: float, pz: float) -> list[tuple[float, float, f
     if abs(c) > 1.0 - EPS_STRETCH:
         raise SingularError("elbow singularity: full stretch" if c > 0 else "elbow singularity: full fold")
     beta = math.acos(c)
-    sb = math.sin(beta)
-    k = _L * c + _A2
+    gamma = math.atan2(_L * math.sin(beta), _L * c + _A2)  # angle at the shoulder, elbow to wrist line
+    q3p = beta - _PHI  # sin(beta) > 0; already in (-pi, pi]
+    q3m = -beta - _PHI  # sin(beta) < 0
+    if q3m <= -_PI:
+        q3m += _TWO_PI
     az = math.atan2(py, px)
     out = []
     for arm in (RIGHT, LEFT):
         u = arm * u0
         q1 = _wrap(az + math.atan2(_D3, u))
         elev = math.atan2(pz, u)
-        for elbow in (UP, DOWN):
-            s = -arm * elbow * sb  # sin(beta) of this branch: elbow up <=> u sin(beta) < 0
-            out.append((q1, _wrap(elev - math.atan2(_L * s, k)), _wrap(math.atan2(s, c) - _PHI), arm, elbow))
+        # elbow up <=> u sin(beta) < 0; q2 = elev - atan2(L sin(beta), a2 + L cos(beta))
+        up, down = _wrap(elev + arm * gamma), _wrap(elev - arm * gamma)
+        if arm == RIGHT:
+            out.append((q1, up, q3m, arm, UP))
+            out.append((q1, down, q3p, arm, DOWN))
+        else:
+            out.append((q1, up, q3p, arm, UP))
+            out.append((q1, down, q3m, arm, DOWN))
     return out
 
 
@@ -174,8 +186,8 @@ def _target(T) -> tuple[float, float, float, list]:
     return px, py, pz, R
 
 
-def _branches(T, within_limits: bool) -> list[tuple[float, float, float, float, float, float, Config]]:
-    """Every solution of T as (q1..q6, Config); joint limits applied when within_limits."""
+def _branches(T, within_limits: bool) -> list[tuple[float, float, float, float, float, float, int, int, int]]:
+    """Every solution of T as (q1..q6, arm, elbow, wrist); joint limits applied when within_limits."""
     px, py, pz, R = _target(T)
     out = []
     lo5, hi5 = _LIM[4]
@@ -186,15 +198,16 @@ def _branches(T, within_limits: bool) -> list[tuple[float, float, float, float, 
                 continue
             q1, q2, q3 = fitted
         m = _r36(q1, q2, q3, R)
-        if math.hypot(m[3], m[4]) < EPS_WRIST:
+        if math.hypot(m[3], m[4]) < EPS_WRIST:  # on any arm branch inside the limits: no silent branch jump
             raise SingularError("wrist singularity: q5 = 0 (joint 4 and 6 axes aligned)")
         q4, q5, q6 = _wrist_pair(*m)
         if within_limits:
             q5 = _fit(q5, lo5, hi5)
             if q5 is None:
                 continue
-        out.append((q1, q2, q3, q4, q5, q6, Config(arm, elbow, 1)))
-        out.append((q1, q2, q3, _wrap(q4 + _PI), -q5, _wrap(q6 + _PI), Config(arm, elbow, -1)))
+        out.append((q1, q2, q3, q4, q5, q6, arm, elbow, 1))
+        out.append((q1, q2, q3, q4 - _PI if q4 > 0.0 else q4 + _PI, -q5, q6 - _PI if q6 > 0.0 else q6 + _PI,
+                    arm, elbow, -1))
     return out
 
 
@@ -215,7 +228,7 @@ def solutions(T, within_limits: bool = True) -> np.ndarray:
 
 def branches(T, within_limits: bool = True) -> list[tuple[np.ndarray, Config]]:
     """:func:`solutions` with the branch labels of each solution."""
-    return [(np.array(s[:6]), s[6]) for s in _branches(T, within_limits)]
+    return [(np.array(s[:6]), Config(*s[6:])) for s in _branches(T, within_limits)]
 
 
 def configuration(q) -> Config:
@@ -239,7 +252,11 @@ def _closest(cands, ref: list[float]) -> list[float]:
     best, best_d = None, math.inf
     r1, r2, r3, r4, r5, r6 = ref
     for c in cands:
-        q4, q6 = _near(c[3], r4, _LIM4), _near(c[5], r6, _LIM6)
+        q4, q6 = c[3], c[5]  # in (-pi, pi]: shift only when more than half a turn from the reference
+        if not -_PI <= q4 - r4 <= _PI:
+            q4 = _near(q4, r4, _LIM4)
+        if not -_PI <= q6 - r6 <= _PI:
+            q6 = _near(q6, r6, _LIM6)
         d = ((c[0] - r1) ** 2 + (c[1] - r2) ** 2 + (c[2] - r3) ** 2
              + (q4 - r4) ** 2 + (c[4] - r5) ** 2 + (q6 - r6) ** 2)
         if d < best_d:
@@ -294,17 +311,17 @@ def wrist_angles(q1: float, q2: float, q3: float, R, q_ref) -> tuple[float, floa
     singularity (|sin q5| < EPS_WRIST) q4 stays at q_ref[3] and q6 takes up the rest of the roll.
     Never raises on a finite R: the wrist centre does not depend on joints 4 to 6.
     """
-    rows = R.tolist() if isinstance(R, np.ndarray) else R
+    rows = _R_FORWARD_ROWS if R is R_FORWARD else R.tolist() if isinstance(R, np.ndarray) else R
     ref = q_ref.tolist() if isinstance(q_ref, np.ndarray) else q_ref
     r4, r5, r6 = ref[3], ref[4], ref[5]
     m11, m21, m31, m13, m23, m33 = _r36(q1, q2, q3, rows)
     if not math.isfinite(m11 + m21 + m31 + m13 + m23 + m33):
         raise KinematicsError("non-finite gripper orientation")
     if math.hypot(m13, m23) < EPS_WRIST:
-        q4 = _near(r4, r4, _LIM4)
+        q4 = min(max(r4, -_LIM4), _LIM4)
         if m33 > 0.0:
             return q4, 0.0, _near(math.atan2(m21, m11) - q4, r6, _LIM6)
-        return q4, math.copysign(_LIM5, r5), r6
+        return q4, math.copysign(_LIM5, r5), min(max(r6, -_LIM6), _LIM6)
     q4, q5, q6 = _wrist_pair(m11, m21, m31, m13, m23, m33)
     q5c = min(q5, _LIM5)
     a = (_near(q4, r4, _LIM4), q5c, _near(q6, r6, _LIM6))
@@ -366,5 +383,5 @@ def _home() -> np.ndarray:
     raise AssertionError("no default-configuration home pose")  # pragma: no cover
 
 
-DEFAULT_CONFIG = Config(RIGHT, DOWN, -1)  #: right arm, elbow down, q5 < 0 (with R_FORWARD: q4 = q6 = 0)
+DEFAULT_CONFIG = Config(RIGHT, DOWN, -1)  #: right arm, elbow down, q5 < 0 (with R_FORWARD: q4, q6 near 0)
 Q_HOME = _home()  #: [rad] a start pose in DEFAULT_CONFIG; use it as the first q_ref
