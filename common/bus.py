@@ -18,8 +18,8 @@ from __future__ import annotations
 import logging
 import random
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from common.clock import Clock, VirtualClock
 from common.errors import BusError, MessageError
@@ -194,6 +194,7 @@ class InMemoryBus(Bus):
         self.codec = codec
         self._rng = random.Random(self.link.seed)
         self._views: list[_View] = []
+        self._receivers: dict[str, list[_View]] = {}  #: topic -> views subscribed to it (rebuilt on subscribe)
         self.sent: Counter[str] = Counter()
         self.lost: Counter[str] = Counter()
 
@@ -205,7 +206,7 @@ class InMemoryBus(Bus):
 
     def _route(self, topic: str, msg: Message) -> None:
         self.sent[topic] += 1
-        link = self.links.get(topic, self.link)
+        link = self.links.get(topic, self.link) if self.links else self.link
         if link.ideal:
             self._fanout(topic, msg)
             return
@@ -218,15 +219,16 @@ class InMemoryBus(Bus):
         self.clock.call_at(t, lambda: self._fanout(topic, msg))
 
     def _fanout(self, topic: str, msg: Message) -> None:
+        views = self._receivers.get(topic)
+        if views is None:
+            views = self._receivers[topic] = [v for v in self._views if v.wants(topic)]
         if self.codec:
             data = encode(msg)
-            for v in self._views:
-                if v.wants(topic):
-                    v._receive_bytes(topic, data)
+            for v in views:
+                v._receive_bytes(topic, data)
             return
-        for v in self._views:
-            if v.wants(topic):
-                v._deliver(topic, msg)
+        for v in views:
+            v._deliver(topic, msg)
 
     def _send(self, topic: str, msg: Message) -> None:
         self._route(topic, msg)
@@ -241,6 +243,9 @@ class _View(Bus):
 
     def wants(self, topic: str) -> bool:
         return topic in self._slots or topic in self._callbacks
+
+    def _declare_subscriber(self, topic: str) -> None:
+        self._hub._receivers.pop(topic, None)  # the hub rebuilds this topic's receiver list on the next message
 
     def _send(self, topic: str, msg: Message) -> None:
         self._hub._route(topic, msg)

@@ -20,8 +20,8 @@ from __future__ import annotations
 import gc
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from common.bus import Bus, Publisher, Slot
 from common.clock import Clock, VirtualClock, WallClock
@@ -92,7 +92,7 @@ class Node:
                     stats.record(0.0, time.perf_counter() - t0)
                 else:
                     fn(msg)
-                    stats.record(0.0, 0.0)
+                    stats.tick()
 
         self.bus.subscribe(topic, run)
 
@@ -151,7 +151,7 @@ def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> 
     def tick() -> None:
         with node.lock:
             fn()
-        stats.record(0.0, 0.0)
+        stats.tick()
         k[0] += 1
         clock.call_at(t_first + k[0] * period, tick)  # no drift: deadlines from the first one
 

@@ -116,8 +116,8 @@ class Sine(Path):
 
     def p(self, s: float) -> np.ndarray:
         x = self.length * s
-        return np.array([self.start[0] + x, self.start[1] + self.amplitude * math.sin(2 * math.pi * x / self.wavelength),
-                         self.height])
+        y = self.start[1] + self.amplitude * math.sin(2 * math.pi * x / self.wavelength)
+        return np.array([self.start[0] + x, y, self.height])
 
     def dp(self, s: float) -> np.ndarray:
         k = 2 * math.pi / self.wavelength

@@ -86,6 +86,10 @@ class TaskStats:
         if lateness > self.period or exec_s > self.period:
             self.overruns += 1
 
+    def tick(self) -> None:
+        """Count one run without timing it (virtual clock: lateness and execution time are not measured)."""
+        self.lateness.n += 1
+
     def to_dict(self) -> dict[str, object]:
         """What health publishes for this task: summaries and the raw lateness bins."""
         lat, ex = self.lateness.summary(), self.exec.summary()

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -58,13 +57,13 @@ def scenarios() -> None:
 @app.command()
 def simulate(
     scenario: str = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file."),
-    seed: Optional[int] = typer.Option(None, help="Noise seed (default: the scenario's)."),
-    duration: Optional[float] = typer.Option(None, help="Longest simulated time [s] (default: the scenario's)."),
-    record: Optional[Path] = typer.Option(None, help="Directory for telemetry.rrd and summary.json."),
+    seed: int | None = typer.Option(None, help="Noise seed (default: the scenario's)."),
+    duration: float | None = typer.Option(None, help="Longest simulated time [s] (default: the scenario's)."),
+    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd and summary.json."),
     link_delay: float = typer.Option(0.0, "--link-delay", help="Emulated inter-host link delay [ms]."),
     link_jitter: float = typer.Option(0.0, "--link-jitter", help="Emulated uniform jitter [ms] on top of the delay."),
     link_loss: float = typer.Option(0.0, "--link-loss", help="Emulated loss probability on inter-host topics [0..1)."),
-    compensation: Optional[bool] = typer.Option(None, "--compensation/--no-compensation",
+    compensation: bool | None = typer.Option(None, "--compensation/--no-compensation",
                                                 help="Predict the base pose between odometry samples."),
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),

@@ -10,9 +10,9 @@ delay, jitter and loss apply to the topics that cross hosts in the two-host prof
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from common.bus import InMemoryBus, Link
 from common.clock import VirtualClock
