@@ -34,10 +34,14 @@ def spectrum(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t, e = np.asarray(t, dtype=float), np.asarray(e, dtype=float).ravel()
     if len(t) < 8:
         return np.zeros(0), np.zeros(0)
-    dt = float(np.median(np.diff(t)))
-    n = int(round((t[-1] - t[0]) / dt)) + 1
-    tu = t[0] + dt * np.arange(n)
-    eu = np.interp(tu, t, e)
+    d = np.diff(t)
+    dt = float(np.median(d))
+    if np.allclose(d, dt, rtol=1e-6, atol=1e-9):  # uniform already (to the 1 ns of a recording)
+        n, tu, eu = len(t), t, e
+    else:
+        n = int(round((t[-1] - t[0]) / dt)) + 1
+        tu = t[0] + dt * np.arange(n)
+        eu = np.interp(tu, t, e)
     eu = eu - np.polyval(np.polyfit(tu - tu[0], eu, 1), tu - tu[0])
     w = np.hanning(n)
     return np.fft.rfftfreq(n, dt), 2.0 * np.abs(np.fft.rfft(eu * w)) / w.sum()

@@ -1,9 +1,18 @@
 """The telemetry bridge: bus -> Rerun (DESIGN.md, "Telemetry (Rerun)"), the one code path of
 ``simulate --record``, ``run --record`` and ``remanip telemetry``.
 
-Inputs (common.messages): ``plant/truth`` (Truth: t, base, v_b, r_g, q, clearance),
-``arm/gripper_ref`` (GripperRef: r_dg, s, C, r_g, r_b, done), ``plant/scan`` (Scan),
-``plant/odom`` (Odom), ``base/cmd_vel`` (CmdVel) and ``<node>/health`` (Health).
+Inputs and the fields used (common.messages, schema version 1):
+
+==================  ==========  ========================================================================
+topic               type        fields
+==================  ==========  ========================================================================
+plant/truth         Truth       t [s], base (x, y, theta) [m, rad], v_b [m/s], r_g [m], q [rad], clearance [m]
+arm/gripper_ref     GripperRef  r_dg [m], s, C, r_g [m] (the arm's estimate), done (latest value only)
+plant/scan          Scan        angle_min, angle_step [rad] (base frame), ranges [m], range_max [m]
+plant/odom          Odom        x, y [m], theta [rad]
+base/cmd_vel        CmdVel      vx, vy [m/s], omega [rad/s]
+<node>/health       Health      node, tasks {task: late_p99, exec_p99 [s], overruns, skipped}, counters
+==================  ==========  ========================================================================
 
 Lean by construction: a message only copies its numbers into a growable row buffer; every
 ``flush_s`` of clock time (and at :meth:`TelemetryBridge.stop`) the rows are turned into
@@ -18,89 +27,29 @@ paired row on). Other topics are placed on plant time as estimated at reception,
 
 from __future__ import annotations
 
-import os
-import sys
-import uuid
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import rerun as rr
 
 from common.bus import Bus
 from common.clock import Clock
-from common.errors import BusError
 from common.messages import CmdVel, GripperRef, Health, Odom, Scan, Truth
 from common.node import Node
 from common.scenario import Scenario
 from deploy import scene
-from deploy.blueprint import BASE_COLOUR, GRIPPER_COLOUR, TIMELINE, blueprint, log_static
+from deploy.blueprint import BASE_COLOUR, GRIPPER_COLOUR, TIMELINE, log_static
 from deploy.recording import load_run_metadata, save_run_metadata  # noqa: F401  (re-exported)
+from deploy.sink import Sink, have_display, open_recording  # noqa: F401  (re-exported)
 
-APP_ID = "remanip"
 METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_base_cyl", "metrics/ref_base_sph",
            "metrics/clearance", "metrics/base_speed", "metrics/s", "metrics/C")
 STATE = ("state/ref", "state/gripper", "state/base")
 ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
-HEALTH_KEYS = ("late_p99", "exec_p99", "overruns", "skipped")  #: values of health/<node>/<task> (times in ms)
+HEALTH_KEYS = ("late_p99", "exec_p99", "overruns", "skipped")  #: values of health/<node>/<task> (*_p99 in ms)
 
 # column layout of the truth rows
 _T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _W = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20
-
-
-@dataclass(frozen=True)
-class Sink:
-    """Where the bridge logs (any combination; none of them: a disabled stream that costs nothing).
-
-    save: an .rrd file; serve: a gRPC server on ``bind``:``port`` for remote viewers
-    (``rerun --connect rerun+http://HOST:PORT/proxy``); spawn: a local viewer (needs a display);
-    connect: the gRPC url of a running viewer.
-    """
-
-    save: Path | str | None = None
-    serve: bool = False
-    spawn: bool = False
-    connect: str | None = None
-    port: int = 9876
-    bind: str = "127.0.0.1"
-
-    @property
-    def url(self) -> str:
-        return f"rerun+http://{self.bind}:{self.port}/proxy"
-
-
-def have_display() -> bool:
-    """True when a viewer window could open (X11 / Wayland on Linux; assumed elsewhere)."""
-    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def open_recording(sink: Sink, scenario: Scenario | None = None, recording_id: str | None = None) -> rr.RecordingStream:
-    """A RecordingStream logging to ``sink`` with the remanip blueprint; raises BusError if it cannot."""
-    rid = recording_id or f"{scenario.name if scenario else 'remanip'}-{uuid.uuid4().hex[:12]}"
-    if not (sink.save or sink.serve or sink.spawn or sink.connect):
-        return rr.RecordingStream(APP_ID, recording_id=rid, default_enabled=False, send_properties=False)
-    rec = rr.RecordingStream(APP_ID, recording_id=rid)
-    rec.set_log_time_enabled(False)  # one timeline, sim_time: a recording is the same whenever it was made
-    rec.set_log_tick_enabled(False)
-    sinks: list = []
-    if sink.save:
-        Path(sink.save).parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(sink.save)))
-    if sink.serve:
-        sinks.append(rr.GrpcServerSink(bind_ip=sink.bind, port=sink.port))
-    if sink.spawn:
-        if not have_display():
-            raise BusError("no display to spawn a Rerun viewer on (DISPLAY / WAYLAND_DISPLAY unset): use --serve "
-                           "and `rerun --connect rerun+http://HOST:PORT/proxy` elsewhere, or --save FILE.rrd")
-        rec.spawn(port=sink.port, connect=False)
-        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{sink.port}/proxy"))
-    if sink.connect:
-        sinks.append(rr.GrpcSink(sink.connect))
-    try:
-        rec.set_sinks(*sinks, default_blueprint=blueprint(scenario))
-    except Exception as e:  # rerun raises RuntimeError / ValueError for a bad path, port or url
-        raise BusError(f"cannot open the Rerun sink {sink}: {e}") from None
-    return rec
 
 
 class _Rows:
@@ -129,6 +78,12 @@ class _Trail:
     k: int = -1  #: window index
     pts: list = field(default_factory=list)
     next_t: float = float("-inf")  #: [s] next re-log of the growing window
+
+
+def _next_tick(prev: float, dt: float, t: float) -> float:
+    """Next decimation deadline [s] after a sample taken at ``t``: on the grid prev + dt, or t + dt after a gap."""
+    n = prev + dt
+    return n if n > t else t + dt
 
 
 def _scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, v: np.ndarray) -> None:
@@ -167,6 +122,7 @@ class TelemetryBridge(Node):
         self._odom, self._cmd = _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
+        self._named: set[str] = set()  # health entities whose series names are logged
         self._ref = self.latest("arm/gripper_ref")  # latest-value slot: no callback per reference
         self._truth_t, self._truth_rx, self._pose = float("nan"), 0.0, None
         self._next_scene = self._next_scan = float("-inf")
@@ -211,7 +167,7 @@ class TelemetryBridge(Node):
             row[_HAS] = 0.0
         self._truth_t, self._truth_rx, self._pose = m.t, self.clock.now(), m.base
         if m.t >= self._next_scene:
-            self._next_scene = max(self._next_scene + self.scene_dt, m.t)
+            self._next_scene = _next_tick(self._next_scene, self.scene_dt, m.t)
             s = self._scene.row()
             s[0], s[1:4], s[4:7], s[7:13] = m.t, m.base, m.r_g, m.q
             if ref is not None:
@@ -229,7 +185,7 @@ class TelemetryBridge(Node):
         t = self.plant_time(m.stamp)
         if self._pose is None or t < self._next_scan:
             return
-        self._next_scan = max(self._next_scan + self.scan_dt, t)
+        self._next_scan = _next_tick(self._next_scan, self.scan_dt, t)
         self._scans.append((t, scene.scan_points(m.angle_min, m.angle_step, m.ranges, m.range_max, self._pose)))
 
     def _on_odom(self, m: Odom) -> None:  # type: ignore[override]
@@ -244,8 +200,7 @@ class TelemetryBridge(Node):
         t = self.plant_time(m.stamp)
         for task, st in m.tasks.items():
             if isinstance(st, dict):
-                vals = [1e3 * float(st.get("late_p99", 0.0)), 1e3 * float(st.get("exec_p99", 0.0)),
-                        float(st.get("overruns", 0)), float(st.get("skipped", 0))]
+                vals = [float(st.get(k, 0.0)) * (1e3 if k.endswith("_p99") else 1.0) for k in HEALTH_KEYS]
                 self._health.setdefault(f"health/{m.node}/{task}", []).append((t, vals))
         for name, v in m.counters.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
@@ -272,6 +227,11 @@ class TelemetryBridge(Node):
             self.rec.send_columns("world/laser", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=cols)
             self._scans = []
         for path, vals in self._health.items():
+            if path not in self._named:
+                self._named.add(path)
+                names = [f"{k} [ms]" if k.endswith("_p99") else k for k in HEALTH_KEYS] if len(vals[0][1]) > 1 \
+                    else [path.rsplit("/", 1)[-1]]
+                self.rec.log(path, rr.SeriesLines(names=names), static=True)
             if vals:
                 _scalars(self.rec, path, np.array([v[0] for v in vals]), np.array([v[1] for v in vals]))
         self._health = {k: [] for k in self._health}
