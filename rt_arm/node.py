@@ -114,7 +114,7 @@ class ArmNode(Node):
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
-        self.mode = "wait"  #: wait (no joint state yet) | run | hold (input stale) | brake
+        self.mode = "wait"  #: wait (no joint state yet) | run | hold_joint_state | hold_odom | brake
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
@@ -166,7 +166,7 @@ class ArmNode(Node):
         self._own_stall(now)
         js: JointState | None = self.js.value  # type: ignore[assignment]
         if js is None or self.q_set is None:
-            self.count("brake_no_joint_state")
+            self.count("wait_joint_state")  # Cartesian ticks spent waiting for the first joint state
             self._brake()
             return
         js_age = self._js_fresh.age(now, self._stall_total)
@@ -175,7 +175,7 @@ class ArmNode(Node):
             self._brake()
             return
         if js_age > self.safety.joint_state_stale_s:
-            self._enter("hold", "joint_state_stale")
+            self._enter("hold_joint_state", "joint_state_stale")
             self.C = 0.0
             self._publish_ref(js)
             return
@@ -186,7 +186,7 @@ class ArmNode(Node):
             self.count("waiting_odom")
             return
         if self._odom_fresh.age(now, self._stall_total) > self.safety.odom_stale_s:
-            self._enter("hold", "odom_stale")
+            self._enter("hold_odom", "odom_stale")
             self.C = 0.0
             self._publish_ref(js)
             return
