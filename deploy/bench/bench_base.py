@@ -9,7 +9,9 @@ Measures, in one run on this machine (figures, never assertions: the VM is share
 - step: one ``BaseNode.step()`` (staleness checks, perception, behaviours, arbitration, publishing
   cmd_vel on the in-memory bus) with fresh inputs [us];
 
-p50 and p99 of each, and each p50 against the floor's. Target: step <= 2 ms (the 2 Hz loop has 500 ms).
+p50 and p99 of each, and each p50 against the floor's. Target: step <= 2 ms (the 2 Hz loop has 500 ms);
+the verdict is given for p50 and p99 separately. On a shared VM the wall-clock p99 is mostly preemption,
+so the p99 of the thread's CPU time (``time.thread_time``) is printed beside it.
 The candidates interleave round by round so they all see the same machine load; scans cycle through
 50 poses so no result is reused.
 """
@@ -17,6 +19,7 @@ The candidates interleave round by round so they all see the same machine load; 
 from __future__ import annotations
 
 import argparse
+import gc
 import time
 
 import numpy as np
@@ -49,8 +52,8 @@ def percentiles(samples: list[float]) -> tuple[float, float]:
     return float(np.percentile(a, 50)), float(np.percentile(a, 99))
 
 
-def bench(calls: int = 2000, repeat: int = 5) -> dict[str, tuple[float, float]]:
-    """(p50, p99) [us] per candidate: floor, perceive, behaviours, step."""
+def bench(calls: int = 2000, repeat: int = 5) -> dict[str, tuple[float, float, float]]:
+    """(p50, p99, p99 of thread CPU time) [us] per candidate: floor, perceive, behaviours, step."""
     sc = scenario()
     pp, B, P = sc.params.plant, sc.params.base, sc.params.paper
     laser = Laser(sc.obstacles, pp.laser_rays, pp.laser_range_max, pp.laser_noise, np.random.default_rng(1))
@@ -67,35 +70,49 @@ def bench(calls: int = 2000, repeat: int = 5) -> dict[str, tuple[float, float]]:
     floor_x = np.linspace(-np.pi, np.pi, pp.laser_rays)
     r_dgb, p_o = np.array([0.9, 0.3, 0.05]), np.array([0.25, 0.1])
 
-    def behaviours() -> None:
+    def floor(i: int) -> None:
+        np.cos(floor_x)
+
+    def perception(i: int) -> None:
+        perceive(scans[i % len(scans)], poses[i % len(poses)], B)
+
+    def behaviours(i: int) -> None:
         arbitrate(arm_coordination(r_dgb, P), obstacle_avoidance(np.zeros(2), p_o, P), P, B, 0)
 
-    samples: dict[str, list[float]] = {"floor": [], "perceive": [], "behaviours": [], "step": []}
-    pc = time.perf_counter
-    for _ in range(repeat):
-        for _i in range(calls):
-            t0 = pc()
-            np.cos(floor_x)
-            samples["floor"].append(pc() - t0)
-        for i in range(calls):
-            scan, pose = scans[i % len(scans)], poses[i % len(poses)]
-            t0 = pc()
-            perceive(scan, pose, B)
-            samples["perceive"].append(pc() - t0)
-        for _i in range(calls):
-            t0 = pc()
-            behaviours()
-            samples["behaviours"].append(pc() - t0)
-        for i in range(calls):
-            clock.t += 0.5
-            odom_pub.put(Odom(*poses[i % len(poses)]))
-            scan_pub.put(scans[i % len(scans)])
-            ref_pub.put(ref)
-            t0 = pc()
-            node.step()
-            samples["step"].append(pc() - t0)
+    def feed(i: int) -> None:  # not timed: the bus delivers between ticks
+        clock.t += 0.5
+        odom_pub.put(Odom(*poses[i % len(poses)]))
+        scan_pub.put(scans[i % len(scans)])
+        ref_pub.put(ref)
+
+    def step(i: int) -> None:
+        node.step()
+
+    candidates = {"floor": (floor, None), "perceive": (perception, None), "behaviours": (behaviours, None),
+                  "step": (step, feed)}
+    samples: dict[str, list[float]] = {k: [] for k in candidates}
+    cpu: dict[str, list[float]] = {k: [] for k in candidates}
+    pc, tc = time.perf_counter, time.thread_time
+    gc.collect()
+    gc.disable()  # as under run_wall: the collector runs only in the slack between ticks
+    try:
+        for _ in range(repeat):
+            for name, (fn, before) in candidates.items():
+                out, out_cpu = samples[name], cpu[name]
+                for i in range(calls):
+                    if before is not None:
+                        before(i)
+                    c0 = tc()
+                    t0 = pc()
+                    fn(i)
+                    t1 = pc()
+                    out_cpu.append(tc() - c0)
+                    out.append(t1 - t0)
+                gc.collect()
+    finally:
+        gc.enable()
     assert node.last is not None and node.last.reason == "", node.last  # the full path ran, not a safety stop
-    return {k: percentiles(v) for k, v in samples.items()}
+    return {k: (*percentiles(v), percentiles(cpu[k])[1]) for k, v in samples.items()}
 
 
 def main() -> None:  # pragma: no cover - manual tool
@@ -109,12 +126,16 @@ def main() -> None:  # pragma: no cover - manual tool
     labels = {"floor": "floor: np.cos on 720 values", "perceive": "perceive (720 rays, 2 obstacles)",
               "behaviours": "behaviours + arbitration", "step": "BaseNode.step (all, cmd_vel out)"}
     for k, label in labels.items():
-        p50, p99 = r[k]
-        print(f"  {label:36s} p50 {p50:8.1f} us   p99 {p99:8.1f} us   {p50 / f50:7.1f} x floor")
-    step50, step99 = r["step"]
-    print(f"  target: step <= {TARGET_US:.0f} us -> {'met' if step99 <= TARGET_US else 'NOT met'} at p99 "
-          f"({step99 / TARGET_US:.1%} of target; the 2 Hz period is 500000 us)")
+        p50, p99, c99 = r[k]
+        print(f"  {label:36s} p50 {p50:8.1f} us   p99 {p99:8.1f} us   cpu p99 {c99:8.1f} us   {p50 / f50:6.1f} x floor")
+    step50, step99, cpu99 = r["step"]
 
+    def verdict(x: float) -> str:
+        return f"{'met' if x <= TARGET_US else 'NOT met'} ({x / TARGET_US:.1%} of it)"
+
+    print(f"  target: step <= {TARGET_US:.0f} us: p50 {verdict(step50)}; cpu p99 {verdict(cpu99)}; wall p99 "
+          f"{verdict(step99)}, the gap to cpu p99 being preemption on this shared machine")
+    print("  (the 2 Hz base period is 500000 us)")
 
 if __name__ == "__main__":  # pragma: no cover
     main()
