@@ -1,0 +1,130 @@
+"""Which processes a ``remanip run`` starts, with which Zenoh endpoints (DESIGN.md, "Zenoh deployment").
+
+Two topologies, both on this machine:
+
+- **loopback mesh** (default): every node a Zenoh peer on 127.0.0.1, node k listening on
+  ``port + k`` (plant, arm, base, telemetry) and connecting to the others
+  (:mod:`common.zenoh_config`). ``port`` is a random free run of four ports unless given, so
+  two runs or parallel tests never collide. The launcher itself listens on nothing and connects
+  to every node.
+- **two hosts on loopback** (``--two-host``): the profile of ``deploy/zenoh/two_host/`` with its
+  addresses replaced by loopback ports: a router for the "rt" host (plant, arm) and one for the
+  "linux" host (base, telemetry, the launcher), each node a client of its host's router, the
+  routers linked on one port standing for the inter-host link. On two real machines the same
+  profile files run with their own addresses (docs/operations.md, "Two hosts").
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from common.zenoh_config import free_port, tcp
+from deploy.process import BusOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from deploy.launcher import RunOptions
+
+NODES = ("plant", "arm", "base")
+RT_HOST, LINUX_HOST = ("plant", "arm"), ("base", "telemetry")
+#: how a child runs the remanip command line (the console script may not be on PATH)
+CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
+#: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
+ROUTER_STAGE = 3
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One child process: ``name``, full argv (without ``--parent-pid``), role and stop stage."""
+
+    name: str
+    argv: list[str]
+    role: str  #: node | telemetry | router
+    stage: int
+
+
+@dataclass
+class Topology:
+    """The children of a run and the launcher's own bus options."""
+
+    specs: list[Spec]
+    launcher_bus: BusOptions
+    kind: str
+    ports: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def make(cls, opts: RunOptions) -> Topology:
+        return _two_host(opts) if opts.two_host else _mesh(opts)
+
+    def describe(self) -> str:
+        ports = ", ".join(f"{k} {v}" for k, v in self.ports.items())
+        return f"{self.kind} ({ports})"
+
+    def attach_hint(self, rerun_port: int) -> str:
+        return f"remanip telemetry --serve --rerun-port {rerun_port + 1} " + " ".join(self.attach_args())
+
+    def attach_args(self) -> list[str]:
+        """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
+        b = self.launcher_bus
+        if b.profile:
+            return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), [])]
+        return ["--port", str(b.port)]
+
+
+def _telemetry(opts: RunOptions) -> list[str] | None:
+    """Arguments of the telemetry child, or None when nothing asks for telemetry."""
+    args: list[str] = []
+    if opts.record is not None:
+        args += ["--save", str(Path(opts.record).resolve() / "telemetry.rrd")]
+    if opts.viewer == "spawn":
+        args.append("--spawn")
+    elif opts.viewer == "serve":
+        args.append("--serve")
+    if not args:
+        return None
+    return args + ["--rerun-port", str(opts.rerun_port)]
+
+
+def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
+    tele = _telemetry(opts)
+    members = [*NODES, *(["telemetry"] if tele is not None else [])]
+    specs = []
+    if tele is not None:
+        specs.append(Spec("telemetry", CLI + ["telemetry", "--scenario", opts.scenario_arg,
+                                              *bus_of["telemetry"].argv(), *tele], "telemetry", STAGE["telemetry"]))
+    for kind in NODES:
+        argv = CLI + [kind, "--scenario", opts.scenario_arg, *bus_of[kind].argv(), "--wait-for", ",".join(members)]
+        if opts.rt and kind in RT_HOST:
+            argv.append("--rt")
+        specs.append(Spec(kind, argv, "node", STAGE[kind]))
+    return specs
+
+
+def _mesh(opts: RunOptions) -> Topology:
+    port = opts.port if opts.port else free_port(span=4)
+    bus = BusOptions(robot=opts.robot, port=port, lowlatency=opts.lowlatency)
+    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")})
+    return Topology(specs, bus, "loopback mesh", {"plant": port, "arm": port + 1, "base": port + 2,
+                                                   "telemetry": port + 3})
+
+
+def _two_host(opts: RunOptions) -> Topology:
+    port = opts.port if opts.port else free_port(span=3)
+    rt_local, link, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 1), tcp("127.0.0.1", port + 2)
+
+    def client(ep: str) -> BusOptions:
+        return BusOptions(robot=opts.robot, profile="two_host/node", connect=(ep,), lowlatency=opts.lowlatency)
+
+    bus_of = {n: client(rt_local) for n in RT_HOST} | {n: client(linux_local) for n in LINUX_HOST}
+    low = ["--lowlatency"] if opts.lowlatency else []
+    routers = [
+        Spec("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", rt_local, "--listen", link,
+                                 *low], "router", ROUTER_STAGE),
+        Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
+                                    "--connect", link, *low], "router", ROUTER_STAGE),
+    ]
+    return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
+                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
