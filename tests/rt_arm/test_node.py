@@ -258,3 +258,22 @@ def test_freshness_does_not_blame_the_sender_for_the_receivers_own_stall():
     # a new message resets the reference point of the stall total
     slot.t_rx, slot.count = 1.07, 2
     assert f.age(1.08, 0.05) == pytest.approx(0.01)
+
+
+@pytest.mark.timeout(60)
+def test_gravity_feed_forward_takes_the_load_off_the_integral():
+    from common.puma560 import gravity
+
+    held = {}
+    for ff in (False, True):
+        sc = _scenario(v_ref=1e-4)  # the reference all but stands still: the arm holds its start pose
+        sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, gravity_ff=ff))
+        rig = Rig(sc)
+        rig.run(1.5)
+        held[ff] = list(rig.arm.pid.integral)
+        g = gravity(rig.plant.world.arm.q)
+    assert abs(g[1]) > 10.0  # joint 2 carries the upper arm
+    # same run, same noise: with feed-forward the integral no longer carries the gravity torque (what is
+    # left is Coulomb friction, about 14 N m on joint 2, as the odometry noise keeps the set-point moving)
+    assert held[False][1] - held[True][1] == pytest.approx(g[1], abs=2.0)
+    assert abs(held[True][1]) < abs(held[False][1])

@@ -91,7 +91,7 @@ class StepDriver(Node):
 
     name = "arm"
 
-    def __init__(self, clock, bus, q0, dq_step, t_step, gravity_ff=False):
+    def __init__(self, clock, bus, q0, dq_step, t_step):
         super().__init__(clock, bus)
         arm, plant = ArmParams(), PlantParams()
         self.pid = JointPID.from_params(arm, plant, 1000.0)
