@@ -125,8 +125,8 @@ class PlantParams:
     base_alpha_max: float = 1.0  #: [rad/s^2] rotational acceleration limit
     mount_xy: tuple[float, float] = (0.0, 0.0)  #: [m] joint-1 axis in the base frame
     mount_yaw: float = 0.0  #: [rad] arm base frame yaw relative to the base frame
-    odom_noise_pos: float = 0.002  #: [m] white noise std on odometry position
-    odom_noise_theta: float = 0.002  #: [rad] white noise std on odometry heading
+    odom_noise_pos: float = 0.0005  #: [m] white noise std on odometry position (wheel odometry errs mostly by drift)
+    odom_noise_theta: float = 0.0005  #: [rad] white noise std on odometry heading
     odom_drift_scale: float = 0.01  #: [-] wheel scale error: odometry distance / true distance - 1
     odom_drift_theta_rate: float = 0.002  #: [rad/s] heading drift while moving, per m/s
     laser_rays: int = 720  #: [-] rays over 360 degrees (0.5 degree steps)

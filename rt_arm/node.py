@@ -15,8 +15,16 @@ arm/health             out         task lateness / execution statistics, counter
 Tasks: the joint PID (``ArmParams.pid_trigger``) and the Cartesian step at ``Rates.cart_hz``:
 
     odom -> r_b, theta;  r_dg = p(s);  r_dgb = r_dg - r_b;  C = C(r_dgb)
-    r_gb <- r_gb + gamma (r_dgb - r_gb)  (shoulder frame)  -> IK -> joint set-points for the PID
+    r_gb <- r_gb + gamma (r_dgb - r_gb)  -> shoulder frame -> IK -> joint set-points for the PID
     s <- virtual vehicle(s, C, ||r_dg - r_g,est||)
+
+Which r_b the update uses. The node keeps the commanded gripper r_g,cmd in the world and forms both
+r_gb[k] = r_g,cmd[k] - r_b[k] and r_dgb[k] = r_dg[k] - r_b[k] from the *latest* odometry r_b[k], so the
+paper's base-frame law is the world-frame law r_g,cmd[k+1] = r_g,cmd[k] + gamma (r_dg[k] - r_g,cmd[k]) and
+the command sent to the arm is r_g,cmd[k+1] - r_b[k]. Between 5 Hz odometry samples the arm believes the
+base has not moved; each new sample shifts the base-frame command at once by the base's motion over the last
+0.2 s: the steps in the position error, and the 5 Hz peak of its spectrum, that the paper reports. (Carrying
+r_gb over from the previous step in the base frame instead would low-pass those steps through gamma.)
 
 PID trigger. ``"joint_state"`` (default): the PID runs on every joint_state as it arrives, so the
 torque answers exactly that state (its js_seq) with the least plant -> arm -> plant latency, and two
@@ -110,7 +118,7 @@ class ArmNode(Node):
         # state
         self.s = 0.0  #: [-] path parameter
         self.C = 0.0  #: [-] coordination factor of the last Cartesian step
-        self.r_gb: np.ndarray | None = None  #: [m] commanded wrist centre, shoulder frame
+        self.r_g_cmd: np.ndarray | None = None  #: [m] commanded wrist centre r_g,cmd, world frame
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
@@ -180,8 +188,6 @@ class ArmNode(Node):
             self._publish_ref(js)
             return
         odom: Odom | None = self.odom.value  # type: ignore[assignment]
-        if self.r_gb is None:
-            self.r_gb = wrist_centre(self.q_set)  # the first commands don't jump
         if odom is None:
             self.count("waiting_odom")
             return
@@ -197,13 +203,16 @@ class ArmNode(Node):
         r_dg = self.path.p(self.s)
         r_dgb = r_dg - r_b
         self.C = coordination_factor(r_dgb, self.P)
-        # gripper update in the shoulder frame -> IK -> set-points
-        target = gripper_update(self.r_gb, rotate_to_base(r_dgb, odom.theta, pp.mount_yaw), self.P.gamma)
+        if self.r_g_cmd is None:  # the first command is the measured pose: no jump
+            self.r_g_cmd = base_to_world(wrist_centre(self.q_set), pose, pp.mount_xy, pp.mount_yaw)
+        # gripper update relative to the latest r_b (see the module docstring) -> shoulder frame -> IK
+        r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma)
+        target = rotate_to_base(r_gb, pose[2], pp.mount_yaw)
         sp = joint_setpoints(target, self.q_set, self.arm.max_joint_step, self.arm.ws_margin)
         if sp.status != OK:
             self.count(f"ik_{sp.status}")
         if sp.status in (OK, CLAMPED):
-            self.r_gb = sp.p
+            self.r_g_cmd = base_to_world(sp.p, pose, pp.mount_xy, pp.mount_yaw)
             self.q_set = sp.q
             self._update_ff()
         # virtual vehicle on the arm's own error estimate
