@@ -1,0 +1,211 @@
+"""The Zenoh implementation of :class:`~common.bus.Bus` (DESIGN.md, "Bus", "Zenoh deployment").
+
+Key expressions are ``remanip/<robot>/<topic>`` (topic ``plant/joint_state``, ``arm/health``...),
+payloads the msgpack maps of :mod:`common.messages`. Receiving goes through the shared
+rules of :class:`~common.bus.Bus`: decode and validate, count and drop what is refused,
+drop duplicates and reordered messages, fill the slot, call the callbacks. Zenoh calls
+the subscriber callbacks on its own threads; one lock per bus serialises delivery, so
+the seq bookkeeping and the drop counters never race. An exception in a node's callback
+is counted (reason ``"callback"``) and logged, never propagated into Zenoh.
+
+Publishers are declared ``express`` (no batching delay). No warm-up put is made: the
+first put on a fresh publisher costs tens of microseconds more than the next ones
+(measured), which the first tick of a loop absorbs, and a warm-up would have to publish
+a message nobody asked for.
+
+Every bus declares the liveliness token ``remanip/<robot>/alive/<node>`` and watches
+``remanip/<robot>/alive/*`` (with history, so tokens declared before it are seen):
+:meth:`ZenohBus.alive_nodes` and :meth:`ZenohBus.wait_for_nodes` tell which nodes are up.
+
+:meth:`ZenohBus.close` undeclares everything and closes the session. It also runs by
+itself at interpreter exit, *before* Python joins its non-daemon threads: zenoh-python
+runs callbacks on a non-daemon "pyo3-closure" thread that ends only when the
+subscriber is undeclared, so a process that returned from ``main`` with a bus still open
+would hang forever at exit (measured with zenoh 1.10). The hook is
+``threading._register_atexit`` (what ``concurrent.futures`` uses); plain ``atexit``
+runs too late.
+Endpoints and profiles: :mod:`common.zenoh_config`.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import weakref
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.bus import Bus
+from common.clock import Clock
+from common.errors import BusError
+from common.messages import Message, encode
+from common.zenoh_config import DEFAULT_PORT, mesh_endpoints, zenoh_config
+
+log = logging.getLogger("remanip.zenoh")
+
+ROBOT = "xr4000"  #: default robot name in key expressions
+
+
+def key_expr(robot: str, topic: str) -> str:
+    """The Zenoh key expression of ``topic``: ``remanip/<robot>/<topic>``."""
+    return f"remanip/{robot}/{topic}"
+
+
+def alive_key(robot: str, node: str) -> str:
+    """The liveliness token key of ``node``: ``remanip/<robot>/alive/<node>``."""
+    return f"remanip/{robot}/alive/{node}"
+
+
+def _close_at_exit(bus: ZenohBus) -> None:
+    ref = weakref.ref(bus)
+
+    def close() -> None:
+        b = ref()
+        if b is not None:
+            b.close()
+
+    register = getattr(threading, "_register_atexit", None)
+    if register is None:  # pragma: no cover - CPython has had it since 3.9
+        import atexit
+
+        atexit.register(close)
+    else:
+        register(close)
+
+
+class ZenohBus(Bus):
+    """A node's bus over one Zenoh session.
+
+    Configuration, first match wins: ``config`` (used as given); else ``profile`` (a JSON5
+    file, None for the built-in loopback peer profile) with ``listen`` / ``connect``
+    replacing its endpoints when given; with neither a profile nor endpoints, the node's
+    place in the loopback mesh starting at ``port`` (:func:`~common.zenoh_config.mesh_endpoints`).
+    ``overrides`` and ``lowlatency`` are passed to :func:`~common.zenoh_config.zenoh_config`.
+    Raises :class:`BusError` if the session cannot be opened (a port in use, a bad profile).
+    """
+
+    def __init__(self, clock: Clock, node: str, robot: str = ROBOT, config: zenoh.Config | None = None,
+                 profile: str | Path | None = None, listen: Iterable[str] | None = None,
+                 connect: Iterable[str] | None = None, port: int = DEFAULT_PORT,
+                 overrides: dict[str, Any] | None = None, lowlatency: bool = False) -> None:
+        super().__init__(clock, node)
+        if not node or "/" in node or "*" in node:
+            raise BusError(f"node name {node!r} must be non-empty without '/' or '*'")
+        self.robot = robot
+        if config is None:
+            if profile is None and listen is None and connect is None:
+                listen, connect = mesh_endpoints(node, port=port)
+            config = zenoh_config(profile, listen, connect, overrides, lowlatency)
+        try:
+            self.session = zenoh.open(config)
+        except Exception as e:
+            raise BusError(f"{node}: cannot open a zenoh session: {e}") from None
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._alive_cv = threading.Condition()
+        self._pubs: dict[str, zenoh.Publisher] = {}
+        self._subs: list[Any] = []
+        self._closed = False
+        self._alive_sub = self.session.liveliness().declare_subscriber(
+            alive_key(robot, "*"), self._on_alive, history=True)
+        self._token = self.session.liveliness().declare_token(alive_key(robot, node))
+        _close_at_exit(self)
+
+    # ---- Bus hooks
+    def _declare_publisher(self, topic: str) -> None:
+        if topic not in self._pubs:
+            self._check_open()
+            self._pubs[topic] = self.session.declare_publisher(key_expr(self.robot, topic), express=True)
+
+    def _declare_subscriber(self, topic: str) -> None:
+        self._check_open()
+        receive, lock, bus = self._receive_bytes, self._lock, self
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            data = sample.payload.to_bytes()
+            with lock:
+                try:
+                    receive(topic, data)
+                except Exception as e:  # a node callback failed: count it, keep the transport alive
+                    bus.drop(topic, "callback", f"{type(e).__name__}: {e}")
+                    log.debug("callback on %s failed", topic, exc_info=True)
+
+        self._subs.append(self.session.declare_subscriber(key_expr(self.robot, topic), on_sample))
+
+    def _send(self, topic: str, msg: Message) -> None:
+        pub = self._pubs.get(topic)
+        if pub is None:
+            self._declare_publisher(topic)
+            pub = self._pubs[topic]
+        try:
+            pub.put(encode(msg))
+        except zenoh.ZError as e:
+            if self._closed:
+                raise BusError(f"{self.node}: publish on {topic} after close") from None
+            self.drop(topic, "send", str(e))
+
+    # ---- liveliness
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._alive_cv:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+            self._alive_cv.notify_all()
+
+    def alive_nodes(self) -> set[str]:
+        """Names of the nodes whose liveliness token is currently seen (this node included)."""
+        with self._alive_cv:
+            return set(self._alive)
+
+    def wait_for_nodes(self, names: Iterable[str], timeout: float, alive: bool = True) -> bool:
+        """Wait up to ``timeout`` [s, wall] until all ``names`` are alive (``alive=False``: all gone).
+
+        Returns whether the condition holds.
+        """
+        want = set(names)
+        deadline = time.monotonic() + timeout
+
+        def done() -> bool:
+            return want <= self._alive if alive else not (want & self._alive)
+
+        with self._alive_cv:
+            while not done():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._alive_cv.wait(left)
+            return True
+
+    # ---- life cycle
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BusError(f"{self.node}: the zenoh bus is closed")
+
+    def close(self) -> None:
+        """Undeclare publishers, subscribers and the token, then close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for entity in [*self._subs, *self._pubs.values(), self._token, self._alive_sub]:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:  # already gone with the session
+                pass
+        self._subs.clear()
+        self._pubs.clear()
+        try:
+            self.session.close()
+        except zenoh.ZError as e:  # pragma: no cover - nothing more to do on the way out
+            log.debug("%s: session close: %s", self.node, e)
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

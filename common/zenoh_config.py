@@ -1,0 +1,152 @@
+"""Zenoh session configuration: JSON5 profiles plus per-node endpoint overrides.
+
+The default deployment (DESIGN.md, "Zenoh deployment") is a **loopback mesh of peers**:
+
+- every process is a Zenoh peer, multicast scouting is off, nothing listens beyond 127.0.0.1;
+- each known node owns one port, ``port + k`` for the k-th name of :data:`MESH_NODES`
+  (plant 7447, arm 7448, base 7449, telemetry 7450 by default), listens on it and
+  connects to the ports of all the others;
+- a process that is not in the mesh (a monitor, a fault injector, a test) listens on
+  nothing and connects to every mesh port.
+
+Why a mesh rather than one hub that everyone connects to: Zenoh peers do not forward
+between other peers, so a hub would need gossip to introduce the others to each other,
+and a process that restarts while the hub is down finds nobody (measured: a restarted
+peer stayed alone until the hub came back). In the mesh every link is configured at
+both ends, so whichever process restarts, both sides retry the link (connect retry
+starts at 100 ms, backs off to 1 s) and the system heals in about a second whatever the
+start or restart order. A node's port being taken is a clear error at open time (two
+plants started by mistake), not a silent split. Gossip stays on (single hop) so that an
+extra process connected to one node learns the others.
+
+The lease is 3 s (keep-alive every 0.75 s): a process that dies without closing its
+socket (SIGKILL closes it; a frozen or unplugged one does not) is declared gone, and its
+liveliness token dropped, within 3 s; a stall of a few hundred ms does not cut the link.
+
+``lowlatency=True`` switches the unicast transport to Zenoh's low-latency mode (no
+batching, QoS off). Every process of one system must use the same setting: the two
+modes do not open links to each other. Figures from ``python -m deploy.bench.bench_bus``.
+
+``deploy/zenoh/peer.json5`` is this default profile written out as a file (the plant's
+view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from common.errors import BusError
+
+DEFAULT_PORT = 7447  #: [-] TCP port of the first mesh node; node k listens on DEFAULT_PORT + k
+LOOPBACK = "127.0.0.1"
+#: the nodes of the default mesh, in port order
+MESH_NODES: tuple[str, ...] = ("plant", "arm", "base", "telemetry")
+
+#: the default profile (the same settings as deploy/zenoh/peer.json5, minus the endpoints)
+LOOPBACK_PEER: dict[str, Any] = {
+    "mode": "peer",
+    "scouting/multicast/enabled": False,
+    "scouting/gossip/enabled": True,
+    "scouting/gossip/multihop": False,
+    "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
+    "connect/exit_on_failure": False,
+    "listen/exit_on_failure": True,
+    "transport/link/tx/lease": 3000,
+    "transport/link/tx/keep_alive": 4,
+}
+
+LOWLATENCY: dict[str, Any] = {
+    "transport/unicast/lowlatency": True,
+    "transport/unicast/qos/enabled": False,
+}
+
+
+def tcp(host: str, port: int) -> str:
+    """A Zenoh TCP locator ``tcp/<host>:<port>``."""
+    if not 0 < port < 65536:
+        raise BusError(f"port {port} is not a TCP port (1..65535)")
+    return f"tcp/{host}:{port}"
+
+
+def mesh_endpoints(node: str, nodes: Sequence[str] = MESH_NODES, port: int = DEFAULT_PORT,
+                   host: str = LOOPBACK) -> tuple[list[str], list[str]]:
+    """``(listen, connect)`` endpoints of ``node`` in the mesh of ``nodes`` starting at ``port``.
+
+    A member listens on ``port + index`` and connects to every other member; a
+    non-member listens on nothing and connects to every member.
+    """
+    if len(set(nodes)) != len(nodes):
+        raise BusError(f"mesh node names must be unique, got {list(nodes)}")
+    ports = {n: port + k for k, n in enumerate(nodes)}
+    listen = [tcp(host, ports[node])] if node in ports else []
+    connect = [tcp(host, p) for n, p in ports.items() if n != node]
+    return listen, connect
+
+
+def _insert(cfg: zenoh.Config, key: str, value: Any, source: str) -> None:
+    try:
+        cfg.insert_json5(key, json.dumps(value))
+    except Exception as e:  # zenoh raises ZError with the parser's message
+        raise BusError(f"{source}: cannot set zenoh config {key} = {value!r}: {e}") from None
+
+
+def zenoh_config(profile: str | Path | None = None, listen: Iterable[str] | None = None,
+                 connect: Iterable[str] | None = None, overrides: Mapping[str, Any] | None = None,
+                 lowlatency: bool = False) -> zenoh.Config:
+    """Build a ``zenoh.Config`` from a JSON5 ``profile`` file (None: :data:`LOOPBACK_PEER`).
+
+    ``listen`` / ``connect`` replace the profile's endpoint lists when given; ``overrides``
+    maps config paths (``"transport/link/tx/lease"``) to JSON-able values; ``lowlatency``
+    applies :data:`LOWLATENCY`. Raises :class:`BusError` naming the file or key at fault.
+    """
+    if profile is None:
+        cfg = zenoh.Config()
+        source = "default loopback profile"
+        for key, value in LOOPBACK_PEER.items():
+            _insert(cfg, key, value, source)
+    else:
+        path = Path(profile)
+        source = str(path)
+        if not path.is_file():
+            raise BusError(f"zenoh profile {path} does not exist")
+        try:
+            cfg = zenoh.Config.from_file(str(path))
+        except Exception as e:
+            raise BusError(f"zenoh profile {path} is invalid: {e}") from None
+    if listen is not None:
+        _insert(cfg, "listen/endpoints", list(listen), source)
+    if connect is not None:
+        _insert(cfg, "connect/endpoints", list(connect), source)
+    if lowlatency:
+        for key, value in LOWLATENCY.items():
+            _insert(cfg, key, value, source)
+    for key, value in (overrides or {}).items():
+        _insert(cfg, key, value, source)
+    return cfg
+
+
+def free_port(host: str = LOOPBACK, span: int = 1) -> int:
+    """A TCP port such that ``port .. port + span - 1`` were all free a moment ago (for tests and tools)."""
+    import random
+    import socket
+
+    for _ in range(200):
+        base = random.randint(20000, 60000 - span)
+        socks = []
+        try:
+            for k in range(span):
+                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                socks.append(s)
+                s.bind((host, base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise BusError(f"no run of {span} free TCP ports found on {host}")
