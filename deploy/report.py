@@ -25,7 +25,7 @@ import numpy as np
 from common.scenario import Scenario
 from deploy import scene
 from deploy.recording import RRD_NAME, RecordingError, load_run_metadata, read_all
-from deploy.summary import spectral_peak, spectrum
+from deploy.summary import F_MIN, spectral_line, spectral_peak, spectrum
 
 Data = dict[str, tuple[np.ndarray, np.ndarray]]
 NEEDED = ("state/base", "state/gripper", "state/ref", "metrics/ref_base_cyl", "metrics/ref_base_sph",
@@ -58,7 +58,8 @@ def plot_paths(data: Data, sc: Scenario, out: Path, join_every_s: float = 1.0) -
         ax.fill(body[:, 0], body[:, 1], color="tab:red", alpha=0.6, label="obstacle" if i == 0 else None)
         for m, ls, name in ((P.R_L, "-", "R_L"), (P.R_U, ":", "R_U")):
             c = scene.outline(o, m)
-            ax.plot(c[:, 0], c[:, 1], color="tab:red", lw=1, ls=ls, label=f"{name} = {m:g} m" if i == 0 else None)
+            ax.plot(c[:, 0], c[:, 1], color="tab:red", lw=1, ls=ls,
+                    label=f"{name} = {m:g} m from the surface" if i == 0 else None)
     tb, base = data["state/base"]
     tg, grip = data["state/gripper"]
     rb = scene.r_b(base, sc.params.plant.mount_xy)
@@ -85,10 +86,10 @@ def plot_distance(data: Data, sc: Scenario, out: Path) -> Path:
     P = sc.params.paper
     fig, (ax,) = _figure(9.0, 4.0)
     tr, r_dg = data["state/ref"]
-    for name, colour, label in (("metrics/ref_base_cyl", "tab:blue", "cylindrical ||r~_dgb||"),
-                                ("metrics/ref_base_sph", "tab:green", "spherical ||r_dgb||")):
+    for name, colour, ls, label in (("metrics/ref_base_cyl", "tab:blue", "-", "cylindrical ||r~_dgb||"),
+                                    ("metrics/ref_base_sph", "tab:green", "--", "spherical ||r_dgb||")):
         t, d = data[name]
-        ax.plot(np.interp(t, tr, r_dg[:, 0]), d[:, 0], color=colour, lw=1.2, label=label)
+        ax.plot(np.interp(t, tr, r_dg[:, 0]), d[:, 0], color=colour, lw=1.2, ls=ls, label=label)
     ax.axhspan(P.R_LG, P.R_UG, color="0.85", label=f"dead zone R_LG..R_UG ({P.R_LG:g}..{P.R_UG:g} m)")
     for v, ls, name in ((P.R_min, "-", "R_min"), (P.R_LA, ":", "R_LA"), (P.R_UA, ":", "R_UA"), (P.R_max, "-", "R_max")):
         ax.axhline(v, color="tab:red" if ls == "-" else "0.4", lw=0.9, ls=ls)
@@ -117,16 +118,23 @@ def plot_error(data: Data, sc: Scenario, out: Path) -> Path:
     ax.legend(loc="best", fontsize=7)
     ax.grid(alpha=0.3)
     f, a = spectrum(t, e[:, 0])
-    ax_f.plot(f, 1e3 * a, color="tab:red", lw=0.8)
     odom = sc.params.rates.odom_hz
+    f_hi = min(f[-1] if len(f) else 10.0, 4 * odom)
+    shown = (f >= F_MIN) & (f <= f_hi)
+    ax_f.semilogy(f[shown], 1e3 * np.maximum(a[shown], 1e-12), color="tab:red", lw=0.8)
     ax_f.axvline(odom, color="0.3", ls="--", lw=0.9, label=f"odometry rate {odom:g} Hz")
     fp, ap = spectral_peak(t, e[:, 0])
     if fp is not None:
-        ax_f.plot([fp], [1e3 * ap], "o", color="k", ms=4, label=f"largest peak {fp:.2f} Hz, {1e3 * ap:.2f} mm")
-    ax_f.set_xlim(0.0, min(f[-1] if len(f) else 10.0, 4 * odom))
+        ax_f.plot([fp], [1e3 * ap], "o", color="k", ms=4, label=f"largest peak: {fp:.2f} Hz, {1e3 * ap:.3f} mm")
+    fl, prominence = spectral_line(t, e[:, 0])
+    if fl is not None:
+        al = float(np.interp(fl, f, a))
+        ax_f.plot([fl], [1e3 * al], "s", color="k", mfc="none", ms=7,
+                  label=f"largest line: {fl:.2f} Hz, {1e3 * al:.3f} mm ({prominence:.0f}x its surroundings)")
+    ax_f.set_xlim(0.0, f_hi)
     ax_f.set_xlabel("frequency [Hz]")
     ax_f.set_ylabel("amplitude [mm]")
-    ax_f.set_title("spectrum of the gripper error (linear trend removed, Hann window)")
+    ax_f.set_title(f"spectrum of the gripper error (linear trend removed, Hann window; f >= {F_MIN:g} Hz)")
     ax_f.legend(loc="best", fontsize=7)
     ax_f.grid(alpha=0.3)
     fig.savefig(out)

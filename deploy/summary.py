@@ -21,25 +21,25 @@ Data = dict[str, tuple[np.ndarray, np.ndarray]]
 S_DONE = 1.0 - 1e-9  #: [-] s at or above this is the end of the path
 STILL_SPEED = 1e-3  #: [m/s] the base stands still below this speed
 F_MIN = 0.5  #: [Hz] spectral peaks below this are drift, not ripple
+LINE_PROMINENCE = 5.0  #: [-] a spectral line stands this many times above the median of its +-0.5 Hz neighbourhood
 
 
 def spectrum(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Single-sided amplitude spectrum of the signal ``e`` sampled at times ``t`` [s].
 
-    The samples are put on a uniform grid at the median interval (linear interpolation; the
-    recorded 65 Hz samples already are), the least-squares line is removed, a Hann window is
+    The samples are put on a uniform grid at their mean interval (linear interpolation, unless
+    they are uniform already), the least-squares line is removed, a Hann window is
     applied, and :math:`A(f) = 2 |X(f)| / \\sum w` so a sine of amplitude a shows as a.
     Returns (f [Hz], A [unit of e]).
     """
     t, e = np.asarray(t, dtype=float), np.asarray(e, dtype=float).ravel()
     if len(t) < 8:
         return np.zeros(0), np.zeros(0)
-    d = np.diff(t)
-    dt = float(np.median(d))
-    if np.allclose(d, dt, rtol=1e-6, atol=1e-9):  # uniform already (to the 1 ns of a recording)
-        n, tu, eu = len(t), t, e
+    n = len(t)
+    dt = float(t[-1] - t[0]) / (n - 1)  # the mean interval: a plant stamping on its 1 kHz ticks jitters by 1 ms
+    if np.allclose(np.diff(t), dt, rtol=1e-6, atol=1e-9):  # uniform already (to the 1 ns of a recording)
+        tu, eu = t, e
     else:
-        n = int(round((t[-1] - t[0]) / dt)) + 1
         tu = t[0] + dt * np.arange(n)
         eu = np.interp(tu, t, e)
     eu = eu - np.polyval(np.polyfit(tu - tu[0], eu, 1), tu - tu[0])
@@ -47,16 +47,41 @@ def spectrum(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.fft.rfftfreq(n, dt), 2.0 * np.abs(np.fft.rfft(eu * w)) / w.sum()
 
 
-def spectral_peak(t: np.ndarray, e: np.ndarray, f_min: float = F_MIN) -> tuple[float | None, float | None]:
-    """(frequency [Hz], amplitude) of the largest local maximum of :func:`spectrum` at f >= ``f_min``."""
+def spectral_peak(t: np.ndarray, e: np.ndarray, f_min: float = F_MIN,
+                  f_max: float = math.inf) -> tuple[float | None, float | None]:
+    """(frequency [Hz], amplitude) of the largest local maximum of :func:`spectrum` in [f_min, f_max]."""
     f, a = spectrum(t, e)
-    band = np.flatnonzero(f >= f_min)
+    band = np.flatnonzero((f >= f_min) & (f <= f_max))
     if len(band) < 3:
         return None, None
     i = band[1:-1]
     peaks = i[(a[i] >= a[i - 1]) & (a[i] >= a[i + 1])]
     k = int(peaks[np.argmax(a[peaks])]) if len(peaks) else int(band[np.argmax(a[band])])
     return float(f[k]), float(a[k])
+
+
+def spectral_line(t: np.ndarray, e: np.ndarray, f_min: float = F_MIN, half_width: float = 0.5,
+                  min_prominence: float = LINE_PROMINENCE) -> tuple[float | None, float | None]:
+    """(frequency [Hz], prominence) of the largest spectral *line* at f >= ``f_min``, or (None, None).
+
+    A line is a local maximum of :func:`spectrum` whose prominence
+    :math:`A(f) / \\mathrm{median}_{|f' - f| \\le h} A(f')` (``h = half_width`` [Hz]) is at least
+    ``min_prominence``; of those, the one of largest amplitude. A periodic ripple (the odometry
+    steps and their harmonics) stands out of its neighbourhood; a slow broadband wander is large
+    but is no line.
+    """
+    f, a = spectrum(t, e)
+    if len(f) < 8:
+        return None, None
+    h = max(1, int(round(half_width / (f[1] - f[0]))))
+    background = np.median(np.lib.stride_tricks.sliding_window_view(np.pad(a, h, mode="edge"), 2 * h + 1), axis=1)
+    ratio = a / np.maximum(background, 1e-300)
+    i = np.arange(1, len(a) - 1)
+    lines = i[(a[i] >= a[i - 1]) & (a[i] >= a[i + 1]) & (f[i] >= f_min) & (ratio[i] >= min_prominence)]
+    if not len(lines):
+        return None, None
+    k = int(lines[np.argmax(a[lines])])
+    return float(f[k]), float(ratio[k])
 
 
 def weights(t: np.ndarray) -> np.ndarray:
@@ -101,11 +126,14 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
         out["gripper_error_max"] = float(err[1].max())
         out["gripper_error_rms"] = float(np.sqrt(np.mean(err[1] ** 2)))
         out["gripper_error_final"] = float(err[1][-1])
-        f, a = spectral_peak(*err)
-        out["error_peak_hz"], out["error_peak_amplitude"] = f, a
+        out["error_peak_hz"], out["error_peak_amplitude"] = spectral_peak(*err)
+        out["error_line_hz"], out["error_line_prominence"] = spectral_line(*err)
+        odom = scenario.params.rates.odom_hz
+        out["error_odom_peak_hz"], out["error_odom_amplitude"] = spectral_peak(*err, odom - 0.5, odom + 0.5)
     else:
-        out.update(gripper_error_max=None, gripper_error_rms=None, gripper_error_final=None,
-                   error_peak_hz=None, error_peak_amplitude=None)
+        out.update(gripper_error_max=None, gripper_error_rms=None, gripper_error_final=None, error_peak_hz=None,
+                   error_peak_amplitude=None, error_line_hz=None, error_line_prominence=None,
+                   error_odom_peak_hz=None, error_odom_amplitude=None)
     est = _series(data, "metrics/gripper_error_est")
     out["gripper_error_est_max"] = float(est[1].max()) if est else None
     out["gripper_error_est_rms"] = float(np.sqrt(np.mean(est[1] ** 2))) if est else None

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from deploy import scene
 from deploy.recording import read_all
-from deploy.summary import spectral_peak, spectrum, summarise, write_summary
+from deploy.summary import spectral_line, spectral_peak, spectrum, summarise, write_summary
 
 FS = 65.0  #: [Hz] the rate of the recorded metrics
 
@@ -44,6 +44,8 @@ def test_summary_of_the_recording_gives_the_known_figures(synthetic):
     assert s["gripper_error_est_max"] == pytest.approx(1e-3)
     assert s["error_peak_hz"] == pytest.approx(synthetic.ripple_hz, abs=0.1)
     assert s["error_peak_amplitude"] == pytest.approx(A, rel=0.1)
+    assert s["error_line_hz"] == pytest.approx(synthetic.ripple_hz, abs=0.1)
+    assert s["error_odom_peak_hz"] == pytest.approx(synthetic.ripple_hz, abs=0.1)
     assert s["clearance_min"] == pytest.approx(1.0 - 0.02 * synthetic.t_end, abs=0.02 * 1.5 * dt)
     assert s["R_L_entries"] == 0
     assert s["still_s"] == pytest.approx(synthetic.t_end - synthetic.t_path, abs=2 * dt)
@@ -96,3 +98,26 @@ def test_non_uniform_samples_are_put_on_a_grid():
     t = np.sort(np.concatenate([np.arange(0, 20, 1 / FS), rng.uniform(0, 20, 50)]))
     fp, _ = spectral_peak(t, 0.002 * np.sin(2 * np.pi * 5.0 * t))
     assert fp == pytest.approx(5.0, abs=0.1)
+
+
+@settings(max_examples=30, deadline=None)
+@given(f0=st.sampled_from([2.0, 5.0, 7.5, 10.0]), amp=st.floats(2e-4, 2e-3), wander=st.floats(5e-3, 3e-2),
+       seed=st.integers(0, 10_000))
+def test_a_sawtooth_ripple_is_the_line_under_a_larger_slow_wander(f0, amp, wander, seed):
+    """Odometry-like steps (a sawtooth at f0) under a slow wander (20 random sines below 0.5 Hz) up to 150x larger,
+    and white noise: the largest peak above 0.5 Hz may sit in the wander, the largest *line* is the ripple."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, 60, 1 / FS)
+    fw, pw, aw = rng.uniform(0.02, 0.45, 20), rng.uniform(0, 2 * np.pi, 20), rng.uniform(0, 1, 20)
+    slow = (aw[:, None] * np.sin(2 * np.pi * fw[:, None] * t + pw[:, None])).sum(axis=0)
+    e = wander * slow / np.abs(slow).max() + amp * ((t * f0) % 1.0) + rng.normal(scale=0.05 * amp, size=len(t))
+    f, prominence = spectral_line(t, e)
+    assert f == pytest.approx(f0, abs=2 * FS / len(t))
+    assert prominence >= 5.0
+
+
+def test_no_line_in_white_noise():
+    rng = np.random.default_rng(7)
+    t = np.arange(0, 60, 1 / FS)
+    f, prominence = spectral_line(t, rng.normal(size=len(t)), min_prominence=20.0)
+    assert f is None and prominence is None
