@@ -128,6 +128,8 @@ class ZenohBus(Bus):
         def on_sample(sample: zenoh.Sample) -> None:
             data = sample.payload.to_bytes()
             with lock:
+                if bus._closed:  # closing: no node callback may publish while publishers are undeclared
+                    return
                 try:
                     receive(topic, data)
                 except Exception as e:  # a node callback failed: count it, keep the transport alive
@@ -192,6 +194,8 @@ class ZenohBus(Bus):
         if self._closed:
             return
         self._closed = True
+        with self._lock:  # wait out a delivery in flight (its callback may be publishing: "Already borrowed")
+            pass
         for entity in [*self._subs, *self._pubs.values(), self._token, self._alive_sub]:
             try:
                 entity.undeclare()
