@@ -23,6 +23,7 @@ import math
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -132,6 +133,16 @@ def describe_exit(code: int | None) -> str:
     return f"exited with status {code}"
 
 
+def _accepts(port: int | None) -> bool:
+    if port is None:
+        return True
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+    except OSError:
+        return False
+    return True
+
+
 def group_alive(pgid: int) -> bool:
     """Whether any process of process group ``pgid`` is left."""
     try:
@@ -202,9 +213,19 @@ class Launcher:
     def _run(self) -> Outcome:
         o, topo = self.opts, self.topo
         self.echo(f"remanip run: scenario {self.sc.name}, robot {o.robot}, {topo.describe()}; logs in {self.log_dir}")
-        for c in self.children:
-            if c.spec.role == "router":
-                c.start()
+        routers = [c for c in self.children if c.spec.role == "router"]
+        for c in routers:
+            c.start()
+        t0 = time.monotonic()
+        for c in routers:  # clients fail at once without their router: wait until it accepts connections
+            while not _accepts(c.spec.ready_port):
+                if self._interrupted():
+                    return Outcome(EXIT_OK, f"stopped by {self.stop_signal} during start-up")
+                if c.poll() is not None:
+                    return self._died([c], during="start-up")
+                if time.monotonic() - t0 > o.startup_timeout:
+                    return Outcome(EXIT_CHILD, f"{c.name} not listening after {o.startup_timeout:g} s", died=[c.name])
+                time.sleep(0.05)
         self.bus = topo.launcher_bus.open(WallClock(), "launcher")
         for c in self.children:
             if c.spec.role != "router":

@@ -203,9 +203,20 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
         say(name, f"stopped {why} after {time.monotonic() - wall0:.1f} s: {stopped_note}")
         time.sleep(LINGER_S)
     finally:
-        bus.close()
+        _close(name, bus)
         stopper.restore()
     return 0
+
+
+def _close(name: str, bus) -> None:
+    """Close the bus; if that fails, exit at once rather than risk a hang at interpreter exit."""
+    try:
+        bus.close()
+    except Exception as e:  # a transport error on the way out: nothing left to save, the safe command went
+        say(name, f"closing the bus failed ({type(e).__name__}: {e}); exiting now")
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(1)
 
 
 def serve_kind(kind: str, scenario, bus_opts: BusOptions, **kw) -> int:

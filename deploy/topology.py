@@ -44,6 +44,7 @@ class Spec:
     argv: list[str]
     role: str  #: node | telemetry | router
     stage: int
+    ready_port: int | None = None  #: a router is ready when this loopback TCP port accepts a connection
 
 
 @dataclass
@@ -122,9 +123,9 @@ def _two_host(opts: RunOptions) -> Topology:
     low = ["--lowlatency"] if opts.lowlatency else []
     routers = [
         Spec("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", rt_local, "--listen", link,
-                                 *low], "router", ROUTER_STAGE),
+                                 *low], "router", ROUTER_STAGE, ready_port=port),
         Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
-                                    "--connect", link, *low], "router", ROUTER_STAGE),
+                                    "--connect", link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
     ]
     return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
                     {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
