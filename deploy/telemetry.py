@@ -122,7 +122,7 @@ class TelemetryBridge(Node):
         self._odom, self._cmd = _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
-        self._named: set[str] = set()  # health entities whose series names are logged
+        self._named: set[str] = set()  # health entities logged so far (from their first non-zero value)
         self._ref = self.latest("arm/gripper_ref")  # latest-value slot: no callback per reference
         self._truth_t, self._truth_rx, self._pose = float("nan"), 0.0, None
         self._next_scene = self._next_scan = float("-inf")
@@ -227,7 +227,11 @@ class TelemetryBridge(Node):
             self.rec.send_columns("world/laser", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=cols)
             self._scans = []
         for path, vals in self._health.items():
-            if path not in self._named:
+            if path not in self._named:  # a health series starts at its first non-zero value: quiet costs nothing
+                first = next((i for i, v in enumerate(vals) if any(v[1])), None)
+                if first is None:
+                    continue
+                vals = vals[first:]
                 self._named.add(path)
                 names = [f"{k} [ms]" if k.endswith("_p99") else k for k in HEALTH_KEYS] if len(vals[0][1]) > 1 \
                     else [path.rsplit("/", 1)[-1]]

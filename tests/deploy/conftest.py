@@ -115,6 +115,8 @@ class FakePlant(Node):
         q = np.array([0.3 * math.sin(0.2 * t), 0.4, -0.6, 0.1, 0.5, 0.0])
         clearance = 1.0 - 0.02 * t
         self.truth.put(Truth(t=t, base=base, v_b=v_b, r_g=r_g, q=q, clearance=clearance))
+        self.count("truths")  # a health counter that grows
+        self.counters.setdefault("quiet", 0)  # and one that stays zero
         self.log.setdefault("truth", []).append((t, *base, *v_b, *r_g, clearance, e))
 
     def scan(self) -> None:

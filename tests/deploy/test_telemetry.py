@@ -35,7 +35,14 @@ def test_every_contract_entity_is_on_sim_time(synthetic):
     for e in ("world/path", "world/obstacles/0", "world/base/footprint"):
         assert e in ep, e  # static
     assert any(e.startswith("world/trails/base/") for e in ep)
-    assert any(e.startswith("health/plant/") for e in ep)
+    assert ep.get("health/plant/counters/truths") == ["sim_time"]
+    assert "health/plant/counters/quiet" not in ep  # a health series that never left zero is not logged
+
+
+def test_health_counters_are_logged_once_a_second(synthetic):
+    t, v = read_scalars(synthetic.rrd, "health/plant/counters/truths")
+    assert np.all(np.diff(t) == pytest.approx(1.0, abs=1e-6))
+    assert np.all(np.diff(v[:, 0]) > 0)  # 65 truths a second
 
 
 def test_rrd_file_has_a_footer_and_passes_rerun_verify(synthetic):
