@@ -23,6 +23,15 @@ with the latest GripperRef received at or before it* (sample and hold: the refer
 ``metrics/gripper_error*``, ``ref_base_*``, ``s``, ``C`` and ``state/ref`` exist from the first
 paired row on). Other topics are placed on plant time as estimated at reception, last
 ``Truth.t`` + (now - its reception time), or their stamp before the first Truth.
+
+Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
+its static ``footprint``), ``world/arm`` (stick figure through the DH frame origins), ``world/gripper``,
+``world/ref`` (scene_hz), ``world/laser`` (scan_hz, in the world), static ``world/path`` and
+``world/obstacles/<i>`` (outline, R_L, R_U), ``world/trails/{base,gripper}/<k>``; ``state/odom``,
+``state/cmd_vel``; ``bounds/{distance,clearance,speed}`` (R_min R_LG R_UG R_max; R_L R_U; V_max) for
+the plots; ``events`` (TextLog: the reference waits / moves again, path completed); and
+``health/<node>/<task>`` (:data:`HEALTH_KEYS`) and ``health/<node>/counters/<name>``, each from its
+first non-zero value on.
 """
 
 from __future__ import annotations
