@@ -198,9 +198,11 @@ def test_position_mode_meets_p(q):
         return
     assert np.abs(P.wrist_centre(n) - p).max() < 1e-9
     assert np.abs(P.forward(n) - P.forward(q)).max() < 1e-9  # R met: q5 = q[4] is inside its limit
-    # q_ref = q is itself a solution; near q5 = 0 only q4 + q6 is well conditioned
-    k = [0, 1, 2, 3, 4, 5] if abs(math.sin(q[4])) > 1e-6 else [0, 1, 2, 4]
-    assert np.allclose(n[k], q[k], atol=1e-8)
+    # q_ref = q is itself a solution; near q5 = 0 the wrist is ill conditioned (and both flips are near)
+    if abs(math.sin(q[4])) > 1e-6:
+        assert np.allclose(n, q, atol=1e-8)
+    else:
+        assert np.allclose(n[:3], q[:3], atol=1e-8) and abs(n[4]) == pytest.approx(abs(q[4]), abs=1e-8)
     assert np.all(n >= LO) and np.all(n <= HI)
 
 
