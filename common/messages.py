@@ -14,6 +14,7 @@ Keys a receiver does not know are ignored (forward compatibility within a versio
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -217,10 +218,30 @@ def encode(msg: Message) -> bytes:
 
 
 # ---------------------------------------------------------------- decoding
+#
+# Each message type's SPEC is compiled once into a plan of (field, checker) pairs. A number
+# is a float or an int (never a bool) and must be finite. A long list of numbers is checked
+# in two passes that keep the Python work per element minimal: a type-only loop, then one
+# ``sum``, which is finite only if every element is (NaN and inf propagate); only when
+# the sum is not finite are the elements looked at one by one (a sum can also overflow).
 
-def _num(x: Any) -> bool:
-    t = type(x)
-    return (t is float or t is int) and math.isfinite(x)
+
+def _finite_numbers(name: str, val: list) -> None:
+    """Raise unless every element of ``val`` is a finite float or int (bool is refused)."""
+    if len(val) <= 16:  # short: one fused loop is cheapest
+        for x in val:
+            t = type(x)
+            if t is not float and t is not int:
+                raise MessageError("type", f"{name}: expected numbers, got {t.__name__}")
+            if not math.isfinite(x):
+                raise MessageError("nonfinite", f"{name}: NaN or infinite value")
+        return
+    for x in val:
+        t = type(x)
+        if t is not float and t is not int:
+            raise MessageError("type", f"{name}: expected numbers, got {t.__name__}")
+    if not math.isfinite(sum(val)) and not all(map(math.isfinite, val)):
+        raise MessageError("nonfinite", f"{name}: NaN or infinite value")
 
 
 def _check_map(name: str, m: Any, depth: int) -> None:
@@ -237,8 +258,9 @@ def _check_map(name: str, m: Any, depth: int) -> None:
                 raise MessageError("length", f"{name}.{k}: maps nested deeper than 3")
             _check_map(f"{name}.{k}", v, depth + 1)
         elif t is list:
-            if len(v) > MAX_MAP_ITEMS or not all(_num(x) for x in v):
-                raise MessageError("type", f"{name}.{k}: lists must hold <= {MAX_MAP_ITEMS} finite numbers")
+            if len(v) > MAX_MAP_ITEMS:
+                raise MessageError("length", f"{name}.{k}: lists hold at most {MAX_MAP_ITEMS} numbers")
+            _finite_numbers(f"{name}.{k}", v)
         elif t is str:
             if len(v) > MAX_STR:
                 raise MessageError("length", f"{name}.{k}: string longer than {MAX_STR}")
@@ -251,43 +273,73 @@ def _check_map(name: str, m: Any, depth: int) -> None:
             raise MessageError("type", f"{name}.{k}: unsupported value type {t.__name__}")
 
 
-def _field(name: str, kind: Any, val: Any) -> Any:
-    if isinstance(kind, tuple):
-        k, n = kind
+def _float(name: str, val: Any) -> float:
+    t = type(val)
+    if t is not float and t is not int:
+        raise MessageError("type", f"{name}: expected a number, got {t.__name__}")
+    if not math.isfinite(val):
+        raise MessageError("nonfinite", f"{name}: NaN or infinite value")
+    return float(val)
+
+
+def _uint(name: str, val: Any) -> int:
+    if type(val) is not int or val < 0:
+        raise MessageError("type", f"{name}: expected a non-negative integer")
+    return val
+
+
+def _bool(name: str, val: Any) -> bool:
+    if type(val) is not bool:
+        raise MessageError("type", f"{name}: expected a boolean")
+    return val
+
+
+def _str(name: str, val: Any) -> str:
+    if type(val) is not str or len(val) > MAX_STR:
+        raise MessageError("type", f"{name}: expected a string of <= {MAX_STR} chars")
+    return val
+
+
+def _map(name: str, val: Any) -> dict:
+    _check_map(name, val, 1)
+    return val
+
+
+def _vector(n: int, exact: bool) -> Callable[[str, Any], np.ndarray]:
+    def check(name: str, val: Any) -> np.ndarray:
         if type(val) is not list:
             raise MessageError("type", f"{name}: expected an array of numbers")
-        if (k == "v" and len(val) != n) or (k == "vv" and len(val) > n):
-            raise MessageError("length", f"{name}: expected {'exactly' if k == 'v' else 'at most'} {n} values, got {len(val)}")
-        for x in val:
-            t = type(x)
-            if t is not float and t is not int:
-                raise MessageError("type", f"{name}: expected numbers, got {t.__name__}")
-            if not math.isfinite(x):
-                raise MessageError("nonfinite", f"{name}: NaN or infinite value")
+        if (len(val) != n) if exact else (len(val) > n):
+            raise MessageError("length", f"{name}: expected {'exactly' if exact else 'at most'} {n} values, "
+                                         f"got {len(val)}")
+        _finite_numbers(name, val)
         return np.array(val, dtype=float)
-    t = type(val)
-    if kind == F:
-        if t is not float and t is not int:
-            raise MessageError("type", f"{name}: expected a number, got {t.__name__}")
-        if not math.isfinite(val):
-            raise MessageError("nonfinite", f"{name}: NaN or infinite value")
-        return float(val)
-    if kind == I:
-        if t is not int or val < 0:
-            raise MessageError("type", f"{name}: expected a non-negative integer")
-        return val
-    if kind == B:
-        if t is not bool:
-            raise MessageError("type", f"{name}: expected a boolean")
-        return val
-    if kind == S:
-        if t is not str or len(val) > MAX_STR:
-            raise MessageError("type", f"{name}: expected a string of <= {MAX_STR} chars")
-        return val
-    if kind == M:
-        _check_map(name, val, 1)
-        return val
-    raise AssertionError(f"unknown field kind {kind!r}")  # pragma: no cover - programming error
+
+    return check
+
+
+_SCALARS: dict[str, Callable[[str, Any], Any]] = {F: _float, I: _uint, B: _bool, S: _str, M: _map}
+_HEADER = (("seq", I), ("stamp", F), ("sender", S))
+_PLANS: dict[type, tuple[tuple[str, Callable[[str, Any], Any], str], ...]] = {}
+
+
+def _plan(cls: type[Message]) -> tuple[tuple[str, Callable[[str, Any], Any], str], ...]:
+    """The compiled checks of ``cls``: (field, checker, message if missing), header first."""
+    plan = []
+    for name, kind in (*_HEADER, *cls.SPEC.items()):
+        if isinstance(kind, tuple):
+            k, n = kind
+            if k not in ("v", "vv"):
+                raise AssertionError(f"unknown vector kind {kind!r}")  # pragma: no cover - programming error
+            check = _vector(n, exact=k == "v")
+        elif kind in _SCALARS:
+            check = _SCALARS[kind]
+        else:
+            raise AssertionError(f"unknown field kind {kind!r}")  # pragma: no cover - programming error
+        where = "header field" if name in ("seq", "stamp", "sender") else "field"
+        plan.append((name, check, f"{cls.__name__}: missing {where} {name!r}"))
+    _PLANS[cls] = tuple(plan)
+    return _PLANS[cls]
 
 
 def from_wire(cls: type[Message], d: Any) -> Message:
@@ -295,17 +347,14 @@ def from_wire(cls: type[Message], d: Any) -> Message:
     if type(d) is not dict:
         raise MessageError("format", "payload is not a msgpack map")
     v = d.get("v")
-    if v != SCHEMA_VERSION or type(v) is not int:
+    if type(v) is not int or v != SCHEMA_VERSION:
         raise MessageError("version", f"schema version {v!r}, expected {SCHEMA_VERSION}")
+    plan = _PLANS.get(cls) or _plan(cls)
     kw: dict[str, Any] = {}
-    for name, kind in (("seq", I), ("stamp", F), ("sender", S)):
+    for name, check, missing in plan:
         if name not in d:
-            raise MessageError("field", f"missing header field {name!r}")
-        kw[name] = _field(name, kind, d[name])
-    for name, kind in cls.SPEC.items():
-        if name not in d:
-            raise MessageError("field", f"{cls.__name__}: missing field {name!r}")
-        kw[name] = _field(name, kind, d[name])
+            raise MessageError("field", missing)
+        kw[name] = check(name, d[name])
     return cls(**kw)
 
 
@@ -314,7 +363,7 @@ def decode(cls: type[Message], data: bytes | bytearray | memoryview) -> Message:
     if len(data) > MAX_PAYLOAD:
         raise MessageError("size", f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD}")
     try:
-        d = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+        d = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
     except Exception as e:  # msgpack raises many types (ExtraData, ValueError, TypeError...)
         raise MessageError("format", f"not valid msgpack: {type(e).__name__}") from None
     return from_wire(cls, d)
