@@ -58,7 +58,7 @@ ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md
 HEALTH_KEYS = ("late_p99", "exec_p99", "overruns", "skipped")  #: values of health/<node>/<task> (*_p99 in ms)
 
 # column layout of the truth rows
-_T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _W = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20
+_T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _RBE, _W = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20, 23
 
 
 class _Rows:
@@ -172,6 +172,7 @@ class TelemetryBridge(Node):
             row[_C] = ref.C
             row[_RGE:_DONE] = ref.r_g
             row[_DONE] = ref.done
+            row[_RBE:_W] = ref.r_b
         else:
             row[_HAS] = 0.0
         self._truth_t, self._truth_rx, self._pose = m.t, self.clock.now(), m.base
@@ -270,6 +271,10 @@ class TelemetryBridge(Node):
         _scalars(rec, "metrics/gripper_error_est", tp, np.linalg.norm(r_dg - p[:, _RGE:_DONE], axis=1))
         _scalars(rec, "metrics/ref_base_cyl", tp, cyl)
         _scalars(rec, "metrics/ref_base_sph", tp, sph)
+        # the same distances as the arm and the base see them: r_dg - r_b with r_b from odometry (GripperRef.r_b)
+        cyl_e, sph_e = scene.ref_base_distances(r_dg, p[:, _RBE:_W])
+        _scalars(rec, "metrics/ref_base_cyl_est", tp, cyl_e)
+        _scalars(rec, "metrics/ref_base_sph_est", tp, sph_e)
         _scalars(rec, "metrics/s", tp, p[:, _S])
         _scalars(rec, "metrics/C", tp, p[:, _C])
         _scalars(rec, "state/ref", tp, r_dg)
