@@ -149,15 +149,19 @@ def version() -> None:
     typer.echo(v("remanip"))
 
 
+#: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
+COMMAND_MODULES = ("deploy.cli_run", "deploy.cli_soak", "deploy.cli_fault", "deploy.cli_compare")
+
+
 def _register_more() -> None:
-    """Commands of the distributed system live in their own module (deploy/cli_run.py)."""
+    """Commands of the distributed system, soak and fault tools live in their own modules."""
     import importlib
     import importlib.util
 
-    if importlib.util.find_spec("deploy.cli_run") is None:  # pragma: no cover - while it is being written
-        return
-    cli_run = importlib.import_module("deploy.cli_run")
-    cli_run.register(app, fail=fail, load_scenario=load_scenario)
+    for name in COMMAND_MODULES:
+        if importlib.util.find_spec(name) is None:  # pragma: no cover - while a module is being written
+            continue
+        importlib.import_module(name).register(app, fail=fail, load_scenario=load_scenario)
 
 
 _register_more()
