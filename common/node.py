@@ -63,6 +63,7 @@ class Node:
         self.triggered: dict[str, TaskStats] = {}
         self.counters: dict[str, int] = {}
         self.lock = threading.RLock()
+        self.stopping = False  #: set by run_wall before stop(): message-triggered tasks no longer run
         self._timed = not clock.virtual  # virtual runs stay deterministic: no exec-time measurement
         self._health_pub = bus.publisher(f"{self.name}/health")
         self.every(health_hz, self.publish_health, name="health")
@@ -86,6 +87,8 @@ class Node:
 
         def run(msg: Message) -> None:
             with lock:
+                if self.stopping:  # nothing may follow the final safe command of stop()
+                    return
                 if timed:
                     t0 = time.perf_counter()
                     fn(msg)
@@ -165,7 +168,9 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     Absolute deadlines ``t_k = t_0 + phase + k * period``; sleep-then-spin up to each; lateness
     and execution time recorded per task. With ``gc_in_slack`` the cyclic garbage collector is
     disabled and a young-generation collection runs only when the next deadline is at least
-    2 ms away. ``node.stop()`` is always called on the way out.
+    2 ms away. ``node.stop()`` is always called on the way out, after ``node.stopping`` is set under
+    the node lock, so no message-triggered task (a PID answering a joint state) runs after the final
+    safe command.
     """
     node.start()
     tasks = node.tasks
@@ -202,6 +207,8 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     finally:
         if gc_in_slack:
             gc.enable()
+        with lock:  # no message-triggered task is running, and none will, once stop() has spoken
+            node.stopping = True
         node.stop()
 
 
