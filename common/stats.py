@@ -33,10 +33,22 @@ class Histogram:
             self.max = x
 
     def merge(self, counts: list[int]) -> None:
-        """Add another histogram's bin counts (same bins); max/total are not known and stay."""
+        """Add another histogram's bin counts (same bins).
+
+        The other's exact total and max are not known: the total stays, and when the other
+        has values in a bin above the one holding the current max, the max becomes that
+        bin's upper edge (10 s for the last bin), so quantiles stay within one bin.
+        """
+        if len(counts) != NBINS:
+            raise ValueError(f"merge needs {NBINS} bin counts, got {len(counts)}")
+        top = -1
         for i, c in enumerate(counts):
-            self.counts[i] += c
-            self.n += c
+            if c:
+                self.counts[i] += c
+                self.n += c
+                top = i
+        if top > bisect_right(EDGES, self.max):
+            self.max = EDGES[min(top, len(EDGES) - 1)]
 
     def quantile(self, p: float) -> float:
         """Upper edge [s] of the bin holding the p-quantile (0 <= p <= 1); 0 when empty.
