@@ -1,0 +1,339 @@
+"""The secured Zenoh profile (deploy/secure.py, deploy/zenoh/secure/): TLS with mutual authentication
+and access control, so that no one but the three nodes and the telemetry bridge gets in.
+
+Unit: the certificates have the names and extensions the router checks; the rendered profiles load;
+the router's access control grants exactly the table of ``deploy.secure.ACCESS``, read the way Zenoh
+reads it (ingress: what a node sends the router; egress: what the router sends it).
+
+Integration (real processes, random ports, certificates made in tmp_path): a real router
+(``remanip router``) and a real plant (``remanip plant``) on the secure profile; a legitimate
+telemetry observer (ZenohBus, CN telemetry) watches the plant's ground truth. Intruders with raw
+Zenoh sessions (a certificate of another CA claiming CN base, no certificate, plain TCP, and valid
+nodes publishing keys they do not own) flood base/cmd_vel and joint torques: the base does not move,
+and none of them receives telemetry. Then a legitimate base (ZenohBus, CN base) publishes and the base
+does move, which shows the observation could have failed. Every Zenoh session runs in a process of its
+own (this file run as a script is the probe): zenoh-python sessions sharing a process can stall each
+other's delivery through the router (measured).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from deploy.secure import ACCESS, NODES, make_ca, make_cert, make_certs, render, setup
+
+HERE = Path(__file__).resolve()
+CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
+ROBOT = "xr4000"
+MESSAGES = ("put", "declare_subscriber")
+LISTENED = ("plant/truth", "plant/joint_state", "base/cmd_vel", "**")  #: what an intruder listens to
+
+
+# ---------------------------------------------------------------- unit
+
+def _x509(path: Path) -> str:
+    return subprocess.run(["openssl", "x509", "-in", str(path), "-noout", "-text"], capture_output=True, text=True,
+                          check=True).stdout
+
+
+def test_certificates_carry_the_names_the_router_checks(tmp_path):
+    certs = make_certs(tmp_path, names=("router", "arm"))
+    text = _x509(certs["arm"][0])
+    assert "Subject: CN = arm" in text and "Issuer: CN = remanip test CA" in text
+    assert "DNS:localhost" in text and "IP Address:127.0.0.1" in text
+    assert "TLS Web Server Authentication" in text and "TLS Web Client Authentication" in text
+    verify = subprocess.run(["openssl", "verify", "-CAfile", str(certs["ca"][0]), str(certs["arm"][0])],
+                            capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr
+    rogue = make_cert(tmp_path / "rogue", "arm", make_ca(tmp_path / "rogue"))
+    other = subprocess.run(["openssl", "verify", "-CAfile", str(certs["ca"][0]), str(rogue[0])], capture_output=True)
+    assert other.returncode != 0
+    for _, key in certs.values():
+        assert stat.S_IMODE(key.stat().st_mode) == 0o600
+
+
+def test_rendered_profiles_load_and_point_at_the_certificates(tmp_path):
+    files = setup(tmp_path, port=17999)
+    for name, path in files.items():
+        text = path.read_text()
+        assert "@CERTS@" not in text and "@NODE@" not in text
+        cfg = zenoh.Config.from_file(str(path))
+        tls = json.loads(cfg.get_json("transport/link/tls"))
+        assert Path(tls["root_ca_certificate"]) == tmp_path.resolve() / "ca.pem"
+        assert tls["enable_mtls"] is True
+        side = "listen" if name == "router" else "connect"
+        assert Path(tls[f"{side}_certificate"]) == tmp_path.resolve() / f"{name}.pem"
+        assert json.loads(cfg.get_json(f"{side}/endpoints")) == ["tls/127.0.0.1:17999"]
+        if name != "router":
+            assert json.loads(cfg.get_json("mode")) == "client"  # no peer links past the router
+            assert json.loads(cfg.get_json("listen/endpoints")) == []
+    with pytest.raises(Exception, match="node template"):
+        render("node", tmp_path)
+
+
+def _acl(tmp_path: Path) -> dict:
+    return json.loads(zenoh.Config.from_file(str(setup(tmp_path)["router"])).get_json("access_control"))
+
+
+def allowed(acl: dict, cn: str, message: str, flow: str, key: str) -> bool:
+    """Whether ``acl`` lets subject ``cn`` do ``message`` on ``key`` in ``flow`` (default deny)."""
+    subjects = {s["id"] for s in acl["subjects"] if cn in s.get("cert_common_names", [])}
+    rules = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
+    ke = zenoh.KeyExpr(key)
+    for r in acl["rules"]:
+        if r["id"] in rules and message in r["messages"] and flow in r.get("flows", ["ingress", "egress"]):
+            if any(zenoh.KeyExpr(k).includes(ke) for k in r["key_exprs"]):
+                return r["permission"] == "allow"
+    return acl["default_permission"] == "allow"
+
+
+def _may(patterns, topic: str) -> bool:
+    """Whether ``topic`` is one of ``patterns`` (topics after remanip/<robot>/, wildcards allowed)."""
+    key = zenoh.KeyExpr(f"remanip/{ROBOT}/{topic}")
+    return any(zenoh.KeyExpr(f"remanip/*/{p}").includes(key) for p in patterns)
+
+
+def test_access_control_grants_exactly_the_topic_table(tmp_path):
+    from common.messages import TOPICS
+
+    acl = _acl(tmp_path)
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    topics = [*TOPICS, *(f"{n}/health" for n in NODES)]
+    for cn, (pubs, subs) in ACCESS.items():
+        for topic in topics:
+            key, may_pub, may_sub = f"remanip/{ROBOT}/{topic}", _may(pubs, topic), _may(subs, topic)
+            assert allowed(acl, cn, "put", "ingress", key) == may_pub, (cn, "publish", topic)
+            assert allowed(acl, cn, "declare_subscriber", "egress", key) == may_pub, (cn, "matching", topic)
+            assert allowed(acl, cn, "declare_subscriber", "ingress", key) == may_sub, (cn, "subscribe", topic)
+            assert allowed(acl, cn, "put", "egress", key) == may_sub, (cn, "receive", topic)
+        for other in NODES:  # its own liveliness token only; everyone's in view
+            assert allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (other == cn)
+            assert allowed(acl, cn, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/{other}")
+    for cn in ("router", "intruder", "base2", ""):
+        assert not any(allowed(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in MESSAGES for f in ("ingress", "egress")
+                       for t in topics)
+    assert not allowed(acl, "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
+    assert not allowed(acl, "plant", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
+
+
+# ---------------------------------------------------------------- probes (this file as a script)
+
+def _intruder_config(kind: str, certs: Path, rogue: Path, port: int, mode: str) -> zenoh.Config:
+    cfg = zenoh.Config()
+    tls = {"root_ca_certificate": str(certs / "ca.pem")}
+    if kind == "rogue":  # a certificate of another CA that claims to be the base
+        tls |= {"connect_certificate": str(rogue / "base.pem"), "connect_private_key": str(rogue / "base.key"),
+                "enable_mtls": True}
+    elif kind in NODES:  # a valid node that oversteps its rights
+        tls |= {"connect_certificate": str(certs / f"{kind}.pem"), "connect_private_key": str(certs / f"{kind}.key"),
+                "enable_mtls": True}
+    settings = {"mode": mode, "listen/endpoints": [], "scouting/multicast/enabled": False,
+                "scouting/gossip/enabled": False, "connect/exit_on_failure": mode == "client",
+                "connect/endpoints": [f"{'tcp' if kind == 'tcp' else 'tls'}/127.0.0.1:{port}"]}
+    if kind != "tcp":
+        settings["transport/link/tls"] = tls
+    for k, v in settings.items():
+        cfg.insert_json5(k, json.dumps(v))
+    return cfg
+
+
+def probe_intruder(kind: str, certs: str, rogue: str, port: str, seconds: str, mode: str) -> dict:
+    """A raw Zenoh session that floods base/cmd_vel (and arm/joint_torque unless it is the arm) and listens."""
+    import numpy as np
+
+    from common.messages import CmdVel, JointTorque, encode
+
+    try:
+        s = zenoh.open(_intruder_config(kind, Path(certs), Path(rogue), int(port), mode))
+    except Exception as e:  # noqa: BLE001 - refused: the expected outcome for a bad certificate
+        return {"opened": False, "error": str(e)[:200]}
+    got: Counter = Counter()
+    prefix = len(f"remanip/{ROBOT}/")
+
+    def heard(smp: zenoh.Sample, k: str) -> None:  # "**" records which keys it heard
+        got.update([k if k != "**" else f"** {str(smp.key_expr)[prefix:]}"])
+
+    subs = [s.declare_subscriber(f"remanip/{ROBOT}/{k}", lambda smp, k=k: heard(smp, k),
+                                 allowed_origin=zenoh.Locality.REMOTE) for k in LISTENED]
+    cmd = s.declare_publisher(f"remanip/{ROBOT}/base/cmd_vel")
+    tau = s.declare_publisher(f"remanip/{ROBOT}/arm/joint_torque")
+    n, end = 0, time.monotonic() + float(seconds)
+    while time.monotonic() < end:
+        n += 1
+        cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(), sender="base")))
+        if kind != "arm":  # torques are the arm's to send: from anyone else they are an attack
+            tau.put(encode(JointTorque(tau=np.full(6, 50.0), js_seq=0, seq=10**6 + n, stamp=time.time(),
+                                       sender="arm")))
+        time.sleep(0.02)
+    links = len(list(s.info.routers_zid())) + len(list(s.info.peers_zid()))
+    for x in subs:
+        x.undeclare()
+    s.close()
+    return {"opened": True, "links": links, "sent": n, "received": dict(got)}
+
+
+def probe_node(name: str, profile: str, seconds: str, vx: str) -> dict:
+    """A legitimate node on the product's bus (ZenohBus, the profile's certificate): the telemetry observer
+    records ground truth and commands; any other name publishes base/cmd_vel at 20 Hz with ``vx``."""
+    from common.clock import WallClock
+    from common.messages import CmdVel
+    from common.zenoh_bus import ZenohBus
+
+    bus = ZenohBus(WallClock(), name, profile=profile)
+    truth, cmds = [], []
+    try:
+        if name == "telemetry":
+            bus.subscribe("plant/truth", lambda m: truth.append((m.t, *m.base, *m.v_b)))
+            bus.subscribe("base/cmd_vel", lambda m: cmds.append(m.vx))
+            t0 = time.monotonic()
+            while not truth and time.monotonic() - t0 < 60:
+                time.sleep(0.02)
+            print("ready", flush=True)
+            n0 = len(truth)
+            time.sleep(float(seconds))
+            rows = truth[max(n0 - 1, 0):]
+            first = rows[0]
+            return {"truth": len(rows), "cmd_vel": sorted(set(cmds)),
+                    "max_speed": max((r[4] ** 2 + r[5] ** 2) ** 0.5 for r in rows),
+                    "max_shift": max(((r[1] - first[1]) ** 2 + (r[2] - first[2]) ** 2) ** 0.5 for r in rows),
+                    "max_turn": max(abs(r[3] - first[3]) for r in rows)}
+        pub = bus.publisher("base/cmd_vel")
+        end = time.monotonic() + float(seconds)
+        while time.monotonic() < end:
+            pub.put(CmdVel(vx=float(vx), vy=0.0, omega=0.0))
+            time.sleep(0.05)
+        return {"sent": pub.seq}
+    finally:
+        bus.close()
+
+
+# ---------------------------------------------------------------- integration
+
+def _spawn(args: list[str], **kw) -> subprocess.Popen:
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _probe(*args: str) -> subprocess.Popen:
+    return _spawn([sys.executable, str(HERE), *args])
+
+
+def _result(p: subprocess.Popen, timeout: float = 60) -> dict:
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, f"probe failed ({p.returncode}): {err[-2000:]}"
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _wait_line(p: subprocess.Popen, word: str, timeout: float, stream: str = "stderr") -> None:
+    deadline, f = time.monotonic() + timeout, getattr(p, stream)
+    seen = []
+    while time.monotonic() < deadline:
+        line = f.readline()
+        if not line:
+            if p.poll() is not None:
+                break
+            continue
+        seen.append(line)
+        if word in line:
+            return
+    p.kill()
+    raise AssertionError(f"no {word!r} within {timeout} s: {''.join(seen)[-2000:]}")
+
+
+def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        p.terminate()
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+@pytest.fixture(scope="module")
+def secured(tmp_path_factory):
+    """Certificates, a rogue CA, a router and a real plant on the secure profile; yields (certs, rogue, port)."""
+    from common.zenoh_config import free_port
+
+    certs, rogue = tmp_path_factory.mktemp("certs"), tmp_path_factory.mktemp("rogue")
+    port = free_port()
+    files = setup(certs, port=port)
+    make_cert(rogue, "base", make_ca(rogue))
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    router = _spawn([*CLI, "router", "--profile", str(files["router"])], env=env)
+    plant = None
+    try:
+        _wait_line(router, "routing", 30)
+        plant = _spawn([*CLI, "plant", "--scenario", "line", "--zenoh", str(files["plant"])], env=env)
+        _wait_line(plant, "running", 60)
+        yield certs, rogue, port
+    finally:
+        for p in (plant, router):
+            if p is not None:
+                _stop(p)
+
+
+INTRUDERS = [("rogue", "client"), ("rogue", "peer"), ("none", "client"), ("tcp", "client"),
+             ("arm", "client"), ("telemetry", "client"), ("plant", "client")]
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(180)
+def test_no_intruder_moves_the_base_or_reads_telemetry(secured):
+    certs, rogue, port = secured
+    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "3.0", "0")
+    _wait_line(observer, "ready", 60, stream="stdout")
+    attacks = {(k, m): _probe("intruder", k, str(certs), str(rogue), str(port), "2.5", m) for k, m in INTRUDERS}
+    seen = _result(observer)
+    res = {km: _result(p) for km, p in attacks.items()}
+
+    for kind, mode in [("rogue", "client"), ("none", "client"), ("tcp", "client")]:
+        assert not res[kind, mode]["opened"], f"{kind} ({mode}) was let in: {res[kind, mode]}"
+    peer = res["rogue", "peer"]  # a peer opens anyway (it keeps retrying) but never gets a link
+    assert peer["opened"] and peer["links"] == 0 and peer["sent"] > 0 and not peer["received"]
+    # valid certificates publishing keys not theirs: connected, and they get what their own rights give
+    # them (the arm its joint state, the bridge everything the plant publishes) and nothing else
+    gets = {"arm": {"plant/joint_state"}, "telemetry": {"plant/truth", "plant/joint_state"}, "plant": set()}
+    for kind, rights in gets.items():
+        r = res[kind, "client"]
+        assert r["opened"] and r["links"] == 1 and r["sent"] > 0, r
+        for key in LISTENED[:-1]:
+            n = r["received"].get(key, 0)
+            assert (n > 0) == (key in rights), f"{kind} received {n} on {key}: {r}"
+        everything = {k[3:] for k in r["received"] if k.startswith("** ")}  # all it heard, whatever it asked
+        assert all(_may(ACCESS[kind][1], k) for k in everything), f"{kind} heard {everything}"
+        assert "base/cmd_vel" not in everything and "arm/joint_torque" not in everything
+
+    assert seen["truth"] > 50, seen  # the legitimate observer does get the telemetry
+    assert seen["cmd_vel"] == [], f"intruder commands got through: {seen}"
+    assert seen["max_speed"] == 0.0 and seen["max_shift"] == 0.0 and seen["max_turn"] == 0.0, seen
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_the_legitimate_base_does_move_the_base(secured):
+    """The positive control of the test above, on the same router and plant (ZenohBus at both ends)."""
+    certs, rogue, port = secured
+    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "2.5", "0")
+    _wait_line(observer, "ready", 60, stream="stdout")
+    base = _probe("node", "base", str(certs / "base.json5"), "2.0", "0.2")
+    intruder = _probe("intruder", "arm", str(certs), str(rogue), str(port), "2.0", "client")
+    assert _result(base)["sent"] > 10
+    seen = _result(observer)
+    assert _result(intruder)["opened"]
+    assert seen["cmd_vel"] == [0.2], seen  # the base's commands, and none of the intruder's (vx = 0.5)
+    assert seen["max_speed"] > 0.05 and seen["max_shift"] > 0.01, seen
+
+
+if __name__ == "__main__":
+    which, *args = sys.argv[1:]
+    out = probe_intruder(*args) if which == "intruder" else probe_node(*args)
+    print(json.dumps(out), flush=True)
