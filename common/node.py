@@ -134,7 +134,11 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
                 on_progress: Callable[[float], None] | None = None) -> float:
     """Run ``nodes`` on ``clock`` until ``t_end`` [s] or ``stop()``; returns the time reached.
 
-    Nodes are started in the order given; at equal deadlines tasks run in registration order.
+    Nodes are started in the order given and their first ticks run in node, then registration
+    order. Later, events due at the same time run in the order they were scheduled: a tick is
+    scheduled when the previous tick of its task runs, so at a shared deadline a slow task (last
+    run long ago) runs before a fast one, and a message delivered by the link at that instant
+    runs before the tick of a task that ran after it was sent. Deterministic either way.
     """
     for node in nodes:
         node.start()

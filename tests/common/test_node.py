@@ -1,0 +1,274 @@
+"""The node pattern and its two runners.
+
+Claims: on a virtual clock every periodic task ticks exactly at its rate from its phase, at
+equal deadlines in node then registration order, and a run is reproducible; message-triggered
+tasks run per accepted message under the node lock and not after stop; health carries the
+task statistics, counters and drops; on the wall clock ``run_wall`` keeps absolute deadlines
+(a catch-up task runs every deadline even across a stall, a normal one skips and counts),
+records lateness, obeys its stop event and always calls ``node.stop()``.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from common.bus import InMemoryBus, Link
+from common.clock import VirtualClock, WallClock
+from common.messages import Health, JointState
+from common.node import Node, Task, run_virtual, run_wall
+
+JS = "plant/joint_state"
+
+
+class Probe(Node):
+    """A node that only counts: tasks at given rates, start/stop flags."""
+
+    name = "probe"
+
+    def __init__(self, clock, bus, rates=(1000.0, 65.0), log=None, tag="", **kw) -> None:
+        super().__init__(clock, bus)
+        self.ticks = {r: 0 for r in rates}
+        self.log = log
+        self.tag = tag
+        self.started = self.stopped = 0
+        for r in rates:
+            self.every(r, lambda r=r: self._tick(r), name=f"t{r:g}", **kw)
+
+    def _tick(self, r: float) -> None:
+        self.ticks[r] += 1
+        if self.log is not None:
+            self.log.append((self.clock.now(), self.tag, r))
+
+    def start(self) -> None:
+        self.started += 1
+
+    def stop(self) -> None:
+        self.stopped += 1
+
+
+def expected_ticks(duration: float, rate: float) -> int:
+    """Deadlines k / rate in [0, duration] (duration chosen off the tick grid)."""
+    return math.floor(duration * rate) + 1
+
+
+# ---------------------------------------------------------------- virtual runner
+
+def test_virtual_tasks_tick_at_their_rates():
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    health: list[Health] = []
+    hub.view("listener").subscribe("probe/health", health.append)
+    node = Probe(clock, hub.view("probe"))
+    t_end = 2.0005
+    assert run_virtual(clock, [node], t_end) == t_end
+    assert node.ticks == {1000.0: expected_ticks(t_end, 1000), 65.0: expected_ticks(t_end, 65)}
+    assert node.started == 1
+    assert [h.stamp for h in health] == [0.0, 1.0, 2.0]  # the 1 Hz health task
+    last = health[-1].tasks
+    assert set(last) == {"t1000", "t65"}
+    assert expected_ticks(2.0, 65) - 1 <= last["t65"]["n"] <= expected_ticks(2.0, 65)  # published at t = 2.0,
+    assert 2000 <= last["t1000"]["n"] <= 2001  # before or after the same-time ticks
+
+
+def test_phase_offsets_the_first_tick():
+    clock = VirtualClock()
+    log: list = []
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(10.0,), log=log, phase=0.05)
+    run_virtual(clock, [node], 0.31)
+    assert [round(t, 9) for t, _, _ in log] == [0.05, 0.15, 0.25]
+
+
+def test_equal_deadlines_run_in_scheduling_order():
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    log: list = []
+    a = Probe(clock, hub.view("a"), rates=(10.0, 20.0), log=log, tag="a")
+    b = Probe(clock, hub.view("b"), rates=(10.0,), log=log, tag="b")
+    run_virtual(clock, [a, b], 0.25)
+    at_zero = [(tag, r) for t, tag, r in log if t == 0.0]
+    assert at_zero == [("a", 10.0), ("a", 20.0), ("b", 10.0)]
+    at_tenth = [(tag, r) for t, tag, r in log if abs(t - 0.1) < 1e-12]
+    assert at_tenth == [("a", 10.0), ("b", 10.0), ("a", 20.0)]  # a's 20 Hz tick was scheduled last, at 0.05
+
+
+class Talker(Node):
+    name = "plant"
+
+    def __init__(self, clock, bus) -> None:
+        super().__init__(clock, bus)
+        self.pub = self.publisher(JS)
+        self.k = 0
+        self.every(500.0, self.send)
+
+    def send(self) -> None:
+        self.k += 1
+        self.pub.put(JointState(q=np.full(6, float(self.k)), dq=np.zeros(6)))
+
+
+class Listener(Node):
+    name = "arm"
+
+    def __init__(self, clock, bus) -> None:
+        super().__init__(clock, bus)
+        self.got: list[tuple[float, int]] = []
+        self.on_message(JS, self.on_js)
+
+    def on_js(self, msg: JointState) -> None:
+        assert not self.lock.acquire(blocking=False) or _release(self.lock)  # reentrant: we own it
+        self.got.append((self.clock.now(), msg.seq))
+
+
+def _release(lock) -> bool:
+    lock.release()
+    return True
+
+
+def _talk(seed: int) -> tuple[list, dict]:
+    clock = VirtualClock()
+    hub = InMemoryBus(clock, link=Link(delay=0.001, jitter=0.003, loss=0.1, seed=seed))
+    talker, listener = Talker(clock, hub.view("plant")), Listener(clock, hub.view("arm"))
+    run_virtual(clock, [talker, listener], 1.0)
+    return listener.got, dict(listener.bus.drops)
+
+
+def test_virtual_runs_are_reproducible_even_with_link_emulation():
+    got, drops = _talk(5)
+    assert got and drops
+    assert _talk(5) == (got, drops)
+    assert _talk(6) != (got, drops)
+
+
+# ---------------------------------------------------------------- message-triggered tasks and health
+
+def test_on_message_runs_per_accepted_message_under_the_node_lock():
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    listener = Listener(clock, hub.view("arm"))
+    held: list[bool] = []
+    listener.on_message(JS, lambda m: held.append(_held_elsewhere(listener.lock)), name="probe_lock")
+    pub = hub.view("plant").publisher(JS)
+    for _ in range(5):
+        pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
+    pub.seq -= 1
+    pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))  # a duplicate: dropped, triggers nothing
+    assert [s for _, s in listener.got] == [1, 2, 3, 4, 5]
+    assert held == [True] * 5
+    h = listener.health()
+    assert h.tasks["on_js"]["n"] == 5 and h.tasks["probe_lock"]["n"] == 5
+    assert h.counters[f"{JS}:duplicate"] == 1
+    listener.stopping = True  # what run_wall sets before stop(): nothing runs after the final command
+    pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
+    assert len(listener.got) == 5
+
+
+def _held_elsewhere(lock) -> bool:
+    """True if another thread cannot take ``lock`` right now."""
+    out: list[bool] = []
+    t = threading.Thread(target=lambda: out.append(lock.acquire(blocking=False)))
+    t.start()
+    t.join()
+    if out[0]:
+        lock.release()
+    return not out[0]
+
+
+def test_health_carries_counters_and_is_a_valid_message():
+    clock = VirtualClock()
+    hub = InMemoryBus(clock, codec=True)
+    node = Probe(clock, hub.view("probe"), rates=(100.0,))
+    got: list[Health] = []
+    hub.view("x").subscribe("probe/health", got.append)
+    node.count("stale_odom")
+    node.count("stale_odom", 2)
+    run_virtual(clock, [node], 1.5)
+    assert [h.stamp for h in got] == [0.0, 1.0]  # it went through the codec: a valid Health
+    assert got[-1].counters["stale_odom"] == 3 and got[-1].node == "probe"
+
+
+def test_bad_rates_are_refused():
+    clock = VirtualClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=())
+    for bad in (0.0, -1.0, math.nan):
+        with pytest.raises(ValueError):
+            node.every(bad, lambda: None)
+    with pytest.raises(ValueError):
+        Task("t", 0.0, lambda: None)
+
+
+# ---------------------------------------------------------------- wall runner
+
+def _wall_probe(rates=(200.0,), **kw) -> Probe:
+    clock = WallClock()
+    return Probe(clock, InMemoryBus(clock).view("probe"), rates=rates, **kw)
+
+
+@pytest.mark.timeout(20)
+def test_run_wall_ticks_records_lateness_and_calls_stop():
+    node = _wall_probe(rates=(200.0,))
+    duration = 0.3025
+    run_wall(node, node.clock, threading.Event(), duration=duration)
+    task = next(t for t in node.tasks if t.name == "t200")
+    n, skipped = node.ticks[200.0], task.stats.skipped
+    deadlines = expected_ticks(duration, 200)
+    assert 0.2 * deadlines <= n <= deadlines  # loose: a shared machine stalls; never more than the deadlines
+    assert n + skipped >= deadlines  # each deadline ran or was counted as skipped
+    lat = task.stats.lateness
+    assert lat.n == n and lat.total >= 0.0  # sleep_until never returns early
+    assert task.stats.exec.n == n
+    assert node.started == 1 and node.stopped == 1 and node.stopping
+    assert gc.isenabled()
+
+
+@pytest.mark.timeout(20)
+def test_catch_up_task_runs_every_deadline_across_a_stall():
+    clock = WallClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
+    stall = node.every(1000.0 / 37, lambda: time.sleep(0.03) if stall.stats.exec.n == 2 else None, name="stall")
+    duration = 0.2505
+    run_wall(node, clock, threading.Event(), duration=duration)
+    assert node.ticks[1000.0] == expected_ticks(duration, 1000)  # exact: fixed-step physics never loses a step
+    fast = node.tasks[1]
+    assert fast.stats.lateness.max >= 0.02  # the stall made some ticks late rather than lost
+
+
+@pytest.mark.timeout(20)
+def test_normal_task_skips_missed_deadlines_and_counts_them():
+    clock = WallClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,))
+    node.every(10.0, lambda: time.sleep(0.05), name="stall", phase=0.02)
+    run_wall(node, clock, threading.Event(), duration=0.2005)
+    fast = node.tasks[1]
+    assert fast.stats.skipped >= 20  # two 50 ms stalls at 1 kHz
+    assert node.ticks[1000.0] + fast.stats.skipped >= expected_ticks(0.2005, 1000)
+
+
+@pytest.mark.timeout(20)
+def test_stop_event_ends_run_wall():
+    node = _wall_probe(rates=(100.0,))
+    stop = threading.Event()
+    runner = threading.Thread(target=run_wall, args=(node, node.clock, stop), kwargs={"gc_in_slack": False})
+    runner.start()
+    time.sleep(0.1)
+    stop.set()
+    runner.join(5.0)
+    assert not runner.is_alive()
+    assert node.stopped == 1 and node.ticks[100.0] >= 1
+
+
+@pytest.mark.timeout(20)
+def test_a_failing_task_still_stops_the_node_and_restores_gc():
+    node = _wall_probe(rates=(100.0,))
+
+    def boom() -> None:
+        raise RuntimeError("task failed")
+
+    node.every(50.0, boom, phase=0.03)
+    with pytest.raises(RuntimeError, match="task failed"):
+        run_wall(node, node.clock, threading.Event(), duration=1.0)
+    assert node.stopped == 1 and gc.isenabled()
