@@ -10,7 +10,10 @@ Nodes cannot tell which implementation they have (STYLE.md, habit 5):
 
 Both apply the same receive rules in :meth:`Bus._deliver`: a message older than or equal
 to the last one from the same sender (``seq``, duplicates, reordering) is dropped and
-counted; a much smaller seq means the sender restarted and is accepted.
+counted; a much smaller seq means the sender restarted and is accepted. A seq that jumps
+ahead counts the skipped numbers as ``missed`` (messages this receiver never saw: lost on
+the way, or reordered and then dropped); with the publishers' own counts (``sent``) these
+are the loss figures every node's health carries (:meth:`Bus.link_counts`).
 """
 
 from __future__ import annotations
@@ -76,6 +79,8 @@ class Bus:
         self.clock = clock
         self.node = node
         self.drops: Counter[tuple[str, str]] = Counter()
+        self.missed: Counter[str] = Counter()  #: per topic: seq numbers skipped by the senders' streams
+        self._publishers: list[Publisher] = []
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
         self._last_seq: dict[tuple[str, str], int] = {}
@@ -87,7 +92,9 @@ class Bus:
         """A publisher for ``topic`` (the topic must be known to ``common.messages``)."""
         message_type(topic)
         self._declare_publisher(topic)
-        return Publisher(self, topic, self.node)
+        pub = Publisher(self, topic, self.node)
+        self._publishers.append(pub)
+        return pub
 
     def latest(self, topic: str) -> Slot:
         """The latest-value slot of ``topic`` (one per topic per bus)."""
@@ -111,6 +118,16 @@ class Bus:
     def drop_counts(self) -> dict[str, int]:
         """Drops as ``{"<topic>:<reason>": n}`` (for health)."""
         return {f"{t}:{r}": n for (t, r), n in self.drops.items()}
+
+    def link_counts(self) -> dict[str, int]:
+        """Loss figures as ``{"<topic>:sent": n}`` (published here) and ``{"<topic>:missed": n}`` (seq numbers
+        this receiver never saw, summed over senders), for health; loss ratio = missed / the sender's sent."""
+        out: dict[str, int] = {}
+        for p in self._publishers:
+            key = f"{p.topic}:sent"
+            out[key] = out.get(key, 0) + p.seq
+        out.update({f"{t}:missed": n for t, n in self.missed.items()})
+        return out
 
     # ---- implementation hooks
     def _declare_publisher(self, topic: str) -> None:
@@ -149,6 +166,8 @@ class Bus:
         if last is not None and seq <= last and seq > last - RESTART_WINDOW:
             self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
             return
+        if last is not None and seq > last + 1:
+            self.missed[topic] += seq - last - 1
         self._last_seq[key] = seq
         slot = self._slots.get(topic)
         if slot is not None:

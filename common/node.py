@@ -118,9 +118,10 @@ class Node:
 
     def health(self) -> Health:
         tasks = {t.name: t.stats.to_dict() for t in self.tasks if t.name != "health"}
-        tasks.update({n: s.to_dict() for n, s in self.triggered.items()})
+        tasks.update({n: {**s.to_dict(), "trigger": "message"} for n, s in self.triggered.items()})  # no lateness
         counters = dict(self.counters)
         counters.update(self.bus.drop_counts())
+        counters.update(self.bus.link_counts())
         return Health(node=self.name, tasks=tasks, counters=counters)
 
     def publish_health(self) -> None:

@@ -22,6 +22,7 @@ node it runs: the node's behaviour is the node's.
 from __future__ import annotations
 
 import ctypes
+import json
 import logging
 import os
 import signal
@@ -41,8 +42,27 @@ ZENOH_DIR = Path(__file__).parent / "zenoh"  #: the shipped JSON5 profiles
 LINGER_S = 0.1  #: [s] between the final safe command and closing the session
 PR_SET_PDEATHSIG = 1
 EXIT_FORCED = 130
+#: environment variable with tuning overrides for measurement runs (``remanip soak --tune``, docs/performance.md):
+#: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall) and ``zenoh``
+#: (zenoh config path -> value, applied to every session opened through BusOptions); the launcher's children
+#: inherit it
+TUNING_ENV = "REMANIP_TUNING"
 
 log = logging.getLogger("remanip.process")
+
+
+def tuning() -> dict:
+    """The overrides of :data:`TUNING_ENV` (empty when unset); raises BusError when it is not a JSON map."""
+    text = os.environ.get(TUNING_ENV, "")
+    if not text:
+        return {}
+    try:
+        t = json.loads(text)
+    except ValueError as e:
+        raise BusError(f"{TUNING_ENV} is not JSON: {e}") from None
+    if not isinstance(t, dict) or set(t) - {"spin_s", "gc_in_slack", "zenoh"}:
+        raise BusError(f"{TUNING_ENV} must be a JSON map of spin_s, gc_in_slack, zenoh; got {text!r}")
+    return t
 
 
 def say(name: str, text: str) -> None:
@@ -83,7 +103,7 @@ class BusOptions:
 
         profile = resolve_profile(self.profile) if self.profile else None
         return ZenohBus(clock, node, robot=self.robot, profile=profile, listen=self.listen, connect=self.connect,
-                        port=self.port, lowlatency=self.lowlatency)
+                        port=self.port, lowlatency=self.lowlatency, overrides=tuning().get("zenoh"))
 
     def argv(self) -> list[str]:
         """The same options as command-line arguments of ``remanip plant|arm|base|telemetry``."""
@@ -175,7 +195,9 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
     stopper = Stopper(name).install()
     if parent_pid is not None:
         die_with_parent(parent_pid)
-    clock = WallClock()
+    tune = tuning()
+    clock = WallClock(tune["spin_s"]) if "spin_s" in tune else WallClock()
+    gc_in_slack = bool(tune.get("gc_in_slack", gc_in_slack))
     try:
         bus = bus_opts.open(clock, name)
     except BusError as e:

@@ -248,6 +248,17 @@ def test_loss_is_deterministic_for_a_seed_and_near_the_configured_rate():
         assert abs(lost - n * p) < 5 * sigma, (lost, n * p, sigma)
 
 
+
+def test_receivers_count_the_seq_numbers_they_never_saw_and_senders_count_what_they_sent():
+    n = 3000
+    hub, arm, got = _stream(Link(loss=0.1, seed=5), n)
+    lost = hub.lost[JS]
+    counts = arm.link_counts()
+    # a lost message in the middle of the stream is a gap; one lost at the very end is not seen as one
+    assert lost - 5 <= counts[f"{JS}:missed"] <= lost and len(got) + lost == n
+    sender = next(v for v in hub._views if v.node == "plant")
+    assert sender.link_counts() == {f"{JS}:sent": n}
+
 def test_jitter_stays_within_bounds_and_reordering_is_counted():
     delay, jitter, n = 0.004, 0.003, 2000
     hub, arm, got = _stream(Link(delay=delay, jitter=jitter, seed=1), n)
