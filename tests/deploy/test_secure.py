@@ -23,6 +23,7 @@ import os
 import stat
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -190,20 +191,22 @@ def probe_node(name: str, profile: str, seconds: str, vx: str) -> dict:
     from common.zenoh_bus import ZenohBus
 
     bus = ZenohBus(WallClock(), name, profile=profile)
-    truth, cmds = [], []
+    truth, cmds, refs = [], [], []
     try:
         if name == "telemetry":
             bus.subscribe("plant/truth", lambda m: truth.append((m.t, *m.base, *m.v_b)))
             bus.subscribe("base/cmd_vel", lambda m: cmds.append(m.vx))
+            bus.subscribe("arm/gripper_ref", lambda m: refs.append(m.s))
             t0 = time.monotonic()
             while not truth and time.monotonic() - t0 < 60:
                 time.sleep(0.02)
-            print("ready", flush=True)
+            print("ready", file=sys.stderr, flush=True)
             n0 = len(truth)
             time.sleep(float(seconds))
             rows = truth[max(n0 - 1, 0):]
             first = rows[0]
-            return {"truth": len(rows), "cmd_vel": sorted(set(cmds)),
+            return {"truth": len(rows), "cmd_vel": sorted(set(cmds)), "s": [min(refs), max(refs)] if refs else [],
+                    "alive": sorted(bus.alive_nodes()),
                     "max_speed": max((r[4] ** 2 + r[5] ** 2) ** 0.5 for r in rows),
                     "max_shift": max(((r[1] - first[1]) ** 2 + (r[2] - first[2]) ** 2) ** 0.5 for r in rows),
                     "max_turn": max(abs(r[3] - first[3]) for r in rows)}
@@ -219,43 +222,57 @@ def probe_node(name: str, profile: str, seconds: str, vx: str) -> dict:
 
 # ---------------------------------------------------------------- integration
 
-def _spawn(args: list[str], **kw) -> subprocess.Popen:
-    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+LOGS = Path(tempfile.gettempdir()) / "remanip-test-secure"  #: children's output (a pipe nobody reads fills up)
+ENV = dict(os.environ, PYTHONUNBUFFERED="1")
+
+
+def _spawn(args: list[str], name: str, probe: bool = False) -> subprocess.Popen:
+    """A child whose stderr (and stdout, but for a probe's JSON answer) goes to ``LOGS/<name>-<n>.log``."""
+    LOGS.mkdir(exist_ok=True)
+    log = LOGS / f"{name}-{os.getpid()}-{time.monotonic_ns()}.log"
+    f = log.open("w")
+    p = subprocess.Popen(args, stdout=subprocess.PIPE if probe else f, stderr=f, text=True, env=ENV)
+    f.close()
+    p.log = log  # type: ignore[attr-defined]
+    return p
 
 
 def _probe(*args: str) -> subprocess.Popen:
-    return _spawn([sys.executable, str(HERE), *args])
+    return _spawn([sys.executable, str(HERE), *args], f"probe-{args[0]}-{args[1]}", probe=True)
+
+
+def _tail(p: subprocess.Popen) -> str:
+    return p.log.read_text()[-2000:]  # type: ignore[attr-defined]
 
 
 def _result(p: subprocess.Popen, timeout: float = 60) -> dict:
-    out, err = p.communicate(timeout=timeout)
-    assert p.returncode == 0, f"probe failed ({p.returncode}): {err[-2000:]}"
+    out, _ = p.communicate(timeout=timeout)
+    assert p.returncode == 0, f"probe failed ({p.returncode}): {_tail(p)}"
     return json.loads(out.strip().splitlines()[-1])
 
 
-def _wait_line(p: subprocess.Popen, word: str, timeout: float, stream: str = "stderr") -> None:
-    deadline, f = time.monotonic() + timeout, getattr(p, stream)
-    seen = []
+def _wait_line(p: subprocess.Popen, word: str, timeout: float) -> None:
+    """Wait until ``word`` appears in the child's stderr."""
+    deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        line = f.readline()
-        if not line:
-            if p.poll() is not None:
-                break
-            continue
-        seen.append(line)
-        if word in line:
+        if word in p.log.read_text():  # type: ignore[attr-defined]
             return
+        if p.poll() is not None:
+            break
+        time.sleep(0.05)
     p.kill()
-    raise AssertionError(f"no {word!r} within {timeout} s: {''.join(seen)[-2000:]}")
+    raise AssertionError(f"no {word!r} from {p.args[-6:]} within {timeout} s: {_tail(p)}")
 
 
-def _stop(p: subprocess.Popen) -> None:
+def _stop(p: subprocess.Popen) -> int:
     if p.poll() is None:
         p.terminate()
         try:
             p.wait(timeout=10)
         except subprocess.TimeoutExpired:
             p.kill()
+            p.wait()
+    return p.returncode
 
 
 @pytest.fixture(scope="module")
@@ -267,12 +284,11 @@ def secured(tmp_path_factory):
     port = free_port()
     files = setup(certs, port=port)
     make_cert(rogue, "base", make_ca(rogue))
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    router = _spawn([*CLI, "router", "--profile", str(files["router"])], env=env)
+    router = _spawn([*CLI, "router", "--profile", str(files["router"])], "router")
     plant = None
     try:
         _wait_line(router, "routing", 30)
-        plant = _spawn([*CLI, "plant", "--scenario", "line", "--zenoh", str(files["plant"])], env=env)
+        plant = _spawn([*CLI, "plant", "--scenario", "line", "--zenoh", str(files["plant"])], "plant")
         _wait_line(plant, "running", 60)
         yield certs, rogue, port
     finally:
@@ -290,7 +306,7 @@ INTRUDERS = [("rogue", "client"), ("rogue", "peer"), ("none", "client"), ("tcp",
 def test_no_intruder_moves_the_base_or_reads_telemetry(secured):
     certs, rogue, port = secured
     observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "3.0", "0")
-    _wait_line(observer, "ready", 60, stream="stdout")
+    _wait_line(observer, "ready", 60)
     attacks = {(k, m): _probe("intruder", k, str(certs), str(rogue), str(port), "2.5", m) for k, m in INTRUDERS}
     seen = _result(observer)
     res = {km: _result(p) for km, p in attacks.items()}
@@ -323,7 +339,7 @@ def test_the_legitimate_base_does_move_the_base(secured):
     """The positive control of the test above, on the same router and plant (ZenohBus at both ends)."""
     certs, rogue, port = secured
     observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "2.5", "0")
-    _wait_line(observer, "ready", 60, stream="stdout")
+    _wait_line(observer, "ready", 60)
     base = _probe("node", "base", str(certs / "base.json5"), "2.0", "0.2")
     intruder = _probe("intruder", "arm", str(certs), str(rogue), str(port), "2.0", "client")
     assert _result(base)["sent"] > 10
@@ -331,6 +347,32 @@ def test_the_legitimate_base_does_move_the_base(secured):
     assert _result(intruder)["opened"]
     assert seen["cmd_vel"] == [0.2], seen  # the base's commands, and none of the intruder's (vx = 0.5)
     assert seen["max_speed"] > 0.05 and seen["max_shift"] > 0.01, seen
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_the_whole_system_runs_on_the_secure_profile(tmp_path):
+    """plant, arm and base as processes on the secure profile (waiting for each other by liveliness, through
+    the access control): the arm advances along the path and the base follows it."""
+    from common.zenoh_config import free_port
+
+    files = setup(tmp_path, port=free_port())
+    router = _spawn([*CLI, "router", "--profile", str(files["router"])], "router")
+    procs = [router]
+    try:
+        _wait_line(router, "routing", 30)
+        for kind in ("plant", "arm", "base"):
+            procs.append(_spawn([*CLI, kind, "--scenario", "line", "--zenoh", str(files[kind]),
+                                 "--wait-for", "plant,arm,base"], kind))
+        for p in procs[1:]:
+            _wait_line(p, "running", 90)
+        seen = _result(_probe("node", "telemetry", str(files["telemetry"]), "6.0", "0"), timeout=120)
+    finally:
+        codes = [_stop(p) for p in reversed(procs)]
+    assert {"plant", "arm", "base", "telemetry"} <= set(seen["alive"]), seen
+    assert seen["s"] and seen["s"][1] > seen["s"][0], f"the arm did not advance along the path: {seen}"
+    assert any(v != 0.0 for v in seen["cmd_vel"]) and seen["max_shift"] > 0.001, f"the base did not follow: {seen}"
+    assert codes == [0, 0, 0, 0], [(p.args[-6:], _tail(p)) for p in procs if p.returncode]
 
 
 if __name__ == "__main__":
