@@ -173,13 +173,42 @@ def setup_logging(verbose: bool = False) -> None:
 
 
 def apply_rt(name: str, rt: RtOptions) -> None:
-    """Affinity, SCHED_FIFO, mlockall (rt_arm.realtime); each refusal is one notice, never fatal."""
+    """Affinity, SCHED_FIFO, mlockall (rt_arm.realtime); each refusal is one notice, never fatal.
+
+    ``sched_setscheduler`` and ``sched_setaffinity`` act on the calling thread only, and the transport's
+    threads (where a message-triggered task such as the arm's PID runs) exist already: the same policy
+    and CPUs are then given to every other thread of the process (threads made later inherit them).
+    """
     from rt_arm.realtime import apply_realtime, current_state
 
     notices = apply_realtime(rt.priority, rt.cpus, rt.lock_memory, warn=False)
     for n in notices:
         say(name, f"notice: {n}")
-    say(name, f"real-time set-up: {current_state()}")
+    if not any(n.startswith("SCHED_FIFO") for n in notices):
+        n_threads = _all_threads(rt)
+        say(name, f"real-time set-up: {current_state()}, {n_threads} transport threads too")
+    else:
+        say(name, f"real-time set-up: {current_state()}")
+
+
+def _all_threads(rt: RtOptions) -> int:
+    """Give every other thread of this process the main thread's SCHED_FIFO priority (and CPUs); returns how many."""
+    me, n = threading.get_native_id(), 0
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:  # pragma: no cover - not Linux
+        return 0
+    for tid in tids:
+        if tid == me:
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt.priority))
+            if rt.cpus is not None:
+                os.sched_setaffinity(tid, set(rt.cpus))
+            n += 1
+        except (OSError, ValueError):  # a thread that ended meanwhile
+            continue
+    return n
 
 
 def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: BusOptions,
