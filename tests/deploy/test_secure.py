@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import stat
 import subprocess
 import sys
@@ -183,39 +184,53 @@ def probe_intruder(kind: str, certs: str, rogue: str, port: str, seconds: str, m
     return {"opened": True, "links": links, "sent": n, "received": dict(got)}
 
 
-def probe_node(name: str, profile: str, seconds: str, vx: str) -> dict:
-    """A legitimate node on the product's bus (ZenohBus, the profile's certificate): the telemetry observer
-    records ground truth and commands; any other name publishes base/cmd_vel at 20 Hz with ``vx``."""
+def _told_to_stop(timeout: float) -> bool:
+    """Whether the test wrote a line (or closed) on stdin within ``timeout`` [s]."""
+    return bool(select.select([sys.stdin], [], [], timeout)[0])
+
+
+def probe_node(name: str, profile: str, seconds: str, arg: str) -> dict:
+    """A legitimate node on the product's bus (ZenohBus, the profile's certificate), until told to stop on
+    stdin or ``seconds`` pass. The telemetry observer records ground truth, commands and the arm's progress
+    from its first truth sample on ("ready"); with ``arg`` "moved" it stops once the base has moved and s
+    has advanced. Any other name publishes base/cmd_vel at 20 Hz with vx = ``arg`` ("publishing")."""
     from common.clock import WallClock
     from common.messages import CmdVel
     from common.zenoh_bus import ZenohBus
 
     bus = ZenohBus(WallClock(), name, profile=profile)
-    truth, cmds, refs = [], [], []
+    truth, cmds, refs, health = [], [], [], {}
+    end = time.monotonic() + float(seconds)
     try:
-        if name == "telemetry":
-            bus.subscribe("plant/truth", lambda m: truth.append((m.t, *m.base, *m.v_b)))
-            bus.subscribe("base/cmd_vel", lambda m: cmds.append(m.vx))
-            bus.subscribe("arm/gripper_ref", lambda m: refs.append(m.s))
-            t0 = time.monotonic()
-            while not truth and time.monotonic() - t0 < 60:
-                time.sleep(0.02)
-            print("ready", file=sys.stderr, flush=True)
-            n0 = len(truth)
-            time.sleep(float(seconds))
-            rows = truth[max(n0 - 1, 0):]
-            first = rows[0]
-            return {"truth": len(rows), "cmd_vel": sorted(set(cmds)), "s": [min(refs), max(refs)] if refs else [],
-                    "alive": sorted(bus.alive_nodes()),
-                    "max_speed": max((r[4] ** 2 + r[5] ** 2) ** 0.5 for r in rows),
-                    "max_shift": max(((r[1] - first[1]) ** 2 + (r[2] - first[2]) ** 2) ** 0.5 for r in rows),
-                    "max_turn": max(abs(r[3] - first[3]) for r in rows)}
-        pub = bus.publisher("base/cmd_vel")
-        end = time.monotonic() + float(seconds)
-        while time.monotonic() < end:
-            pub.put(CmdVel(vx=float(vx), vy=0.0, omega=0.0))
-            time.sleep(0.05)
-        return {"sent": pub.seq}
+        if name != "telemetry":
+            pub = bus.publisher("base/cmd_vel")
+            pub.put(CmdVel(vx=float(arg), vy=0.0, omega=0.0))
+            print("publishing", file=sys.stderr, flush=True)
+            while not _told_to_stop(0.05) and time.monotonic() < end:
+                pub.put(CmdVel(vx=float(arg), vy=0.0, omega=0.0))
+            return {"sent": pub.seq}
+        bus.subscribe("plant/truth", lambda m: truth.append((m.t, *m.base, *m.v_b)))
+        bus.subscribe("base/cmd_vel", lambda m: cmds.append(m.vx))
+        bus.subscribe("arm/gripper_ref", lambda m: refs.append(m.s))
+        bus.subscribe("plant/health", lambda m: health.update(m.tasks.get("loop_latency", {})))
+        while not truth and time.monotonic() < end:
+            time.sleep(0.02)
+        print("ready", file=sys.stderr, flush=True)
+        n0 = len(truth) - 1
+
+        def shift() -> float:
+            first, last = truth[n0], truth[-1]
+            return ((last[1] - first[1]) ** 2 + (last[2] - first[2]) ** 2) ** 0.5
+
+        while not _told_to_stop(0.1) and time.monotonic() < end:
+            if arg == "moved" and shift() > 0.001 and len(refs) > 1 and refs[-1] > refs[0]:
+                break
+        rows, first = truth[n0:], truth[n0]
+        return {"truth": len(rows), "cmd_vel": sorted(set(cmds)), "s": [min(refs), max(refs)] if refs else [],
+                "alive": sorted(bus.alive_nodes()), "loop_latency": {k: v for k, v in health.items() if k != "hist"},
+                "max_speed": max((r[4] ** 2 + r[5] ** 2) ** 0.5 for r in rows),
+                "max_shift": max(((r[1] - first[1]) ** 2 + (r[2] - first[2]) ** 2) ** 0.5 for r in rows),
+                "max_turn": max(abs(r[3] - first[3]) for r in rows)}
     finally:
         bus.close()
 
@@ -231,7 +246,8 @@ def _spawn(args: list[str], name: str, probe: bool = False) -> subprocess.Popen:
     LOGS.mkdir(exist_ok=True)
     log = LOGS / f"{name}-{os.getpid()}-{time.monotonic_ns()}.log"
     f = log.open("w")
-    p = subprocess.Popen(args, stdout=subprocess.PIPE if probe else f, stderr=f, text=True, env=ENV)
+    p = subprocess.Popen(args, stdin=subprocess.PIPE if probe else subprocess.DEVNULL,
+                         stdout=subprocess.PIPE if probe else f, stderr=f, text=True, env=ENV)
     f.close()
     p.log = log  # type: ignore[attr-defined]
     return p
@@ -246,7 +262,8 @@ def _tail(p: subprocess.Popen) -> str:
 
 
 def _result(p: subprocess.Popen, timeout: float = 60) -> dict:
-    out, _ = p.communicate(timeout=timeout)
+    """Tell a probe to stop (a line on its stdin) and read its JSON answer."""
+    out, _ = p.communicate("stop\n", timeout=timeout)
     assert p.returncode == 0, f"probe failed ({p.returncode}): {_tail(p)}"
     return json.loads(out.strip().splitlines()[-1])
 
@@ -305,11 +322,11 @@ INTRUDERS = [("rogue", "client"), ("rogue", "peer"), ("none", "client"), ("tcp",
 @pytest.mark.timeout(180)
 def test_no_intruder_moves_the_base_or_reads_telemetry(secured):
     certs, rogue, port = secured
-    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "3.0", "0")
+    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "120", "stdin")
     _wait_line(observer, "ready", 60)
     attacks = {(k, m): _probe("intruder", k, str(certs), str(rogue), str(port), "2.5", m) for k, m in INTRUDERS}
+    res = {km: _result(p) for km, p in attacks.items()}  # every attack is over before the observation ends
     seen = _result(observer)
-    res = {km: _result(p) for km, p in attacks.items()}
 
     for kind, mode in [("rogue", "client"), ("none", "client"), ("tcp", "client")]:
         assert not res[kind, mode]["opened"], f"{kind} ({mode}) was let in: {res[kind, mode]}"
@@ -338,13 +355,15 @@ def test_no_intruder_moves_the_base_or_reads_telemetry(secured):
 def test_the_legitimate_base_does_move_the_base(secured):
     """The positive control of the test above, on the same router and plant (ZenohBus at both ends)."""
     certs, rogue, port = secured
-    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "2.5", "0")
+    observer = _probe("node", "telemetry", str(certs / "telemetry.json5"), "120", "stdin")
     _wait_line(observer, "ready", 60)
-    base = _probe("node", "base", str(certs / "base.json5"), "2.0", "0.2")
+    base = _probe("node", "base", str(certs / "base.json5"), "120", "0.2")
     intruder = _probe("intruder", "arm", str(certs), str(rogue), str(port), "2.0", "client")
+    _wait_line(base, "publishing", 60)
+    assert _result(intruder)["opened"]  # 2 s of the intruder while the base publishes
+    time.sleep(0.5)
     assert _result(base)["sent"] > 10
     seen = _result(observer)
-    assert _result(intruder)["opened"]
     assert seen["cmd_vel"] == [0.2], seen  # the base's commands, and none of the intruder's (vx = 0.5)
     assert seen["max_speed"] > 0.05 and seen["max_shift"] > 0.01, seen
 
@@ -366,7 +385,9 @@ def test_the_whole_system_runs_on_the_secure_profile(tmp_path):
                                  "--wait-for", "plant,arm,base"], kind))
         for p in procs[1:]:
             _wait_line(p, "running", 90)
-        seen = _result(_probe("node", "telemetry", str(files["telemetry"]), "6.0", "0"), timeout=120)
+        observer = _probe("node", "telemetry", str(files["telemetry"]), "60", "moved")
+        observer.wait(timeout=120)  # until the base has moved and s advanced, or 60 s
+        seen = _result(observer)
     finally:
         codes = [_stop(p) for p in reversed(procs)]
     assert {"plant", "arm", "base", "telemetry"} <= set(seen["alive"]), seen
