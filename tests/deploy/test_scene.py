@@ -53,8 +53,10 @@ def test_the_joint1_axis_turns_with_the_base(theta, mx, my):
     assert math.hypot(rb[0] - 1.0, rb[1] - 2.0) == pytest.approx(math.hypot(mx, my), abs=1e-12)
     assert rb[2] == 0.0
     if math.hypot(mx, my) > 1e-6:
-        assert math.atan2(rb[1] - 2.0, rb[0] - 1.0) == pytest.approx(
-            math.atan2(math.sin(theta + math.atan2(my, mx)), math.cos(theta + math.atan2(my, mx))), abs=1e-9)
+        bearing = math.atan2(rb[1] - 2.0, rb[0] - 1.0)
+        expected = theta + math.atan2(my, mx)
+        # compare angles on the circle: pi and -pi are the same bearing
+        assert math.remainder(bearing - expected, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_cylindrical_distance_never_exceeds_spherical():
