@@ -249,7 +249,8 @@ class Launcher:
                 return Outcome(EXIT_CHILD, f"{', '.join(missing)} not alive after {o.startup_timeout:g} s",
                                died=missing)
             time.sleep(0.05)
-        self.echo(f"all alive after {time.monotonic() - t0:.1f} s; attach a viewer: {topo.attach_hint(o.rerun_port)}")
+        self.echo(f"all alive after {time.monotonic() - t0:.1f} s; attach a viewer: "
+                  f"{topo.attach_hint(o.scenario_arg, o.rerun_port)}")
         return self._supervise()
 
     def _supervise(self) -> Outcome:

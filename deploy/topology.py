@@ -64,8 +64,10 @@ class Topology:
         ports = ", ".join(f"{k} {v}" for k, v in self.ports.items())
         return f"{self.kind} ({ports})"
 
-    def attach_hint(self, rerun_port: int) -> str:
-        return f"remanip telemetry --serve --rerun-port {rerun_port + 1} " + " ".join(self.attach_args())
+    def attach_hint(self, scenario_arg: str, rerun_port: int) -> str:
+        """The command that attaches a (second) telemetry bridge to this run, serving a viewer."""
+        return (f"remanip telemetry --scenario {scenario_arg} --serve --rerun-port {rerun_port + 1} "
+                + " ".join(self.attach_args()))
 
     def attach_args(self) -> list[str]:
         """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
