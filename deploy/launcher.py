@@ -23,7 +23,6 @@ import math
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,7 +35,7 @@ from pathlib import Path
 from common.clock import WallClock
 from common.scenario import Scenario
 from deploy.process import BusOptions
-from deploy.topology import NODES, Spec, Topology
+from deploy.topology import NODES, Child, Topology, accepts, describe_exit, group_alive
 
 EXIT_OK, EXIT_NOT_COMPLETED, EXIT_USAGE, EXIT_CHILD, EXIT_FORCED = 0, 1, 2, 3, 130
 EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly",
@@ -46,7 +45,6 @@ EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly"
               EXIT_FORCED: "a second Ctrl-C: children killed without a clean stop"}
 RESTART = ("never", "on-failure", "always")
 SETTLE_S = 1.0  #: [s] kept running after the path is done (as deploy.simulate.SETTLE_S)
-TAIL_LINES = 12
 
 
 @dataclass
@@ -79,79 +77,6 @@ class Outcome:
     wall_s: float = 0.0
     summary: dict = field(default_factory=dict)
     died: list[str] = field(default_factory=list)
-
-
-class Child:
-    """One supervised process: its own session and process group, output to ``log``."""
-
-    def __init__(self, spec: Spec, log_dir: Path) -> None:
-        self.spec = spec
-        self.log = log_dir / f"{spec.name}.log"
-        self.proc: subprocess.Popen | None = None
-        self.restarts = 0
-        self.killed = False
-
-    @property
-    def name(self) -> str:
-        return self.spec.name
-
-    def start(self) -> None:
-        with open(self.log, "ab") as out:
-            self.proc = subprocess.Popen(self.spec.argv + ["--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
-                                         stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                                         env=_child_env())
-
-    def poll(self) -> int | None:
-        return None if self.proc is None else self.proc.poll()
-
-    def signal(self, sig: int) -> None:
-        if self.proc is None:
-            return
-        try:
-            os.killpg(self.proc.pid, sig)
-        except ProcessLookupError:
-            pass
-
-    def tail(self, n: int = TAIL_LINES) -> list[str]:
-        try:
-            return self.log.read_text(errors="replace").splitlines()[-n:]
-        except OSError:
-            return []
-
-
-def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def describe_exit(code: int | None) -> str:
-    if code is None:
-        return "running"
-    if code < 0:
-        return f"killed by {signal.Signals(-code).name}"
-    return f"exited with status {code}"
-
-
-def _accepts(port: int | None) -> bool:
-    if port is None:
-        return True
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-    except OSError:
-        return False
-    return True
-
-
-def group_alive(pgid: int) -> bool:
-    """Whether any process of process group ``pgid`` is left."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - exists, not ours
-        return True
-    return True
 
 
 class Launcher:
@@ -218,7 +143,7 @@ class Launcher:
             c.start()
         t0 = time.monotonic()
         for c in routers:  # clients fail at once without their router: wait until it accepts connections
-            while not _accepts(c.spec.ready_port):
+            while not accepts(c.spec.ready_port):
                 if self._interrupted():
                     return Outcome(EXIT_OK, f"stopped by {self.stop_signal} during start-up")
                 if c.poll() is not None:

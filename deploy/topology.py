@@ -1,4 +1,5 @@
-"""Which processes a ``remanip run`` starts, with which Zenoh endpoints (DESIGN.md, "Zenoh deployment").
+"""Which processes a ``remanip run`` starts (:class:`Spec`), with which Zenoh endpoints (DESIGN.md, "Zenoh
+deployment"), and one started process (:class:`Child`: its own session and process group, output to a log).
 
 Two topologies, both on this machine:
 
@@ -16,6 +17,10 @@ Two topologies, both on this machine:
 
 from __future__ import annotations
 
+import os
+import signal
+import socket
+import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +39,7 @@ CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
 ROUTER_STAGE = 3
+TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
 
 
 @dataclass(frozen=True)
@@ -75,6 +81,81 @@ class Topology:
         if b.profile:
             return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), [])]
         return ["--port", str(b.port)]
+
+
+class Child:
+    """One supervised process: its own session and process group, output to ``log``."""
+
+    def __init__(self, spec: Spec, log_dir: Path) -> None:
+        self.spec = spec
+        self.log = log_dir / f"{spec.name}.log"
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.killed = False
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def start(self) -> None:
+        with open(self.log, "ab") as out:
+            self.proc = subprocess.Popen(self.spec.argv + ["--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
+                                         stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                                         env=_child_env())
+
+    def poll(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.proc is None:
+            return
+        try:
+            os.killpg(self.proc.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def tail(self, n: int = TAIL_LINES) -> list[str]:
+        try:
+            return self.log.read_text(errors="replace").splitlines()[-n:]
+        except OSError:
+            return []
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def describe_exit(code: int | None) -> str:
+    """A Popen return code in words."""
+    if code is None:
+        return "running"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exited with status {code}"
+
+
+def accepts(port: int | None) -> bool:
+    """Whether a loopback TCP port accepts a connection (None: nothing to wait for)."""
+    if port is None:
+        return True
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+    except OSError:
+        return False
+    return True
+
+
+def group_alive(pgid: int) -> bool:
+    """Whether any process of process group ``pgid`` is left."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - exists, not ours
+        return True
+    return True
 
 
 def _telemetry(opts: RunOptions) -> list[str] | None:
