@@ -8,6 +8,14 @@ the subscriber callbacks on its own threads; one lock per bus serialises deliver
 the seq bookkeeping and the drop counters never race. An exception in a node's callback
 is counted (reason ``"callback"``) and logged, never propagated into Zenoh.
 
+Restarts: a restarted process numbers its messages from 1 again, and its first messages
+may be lost before the routes are set up, so the seq rule alone (a much smaller seq) would
+drop a restarted sender's stream until it passed the old count, a long time for a 2 Hz
+topic. Two signals reset a sender's numbering here: its node's liveliness token going
+away, and a lower seq after :data:`RESTART_GAP_S` of silence (a process restart takes far
+longer, and one TCP link never reorders). Each silence-detected restart is counted in
+``restarts``.
+
 Publishers are declared ``express`` (no batching delay). No warm-up put is made: the
 first put on a fresh publisher costs tens of microseconds more than the next ones
 (measured), which the first tick of a loop absorbs, and a warm-up would have to publish
@@ -33,6 +41,7 @@ import logging
 import threading
 import time
 import weakref
+from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -41,13 +50,15 @@ import zenoh
 
 from common.bus import Bus
 from common.clock import Clock
-from common.errors import BusError
-from common.messages import Message, encode
+from common.errors import BusError, MessageError
+from common.messages import Message, decode, encode, message_type
 from common.zenoh_config import DEFAULT_PORT, mesh_endpoints, zenoh_config
 
 log = logging.getLogger("remanip.zenoh")
 
 ROBOT = "xr4000"  #: default robot name in key expressions
+#: [s] a sender silent this long that resumes with a lower seq is a restarted process, not reordering
+RESTART_GAP_S = 0.25
 
 
 def key_expr(robot: str, topic: str) -> str:
@@ -105,6 +116,8 @@ class ZenohBus(Bus):
         except Exception as e:
             raise BusError(f"{node}: cannot open a zenoh session: {e}") from None
         self._lock = threading.Lock()
+        self._last_rx: dict[tuple[str, str], float] = {}
+        self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted by silence
         self._alive: set[str] = set()
         self._alive_cv = threading.Condition()
         self._pubs: dict[str, zenoh.Publisher] = {}
@@ -123,20 +136,35 @@ class ZenohBus(Bus):
 
     def _declare_subscriber(self, topic: str) -> None:
         self._check_open()
-        receive, lock, bus = self._receive_bytes, self._lock, self
+        cls, lock, on_bytes = message_type(topic), self._lock, self._on_bytes
 
         def on_sample(sample: zenoh.Sample) -> None:
             data = sample.payload.to_bytes()
             with lock:
-                if bus._closed:  # closing: no node callback may publish while publishers are undeclared
-                    return
                 try:
-                    receive(topic, data)
+                    on_bytes(topic, cls, data)
                 except Exception as e:  # a node callback failed: count it, keep the transport alive
-                    bus.drop(topic, "callback", f"{type(e).__name__}: {e}")
+                    self.drop(topic, "callback", f"{type(e).__name__}: {e}")
                     log.debug("callback on %s failed", topic, exc_info=True)
 
         self._subs.append(self.session.declare_subscriber(key_expr(self.robot, topic), on_sample))
+
+    def _on_bytes(self, topic: str, cls: type[Message], data: bytes) -> None:
+        """Decode, recognise a restarted sender, then the shared receive rules (under ``_lock``)."""
+        try:
+            msg = decode(cls, data)
+        except MessageError as e:
+            self.drop(topic, e.reason, e.detail)
+            return
+        key = (topic, msg.sender)  # type: ignore[attr-defined]
+        now = self.clock.now()
+        last = self._last_seq.get(key)
+        if last is not None and msg.seq <= last and now - self._last_rx.get(key, now) >= RESTART_GAP_S:  # type: ignore[attr-defined]
+            del self._last_seq[key]  # silent, then numbering from lower down: a new process of that name
+            self.restarts[topic] += 1
+        self._deliver(topic, msg)
+        if self._last_seq.get(key) == msg.seq:  # type: ignore[attr-defined]
+            self._last_rx[key] = now
 
     def _send(self, topic: str, msg: Message) -> None:
         pub = self._pubs.get(topic)
@@ -159,6 +187,10 @@ class ZenohBus(Bus):
             else:
                 self._alive.discard(name)
             self._alive_cv.notify_all()
+        if sample.kind != zenoh.SampleKind.PUT:
+            with self._lock:  # its next incarnation numbers from 1 again
+                for key in [k for k in self._last_seq if k[1] == name]:
+                    del self._last_seq[key]
 
     def alive_nodes(self) -> set[str]:
         """Names of the nodes whose liveliness token is currently seen (this node included)."""
