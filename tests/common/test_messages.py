@@ -304,3 +304,19 @@ def test_random_msgpack_objects_only_raise_message_error(cls, obj, spill):
     near = to_wire(make(cls))
     near.update(spill)  # a valid message with some fields replaced by anything
     _decode_any(cls, msgpack.packb(near, use_bin_type=True))
+
+
+def test_docs_messages_md_documents_every_field_of_every_type():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "messages.md").read_text()
+    for topic, cls in TOPICS.items():
+        assert f"`{topic}`" in doc, topic
+    for cls in TYPES:
+        section = doc.split(f"### {cls.__name__}:", 1)
+        assert len(section) == 2, f"no section for {cls.__name__}"
+        body = section[1].split("\n### ", 1)[0]
+        for name in cls.SPEC:
+            assert f"| `{name}` |" in body, f"{cls.__name__}.{name} is not in docs/messages.md"
+    for name in HEADER:
+        assert f"| `{name}` |" in doc
