@@ -310,7 +310,7 @@ def test_docs_messages_md_documents_every_field_of_every_type():
     from pathlib import Path
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "messages.md").read_text()
-    for topic, cls in TOPICS.items():
+    for topic in TOPICS:
         assert f"`{topic}`" in doc, topic
     for cls in TYPES:
         section = doc.split(f"### {cls.__name__}:", 1)
