@@ -163,11 +163,12 @@ class Bus:
         key = (topic, msg.sender)  # type: ignore[attr-defined]
         last = self._last_seq.get(key)
         seq = msg.seq  # type: ignore[attr-defined]
-        if last is not None and seq <= last and seq > last - RESTART_WINDOW:
-            self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
-            return
-        if last is not None and seq > last + 1:
-            self.missed[topic] += seq - last - 1
+        if last is not None and seq != last + 1:  # not the next one: old (dropped), restarted, or after a gap
+            if last - RESTART_WINDOW < seq <= last:
+                self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
+                return
+            if seq > last:
+                self.missed[topic] += seq - last - 1
         self._last_seq[key] = seq
         slot = self._slots.get(topic)
         if slot is not None:
@@ -203,6 +204,7 @@ class InMemoryBus(Bus):
 
     With an ideal link, delivery is synchronous inside ``put``. Otherwise delivery is an
     event on the (virtual) clock at ``now + delay + U(0, jitter)``, lost with probability ``loss``.
+    ``link``, ``links`` and ``codec`` are fixed at construction (the route is chosen once).
     """
 
     def __init__(self, clock: Clock, link: Link | None = None, codec: bool = False,
@@ -216,6 +218,8 @@ class InMemoryBus(Bus):
         self._receivers: dict[str, list[_View]] = {}  #: topic -> views subscribed to it (rebuilt on subscribe)
         self.sent: Counter[str] = Counter()
         self.lost: Counter[str] = Counter()
+        #: ideal links everywhere and no codec: put() hands the message object straight to the receivers
+        self._direct = self.link.ideal and not any(not lk.ideal for lk in self.links.values()) and not codec
 
     def view(self, node: str) -> "Bus":
         """The bus as seen by ``node``: publishers stamped with its name, its own slots."""
@@ -225,6 +229,13 @@ class InMemoryBus(Bus):
 
     def _route(self, topic: str, msg: Message) -> None:
         self.sent[topic] += 1
+        if self._direct:  # the in-process run's hot path: one call per receiver, nothing else
+            views = self._receivers.get(topic)
+            if views is None:
+                views = self._receivers[topic] = [v for v in self._views if v.wants(topic)]
+            for v in views:
+                v._deliver(topic, msg)
+            return
         link = self.links.get(topic, self.link) if self.links else self.link
         if link.ideal:
             self._fanout(topic, msg)
@@ -259,6 +270,7 @@ class _View(Bus):
     def __init__(self, hub: InMemoryBus, node: str) -> None:
         super().__init__(hub.clock, node)
         self._hub = hub
+        self._send = hub._route  # type: ignore[method-assign]  # publishers call the hub directly
 
     def wants(self, topic: str) -> bool:
         return topic in self._slots or topic in self._callbacks

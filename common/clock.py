@@ -61,7 +61,7 @@ class VirtualClock(Clock):
     def call_at(self, t: float, fn: Callable[[], None]) -> None:
         """Run ``fn()`` when the clock reaches ``t`` [s] (never in the past)."""
         self._order += 1
-        heapq.heappush(self._queue, (max(t, self.t), self._order, fn))
+        heapq.heappush(self._queue, (t if t > self.t else self.t, self._order, fn))
 
     def run_until(self, t_end: float, stop: Callable[[], bool] | None = None,
                   every: float = 0.0, on_progress: Callable[[float], None] | None = None) -> float:

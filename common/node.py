@@ -84,18 +84,25 @@ class Node:
         self.triggered[stats.name] = stats
         timed = self._timed
         lock = self.lock
+        if not timed:  # a virtual clock: nothing to time (deterministic runs)
+            lateness = stats.lateness
+
+            def run_untimed(msg: Message) -> None:
+                with lock:
+                    if not self.stopping:
+                        fn(msg)
+                        lateness.n += 1  # TaskStats.tick(), inlined: this runs 1000 times per simulated second
+
+            self.bus.subscribe(topic, run_untimed)
+            return
 
         def run(msg: Message) -> None:
             with lock:
                 if self.stopping:  # nothing may follow the final safe command of stop()
                     return
-                if timed:
-                    t0 = time.perf_counter()
-                    fn(msg)
-                    stats.record(0.0, time.perf_counter() - t0)
-                else:
-                    fn(msg)
-                    stats.tick()
+                t0 = time.perf_counter()
+                fn(msg)
+                stats.record(0.0, time.perf_counter() - t0)
 
         self.bus.subscribe(topic, run)
 
@@ -153,15 +160,16 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
 def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> None:
     fn, stats, period = task.fn, task.stats, task.period
     assert stats is not None
+    lateness, call_at, lock = stats.lateness, clock.call_at, node.lock
     k = [0]
     t_first = t
 
     def tick() -> None:
-        with node.lock:
+        with lock:
             fn()
-        stats.tick()
+        lateness.n += 1  # TaskStats.tick(), inlined
         k[0] += 1
-        clock.call_at(t_first + k[0] * period, tick)  # no drift: deadlines from the first one
+        call_at(t_first + k[0] * period, tick)  # no drift: deadlines from the first one
 
     clock.call_at(t, tick)
 

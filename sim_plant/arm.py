@@ -33,6 +33,7 @@ from common.errors import ParamError
 from common.params import PlantParams
 
 STOP_RELEASE = 1e-6  #: [rad] a joint leaves its stop once this far inside the limit
+_F64 = np.dtype(np.float64)  #: (``dtype is _F64`` is ~2x cheaper than ``dtype == np.float64``)
 
 
 class Arm:
@@ -73,7 +74,7 @@ class Arm:
     # ---- commands
     def set_torque(self, tau: np.ndarray | list[float]) -> bool:
         """Store a torque command [N m], clipped to +- tau_max; False (and ignored) if not 6 finite numbers."""
-        if type(tau) is np.ndarray and tau.dtype == np.float64 and tau.shape == (6,):
+        if type(tau) is np.ndarray and tau.dtype is _F64 and tau.shape == (6,):
             tl = tau.tolist()
         else:
             try:
