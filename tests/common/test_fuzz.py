@@ -13,6 +13,7 @@ strategies below (bytes, msgpack structures, near-valid maps) shrink properly.
 
 from __future__ import annotations
 
+import logging
 import math
 import random
 
@@ -105,14 +106,16 @@ def test_near_valid_maps_only_raise_message_error(data):
 
 
 @pytest.mark.parametrize("topic", [*TOPICS, "base/health"])
-def test_bus_counts_every_refused_input_as_a_drop(topic):
-    """Through the receive path every transport uses: never raises; each input is delivered or a counted drop."""
+def test_bus_counts_every_refused_input_as_a_drop(topic, caplog):
+    """Through the receive path every transport uses: never raises; each input is delivered or a counted drop,
+    with one warning per (topic, reason) in the rate-limit interval that names both."""
     cls, rng = message_type(topic), random.Random(topic)
     hub = InMemoryBus(VirtualClock())
     rx = hub.view("rx")
     slot = rx.latest(topic)
     names = sorted(GENERATORS)
     n_refused = 0
+    caplog.set_level(logging.WARNING, logger="remanip.bus")
     for i in range(200):
         data, _ = GENERATORS[names[i % len(names)]](rng, cls)
         try:
@@ -124,5 +127,9 @@ def test_bus_counts_every_refused_input_as_a_drop(topic):
     assert slot.count + sum(drops.values()) == 200
     bad = sum(n for r, n in drops.items() if r not in ("duplicate", "reordered"))
     assert bad == n_refused > 0
+    warned = [r.getMessage() for r in caplog.records if r.name == "remanip.bus"]
+    assert len(warned) == len(drops)  # the virtual clock stands still: once per (topic, reason)
+    for reason in drops:
+        assert any(topic in w and f"({reason})" in w for w in warned), (reason, warned)
     assert slot.value is None or all(np.isfinite(v).all() for v in to_wire(slot.value).values()
                                      if isinstance(v, (float, list)))
