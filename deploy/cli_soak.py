@@ -28,7 +28,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "
                                                "joint_state or clock."),
         tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '
-                                        '{"spin_s": 0.0002, "gc_in_slack": true, "zenoh": {"path": value}}.'),
+                                        '{"spin_s": 0.0002, "gc_in_slack": true, "zenoh": {"path": value}, '
+                                        '"cpus": {"plant": [1]}}.'),
         floor_seconds: float | None = typer.Option(None, "--floor-seconds", help="Seconds of each floor, before "
                                                    "and after the run (default: duration / 6 within [3, 10])."),
         no_floors: bool = typer.Option(False, "--no-floors", help="Skip the floors (no ratios)."),
@@ -66,8 +67,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 tune_map = json.loads(tune)
             except ValueError as e:
                 fail(f"--tune is not JSON: {e}")
-            if not isinstance(tune_map, dict) or set(tune_map) - {"spin_s", "gc_in_slack", "zenoh"}:
-                fail(f"--tune must be a JSON map of spin_s, gc_in_slack, zenoh; got {tune!r}")
+            if not isinstance(tune_map, dict) or set(tune_map) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
+                fail(f"--tune must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {tune!r}")
         opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
                            sample_s=sample_every, port=port or None, record=record)

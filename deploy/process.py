@@ -43,9 +43,9 @@ LINGER_S = 0.1  #: [s] between the final safe command and closing the session
 PR_SET_PDEATHSIG = 1
 EXIT_FORCED = 130
 #: environment variable with tuning overrides for measurement runs (``remanip soak --tune``, docs/performance.md):
-#: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall) and ``zenoh``
-#: (zenoh config path -> value, applied to every session opened through BusOptions); the launcher's children
-#: inherit it
+#: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall), ``zenoh``
+#: (zenoh config path -> value, applied to every session opened through BusOptions) and ``cpus`` (node name ->
+#: CPU list: affinity, with or without --rt); the launcher's children inherit it
 TUNING_ENV = "REMANIP_TUNING"
 
 log = logging.getLogger("remanip.process")
@@ -60,8 +60,8 @@ def tuning() -> dict:
         t = json.loads(text)
     except ValueError as e:
         raise BusError(f"{TUNING_ENV} is not JSON: {e}") from None
-    if not isinstance(t, dict) or set(t) - {"spin_s", "gc_in_slack", "zenoh"}:
-        raise BusError(f"{TUNING_ENV} must be a JSON map of spin_s, gc_in_slack, zenoh; got {text!r}")
+    if not isinstance(t, dict) or set(t) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
+        raise BusError(f"{TUNING_ENV} must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {text!r}")
     return t
 
 
@@ -247,6 +247,10 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
             return 0
         if rt is not None:
             apply_rt(name, rt)
+        if name in tune.get("cpus", {}):
+            from rt_arm.realtime import set_affinity
+
+            say(name, f"affinity {tune['cpus'][name]}: {set_affinity(tune['cpus'][name]) or 'granted'}")
         say(name, "running" + (f" for {duration:g} s" if duration else " (Ctrl-C or SIGTERM stops)"))
         wall0 = time.monotonic()
         run_wall(node, clock, stopper.event, gc_in_slack=gc_in_slack, duration=duration)  # node.stop() inside
