@@ -1,4 +1,4 @@
-"""Cost of the bus: ``python -m deploy.bench.bench_bus [--n N] [--rounds R] [--no-zenoh]``.
+"""Cost of the bus: ``python -m deploy.bench.bench_bus [--n N] [--no-zenoh]``.
 
 Figures, never assertions (the VM is shared and noisy), all measured in one run:
 
@@ -8,8 +8,8 @@ Figures, never assertions (the VM is shared and noisy), all measured in one run:
   a raw TCP socket ping-pong (the floor), raw Zenoh bytes (express publishers), and the full
   ZenohBus path (JointState out, JointTorque back, encode + validate + decode on both sides:
   what the 1 kHz joint_state -> joint_torque loop pays), each also with Zenoh's low-latency
-  transport; with their ratios to the floor. The variants run interleaved in ``--rounds``
-  rounds, so they share the machine's load.
+  transport; with their ratios to the floor. The variants take turns, one round trip each, so
+  they share the machine's load.
 """
 
 from __future__ import annotations
@@ -222,7 +222,7 @@ class ZenohPing:
         return out
 
 
-def round_trips(n: int, rounds: int) -> None:
+def round_trips(n: int) -> None:
     size = len(encode(JointState(q=np.zeros(6), dq=np.zeros(6))))
     ports = [free_port() for _ in range(3)]
     children: list[Child] = []
@@ -245,19 +245,17 @@ def round_trips(n: int, rounds: int) -> None:
                 fn()
         rtt: dict[str, list[float]] = {k: [] for k in variants}
         lost = dict.fromkeys(variants, 0)
-        per_round = max(1, n // rounds)
-        for _ in range(rounds):
+        clock = time.perf_counter
+        for _ in range(n):  # one round trip of each variant in turn: they all see the same load
             for name, fn in variants.items():
-                for _ in range(per_round):
-                    t0 = time.perf_counter()
-                    ok = fn()
-                    dt = (time.perf_counter() - t0) * 1e6
-                    if ok:
-                        rtt[name].append(dt)
-                    else:
-                        lost[name] += 1
-        print(f"round trip, two processes, {size} B each way [us]   (n = {per_round * rounds} per variant,"
-              f" {rounds} interleaved rounds)")
+                t0 = clock()
+                ok = fn()
+                dt = (clock() - t0) * 1e6
+                if ok:
+                    rtt[name].append(dt)
+                else:
+                    lost[name] += 1
+        print(f"round trip, two processes, {size} B each way [us]   (n = {n} per variant, interleaved)")
         print("                              p50      p99      max    p50/floor  p99/floor  lost")
         floor = np.array(rtt["tcp socket (floor)"])
         f50, f99 = np.median(floor), np.percentile(floor, 99)
@@ -278,7 +276,6 @@ def round_trips(n: int, rounds: int) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m deploy.bench.bench_bus", description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=4000, help="round trips per variant")
-    ap.add_argument("--rounds", type=int, default=8, help="interleaved rounds the round trips are split into")
     ap.add_argument("--batches", type=int, default=2000, help="timed batches per codec figure")
     ap.add_argument("--no-zenoh", action="store_true", help="codec and in-memory figures only")
     ap.add_argument("--pong", nargs="+", help=argparse.SUPPRESS)
@@ -294,7 +291,7 @@ def main(argv: list[str] | None = None) -> None:
     codec_figures(args.batches)
     inmemory_figures(args.batches)
     if not args.no_zenoh:
-        round_trips(args.n, args.rounds)
+        round_trips(args.n)
 
 
 if __name__ == "__main__":
