@@ -216,6 +216,22 @@ class ZenohBus(Bus):
                 self._alive_cv.wait(left)
             return True
 
+    def wait_for_subscribers(self, topic: str, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s, wall] until some session subscribes to ``topic``; returns whether one does.
+
+        Zenoh sends a put only along routes it knows, so what is published before a remote
+        subscription has arrived is not delivered; a node that must not lose its first
+        messages waits here first.
+        """
+        self._declare_publisher(topic)
+        pub = self._pubs[topic]
+        deadline = time.monotonic() + timeout
+        while not pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.002)
+        return True
+
     # ---- life cycle
     def _check_open(self) -> None:
         if self._closed:

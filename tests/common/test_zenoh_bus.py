@@ -108,7 +108,7 @@ def test_two_sessions_exchange_messages_and_see_each_other(lowlatency):
         slot = b.latest(JS)
         got: list[int] = []
         b.subscribe(JS, lambda m: got.append(m.seq))
-        time.sleep(0.3)
+        assert a.wait_for_subscribers(JS, 10.0)
         pub = a.publisher(JS)
         for k in range(20):
             pub.put(JointState(q=np.full(6, float(k)), dq=np.zeros(6)))
@@ -136,7 +136,7 @@ def test_a_failing_callback_is_counted_and_delivery_goes_on():
                 raise RuntimeError("node bug")
 
         b.subscribe(JS, flaky)
-        time.sleep(0.3)
+        assert a.wait_for_subscribers(JS, 10.0)
         pub = a.publisher(JS)
         for _ in range(4):
             pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
@@ -154,7 +154,7 @@ def test_a_sender_that_numbers_afresh_after_a_silence_is_accepted_as_restarted()
     try:
         assert b.wait_for_nodes(["a"], 10.0)
         slot = b.latest(JS)
-        time.sleep(0.3)
+        assert a.wait_for_subscribers(JS, 10.0)
         pub = a.publisher(JS)
         pub.seq = 500
         pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
@@ -174,6 +174,7 @@ def test_taken_port_bad_names_and_use_after_close_are_bus_errors():
     ep = tcp("127.0.0.1", free_port())
     a = ZenohBus(WallClock(), "a", robot="test", listen=[ep], connect=[])
     try:
+        assert not a.wait_for_subscribers("plant/odom", 0.05)  # nobody listens
         with pytest.raises(BusError, match="cannot open"):
             ZenohBus(WallClock(), "a2", robot="test", listen=[ep], connect=[])
         for bad in ("", "x/y", "x*"):

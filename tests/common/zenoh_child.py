@@ -50,7 +50,9 @@ def main() -> None:
     if not bus.wait_for_nodes([args.wait], timeout=20.0):
         print("no peer", flush=True)
         sys.exit(3)
-    time.sleep(0.3)  # the peer's subscriber declaration reaches us after its token
+    if not bus.wait_for_subscribers(JS, timeout=20.0):  # its subscription reaches us after its token
+        print("no subscriber", flush=True)
+        sys.exit(3)
     pub = bus.publisher(JS)
     raw = bus.session.declare_publisher(key_expr("test", JS))
     bad = garbage() if args.garbage else []
