@@ -17,9 +17,10 @@ longer, and one TCP link never reorders). Each silence-detected restart is count
 ``restarts``.
 
 Publishers are declared ``express`` (no batching delay). No warm-up put is made: the
-first put on a fresh publisher costs tens of microseconds more than the next ones
-(measured), which the first tick of a loop absorbs, and a warm-up would have to publish
-a message nobody asked for.
+first put on a fresh publisher costs about 20 us more than the next ones (1 to 2 us,
+measured by the bus bench), which the first tick of a loop absorbs, and a warm-up would
+have to publish a message nobody asked for. What does lose messages at start is publishing
+before the remote subscription has arrived: :meth:`ZenohBus.wait_for_subscribers`.
 
 Every bus declares the liveliness token ``remanip/<robot>/alive/<node>`` and watches
 ``remanip/<robot>/alive/*`` (with history, so tokens declared before it are seen):
@@ -162,9 +163,11 @@ class ZenohBus(Bus):
         if last is not None and msg.seq <= last and now - self._last_rx.get(key, now) >= RESTART_GAP_S:  # type: ignore[attr-defined]
             del self._last_seq[key]  # silent, then numbering from lower down: a new process of that name
             self.restarts[topic] += 1
-        self._deliver(topic, msg)
-        if self._last_seq.get(key) == msg.seq:  # type: ignore[attr-defined]
-            self._last_rx[key] = now
+        try:
+            self._deliver(topic, msg)
+        finally:  # a node callback may raise: the message was accepted all the same
+            if self._last_seq.get(key) == msg.seq:  # type: ignore[attr-defined]
+                self._last_rx[key] = now
 
     def _send(self, topic: str, msg: Message) -> None:
         pub = self._pubs.get(topic)

@@ -24,8 +24,12 @@ socket (SIGKILL closes it; a frozen or unplugged one does not) is declared gone,
 liveliness token dropped, within 3 s; a stall of a few hundred ms does not cut the link.
 
 ``lowlatency=True`` switches the unicast transport to Zenoh's low-latency mode (no
-batching, QoS off). Every process of one system must use the same setting: the two
-modes do not open links to each other. Figures from ``python -m deploy.bench.bench_bus``.
+batching, no QoS priorities). Measured with ``python -m deploy.bench.bench_bus`` on the
+2-core VM: it shortens a two-process round trip by a quarter to a third at the median
+and more at p99 (figures in the bench's output). Caveats (zenoh 1.10): a link between a
+low-latency and a normal peer opens, but as a normal transport without QoS, so use the
+setting on every process; and ``session.info.transports()`` / ``links()`` panic in this
+mode (remanip never calls them). Off by default.
 
 ``deploy/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
