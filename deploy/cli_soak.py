@@ -76,6 +76,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             rep = run_soak(opts)
         except RemanipError as e:
             fail(str(e))
+        except KeyboardInterrupt:  # during a floor: the system's run itself stops cleanly on Ctrl-C
+            typer.echo("soak: interrupted", err=True)
+            raise typer.Exit(130) from None
         typer.echo(table(rep))
         if json_file is not None:
             json_file.parent.mkdir(parents=True, exist_ok=True)

@@ -62,8 +62,10 @@ def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
     rows = []
     for topic, receivers in RECEIVERS.items():
         sender = topic.split("/")[0]
+        if sender not in watcher.nodes:
+            continue
         sent = counters.get(sender, {}).get(f"{topic}:sent")
-        who = set(receivers) | {n for n, c in counters.items() if f"{topic}:missed" in c}
+        who = {n for n in receivers if n in watcher.nodes} | {n for n, c in counters.items() if f"{topic}:missed" in c}
         if "telemetry" in counters and topic in TELEMETRY_RECEIVES:
             who.add("telemetry")
         for r in sorted(who):

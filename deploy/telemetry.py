@@ -30,8 +30,8 @@ its static ``footprint``), ``world/arm`` (stick figure through the DH frame orig
 ``world/obstacles/<i>`` (outline, R_L, R_U), ``world/trails/{base,gripper}/<k>``; ``state/odom``,
 ``state/cmd_vel``; ``bounds/{distance,clearance,speed}`` (R_min R_LG R_UG R_max; R_L R_U; V_max) for
 the plots; ``events`` (TextLog: the reference waits / moves again, path completed); and
-``health/<node>/<task>`` (:data:`HEALTH_KEYS`) and ``health/<node>/counters/<name>``, each from its
-first non-zero value on.
+``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram pseudo-tasks such as
+the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from its first non-zero value on.
 """
 
 from __future__ import annotations
@@ -55,7 +55,10 @@ METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_ba
            "metrics/clearance", "metrics/base_speed", "metrics/s", "metrics/C")
 STATE = ("state/ref", "state/gripper", "state/base")
 ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
-HEALTH_KEYS = ("late_p99", "exec_p99", "overruns", "skipped")  #: values of health/<node>/<task> (*_p99 in ms)
+#: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
+HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")
+HIST_KEYS = ("p50", "p99", "max")  #: values of health/<node>/<task> for a histogram pseudo-task [ms]
+_MS = {"late_p50", "late_p99", "late_max", "exec_p99", "p50", "p99", "max"}  #: keys logged in ms
 
 # column layout of the truth rows
 _T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _RBE, _W = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20, 23
@@ -131,6 +134,7 @@ class TelemetryBridge(Node):
         self._odom, self._cmd = _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
+        self._health_keys: dict[str, tuple[str, ...]] = {}  # task series -> the keys of its columns
         self._named: set[str] = set()  # health entities logged so far (from their first non-zero value)
         self._ref = self.latest("arm/gripper_ref")  # latest-value slot: no callback per reference
         self._truth_t, self._truth_rx, self._pose = float("nan"), 0.0, None
@@ -210,8 +214,11 @@ class TelemetryBridge(Node):
         t = self.plant_time(m.stamp)
         for task, st in m.tasks.items():
             if isinstance(st, dict):
-                vals = [float(st.get(k, 0.0)) * (1e3 if k.endswith("_p99") else 1.0) for k in HEALTH_KEYS]
-                self._health.setdefault(f"health/{m.node}/{task}", []).append((t, vals))
+                keys = HIST_KEYS if "hist" in st else HEALTH_KEYS
+                vals = [float(st.get(k, 0.0)) * (1e3 if k in _MS else 1.0) for k in keys]
+                path = f"health/{m.node}/{task}"
+                self._health.setdefault(path, []).append((t, vals))
+                self._health_keys.setdefault(path, keys)
         for name, v in m.counters.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 key = f"health/{m.node}/counters/{name.replace('/', '.').replace(':', '.')}"
@@ -243,8 +250,8 @@ class TelemetryBridge(Node):
                     continue
                 vals = vals[first:]
                 self._named.add(path)
-                names = [f"{k} [ms]" if k.endswith("_p99") else k for k in HEALTH_KEYS] if len(vals[0][1]) > 1 \
-                    else [path.rsplit("/", 1)[-1]]
+                keys = self._health_keys.get(path)
+                names = [f"{k} [ms]" if k in _MS else k for k in keys] if keys else [path.rsplit("/", 1)[-1]]
                 self.rec.log(path, rr.SeriesLines(names=names), static=True)
             if vals:
                 _scalars(self.rec, path, np.array([v[0] for v in vals]), np.array([v[1] for v in vals]))
