@@ -176,6 +176,8 @@ class Launcher:
             time.sleep(0.05)
         self.echo(f"all alive after {time.monotonic() - t0:.1f} s; attach a viewer: "
                   f"{topo.attach_hint(o.scenario_arg, o.rerun_port)}")
+        if o.viewer == "serve":
+            self.echo(f"viewer: rerun --connect rerun+http://127.0.0.1:{o.rerun_port}/proxy")
         return self._supervise()
 
     def _supervise(self) -> Outcome:

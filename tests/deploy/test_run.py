@@ -3,11 +3,11 @@
 - the paper scenario runs to completion in real time, its recording passes the in-process run's assertions
   (tests/deploy/test_simulate.py: completed, R_L kept, bounded error) and its end state is within
   END_TOLERANCE of the in-process run of the same scenario;
-- Ctrl-C (SIGINT) stops a run (of the repeating ``loop`` path: only the signal ends it) cleanly, exit 0,
-  no process left behind; a SIGKILLed node is restarted under ``--restart on-failure``; a second telemetry
-  bridge attached to the running system records it;
-- the two-host profile on loopback (two routers) runs, a bridge attaches through the "linux" router, and a
-  node that dies stops the run with exit 3 and nothing left behind.
+- a second telemetry bridge attached to the running paper run records it;
+- the two-host profile on loopback (two routers) runs, a bridge attaches through the "linux" router, a
+  SIGKILLed node is restarted under ``--restart on-failure``, and Ctrl-C (SIGINT) stops it all cleanly:
+  exit 0, no process left behind (a repeating path, so only the signal ends the run);
+- a node that cannot start stops the run with exit 3.
 
 Every .rrd passes ``rerun rrd verify``.
 """
@@ -118,24 +118,39 @@ def series(data, entity):
 
 @pytest.mark.timeout(420)
 def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp_path):
+    """The full paper run; meanwhile a second telemetry bridge attaches to it for a few seconds and records."""
     sc = resolve("paper")
     ref = simulate(sc)  # the in-process run of the same scenario: the same node classes on a virtual clock
     assert ref.completed
     ref_base = np.array(ref.nodes["plant"].world.truth().base[:2])
     ref_s = ref.nodes["arm"].s
 
+    port = free_port(span=4)
     run_dir = tmp_path / "paper"
-    run = Proc(["run", "--scenario", "paper", "--record", str(run_dir)], tmp_path / "run.log")
+    run = Proc(["run", "--scenario", "paper", "--record", str(run_dir), "--port", str(port)], tmp_path / "run.log")
+    attached = None
     try:
+        run.wait_for(r"all alive after", 120)
+        # the telemetry place of the mesh is taken by the run's own bridge: this one joins as a non-member
+        attached = Proc(["telemetry", "--scenario", "paper", "--port", str(port), "--save", str(tmp_path / "att.rrd"),
+                         "--duration", "5"], tmp_path / "attached.log")
+        assert attached.wait(120) == 0, attached.text()
         code = run.wait(360)
     finally:
         run.kill()
+        if attached is not None:
+            attached.kill()
     out = run.text()
     assert code == 0, out
     pids = alive_pids(out)
     assert set(pids) == {"plant", "arm", "base", "telemetry"}, out
     wait_no_leftovers(run.p.pid, pids)
     assert "path completed" in out and f"remanip report {run_dir}" in out
+
+    assert "joining as telemetry-" in attached.text()
+    verify_rrd(tmp_path / "att.rrd")
+    t, s = series(read_all(tmp_path / "att.rrd"), "metrics/s")
+    assert len(t) > 65 and s[-1] > s[0], "the attached bridge did not record the path advancing"
 
     rrd = run_dir / "telemetry.rrd"
     verify_rrd(rrd)
@@ -167,29 +182,34 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     assert all(Path(f).is_file() for f in make_report(run_dir))
 
 
-# ---------------------------------------------------------------- Ctrl-C, restart, attach (loopback mesh)
+# ---------------------------------------------------------------- two hosts on loopback: attach, restart, Ctrl-C
 
 @pytest.mark.timeout(240)
-def test_sigint_stops_everything_cleanly_after_a_restart_and_an_attached_recorder(tmp_path):
-    port = free_port(span=4)
+def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cleanly_on_sigint(tmp_path):
+    """Two routers on loopback; a bridge attaches through the "linux" router; the base, SIGKILLed, is restarted
+    (--restart on-failure); SIGINT then stops everything: exit 0, nothing left, routers included."""
+    port = free_port(span=3)
     run_dir = tmp_path / "loop"  # a repeating path: the run can only end by the signal
-    run = Proc(["run", "--scenario", "loop", "--record", str(run_dir), "--port", str(port), "--restart",
-                "on-failure", "--max-restarts", "2", "--status-every", "1"], tmp_path / "run.log")
+    run = Proc(["run", "--scenario", "loop", "--two-host", "--port", str(port), "--record", str(run_dir),
+                "--restart", "on-failure", "--max-restarts", "2", "--status-every", "1"], tmp_path / "run.log")
     attached = None
     try:
-        pids = alive_pids(run.wait_for(r"all alive after", 120))
-        # a second bridge attaches to the running system (the telemetry place is taken: it joins as a non-member)
-        attached = Proc(["telemetry", "--scenario", "loop", "--port", str(port), "--save", str(tmp_path / "att.rrd")],
-                        tmp_path / "attached.log")
+        out = run.wait_for(r"all alive after", 120)
+        pids = alive_pids(out)
+        assert set(pids) == {"plant", "arm", "base", "telemetry"}, out
+        linux_router = f"tcp/127.0.0.1:{port + 2}"
+        assert linux_router in out  # the attach hint names the "linux" host's router
+        attached = Proc(["telemetry", "--scenario", "loop", "--zenoh", "two_host/node", "--connect", linux_router,
+                         "--save", str(tmp_path / "att.rrd")], tmp_path / "attached.log")
         attached.wait_for(r"telemetry: running", 60)
-        # a node killed outright is restarted by the policy, and the system goes on
         os.kill(pids["base"], signal.SIGKILL)
         run.wait_for(r"base killed by SIGKILL: restarting \(1/2", 30)
+        base_log = run_dir / "logs" / "base.log"
         deadline = time.monotonic() + 60
-        while (run_dir / "logs" / "base.log").read_text().count("base: running") < 2 and time.monotonic() < deadline:
+        while base_log.read_text().count("base: running") < 2 and time.monotonic() < deadline:
             time.sleep(0.2)
         time.sleep(3.0)
-        attached.signal(signal.SIGINT)
+        attached.signal(signal.SIGTERM)
         assert attached.wait(60) == 0, attached.text()
         run.signal(signal.SIGINT)
         code = run.wait(90)
@@ -200,50 +220,36 @@ def test_sigint_stops_everything_cleanly_after_a_restart_and_an_attached_recorde
     out = run.text()
     assert code == 0, out
     assert "stopped by SIGINT" in out
-    wait_no_leftovers(run.p.pid, pids)
-    assert (run_dir / "logs" / "base.log").read_text().count("base: running") == 2, "the base was not restarted"
-
+    wait_no_leftovers(run.p.pid, pids)  # routers included: they carry --parent-pid too
+    assert base_log.read_text().count("base: running") == 2, "the base was not restarted"
     for rrd in (run_dir / "telemetry.rrd", tmp_path / "att.rrd"):
         verify_rrd(rrd)
-        t, s = series(read_all(rrd), "metrics/s")
+        data = read_all(rrd)
+        t, s = series(data, "metrics/s")
         assert len(t) > 65 and s[-1] > s[0], f"{rrd}: the path did not advance while recording"
+        assert "state/base" in data and "metrics/gripper_error" in data
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["completed"] is False and summary["duration_s"] > 3.0
-    assert "joining as telemetry-" in attached.text()
 
 
-# ---------------------------------------------------------------- two hosts on loopback, a node dies
+# ---------------------------------------------------------------- a node that cannot start
 
-@pytest.mark.timeout(240)
-def test_two_host_profile_on_loopback_attach_and_a_dead_node_stops_the_run(tmp_path):
-    port = free_port(span=3)
-    run = Proc(["run", "--scenario", "loop", "--two-host", "--port", str(port), "--status-every", "1"],
-               tmp_path / "run.log")
-    attached = None
+@pytest.mark.timeout(120)
+def test_a_node_that_dies_at_start_up_stops_the_run_with_exit_3(tmp_path):
+    """The base's mesh port is taken by a stranger: the base exits at once, the launcher shows its log, stops the
+    others and exits 3, leaving nothing behind."""
+    import socket
+
+    port = free_port(span=4)
+    stranger = socket.socket()  # bound, not listening: the base cannot bind, the others' connects are refused
+    stranger.bind(("127.0.0.1", port + 2))
+    run = Proc(["run", "--scenario", "line", "--port", str(port)], tmp_path / "run.log")
     try:
-        out = run.wait_for(r"all alive after", 120)
-        pids = alive_pids(out)
-        assert set(pids) == {"plant", "arm", "base"}, out
-        linux_router = f"tcp/127.0.0.1:{port + 2}"
-        assert linux_router in out  # the attach hint names the "linux" host's router
-        attached = Proc(["telemetry", "--scenario", "loop", "--zenoh", "two_host/node", "--connect", linux_router,
-                         "--save", str(tmp_path / "att.rrd")], tmp_path / "attached.log")
-        attached.wait_for(r"telemetry: running", 60)
-        time.sleep(4.0)
-        attached.signal(signal.SIGTERM)
-        assert attached.wait(60) == 0, attached.text()
-        os.kill(pids["arm"], signal.SIGKILL)
         code = run.wait(90)
     finally:
         run.kill()
-        if attached is not None:
-            attached.kill()
+        stranger.close()
     out = run.text()
     assert code == 3, out
-    assert "arm killed by SIGKILL during the run" in out
-    wait_no_leftovers(run.p.pid, pids)  # routers included: they carry --parent-pid too
-    verify_rrd(tmp_path / "att.rrd")
-    data = read_all(tmp_path / "att.rrd")
-    t, s = series(data, "metrics/s")
-    assert len(t) > 65 and s[-1] > s[0]
-    assert "state/base" in data and "metrics/gripper_error" in data
+    assert "base exited with status 2 during start-up" in out and "Address already in use" in out
+    wait_no_leftovers(run.p.pid, {})
