@@ -238,16 +238,17 @@ def test_messages_cross_processes_garbage_is_counted_and_exit_is_seen(children):
         child = children("talker", [there], [here], "--garbage", "--n", "50")
         assert bus.wait_for_nodes(["talker"], 20.0), "the child's liveliness token never appeared"
         child.expect("sent")
-        assert until(lambda: len(seqs) >= 50, 10.0)
-        assert seqs[:50] == list(range(1, 51))  # in order, none lost, none from the garbage
+        assert until(lambda: len(seqs) >= 50, 10.0), seqs
+        assert seqs[:50] == list(range(1, 51)), seqs  # in order, none lost, none from the garbage
         assert slot.value.sender == "talker"
-        assert until(lambda: bus.drops[(JS, "version")] == 1, 10.0)
-        assert bus.drops[(JS, "format")] == 1 and bus.drops[(JS, "nonfinite")] == 1
+        assert until(lambda: bus.drops[(JS, "version")] == 1, 10.0), bus.drops
+        assert bus.drops[(JS, "format")] == 1 and bus.drops[(JS, "nonfinite")] == 1, bus.drops
         assert child.finish() == 0  # it returns without closing its bus: the exit hook closes it
         assert bus.wait_for_nodes(["talker"], 10.0, alive=False)
+        time.sleep(0.2)  # samples already queued on our side drain
         n = slot.count
-        time.sleep(0.2)
-        assert slot.count == n
+        time.sleep(0.3)
+        assert slot.count == n  # and then nothing more: the talker is gone
     finally:
         bus.close()
 
