@@ -158,8 +158,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         viewer: str = typer.Option("none", "--viewer", help="spawn (local viewer), serve (gRPC for a remote one) "
                                    "or none."),
         rerun_port: int = typer.Option(9876, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
-        rt: bool = typer.Option(True, "--rt/--no-rt", help="Real-time set-up (SCHED_FIFO, mlockall) for plant and "
-                                "arm where permitted, a notice where not."),
+        rt: bool = typer.Option(True, "--rt/--no-rt", help="Real-time set-up (SCHED_FIFO, mlockall) for plant, arm "
+                                "(priority 50) and base (40) where permitted, a notice where not."),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
         robot: str = _ROBOT,
         two_host: bool = typer.Option(False, "--two-host", help="The two-host profile on loopback: a router per "

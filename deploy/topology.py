@@ -39,6 +39,9 @@ CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
 ROUTER_STAGE = 3
+#: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
+#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L)
+RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40}
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
 
 
@@ -181,8 +184,8 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
                                               *bus_of["telemetry"].argv(), *tele], "telemetry", STAGE["telemetry"]))
     for kind in NODES:
         argv = CLI + [kind, "--scenario", opts.scenario_arg, *bus_of[kind].argv(), "--wait-for", ",".join(members)]
-        if opts.rt and kind in RT_HOST:
-            argv.append("--rt")
+        if opts.rt:
+            argv += ["--rt", "--rt-priority", str(RT_PRIORITY[kind])]
         specs.append(Spec(kind, argv, "node", STAGE[kind]))
     return specs
 
