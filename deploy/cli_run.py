@@ -18,7 +18,7 @@ from common.errors import RemanipError
 from common.zenoh_config import DEFAULT_PORT
 
 _SCENARIO = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file.")
-_ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile: a file or a shipped name (peer, two_host/node). "
+_ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile: a file or a shipped name (e.g. two_host/node). "
                       "Default: the loopback mesh from --port.")
 _PORT = typer.Option(DEFAULT_PORT, "--port", help="First port of the loopback mesh (plant, arm, base, telemetry "
                      "listen on PORT..PORT+3).")

@@ -71,7 +71,7 @@ def say(name: str, text: str) -> None:
 
 
 def resolve_profile(name_or_file: str | Path) -> Path:
-    """A Zenoh JSON5 profile: a file path, or a shipped name (``peer``, ``two_host/router_rt``...)."""
+    """A Zenoh JSON5 profile: a file path, or a shipped name under deploy/zenoh (``two_host/router_rt``...)."""
     p = Path(name_or_file)
     if p.is_file():
         return p
