@@ -25,8 +25,9 @@ liveliness token dropped, within 3 s; a stall of a few hundred ms does not cut t
 
 ``lowlatency=True`` switches the unicast transport to Zenoh's low-latency mode (no
 batching, no QoS priorities). Measured with ``python -m deploy.bench.bench_bus`` on the
-2-core VM: it shortens a two-process round trip by a quarter to a third at the median
-and more at p99 (figures in the bench's output). Caveats (zenoh 1.10): a link between a
+shared 2-core VM, over four runs: the median two-process round trip of raw Zenoh bytes
+drops by 13 to 34 %, that of the full ZenohBus path (codec and validation on both sides
+included) by 7 to 20 %; p99 is usually lower too. Caveats (zenoh 1.10): a link between a
 low-latency and a normal peer opens, but as a normal transport without QoS, so use the
 setting on every process; and ``session.info.transports()`` / ``links()`` panic in this
 mode (remanip never calls them). Off by default.
