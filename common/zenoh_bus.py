@@ -142,6 +142,8 @@ class ZenohBus(Bus):
         def on_sample(sample: zenoh.Sample) -> None:
             data = sample.payload.to_bytes()
             with lock:
+                if self._closed:  # closing: no node callback may publish while publishers are undeclared
+                    return
                 try:
                     on_bytes(topic, cls, data)
                 except Exception as e:  # a node callback failed: count it, keep the transport alive
