@@ -80,6 +80,7 @@ class Bus:
         self.node = node
         self.drops: Counter[tuple[str, str]] = Counter()
         self.missed: Counter[str] = Counter()  #: per topic: seq numbers skipped by the senders' streams
+        self.received: Counter[str] = Counter()  #: per topic: messages accepted
         self._publishers: list[Publisher] = []
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
@@ -120,12 +121,14 @@ class Bus:
         return {f"{t}:{r}": n for (t, r), n in self.drops.items()}
 
     def link_counts(self) -> dict[str, int]:
-        """Loss figures as ``{"<topic>:sent": n}`` (published here) and ``{"<topic>:missed": n}`` (seq numbers
-        this receiver never saw, summed over senders), for health; loss ratio = missed / the sender's sent."""
+        """Loss figures for health: ``"<topic>:sent"`` (published here), ``"<topic>:received"`` (accepted here)
+        and ``"<topic>:missed"`` (seq numbers this receiver never saw, summed over senders). Loss ratio: missed
+        over the sender's sent; a stream that stopped altogether shows as received falling behind sent."""
         out: dict[str, int] = {}
         for p in self._publishers:
             key = f"{p.topic}:sent"
             out[key] = out.get(key, 0) + p.seq
+        out.update({f"{t}:received": n for t, n in self.received.items()})
         out.update({f"{t}:missed": n for t, n in self.missed.items()})
         return out
 
@@ -170,6 +173,7 @@ class Bus:
             if seq > last:
                 self.missed[topic] += seq - last - 1
         self._last_seq[key] = seq
+        self.received[topic] += 1
         slot = self._slots.get(topic)
         if slot is not None:
             slot.value = msg

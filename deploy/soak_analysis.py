@@ -22,6 +22,8 @@ from deploy.soak import (
 #: what the telemetry bridge receives (deploy/telemetry.py), when the soak records
 TELEMETRY_RECEIVES = ("plant/truth", "plant/scan", "plant/odom", "base/cmd_vel", "arm/gripper_ref")
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
+DELIVERY_SLACK = 0.05  #: [-] a check: each receiver accepts at least 95 % of the rate its sender publishes
+DELIVERY_MIN_MSGS = 100  #: [-] streams with fewer messages in the window are not rate-checked (quantisation)
 
 
 def _pcts(h) -> dict:
@@ -56,8 +58,20 @@ def task_rows(watcher) -> dict[str, dict]:
     return rows
 
 
+def _rate(watcher, node: str, key: str) -> tuple[float, int] | None:
+    """(messages per second, messages) of the counter ``key`` of ``node`` over the window, timed by the
+    arrival of its health here (one clock for every node: the rates of sender and receiver compare)."""
+    first, last = watcher.first.get(node), watcher.last.get(node)
+    if not first or not last or last["t"] <= first["t"] or key not in last["counters"]:
+        return None
+    n = last["counters"][key] - first["counters"].get(key, 0)
+    return n / (last["t"] - first["t"]), n
+
+
 def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
-    """Per topic and receiver: sent (by the sender), missed (seq gaps at the receiver), dropped (by reason)."""
+    """Per topic and receiver: sent (by the sender), missed (seq gaps at the receiver), dropped (by reason),
+    and ``delivered``: the receiver's rate of accepted messages over the sender's rate in the window (a stream
+    that stopped altogether has no gaps to count: this shows it)."""
     counters = {n: h["counters"] for n, h in watcher.last.items()}
     rows = []
     for topic, receivers in RECEIVERS.items():
@@ -73,13 +87,19 @@ def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
             missed = c.get(f"{topic}:missed", 0)
             drops = {k.split(":", 1)[1]: v for k, v in c.items()
                      if k.startswith(f"{topic}:") and k.split(":", 1)[1] not in ("sent", "missed")}
+            tx, rx = _rate(watcher, sender, f"{topic}:sent"), _rate(watcher, r, f"{topic}:received")
+            delivered = rx[0] / tx[0] if tx and tx[1] >= DELIVERY_MIN_MSGS and tx[0] > 0 else None
+            if delivered is not None and rx is None:
+                delivered = 0.0
             rows.append({"topic": topic, "sender": sender, "receiver": r, "sent": sent, "missed": missed,
-                         "dropped": drops, "ratio": missed / sent if sent else None})
+                         "dropped": drops, "ratio": missed / sent if sent else None, "delivered": delivered,
+                         "received": c.get(f"{topic}:received", 0)})
     for node in watcher.nodes:  # the soak's own view of health
         sent = counters.get(node, {}).get(f"{node}/health:sent")
         missed = soak_counts.get(f"{node}/health:missed", 0)
         rows.append({"topic": f"{node}/health", "sender": node, "receiver": "soak", "sent": sent, "missed": missed,
-                     "dropped": {}, "ratio": missed / sent if sent else None})
+                     "dropped": {}, "ratio": missed / sent if sent else None, "delivered": None,
+                     "received": soak_counts.get(f"{node}/health:received", 0)})
     return rows
 
 
@@ -138,6 +158,8 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
           + ["plant/loop_latency: empty" for _ in range(1) if not tasks.get("plant/loop_latency", {}).get("n")])
     check("loss", [f"{r['topic']} -> {r['receiver']}: {r['missed']} of {r['sent']} missed" for r in loss
                    if r["ratio"] is not None and r["ratio"] > LOSS_MAX]
+          + [f"{r['topic']} -> {r['receiver']}: received at {100 * r['delivered']:.0f} % of the rate sent" for r in loss
+             if r["delivered"] is not None and r["delivered"] < 1.0 - DELIVERY_SLACK]
           + [f"{r['topic']}: no sent count from {r['sender']}" for r in loss if r["sent"] is None])
     check("rss", [f"{n}: +{procs[n]['rss_growth_mb']:.1f} MB" for n in system
                   if (procs[n]["rss_growth_mb"] or 0.0) > RSS_GROWTH_MAX_MB]
@@ -161,6 +183,7 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
             "outcome": {"code": outcome.code, "reason": outcome.reason, "wall_s": outcome.wall_s},
             "children": children, "tasks": tasks, "loss": loss, "processes": procs, "cpu_total": cpu_total,
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
+            "counters": {n: h["counters"] for n, h in watcher.last.items()},
             "passed": all(c["passed"] for c in checks.values()),
             "health_series": watcher.series}
 
@@ -208,12 +231,13 @@ def table(rep: dict) -> str:
     if pp:
         L.append(f"  {'floor: zenoh ping-pong':26s}{_us(pp['p50'])}{_us(pp['p99'])}{_us(pp['p999'])}{_us(pp['max'])}"
                  f"{pp['n']:9d}")
-    L.append(f"\n{'loss: topic -> receiver':40s}{'sent':>9s}{'missed':>8s}{'ratio':>10s}  dropped")
+    L.append(f"\n{'loss: topic -> receiver':40s}{'sent':>9s}{'missed':>8s}{'ratio':>10s}{'delivered':>10s}  dropped")
     for r in rep["loss"]:
         ratio = f"{r['ratio']:10.2e}" if r["ratio"] is not None else f"{'-':>10s}"
         sent = f"{r['sent']:9d}" if r["sent"] is not None else f"{'-':>9s}"
+        dlv = f"{100 * r['delivered']:9.1f}%" if r.get("delivered") is not None else f"{'-':>10s}"
         drops = ", ".join(f"{k} {v}" for k, v in r["dropped"].items()) or "-"
-        L.append(f"  {r['topic'] + ' -> ' + r['receiver']:38s}{sent}{r['missed']:8d}{ratio}  {drops}")
+        L.append(f"  {r['topic'] + ' -> ' + r['receiver']:38s}{sent}{r['missed']:8d}{ratio}{dlv}  {drops}")
     L.append(f"\n{'process':12s}{'CPU mean':>10s}{'CPU max':>9s}{'RSS warm':>10s}{'RSS end':>9s}{'growth':>9s}"
              "   [% of one core, MB]")
     for n, p in rep["processes"].items():

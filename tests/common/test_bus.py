@@ -256,6 +256,7 @@ def test_receivers_count_the_seq_numbers_they_never_saw_and_senders_count_what_t
     counts = arm.link_counts()
     # a lost message in the middle of the stream is a gap; one lost at the very end is not seen as one
     assert lost - 5 <= counts[f"{JS}:missed"] <= lost and len(got) + lost == n
+    assert counts[f"{JS}:received"] == len(got)
     sender = next(v for v in hub._views if v.node == "plant")
     assert sender.link_counts() == {f"{JS}:sent": n}
 

@@ -121,14 +121,18 @@ def _health(node: str, t: float, stamp: float, counters: dict, n: int) -> dict:
     return {"node": node, "stamp": stamp, "t": t, "tasks": tasks, "counters": counters}
 
 
-def _watcher(missed: int, rss_end: float):
+def _watcher(missed: int, rss_end: float, js_received: int = 10000):
     nodes = ["plant", "arm"]
     w = SimpleNamespace(nodes=nodes, warmup_s=1.0, series={n: [] for n in nodes}, rss_warm={}, cpu_window={},
                         procs={})
     c_plant = {"plant/joint_state:sent": 10000, "plant/odom:sent": 50, "plant/health:sent": 10,
                "arm/joint_torque:missed": missed}
-    c_arm = {"arm/joint_torque:sent": 10000, "arm/gripper_ref:sent": 650, "arm/health:sent": 10}
-    w.first = {"plant": _health("plant", 1.0, 1.0, {}, 1000), "arm": _health("arm", 1.0, 1.0, {}, 1000)}
+    c_arm = {"arm/joint_torque:sent": 10000, "arm/gripper_ref:sent": 650, "arm/health:sent": 10,
+             "plant/joint_state:received": js_received}
+    c_plant["arm/joint_torque:received"] = 10000 - missed
+    first = {"plant/joint_state:sent": 1000, "arm/joint_torque:sent": 1000, "plant/joint_state:received": 1000,
+             "arm/joint_torque:received": 1000}
+    w.first = {"plant": _health("plant", 1.0, 1.0, first, 1000), "arm": _health("arm", 1.0, 1.0, first, 1000)}
     w.last = {"plant": _health("plant", 10.0, 10.0, c_plant, 10000), "arm": _health("arm", 10.0, 10.0, c_arm, 10000)}
     for n in nodes:
         w.procs[n] = [[0.5, 10.0, 100.0], [1.5, 20.0, 100.0], [10.0, 20.0, rss_end]]
@@ -157,6 +161,16 @@ def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
     assert not bad["passed"] and not bad["checks"]["loss"]["passed"] and not bad["checks"]["rss"]["passed"]
     assert bad["checks"]["processes"]["passed"] and bad["checks"]["statistics"]["passed"]
     assert "arm/joint_torque -> plant: 50 of 10000 missed" in bad["checks"]["loss"]["detail"]
+
+
+def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
+    ok = _analyse(_watcher(missed=0, rss_end=100.0))
+    row = next(r for r in ok["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
+    assert row["delivered"] == pytest.approx(1.0)
+    stalled = _analyse(_watcher(missed=0, rss_end=100.0, js_received=1200))  # the arm stopped hearing joint states
+    row = next(r for r in stalled["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
+    assert row["missed"] == 0 and row["delivered"] == pytest.approx(200 / 9000)
+    assert not stalled["checks"]["loss"]["passed"] and "received at 2 %" in stalled["checks"]["loss"]["detail"]
 
 
 # ---------------------------------------------------------------- a short real soak
