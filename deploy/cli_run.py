@@ -96,11 +96,15 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         bind: str = typer.Option("127.0.0.1", "--bind", help="Address the --serve gRPC server binds to."),
         zenoh: str | None = _ZENOH, port: int = _PORT, listen: list[str] | None = _LISTEN,
         connect: list[str] | None = _CONNECT, robot: str = _ROBOT, duration: float | None = _DURATION,
-        lowlatency: bool = _LOWLAT, parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
+        lowlatency: bool = _LOWLAT,
+        rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall where permitted, so a busy machine "
+                                "cannot starve the bridge's receive threads."),
+        rt_priority: int = typer.Option(20, "--rt-priority", help="SCHED_FIFO priority with --rt (1..99)."),
+        parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
     ) -> None:
         """The bridge from the bus to Rerun (the same TelemetryBridge, entity paths and blueprint as `simulate`).
         Attach it to a running system: `remanip telemetry --serve --port PORT` (PORT as `remanip run` printed)."""
-        from deploy.process import serve_node, setup_logging
+        from deploy.process import RtOptions, serve_node, setup_logging
         from deploy.telemetry import Sink, have_display
 
         setup_logging(verbose)
@@ -121,7 +125,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
 
         try:
             code = serve_node("telemetry", build, bus_opts, duration=duration, gc_in_slack=False,
-                              parent_pid=parent_pid, alias=f"telemetry-{os.getpid()}",
+                              rt=RtOptions(priority=rt_priority) if rt else None, parent_pid=parent_pid,
+                              alias=f"telemetry-{os.getpid()}",
                               stopped_note="telemetry flushed and closed")
         except RemanipError as e:
             fail(str(e))

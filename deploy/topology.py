@@ -40,8 +40,10 @@ CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
 ROUTER_STAGE = 3
 #: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
-#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L)
-RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40}
+#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
+#: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
+#: seconds later, and recorded a 0.1 m "error" the arm never had)
+RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
 
 
@@ -180,8 +182,10 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
     members = [*NODES, *(["telemetry"] if tele is not None else [])]
     specs = []
     if tele is not None:
+        rt = ["--rt", "--rt-priority", str(RT_PRIORITY["telemetry"])] if opts.rt else []
         specs.append(Spec("telemetry", CLI + ["telemetry", "--scenario", opts.scenario_arg,
-                                              *bus_of["telemetry"].argv(), *tele], "telemetry", STAGE["telemetry"]))
+                                              *bus_of["telemetry"].argv(), *tele, *rt], "telemetry",
+                          STAGE["telemetry"]))
     for kind in NODES:
         argv = CLI + [kind, "--scenario", opts.scenario_arg, *bus_of[kind].argv(), "--wait-for", ",".join(members)]
         if opts.rt:
