@@ -124,7 +124,8 @@ class Node:
         """Called once on shutdown: publish a final safe command."""
 
     def health(self) -> Health:
-        tasks = {t.name: t.stats.to_dict() for t in self.tasks if t.name != "health"}
+        tasks = {t.name: {**t.stats.to_dict(), "catch_up": True} if t.catch_up else t.stats.to_dict()
+                 for t in self.tasks if t.name != "health"}
         tasks.update({n: {**s.to_dict(), "trigger": "message"} for n, s in self.triggered.items()})  # no lateness
         counters = dict(self.counters)
         counters.update(self.bus.drop_counts())

@@ -50,7 +50,8 @@ def task_rows(watcher) -> dict[str, dict]:
                 h = window_hist(d, f, "late_hist", "late_max")
                 over = d["overruns"] - (f["overruns"] if f else 0)
                 lat = {f"late_{k}": v for k, v in _pcts(h).items() if k != "n"}
-                rows[f"{node}/{name}"] = {"kind": "periodic", "period": d["period"], "n": h.n, **lat,
+                rows[f"{node}/{name}"] = {"kind": "periodic", "period": d["period"],
+                                          "catch_up": bool(d.get("catch_up")), "n": h.n, **lat,
                                           "overruns": over, "overrun_ratio": over / h.n if h.n else None,
                                           "skipped": d["skipped"] - (f["skipped"] if f else 0), **ex}
             elif "hist" in d:
@@ -135,6 +136,7 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
     procs = process_rows(watcher)
     system = [n for n in watcher.nodes if n in procs]
     fl = {"loop": merge(floors["loop"], "task") if floors["loop"] else None,
+          "loop_catch_up": merge(floors["loop"], "task_catch_up") if floors["loop"] else None,
           "pingpong": merge(floors["pingpong"], "rtt") if floors["pingpong"] else None, "runs": floors}
     rtr = real_time_ratio(watcher)
     cpu_total = sum(procs[n]["cpu_mean"] or 0.0 for n in system)
@@ -171,10 +173,10 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
         met = None if value is None else (value <= limit if below else value >= limit)
         targets[name] = {"value": value, "limit": limit, "met": met, "rule": what or TARGETS[name.split(":")[0]]}
 
-    floor_p99 = fl["loop"]["p99"] if fl["loop"] else None
     for k, r in tasks.items():
         if r["kind"] == "periodic" and abs(r["period"] - KHZ_PERIOD) < 1e-9:
-            target(f"lateness:{k}", r["late_p99"] / floor_p99 if floor_p99 else None, 1.5)
+            f = floor_of(r, fl)
+            target(f"lateness:{k}", r["late_p99"] / f["p99"] if f and f["p99"] else None, 1.5)
     ll, pp = tasks.get("plant/loop_latency"), fl["pingpong"]
     target("loop_latency", ll["p50"] / pp["p50"] if ll and pp and pp["p50"] and ll["n"] else None, 1.5)
     target("cpu", cpu_total / 100.0 if system else None, 1.0)
@@ -190,6 +192,11 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
 
 # ---------------------------------------------------------------- the table
 
+def floor_of(task: dict, floors: dict) -> dict | None:
+    """The bare-loop floor a periodic task compares with: the catch-up view for a catch-up task (the plant's step)."""
+    return floors["loop_catch_up"] if task.get("catch_up") else floors["loop"]
+
+
 def _us(x: float | None) -> str:
     return f"{1e6 * x:9.0f}" if x is not None else f"{'-':>9s}"
 
@@ -202,7 +209,6 @@ def table(rep: dict) -> str:
     """The soak report as text: tasks, loop latency, loss, processes, floors, checks, targets."""
     L: list[str] = []
     fl = rep["floors"]
-    lp99 = fl["loop"]["p99"] if fl["loop"] else None
     opts = rep["options"]
     L.append(f"soak: scenario {rep['scenario']}, {rep['duration']:g} s, window {rep['window_s']:.0f} s after "
              f"{opts['warmup_s']:g} s warm-up; load average {rep['environment']['load_before'][0]:.2f} before, "
@@ -211,7 +217,8 @@ def table(rep: dict) -> str:
              f"{'exec p50':>9s}{'exec p99':>9s}{'p99/floor':>10s}")
     for k, r in rep["tasks"].items():
         if r["kind"] == "periodic":
-            ratio = r["late_p99"] / lp99 if lp99 else None
+            f = floor_of(r, fl)
+            ratio = r["late_p99"] / f["p99"] if f and f["p99"] else None
             over = f"{100 * r['overrun_ratio']:8.3f}%" if r["overrun_ratio"] is not None else f"{'-':>9s}"
             L.append(f"  {k:26s}{_us(r['late_p50'])}{_us(r['late_p99'])}{_us(r['late_p999'])}{_us(r['late_max'])}"
                      f"{over}{_us(r['exec_p50'])}{_us(r['exec_p99'])}  {_ratio(ratio)}")
@@ -219,8 +226,9 @@ def table(rep: dict) -> str:
             L.append(f"  {k:26s}{'(on message: no deadline)':45s}{_us(r['exec_p50'])}{_us(r['exec_p99'])}"
                      f"   n {r['n']}")
     if fl["loop"]:
-        f = fl["loop"]
-        L.append(f"  {'floor: bare 1 kHz loop':26s}{_us(f['p50'])}{_us(f['p99'])}{_us(f['p999'])}{_us(f['max'])}")
+        for name, f in (("floor: bare 1 kHz loop", fl["loop"]), ("  catch-up view (*)", fl["loop_catch_up"])):
+            L.append(f"  {name:26s}{_us(f['p50'])}{_us(f['p99'])}{_us(f['p999'])}{_us(f['max'])}")
+        L.append("  (*) the floor of catch-up tasks (plant/step): missed deadlines count, as if run back to back")
     L.append(f"\n{'histograms [us]':28s}{'p50':>9s}{'p99':>9s}{'p99.9':>9s}{'max':>9s}{'n':>9s}{'p50/floor':>10s}")
     pp = fl["pingpong"]
     for k, r in rep["tasks"].items():

@@ -7,7 +7,10 @@ report each figure of the system as a ratio to its floor (figures, never asserti
   :func:`common.node.run_wall`: absolute deadlines ``t_k = t_0 + k dt``, :meth:`WallClock.sleep_until`
   (sleep, then spin ``spin_s``), :class:`~common.stats.TaskStats` lateness and execution histograms, the
   cyclic garbage collector frozen and off. The body does nothing: its lateness is the floor of any 1 kHz
-  task (the plant's step, a clock-triggered PID).
+  task. Two views of one run: ``task``, deadlines missed after a stall skipped (run_wall without catch-up:
+  a clock-triggered PID), and ``task_catch_up``, the missed deadlines counted too, each as late as it would
+  have been run back to back at the end of the late tick (the plant's step runs with catch-up: one stall
+  of L gives L / dt late ticks, not one; the body costs nothing, so this is what a catch-up loop would see).
 - **pingpong**: two processes, each one zenoh-python session with the product's configuration
   (:func:`common.zenoh_config.zenoh_config`: the loopback-mesh peer profile, ``lowlatency`` as asked,
   express publishers). The pinger publishes a JointState-sized payload at 1 kHz on the same timing code;
@@ -59,10 +62,12 @@ def _hist_dict(h: Histogram) -> dict:
     return d
 
 
-def _periodic(seconds: float, body, clock: WallClock) -> TaskStats:
-    """run_wall's timing code around ``body()`` at RATE_HZ for ``seconds`` [s] after WARMUP_S; returns the stats."""
+def _periodic(seconds: float, body, clock: WallClock) -> tuple[TaskStats, TaskStats]:
+    """run_wall's timing code around ``body()`` at RATE_HZ for ``seconds`` [s] after WARMUP_S; returns the stats
+    (skipping missed deadlines) and the catch-up view of the same run (module docstring)."""
     period = 1.0 / RATE_HZ
     stats = TaskStats("loop", period)
+    cu = TaskStats("loop_catch_up", period)
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -76,24 +81,29 @@ def _periodic(seconds: float, body, clock: WallClock) -> TaskStats:
             start = clock.now()
             body()
             end = clock.now()
-            if t >= t_rec:
+            rec = t >= t_rec
+            if rec:
                 stats.record(start - t, end - start)
+                cu.record(start - t, end - start)
             t += period
             if t < end:  # skip missed deadlines, as run_wall does for a task without catch_up
                 missed = int((end - t) / period) + 1
                 stats.skipped += missed
+                if rec:
+                    for j in range(missed):
+                        cu.record(end - (t + j * period), 0.0)
                 t += missed * period
     finally:
         gc.enable()
-    return stats
+    return stats, cu
 
 
 # ---------------------------------------------------------------- child roles
 
 def role_loop(seconds: float, spin_s: float) -> dict:
     """The bare 1 kHz loop (in this process)."""
-    st = _periodic(seconds, lambda: None, WallClock(spin_s))
-    return {"floor": "loop", "seconds": seconds, "spin_s": spin_s, "task": st.to_dict()}
+    st, cu = _periodic(seconds, lambda: None, WallClock(spin_s))
+    return {"floor": "loop", "seconds": seconds, "spin_s": spin_s, "task": st.to_dict(), "task_catch_up": cu.to_dict()}
 
 
 def _session(node: str, port: int, lowlatency: bool):
@@ -150,7 +160,7 @@ def role_ping(seconds: float, port: int, lowlatency: bool, spin_s: float) -> dic
             sent_k[i] = j
             pub.put(_HEAD.pack(j) + pad)
 
-        st = _periodic(seconds, body, clock)
+        st, _ = _periodic(seconds, body, clock)
         time.sleep(0.05)  # the last echoes
         with lock:
             recording[0] = False
@@ -283,10 +293,12 @@ def main(argv: list[str] | None = None) -> None:
     print(f"floors, {a.seconds:g} s each at {RATE_HZ:g} Hz (load average {load})")
     loop = run_loop(a.seconds, spin, a.rt)
     pp = run_pingpong(a.seconds, a.lowlatency, spin_s=spin, rt=a.rt)
-    lt, rt = loop["task"], pp["rtt"]
+    lt, lc, rt = loop["task"], loop["task_catch_up"], pp["rtt"]
     print(f"  {'':34s} {'p50':>9s} {'p99':>9s} {'p99.9':>9s} {'max':>9s}  [us]")
     print(f"  {'bare 1 kHz loop: lateness':34s}{_fmt_us(lt['late_p50'])}{_fmt_us(lt['late_p99'])}"
           f"{_fmt_us(lt['late_p999'])}{_fmt_us(lt['late_max'])}   overruns {lt['overruns']}/{lt['n']}")
+    print(f"  {'  the same, catch-up view':34s}{_fmt_us(lc['late_p50'])}{_fmt_us(lc['late_p99'])}"
+          f"{_fmt_us(lc['late_p999'])}{_fmt_us(lc['late_max'])}   ticks {lc['n']}")
     print(f"  {'zenoh ping-pong: round trip':34s}{_fmt_us(rt['p50'])}{_fmt_us(rt['p99'])}{_fmt_us(rt['p999'])}"
           f"{_fmt_us(rt['max'])}   answered {pp['answered']}/{pp['sent']}, {pp['payload_bytes']} B payload"
           f"{', lowlatency' if a.lowlatency else ''}")
