@@ -26,9 +26,15 @@ state of the previous tick (1 ms earlier): ``Truth.t`` says which.
 
 ``loop_latency``: time from publishing the joint state with seq N to receiving the first torque
 command that answers it (js_seq = N), on this node's clock.
+
+Sensor dropouts (fault injection, ``remanip fault``): on a wall clock, SIGUSR1 toggles the odometry
+and SIGUSR2 the laser off and on; while off, the sensor publishes nothing (counted ``odom_withheld``,
+``scan_withheld``) and everything else runs on: a stale sensor, not a stopped robot.
 """
 
 from __future__ import annotations
+
+import signal
 
 import numpy as np
 
@@ -41,6 +47,7 @@ from common.stats import Histogram
 from sim_plant.world import PlantWorld
 
 RING = 1024  #: joint-state publish times remembered for the loop-latency measurement (power of 2)
+DROPOUT_SIGNALS = {"odom": signal.SIGUSR1, "scan": signal.SIGUSR2}  #: toggle a sensor off / on (fault injection)
 
 
 def histogram_dict(h: Histogram) -> dict[str, object]:
@@ -77,6 +84,16 @@ class PlantNode(Node):
         self.every(rates.scan_hz, self.publish_scan, name="scan")
         self.every(rates.truth_hz, self.publish_truth, name="truth")
         self.on_message("arm/joint_torque", self._on_torque, name="joint_torque")
+        self.withheld = dict.fromkeys(DROPOUT_SIGNALS, False)  #: sensors switched off by a dropout signal
+        if not self._virtual:
+            self._dropout_signals()
+
+    def _dropout_signals(self) -> None:
+        try:
+            for sensor, sig in DROPOUT_SIGNALS.items():
+                signal.signal(sig, lambda *_a, s=sensor: self.withheld.__setitem__(s, not self.withheld[s]))
+        except ValueError:  # not the main thread: no dropout signals
+            pass
 
     # ---- life cycle
     def start(self) -> None:
@@ -128,10 +145,16 @@ class PlantNode(Node):
         self._ring_t[i] = msg.stamp  # type: ignore[attr-defined]
 
     def publish_odom(self) -> None:
+        if self.withheld["odom"]:
+            self.count("odom_withheld")
+            return
         x, y, th, vx, vy, w = self.world.odom()
         self._odom_pub.put(Odom(x, y, th, vx, vy, w))
 
     def publish_scan(self) -> None:
+        if self.withheld["scan"]:
+            self.count("scan_withheld")
+            return
         laser = self.world.laser
         self._scan_pub.put(Scan(laser.angle_min, laser.angle_step, self.world.scan(), laser.range_max))
 
