@@ -1,0 +1,304 @@
+"""Judging one fault from ground truth: the checks behind one row of the fault matrix.
+
+A :class:`Trial` watches a running :class:`~deploy.fault_system.System` through its probes: ground
+truth (``plant/truth``: brakes, base speed, clearance, contact, joint angles), the arm's reference
+(C, s), the base's commands, and every node's health counters. Times are ``time.monotonic()``
+seconds, one clock for every process and namespace of the machine, so "time to safe state" is the
+moment the first ground-truth sample in the safe state was *sent* (its sender's stamp, on the
+probes' clock: ``Timeline.event_time``; a probe the machine keeps waiting does not make a safe state
+look late) minus the moment the fault was injected.
+
+Deadlines are DESIGN.md's ("Safety behaviour", :class:`Deadlines`, from the scenario's parameters)
+plus :data:`SLACK_S`: ground truth is sampled at 65 Hz and health at 1 Hz, and this machine stalls a
+process for 5 to 40 ms several times a second. Every figure in a row is measured, never assumed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+from common.scenario import Scenario
+
+SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
+REST_SPEED = 0.005  #: [m/s] the base is at rest below this
+MOVING_SPEED = 0.02  #: [m/s] a fault on a moving base is injected above this
+#: [s] longest wait for the system to resume after a fault clears: a restarted process starts in 1 to 2 s on
+#: a quiet machine, but took up to 35 s here while other runs held both CPUs with SCHED_FIFO loops (measured)
+RECOVER_S = 45.0
+DROP_REASONS = ("format", "size", "version", "nonfinite", "type", "field", "length")  #: decoder refusals
+STALE = ("odom_stale", "ref_stale", "scan_stale", "no_odom")  #: the base node's safety stops
+#: base safety steps tolerated in a window where none is expected: on this machine, under other work, the base
+#: (not real-time) misses its odometry for 0.5 s about once a minute without any fault (measured, 40 s runs)
+BACKGROUND_STOPS = 1
+#: the topics whose loss matters and who receives them (1 kHz streams lose messages under load anyway: reported)
+SLOW_TOPICS = {"plant/odom": ("arm", "base"), "plant/scan": ("base",), "arm/gripper_ref": ("base",),
+               "base/cmd_vel": ("plant",)}
+
+
+@dataclass(frozen=True)
+class Deadlines:
+    """DESIGN.md's deadlines [s] for one scenario."""
+
+    brake: float  #: plant: no torque this long (on-time ticks) -> brakes
+    base_timeout: float  #: plant: no base command for three base periods -> decelerate
+    settle: float  #: plant: from V_max to rest under the acceleration limit and the lag
+    stale: float  #: base node: an input older than its threshold, seen at the next 2 Hz step -> zero velocity
+    hold: float  #: arm: odometry older than its threshold, seen at the next Cartesian step -> C = 0
+
+    @classmethod
+    def of(cls, sc: Scenario) -> Deadlines:
+        p = sc.params
+        base_period = 1.0 / p.rates.base_hz
+        return cls(brake=p.safety.torque_timeout_s,
+                   base_timeout=p.safety.base_cmd_timeout_periods * base_period,
+                   settle=p.paper.V_max / p.plant.base_accel_max + 3.0 * p.plant.base_lag_s,
+                   stale=max(p.safety.ref_stale_s, p.safety.scan_stale_s, p.safety.odom_stale_s) + base_period,
+                   hold=p.safety.odom_stale_s + 1.0 / p.rates.cart_hz)
+
+
+@dataclass
+class Row:
+    """One row of the fault matrix."""
+
+    fault: str
+    expected: str
+    observed: str = ""
+    t_safe: str = "n/a"
+    recovered: str = "n/a"
+    ok: bool = True
+    problems: list[str] = field(default_factory=list)
+
+
+def now() -> float:
+    return time.monotonic()
+
+
+class Trial:
+    """The checks of one fault on a running system ``sys``; :meth:`row` is the verdict."""
+
+    def __init__(self, sys, name: str, expected: str, dl: Deadlines) -> None:
+        self.sys, self.name, self.expected, self.dl = sys, name, expected, dl
+        self.truth = sys.truth_probe.timeline
+        self.notes: list[str] = []
+        self.problems: list[str] = []
+        self.safe: dict[str, float] = {}
+        self.recovery = "n/a"
+        self.t0 = now()
+
+    # ---------------------------------------------------------------- bookkeeping
+    def note(self, text: str) -> None:
+        self.notes.append(text)
+
+    def require(self, cond: bool, problem: str) -> bool:
+        if not cond:
+            self.problems.append(problem)
+        return cond
+
+    def mark(self, t: float | None = None) -> float:
+        """The moment of injection (deadlines count from it)."""
+        self.t0 = now() if t is None else t
+        return self.t0
+
+    def row(self) -> Row:
+        t_safe = ", ".join(f"{k} {v:.2f} s" for k, v in self.safe.items()) or "n/a"
+        return Row(self.name, self.expected, "; ".join(self.notes), t_safe, self.recovery, not self.problems,
+                   list(self.problems))
+
+    # ---------------------------------------------------------------- preconditions
+    def steady(self, moving: bool = True, timeout: float = 25.0) -> None:
+        """Wait until every node runs and is alive, ground truth flows, the brakes are off (and the base moves)."""
+        end = now() + timeout
+        while now() < end:
+            tr = self.truth.last("truth")
+            ok = (all(self.sys.alive(n) for n in self.sys.members()) and tr is not None and now() - tr["t"] < 0.3
+                  and not tr["braked"])
+            if ok and (not moving or tr["v"] > MOVING_SPEED):
+                return
+            time.sleep(0.05)
+        tr = self.truth.last("truth")
+        if tr is None or now() - tr["t"] > 0.3 or not all(self.sys.alive(n) for n in self.sys.members()):
+            raise RuntimeError(f"the system is not running before the fault (alive: "
+                               f"{[n for n in self.sys.members() if self.sys.alive(n)]})")
+        if moving:
+            self.note(f"(base at {tr['v']:.3f} m/s when injected)")
+
+    # ---------------------------------------------------------------- ground truth
+    def _deadline(self, label: str, t: float | None, deadline: float, what: str) -> float | None:
+        if t is None:
+            self.require(False, f"{what}: never seen")
+            return None
+        dt = t - self.t0
+        self.safe[label] = max(dt, 0.0)
+        self.require(dt <= deadline + SLACK_S, f"{what} after {dt:.2f} s (deadline {deadline:.2f} s + {SLACK_S} s)")
+        return dt
+
+    def _sent(self, tl, recs: list[dict]) -> float | None:
+        """When the first of ``recs`` was sent (its sender's clock, on the probes' clock), None if there is none."""
+        return tl.event_time(recs[0]) if recs else None
+
+    def brakes(self, deadline: float | None = None) -> float | None:
+        """First ground truth with the brakes on after the injection."""
+        recs = [r for r in self.truth.get("truth", since=self.t0) if r["braked"]]
+        dt = self._deadline("brake", self._sent(self.truth, recs), deadline or self.dl.brake, "brakes")
+        if dt is not None:
+            self.note(f"brakes on after {1e3 * dt:.0f} ms")
+        return dt
+
+    def rest(self, deadline: float, until: float) -> float | None:
+        """First ground truth from which the base stays at rest until ``until``."""
+        recs = self.truth.get("truth", since=self.t0, until=until)
+        if not self.require(bool(recs), "no ground truth while the fault lasted"):
+            return None
+        first = None
+        for r in reversed(recs):
+            if r["v"] >= REST_SPEED:
+                break
+            first = r
+        dt = self._deadline("rest", self._sent(self.truth, [first] if first else []), deadline, "base at rest")
+        if dt is not None:
+            self.note(f"base at rest after {dt:.2f} s")
+        return dt
+
+    def c_zero(self, deadline: float | None = None) -> float | None:
+        """First gripper reference with C = 0 (the arm holds) after the injection."""
+        tl = self.sys.probe_of("arm").timeline
+        recs = [r for r in tl.get("ref", since=self.t0, snd="arm") if r["C"] == 0]
+        t = self._sent(tl, recs)
+        dt = self._deadline("C=0", t, deadline or self.dl.hold, "C = 0")
+        if dt is not None:
+            self.note(f"C = 0 after {dt:.2f} s")
+        return t
+
+    def base_zero(self, deadline: float | None = None) -> float | None:
+        """First zero-velocity command the base node publishes after the injection (seen on its own host)."""
+        tl = self.sys.probe_of("base").timeline
+        recs = [r for r in tl.get("cmd", since=self.t0, snd="base") if r["vx"] == 0 and r["vy"] == 0]
+        dt = self._deadline("v=0", self._sent(tl, recs), deadline or self.dl.stale, "base command zero")
+        if dt is not None:
+            self.note(f"base node commands zero after {dt:.2f} s")
+        return dt
+
+    def holds(self, t_from: float, t_to: float, tol: float = 0.02) -> None:
+        """The arm keeps its pose: every joint within ``tol`` [rad] over [t_from, t_to]."""
+        recs = self.truth.get("truth", since=t_from, until=t_to)
+        if not recs:
+            return
+        span = max(max(r["q"][j] for r in recs) - min(r["q"][j] for r in recs) for j in range(6))
+        self.note(f"arm joints moved {span:.3f} rad while holding")
+        self.require(span <= tol, f"the arm did not hold its pose (joints moved {span:.3f} rad > {tol})")
+
+    def ground_truth_safe(self, t_from: float, t_to: float) -> None:
+        """No contact, and the base never moves on a base command older than the plant's timeout (+ settle)."""
+        recs = self.truth.get("truth", since=t_from, until=t_to)
+        if not recs:
+            return
+        contact = [r for r in recs if r["contact"]]
+        self.require(not contact, f"CONTACT with an obstacle at clearance {min(r['clr'] for r in recs):.3f} m")
+        cmds = [r["t"] for r in self.sys.probe_of("plant").timeline.get("cmd", since=t_from - 5.0, until=t_to)]
+        limit = self.dl.base_timeout + self.dl.settle + SLACK_S
+        blind, i = 0.0, 0
+        for r in recs:
+            while i + 1 < len(cmds) and cmds[i + 1] <= r["t"]:
+                i += 1
+            if r["v"] >= REST_SPEED and cmds and cmds[i] <= r["t"]:
+                blind = max(blind, r["t"] - cmds[i])
+        self.require(blind <= limit, f"the base moved {blind:.2f} s after its last command (limit {limit:.2f} s)")
+
+    def plant_time(self, t_before: float, t_after: float) -> None:
+        """Plant time across a stall: it must catch up, not stretch (fixed steps)."""
+        a = self.truth.get("truth", until=t_before)[-1:]
+        b = self.truth.get("truth", since=t_after + 1.0)[:1]
+        if a and b:
+            dpt, dt = b[0]["pt"] - a[0]["pt"], b[0]["t"] - a[0]["t"]
+            self.note(f"plant time advanced {dpt:.2f} s over {dt:.2f} s of wall time")
+            self.require(abs(dpt - dt) < 0.2, f"plant time did not catch up ({dpt:.2f} s over {dt:.2f} s)")
+
+    # ---------------------------------------------------------------- health counters
+    def counter(self, node: str, name: str | tuple[str, ...], at: float) -> int:
+        """Counter(s) ``name`` of ``node`` in its last health message at or before ``at`` (0 before any)."""
+        recs = self.sys.probe_of(node).timeline.get("health", until=at, node=node)
+        c = recs[-1]["c"] if recs else {}
+        names = (name,) if isinstance(name, str) else name
+        return sum(int(c.get(n, 0)) for n in names)
+
+    def checkpoint(self, settle: float = 0.5) -> float:
+        """Counter deltas from here on compare the injection with the first health message sent ``settle`` [s]
+        after this moment (messages still queued in a busy receiver are counted by then)."""
+        self.t_check = now() + settle
+        return self.t_check
+
+    def deltas(self, node: str, names: tuple[str, ...], since: float | None = None) -> dict[str, int]:
+        """How much each of ``names`` of ``node`` rose from ``since`` (default: the injection) to its first health
+        message after the checkpoint."""
+        since = self.t0 if since is None else since
+        rec = self.sys.wait_health(node, after=getattr(self, "t_check", None) or now(), timeout=3.0)
+        if rec is None:
+            self.require(False, f"no health from {node}")
+            return dict.fromkeys(names, 0)
+        return {n: int(rec["c"].get(n, 0)) - self.counter(node, n, since) for n in names}
+
+    def rose(self, node: str, name: str | tuple[str, ...], at_least: int = 1, label: str | None = None) -> int:
+        """Require that ``name`` (or the sum of several) rose by ``at_least``; noted in the row."""
+        names = (name,) if isinstance(name, str) else name
+        d = sum(self.deltas(node, names).values())
+        what = label or "+".join(names)
+        self.note(f"{node}: {what} +{d}")
+        self.require(d >= at_least, f"{node} did not count {what} (+{d}, expected >= {at_least})")
+        return d
+
+    def unchanged(self, node: str, names: tuple[str, ...], tolerate: int = 0) -> None:
+        """Require that ``names`` rose by at most ``tolerate`` in all (0: none did; no safety stop was needed)."""
+        rose = {n: v for n, v in self.deltas(node, names).items() if v}
+        if rose:
+            self.note(f"{node}: {', '.join(f'{k} +{v}' for k, v in rose.items())}")
+        self.require(sum(rose.values()) <= tolerate, f"{node} counted {rose}" + (f" (tolerated {tolerate})"
+                                                                                   if tolerate else ""))
+
+    def nothing_lost(self, topics: dict[str, tuple[str, ...]]) -> None:
+        """Valid messages were not lost: no receiver saw a gap in the seq numbers (``<topic>:missed``)."""
+        for topic, nodes in topics.items():
+            for node in nodes:
+                self.unchanged(node, (f"{topic}:missed",))
+
+    # ---------------------------------------------------------------- recovery
+    def recovered(self, since: float, need: tuple[str, ...], timeout: float = RECOVER_S) -> float | None:
+        """Wait until every condition of ``need`` holds; records and returns the time from ``since``.
+
+        alive: every node alive; released: brakes off; ref: the arm publishes; tracking: C > 0 and s
+        advancing; commanded: base commands reach the plant's host; active: the base moves or is told to.
+        """
+        end = since + timeout
+        missing: list[str] = []
+        while now() < end:
+            missing = [c for c in need if not self._holds(c)]
+            if not missing:
+                dt = now() - since
+                self.recovery = f"yes, {dt:.1f} s"
+                return dt
+            time.sleep(0.1)
+        self.recovery = "no"
+        self.require(False, f"not resumed {timeout:g} s after the fault cleared: {', '.join(missing)}")
+        return None
+
+    def _holds(self, cond: str) -> bool:
+        t, sysm = now(), self.sys
+        if cond == "alive":
+            return all(sysm.procs[n].running() and sysm.alive(n) for n in sysm.members())
+        if cond == "released":
+            tr = self.truth.last("truth")
+            return tr is not None and t - tr["t"] < 0.3 and not tr["braked"]
+        refs = sysm.probe_of("arm").timeline.get("ref", since=t - 1.5, snd="arm")
+        if cond == "ref":
+            return bool(refs) and t - refs[-1]["t"] < 0.5
+        if cond == "tracking":
+            return len(refs) > 10 and refs[-1]["C"] > 0 and refs[-1]["s"] > refs[0]["s"]
+        cmds = sysm.probe_of("plant").timeline.get("cmd", since=t - 1.5, snd="base")
+        if cond == "commanded":
+            return bool(cmds)
+        if cond == "active":
+            tr = self.truth.last("truth")
+            return bool(cmds) and (math.hypot(cmds[-1]["vx"], cmds[-1]["vy"]) > 0 or
+                                   (tr is not None and tr["v"] > MOVING_SPEED))
+        raise ValueError(f"unknown recovery condition {cond!r}")

@@ -1,0 +1,338 @@
+"""The fault tool's eyes and hands on the bus: a probe process and its client.
+
+``python -m deploy.fault_probe [--port P | --zenoh PROFILE --connect EP] [--robot R]`` joins the bus
+like a node would (so it also runs inside a network namespace, on either host of the two-host
+profile) and
+
+- **observes**: one JSON object per line on stdout, ``t`` its arrival on ``time.monotonic()`` (one
+  clock for every namespace of the machine, so two probes' records compare directly): ``truth``
+  (plant time ``pt``, base pose, speed ``v``, clearance ``clr``, ``contact``, ``braked``, ``q``),
+  ``ref`` (s, C, done), ``cmd`` (vx, vy), ``odom``, ``health`` (node, counters ``c``), ``alive``
+  (liveliness token up or down). Each carries the message's sender ``snd`` and ``seq``. It reads the
+  raw payloads, so it sees each message as sent, before any receive rule (duplicates included);
+  payloads that do not decode are counted, not shown. ``st`` is the sender's stamp: with the sender's
+  clock offset (:meth:`Timeline.event_time`) it says when the message was *sent*, which a busy probe
+  cannot delay.
+- **injects**, one JSON command per line on stdin, each answered by ``{"k": "done", "id": ...}`` with
+  the send times ``t0``, ``t1`` (or ``{"k": "error"}``): ``bad`` (``deploy.fault_inject.BAD_KINDS``),
+  ``range`` (out-of-range values), ``replay`` (a real message seen ``back`` messages ago, as it was:
+  a duplicate or a reordered one), ``forge`` (the latest real message with its seq, stamp, sender or
+  fields changed), ``put`` (raw bytes, hex).
+
+:class:`Probe` starts one (optionally under a prefix such as ``ip netns exec NS``) and fills a
+:class:`Timeline` from its output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import math
+import os
+import queue
+import random
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+from common.errors import MessageError
+from common.messages import decode, message_type
+from common.zenoh_bus import key_expr
+
+OBSERVED = ("plant/truth", "arm/gripper_ref", "base/cmd_vel", "plant/odom", "plant/scan")
+HEALTH_OF = ("plant", "arm", "base", "telemetry")
+RING = 16  #: real messages remembered per topic, for replay and forge
+FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
+
+
+def _record(topic: str, m: Any, t: float) -> dict | None:
+    h = {"t": t, "st": m.stamp, "snd": m.sender, "seq": m.seq}
+    if topic == "plant/truth":
+        return {"k": "truth", **h, "pt": m.t, "x": float(m.base[0]), "y": float(m.base[1]), "th": float(m.base[2]),
+                "v": math.hypot(*m.v_b.tolist()), "clr": m.clearance, "contact": m.contact, "braked": m.braked,
+                "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits}
+    if topic == "arm/gripper_ref":
+        return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done}
+    if topic == "base/cmd_vel":
+        return {"k": "cmd", **h, "vx": m.vx, "vy": m.vy}
+    if topic == "plant/odom":
+        return {"k": "odom", **h, "x": m.x, "y": m.y, "th": m.theta}
+    if topic.endswith("/health"):
+        return {"k": "health", **h, "node": m.node, "c": m.counters}
+    return None
+
+
+class _ProbeProcess:
+    """The probe's work on an open :class:`~common.zenoh_bus.ZenohBus`; ``emit(record)`` (default: a JSON line
+    on stdout) receives every observation."""
+
+    def __init__(self, bus, emit=None) -> None:
+        self.bus, self.session, self.robot = bus, bus.session, bus.robot
+        self._emit = emit
+        self.out_lock = threading.Lock()
+        self.rings: dict[str, collections.deque] = {}
+        self.forged: set[tuple[str, str, int]] = set()
+        self.undecodable: collections.Counter[str] = collections.Counter()
+        self.rng = random.Random(os.getpid())
+        self._subs: dict[str, Any] = {}
+        for topic in (*OBSERVED, *(f"{n}/health" for n in HEALTH_OF)):
+            self._watch(topic)
+
+    def emit(self, rec: dict) -> None:
+        if self._emit is not None:
+            self._emit(rec)
+            return
+        line = json.dumps(rec, separators=(",", ":"))
+        with self.out_lock:
+            sys.stdout.write(line + "\n")
+            sys.stdout.flush()
+
+    def _watch(self, topic: str) -> None:
+        if topic in self._subs:
+            return
+        cls = message_type(topic)
+        ring = self.rings.setdefault(topic, collections.deque(maxlen=RING))
+
+        def on_sample(sample) -> None:
+            t = time.monotonic()
+            data = sample.payload.to_bytes()
+            try:
+                m = decode(cls, data)
+            except MessageError as e:
+                self.undecodable[f"{topic}:{e.reason}"] += 1
+                return
+            if (topic, m.sender, m.seq) not in self.forged:
+                ring.append((data, m))
+            rec = _record(topic, m, t)
+            if rec is not None:
+                self.emit(rec)
+
+        self._subs[topic] = self.session.declare_subscriber(key_expr(self.robot, topic), on_sample)
+
+    def _latest(self, topic: str, back: int = 0, wait: float = 2.0):
+        self._watch(topic)
+        deadline = time.monotonic() + wait
+        ring = self.rings[topic]
+        while len(ring) <= back and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if len(ring) <= back:
+            raise ValueError(f"no real message on {topic} seen {back} messages back (have {len(ring)})")
+        return ring[-1 - back]
+
+    def run(self, cmd: dict) -> dict:
+        """One injection command; ``topics`` (a list) may stand for ``topic``, ``kinds`` for ``kind``."""
+        from deploy import fault_inject as fi
+
+        op = cmd.get("op")
+        topics = cmd.get("topics") or [cmd.get("topic", "")]
+        self._t_first, self._n_sent = time.monotonic(), 0
+        n, gap = int(cmd.get("n", 1)), float(cmd.get("gap", 0.0))
+        extra: dict[str, Any] = {}
+        out: list[tuple[str, bytes]] = []
+        if op == "stats":
+            return {"undecodable": dict(self.undecodable), "alive": sorted(self.bus.alive_nodes())}
+        for topic in topics:
+            key = key_expr(self.robot, topic)
+            if op == "bad":
+                ring = self.rings.get(topic)
+                base = ring[-1][1] if ring else None
+                out += [(key, fi.bad_payload(topic, kind, self.rng, base))
+                        for kind in cmd.get("kinds") or [cmd["kind"]] for _ in range(n)]
+            elif op == "range":
+                out += [(key, fi.out_of_range(topic, seq=k + 1)) for k in range(n)]
+            elif op == "replay":  # fresh: right behind the next real message, as a network duplicate would come
+                if cmd.get("fresh"):
+                    self._send(out, gap)
+                    self._next(topic)
+                out += [(key, self._latest(topic, int(cmd.get("back", 0)))[0])] * n
+            elif op == "forge":
+                _data, m = self._latest(topic)
+                seq0 = int(cmd["seq"]) if "seq" in cmd else m.seq + int(cmd.get("seq_offset", 0))
+                stamp = m.stamp + float(cmd.get("stamp_offset", 0.0))
+                sender = cmd.get("sender") or m.sender
+                out += [(key, fi.forged(m, seq=seq0 + k, stamp=stamp + k * gap, sender=sender,
+                                        fields=cmd.get("fields"))) for k in range(n)]
+                self.forged.update((topic, sender, seq0 + k) for k in range(n))
+                extra[topic] = {"seq": seq0, "real_seq": m.seq, "sender": sender}
+            elif op == "put":
+                out += [(key, bytes.fromhex(cmd["hex"]))] * n
+            else:
+                raise ValueError(f"unknown op {op!r}")
+        self._send(out, gap)
+        for topic in topics:
+            if topic in FAST and topic in self._subs:  # a 1 kHz stream is watched only while it is needed
+                self._subs.pop(topic).undeclare()
+                self.rings.pop(topic, None)
+        return {"t0": self._t_first, "t1": time.monotonic(), "sent": self._n_sent, **extra}
+
+    def _send(self, out: list[tuple[str, bytes]], gap: float) -> None:
+        """Publish and empty ``out`` (``gap`` [s] between puts); the first send time is kept for the reply."""
+        for key, p in out:
+            if self._n_sent and gap:
+                time.sleep(gap)
+            if not self._n_sent:
+                self._t_first = time.monotonic()
+            self.session.put(key, p)
+            self._n_sent += 1
+        out.clear()
+
+    def _next(self, topic: str, timeout: float = 3.0) -> None:
+        """Wait until a new real message arrives on ``topic``."""
+        self._watch(topic)
+        ring = self.rings[topic]
+        last = ring[-1][1].seq if ring else None
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and (not ring or ring[-1][1].seq == last):
+            time.sleep(0.001)
+
+    def watch_alive(self, stop: threading.Event) -> None:
+        seen: set[str] = set()
+        while not stop.is_set():
+            now = self.bus.alive_nodes()
+            for node in sorted(now ^ seen):
+                if not node.startswith("probe-"):
+                    self.emit({"k": "alive", "t": time.monotonic(), "node": node, "up": node in now})
+            seen = now
+            stop.wait(0.02)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from common.clock import WallClock
+    from deploy.process import BusOptions
+
+    p = argparse.ArgumentParser(prog="python -m deploy.fault_probe", description="fault tool probe (see docstring)")
+    p.add_argument("--robot", default="xr4000")
+    p.add_argument("--port", type=int, default=7447)
+    p.add_argument("--zenoh", default=None)
+    p.add_argument("--connect", action="append", default=None)
+    args = p.parse_args(argv)
+    opts = BusOptions(robot=args.robot, profile=args.zenoh, port=args.port,
+                      connect=tuple(args.connect) if args.connect else None)
+    bus = opts.open(WallClock(), f"probe-{os.getpid()}")
+    probe = _ProbeProcess(bus)
+    stop = threading.Event()
+    threading.Thread(target=probe.watch_alive, args=(stop,), daemon=True).start()
+    probe.emit({"k": "ready", "t": time.monotonic(), "pid": os.getpid()})
+    try:
+        for line in sys.stdin:
+            try:
+                cmd = json.loads(line)
+                probe.emit({"k": "done", "id": cmd.get("id"), **probe.run(cmd)})
+            except Exception as e:  # a bad command is answered, never fatal
+                probe.emit({"k": "error", "id": cmd.get("id") if isinstance(cmd, dict) else None,
+                            "error": f"{type(e).__name__}: {e}"})
+    finally:
+        stop.set()
+        bus.close()
+    return 0
+
+
+class Timeline:
+    """Records of one probe by kind, appended as they arrive (thread-safe reads return copies)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._by: dict[str, list[dict]] = collections.defaultdict(list)
+
+    def add(self, rec: dict) -> None:
+        with self._lock:
+            self._by[rec["k"]].append(rec)
+
+    def get(self, kind: str, since: float = -math.inf, until: float = math.inf, **match: Any) -> list[dict]:
+        """Records of ``kind`` with ``since <= t <= until`` whose fields equal ``match``."""
+        with self._lock:
+            recs = self._by.get(kind, [])
+            i = _bisect_t(recs, since)
+            out = [r for r in recs[i:] if r["t"] <= until]
+        return [r for r in out if all(r.get(k) == v for k, v in match.items())] if match else out
+
+    def event_time(self, rec: dict, span: float = 30.0) -> float:
+        """When ``rec`` was sent, on this probe's clock: its stamp plus the sender's clock offset, the least
+        ``t - st`` among that sender's records of the same kind within ``span`` [s] and of the same process
+        (offsets within 1 s of each other: a restarted sender has a new clock, hence a new offset)."""
+        d = rec["t"] - rec["st"]
+        near = self.get(rec["k"], since=rec["t"] - span, until=rec["t"] + span, snd=rec["snd"])
+        return rec["st"] + min((q["t"] - q["st"] for q in near if abs(q["t"] - q["st"] - d) < 1.0), default=d)
+
+    def last(self, kind: str, **match: Any) -> dict | None:
+        with self._lock:
+            recs = list(self._by.get(kind, [])[-400:])
+        for r in reversed(recs):
+            if all(r.get(k) == v for k, v in match.items()):
+                return r
+        return None
+
+
+def _bisect_t(recs: list[dict], t: float) -> int:
+    lo, hi = 0, len(recs)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if recs[mid]["t"] < t:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+class Probe:
+    """A probe child process: ``bus_args`` as for ``python -m deploy.fault_probe``, ``prefix`` e.g. ip netns exec."""
+
+    def __init__(self, name: str, bus_args: list[str], prefix: list[str] = (), log=None, timeout: float = 30.0) -> None:
+        self.name = name
+        self.timeline = Timeline()
+        self._replies: queue.Queue[dict] = queue.Queue()
+        self._ids = iter(range(1, 1 << 30))
+        self._lock = threading.Lock()
+        self.proc = subprocess.Popen([*prefix, sys.executable, "-m", "deploy.fault_probe", *bus_args],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log or None, text=True,
+                                     bufsize=1, start_new_session=True)
+        threading.Thread(target=self._read, daemon=True, name=f"probe-{name}").start()
+        ready = self._reply(timeout)
+        if ready.get("k") != "ready":
+            self.close()
+            raise RuntimeError(f"probe {name} did not start: {ready}")
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:  # type: ignore[union-attr]
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue
+            if rec.get("k") in ("ready", "done", "error"):
+                self._replies.put(rec)
+            else:
+                self.timeline.add(rec)
+        self._replies.put({"k": "error", "error": f"probe {self.name} exited ({self.proc.poll()})"})
+
+    def _reply(self, timeout: float) -> dict:
+        try:
+            return self._replies.get(timeout=timeout)
+        except queue.Empty:
+            return {"k": "error", "error": f"no answer from probe {self.name} in {timeout:g} s"}
+
+    def command(self, op: str, timeout: float = 30.0, **kw: Any) -> dict:
+        """Run one injection command (see the module docstring); returns the reply, raises on an error."""
+        with self._lock:
+            cmd = {"id": next(self._ids), "op": op, **kw}
+            self.proc.stdin.write(json.dumps(cmd) + "\n")  # type: ignore[union-attr]
+            self.proc.stdin.flush()  # type: ignore[union-attr]
+            reply = self._reply(timeout)
+        if reply.get("k") != "done":
+            raise RuntimeError(f"probe {self.name}: {op} {kw.get('topic', '')}: {reply.get('error')}")
+        return reply
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()  # type: ignore[union-attr]
+                self.proc.wait(5.0)
+            except (OSError, subprocess.TimeoutExpired):
+                self.proc.kill()
+                self.proc.wait()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,346 @@
+"""The real distributed system under fault: processes, probes, and (two hosts) namespaces and relay.
+
+:class:`System` starts the same processes ``remanip run`` starts (``remanip plant|arm|base|telemetry|router``,
+each in its own session and process group, ``--parent-pid`` so none outlives the tool) in one of three
+layouts, on random ports:
+
+- ``mesh``: the default loopback mesh of peers (DESIGN.md, "Zenoh deployment"); one probe.
+- ``tcp``: the two-host profile (``deploy/zenoh/two_host/``) with each host a network namespace
+  (``deploy.netns``): rt = router_rt, plant, arm; linux = router_linux, base, telemetry. router_linux
+  reaches router_rt through the TCP relay (``deploy.relay``) on the linux host; one probe per host.
+- ``udp``: the same, the routers linked by a UDP Zenoh endpoint through the relay (datagram loss).
+
+Unlike the launcher, the system does not stop when a process dies: the fault tool kills, freezes
+(SIGSTOP), thaws (SIGCONT) and restarts processes by name, sets the link down (a partition) and
+shapes the relay. :meth:`System.close` stops everything in stages (controllers, plant, telemetry,
+routers; SIGTERM then SIGKILL), then the relay, the probes and the namespaces; it runs on exit from
+``with`` whatever happened, and at interpreter exit.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.zenoh_config import free_port, tcp
+from deploy.fault_probe import Probe
+from deploy.netns import RT_ADDR, TwoHosts
+from deploy.relay import RelayProcess
+from deploy.topology import CLI, RT_PRIORITY
+
+KINDS = ("mesh", "tcp", "udp")
+NODES = ("plant", "arm", "base")
+HOST_OF = {"plant": "rt", "arm": "rt", "router_rt": "rt", "base": "linux", "telemetry": "linux",
+           "router_linux": "linux"}
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "router_linux": 3}
+STOP_TIMEOUT_S = 5.0
+
+#: the fault suite's scenario: a 10 m line past three small obstacles near the base's track, a brisk
+#: reference (the base moves at 0.07 to 0.1 m/s most of the way), about 130 s to complete
+SCENARIO_TOML = """\
+# Written by deploy/fault_system.py: the fault suite's scenario. R_L, R_U above the paper's so that the
+# obstacle field keeps 0.1 m between the base's footprint (radius 0.3 m) and an obstacle: contact is a real fault.
+name = "fault"
+description = "10 m line past three small obstacles, brisk reference: the fault suite's workload"
+seed = 7
+duration = 300.0
+
+[path]
+type = "line"
+start = [0.0, 0.0, 0.0]
+end = [10.0, 0.0, 0.0]
+
+[[obstacles]]
+type = "circle"
+centre = [1.5, -0.15]
+radius = 0.1
+
+[[obstacles]]
+type = "circle"
+centre = [4.0, -0.15]
+radius = 0.1
+
+[[obstacles]]
+type = "circle"
+centre = [6.5, -0.15]
+radius = 0.1
+
+[start]
+base = [0.0, -0.6, 0.0]
+
+[paper]
+v_ref = 0.1
+R_L = 0.4
+R_U = 0.7
+"""
+
+
+def write_scenario(directory: Path) -> Path:
+    """Write :data:`SCENARIO_TOML` as ``directory/fault.toml``; returns the path."""
+    p = directory / "fault.toml"
+    p.write_text(SCENARIO_TOML, encoding="utf-8")
+    return p
+
+
+@dataclass
+class Proc:
+    """One process of the system: name, host, argv (with its namespace prefix), log file."""
+
+    name: str
+    host: str
+    argv: list[str]
+    log: Path
+    popen: subprocess.Popen | None = None
+    starts: int = 0
+    all_popens: list[subprocess.Popen] = field(default_factory=list)
+
+    def start(self) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(self.log, "ab") as out:
+            out.write(f"---- start {self.starts + 1}: {' '.join(self.argv)}\n".encode())
+            out.flush()
+            self.popen = subprocess.Popen([*self.argv, "--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
+                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+        self.starts += 1
+        self.all_popens.append(self.popen)
+
+    @property
+    def pid(self) -> int:
+        assert self.popen is not None
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen is not None and self.popen.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.running():
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def text(self) -> str:
+        try:
+            return self.log.read_text(errors="replace")
+        except OSError:
+            return ""
+
+
+class System:
+    """The distributed system of ``kind`` (mesh, tcp, udp) running ``scenario``; a context manager."""
+
+    def __init__(self, kind: str = "mesh", scenario: Path | None = None, workdir: Path | None = None,
+                 telemetry: bool = True, robot: str = "xr4000", rt: bool = True,  # as `remanip run` (--rt)
+                 echo: Callable[[str], None] | None = None) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"system kind must be one of {KINDS}, got {kind!r}")
+        self.kind, self.robot, self.telemetry, self.rt = kind, robot, telemetry, rt
+        self.echo = echo or (lambda s: None)
+        self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix=f"remanip-fault-{kind}-"))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.scenario = Path(scenario) if scenario else write_scenario(self.workdir)
+        self.procs: dict[str, Proc] = {}
+        self.probes: dict[str, Probe] = {}
+        self.net: TwoHosts | None = None
+        self.relay: RelayProcess | None = None
+        self.recordings: list[Path] = []
+        self._bus_args: dict[str, list[str]] = {}
+        self._closed = False
+
+    # ---------------------------------------------------------------- layout
+    def host(self, name: str) -> str:
+        return "local" if self.kind == "mesh" else HOST_OF[name]
+
+    def _prefix(self, host: str) -> list[str]:
+        return [] if self.net is None else self.net.argv(host, [])
+
+    def _add(self, name: str, argv: list[str]) -> Proc:
+        host = self.host(name)
+        p = Proc(name, host, self._prefix(host) + argv, self.workdir / f"{name}.log")
+        self.procs[name] = p
+        return p
+
+    def members(self) -> list[str]:
+        return [*NODES, *(["telemetry"] if self.telemetry else [])]
+
+    def _node_argv(self, name: str, wait: bool = True) -> list[str]:
+        common = ["--scenario", str(self.scenario), "--robot", self.robot, *self._bus_args[self.host(name)]]
+        if name == "telemetry":
+            rrd = self.workdir / f"telemetry-{len(self.recordings) + 1}.rrd"
+            self.recordings.append(rrd)
+            return CLI + ["telemetry", *common, "--save", str(rrd)]
+        rt = ["--rt", "--rt-priority", str(RT_PRIORITY[name])] if self.rt and name in RT_PRIORITY else []
+        return CLI + [name, *common, *rt, *(["--wait-for", ",".join(self.members())] if wait else [])]
+
+    def _layout(self) -> None:
+        if self.kind == "mesh":
+            port = free_port(span=4)
+            self.ports = {"mesh": port}
+            self._bus_args = {"local": ["--port", str(port)]}
+            return
+        self.net = TwoHosts().create()
+        p_rt, p_link, p_lx, p_relay = (free_port() for _ in range(4))
+        self.ports = {"rt router": p_rt, "inter-host link": p_link, "linux router": p_lx, "relay": p_relay}
+        proto = "udp" if self.kind == "udp" else "tcp"
+        link = f"{proto}/{RT_ADDR}:{p_link}"
+        relayed = f"{proto}/127.0.0.1:{p_relay}"
+        fwd = [(f"127.0.0.1:{p_relay}", f"{RT_ADDR}:{p_link}")]
+        self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
+                                  prefix=self._prefix("linux"), log=open(self.workdir / "relay.log", "ab"))
+        self._add("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", tcp("127.0.0.1", p_rt),
+                                      "--listen", link])
+        self._add("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen",
+                                         tcp("127.0.0.1", p_lx), "--connect", relayed])
+        self._bus_args = {h: ["--zenoh", "two_host/node", "--connect", tcp("127.0.0.1", p)]
+                          for h, p in (("rt", p_rt), ("linux", p_lx))}
+
+    # ---------------------------------------------------------------- life cycle
+    def start(self, timeout: float = 90.0) -> System:
+        """Start every process and wait until all are alive and ground truth flows (once; raises on failure)."""
+        if self.procs:
+            raise RuntimeError("this system was started already")
+        atexit.register(self.close)
+        try:
+            self._start(timeout)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _start(self, timeout: float) -> None:
+        self._layout()
+        deadline = time.monotonic() + timeout
+        for r in [p for n, p in self.procs.items() if n.startswith("router")]:
+            r.start()
+            self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
+        for host, args in self._bus_args.items():
+            log = open(self.workdir / f"probe-{host}.log", "ab")
+            self.probes[host] = Probe(host, [*args, "--robot", self.robot], prefix=self._prefix(host), log=log)
+        for name in self.members():
+            self._add(name, self._node_argv(name)).start()
+        self._wait(lambda: all(self.alive(n) for n in self.members()), deadline, "every node alive")
+        self._wait(lambda: self.truth_probe.timeline.last("truth") is not None, deadline, "ground truth")
+        self.echo(f"{self.kind} system up ({', '.join(f'{k} {v}' for k, v in self.ports.items())}); "
+                  f"logs in {self.workdir}")
+
+    def _wait(self, cond: Callable[[], bool], deadline: float, what: str) -> None:
+        while not cond():
+            dead = [p.name for p in self.procs.values() if p.popen is not None and not p.running()]
+            if dead:
+                raise RuntimeError(f"{', '.join(dead)} died while waiting for {what}: see {self.workdir}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"timed out waiting for {what}: see the logs in {self.workdir}")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        """Stop every process in stages, then the relay, the probes and the namespaces (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for p in self.procs.values():
+            p.signal(signal.SIGCONT)  # a frozen process cannot handle SIGTERM
+        for stage in sorted(set(STAGE.values())):
+            group = [p for n, p in self.procs.items() if STAGE[n] == stage and p.running()]
+            for p in group:
+                p.signal(signal.SIGTERM)
+            end = time.monotonic() + STOP_TIMEOUT_S
+            for p in group:
+                try:
+                    p.popen.wait(max(0.0, end - time.monotonic()))  # type: ignore[union-attr]
+                except subprocess.TimeoutExpired:
+                    p.signal(signal.SIGKILL)
+        for p in self.procs.values():
+            for po in p.all_popens:
+                if po.poll() is None:
+                    try:
+                        os.killpg(po.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                    po.wait()
+        if self.relay is not None:
+            self.relay.close()
+        for pr in self.probes.values():
+            pr.close()
+        if self.net is not None:
+            self.net.close()
+
+    def __enter__(self) -> System:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- observation
+    def probe_of(self, name: str) -> Probe:
+        return self.probes[self.host(name)]
+
+    @property
+    def truth_probe(self) -> Probe:
+        return self.probe_of("plant")
+
+    def alive(self, node: str) -> bool:
+        """Whether ``node``'s liveliness token is up, as its own host's probe sees it."""
+        rec = self.probe_of(node).timeline.last("alive", node=node)
+        return bool(rec and rec["up"])
+
+    def health(self, node: str, after: float = -1e18) -> dict | None:
+        """The latest health counters of ``node`` received after ``after`` [s, monotonic] (None: none yet)."""
+        rec = self.probe_of(node).timeline.last("health", node=node)
+        return rec if rec is not None and rec["t"] > after else None
+
+    def wait_health(self, node: str, after: float, timeout: float = 5.0) -> dict | None:
+        """Wait for a health message of ``node`` sent after ``after``; returns its record (None on timeout)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            rec = self.health(node, after)
+            if rec is not None:
+                return rec
+            time.sleep(0.05)
+        return None
+
+    def running(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.running()]
+
+    # ---------------------------------------------------------------- faults
+    def signal(self, name: str, sig: int) -> float:
+        """Send ``sig`` to process ``name``; returns the time [s, monotonic] just before."""
+        t = time.monotonic()
+        self.procs[name].signal(sig)
+        return t
+
+    def kill(self, name: str) -> float:
+        t = self.signal(name, signal.SIGKILL)
+        self.procs[name].popen.wait()  # type: ignore[union-attr]
+        return t
+
+    def restart(self, name: str) -> float:
+        """Start ``name`` again (it must have exited); returns the time [s, monotonic] of the start."""
+        p = self.procs[name]
+        if p.running():
+            raise RuntimeError(f"{name} is still running")
+        if name in self.members():  # no waiting for the others; the bridge starts a new recording (the old one stays)
+            p.argv = self._prefix(p.host) + self._node_argv(name, wait=False)
+        t = time.monotonic()
+        p.start()
+        return t
+
+    def link(self, up: bool) -> float:
+        """Set the inter-host link up or down (two-host layouts); returns the time [s, monotonic]."""
+        if self.net is None:
+            raise RuntimeError("a partition needs the two-host layout (tcp or udp)")
+        t = time.monotonic()
+        self.net.link(up)
+        return t
+
+    def shape(self, **cmd: float) -> dict:
+        """Relay command (delay=, jitter=, loss=, stall= [s]); returns its reply."""
+        if self.relay is None:
+            raise RuntimeError("link shaping needs the two-host layout (tcp or udp)")
+        return self.relay.command(**cmd)

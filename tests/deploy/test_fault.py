@@ -1,0 +1,166 @@
+"""The fault suite: the real distributed system (processes over Zenoh), each fault of deploy/fault.py injected and
+its safe behaviour judged from ground truth (plant/truth, the .rrd recording, health counters).
+
+One system per layout serves every fault of that layout, in the catalogue's order (each fault must leave it
+running; the runner heals what a failed one left). The two-host layouts run in network namespaces and are
+skipped, with the reason, where those cannot be made (not root, no ip, a kernel without veth). The matrix of
+every row run is printed at the end of the module (docs/reliability.md keeps one).
+
+Long variants (a 15 s partition, ...) run with REMANIP_LONG=1 (or --runslow where a conftest defines it).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from common.scenario import load
+from deploy import netns
+from deploy.fault import FAULTS, matrix, recording_row, run_one
+from deploy.fault_check import Deadlines, Row
+from deploy.fault_system import System
+
+pytestmark = pytest.mark.integration
+ROWS: list[Row] = []
+
+
+def _long(config: pytest.Config) -> bool:
+    try:
+        slow = bool(config.getoption("--runslow"))
+    except ValueError:  # no conftest defines the option
+        slow = False
+    return os.environ.get("REMANIP_LONG") == "1" or slow
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _print_matrix(request):
+    yield
+    tr = request.config.pluginmanager.get_plugin("terminalreporter")
+    if ROWS and tr is not None:
+        tr.write_line("")
+        tr.write_line(f"fault matrix ({sum(r.ok for r in ROWS)} of {len(ROWS)} rows hold):")
+        for line in matrix(ROWS).splitlines():
+            tr.write_line(line)
+
+
+def _system(layout: str, tmp_path_factory):
+    if layout != "mesh":
+        why = netns.unavailable()
+        if why:
+            pytest.skip(f"two-host faults need network namespaces: {why}")
+    S = System(layout, workdir=tmp_path_factory.mktemp(f"fault-{layout}"))
+    try:
+        S.start()
+    except BaseException:
+        S.close()
+        raise
+    return S
+
+
+@pytest.fixture(scope="module")
+def mesh(tmp_path_factory):
+    S = _system("mesh", tmp_path_factory)
+    try:
+        yield S
+    finally:
+        S.close()
+
+
+@pytest.fixture(scope="module")
+def tcp(tmp_path_factory):
+    S = _system("tcp", tmp_path_factory)
+    try:
+        yield S
+    finally:
+        S.close()
+
+
+@pytest.fixture(scope="module")
+def udp(tmp_path_factory):
+    S = _system("udp", tmp_path_factory)
+    try:
+        yield S
+    finally:
+        S.close()
+
+
+def _params(layout: str) -> list:
+    return [pytest.param(f.name, id=f.name.replace(" ", "_"), marks=[pytest.mark.slow] if f.long else [])
+            for f in FAULTS.values() if f.layout == layout]
+
+
+def _check(S: System, name: str, config: pytest.Config) -> None:
+    f = FAULTS[name]
+    if f.long and not _long(config):
+        pytest.skip("long variant: REMANIP_LONG=1")
+    row = run_one(S, f, Deadlines.of(load(S.scenario)))
+    ROWS.append(row)
+    assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}"
+    assert all(p.running() for p in S.procs.values()), "the runner did not leave the system running"
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("name", _params("mesh"))
+def test_mesh_fault(mesh, name, request):
+    _check(mesh, name, request.config)
+
+
+@pytest.mark.timeout(120)
+def test_mesh_recording_shows_no_contact(mesh):
+    """After the mesh faults: the telemetry recordings (one per bridge incarnation) show no contact anywhere."""
+    tele = mesh.procs["telemetry"]
+    tele.signal(signal.SIGTERM)  # it flushes and closes its .rrd
+    tele.popen.wait(60)
+    try:
+        row = recording_row(mesh.recordings, load(mesh.scenario))
+        ROWS.append(row)
+        assert row.ok, f"{'; '.join(row.problems)} ({row.observed})"
+        assert len(mesh.recordings) == tele.starts, "each start of the bridge writes a recording of its own"
+    finally:
+        mesh.restart("telemetry")
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("name", _params("tcp"))
+def test_two_host_fault(tcp, name, request):
+    _check(tcp, name, request.config)
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("name", _params("udp"))
+def test_lossy_link_fault(udp, name, request):
+    _check(udp, name, request.config)
+
+
+@pytest.mark.timeout(120)
+def test_closing_a_system_leaves_nothing_behind(request):
+    """The last system of the module, closed while a process is frozen (SIGSTOP) and (two hosts) the link is down:
+    no process and no namespace is left behind."""
+    S = request.getfixturevalue("udp" if netns.unavailable() is None else "mesh")
+    S.signal("arm", signal.SIGSTOP)
+    names = []
+    if S.net is not None:
+        S.link(False)
+        names = [h.ns for h in S.net.hosts]
+    pids = [po.pid for p in S.procs.values() for po in p.all_popens] + [pr.proc.pid for pr in S.probes.values()]
+    if S.relay is not None:
+        pids.append(S.relay.proc.pid)
+    S.close()
+    deadline = time.monotonic() + 10
+    while any(_exists(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if _exists(p)], "processes outlived System.close()"
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout if names else ""
+    assert not [n for n in names if n in listed], f"namespaces outlived System.close(): {listed}"
+
+
+def _exists(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except OSError:
+        return False
