@@ -6,8 +6,9 @@ The process shell around a node (DESIGN.md, "One node, two ways to run it"; "Saf
    liveliness token ``remanip/<robot>/alive/<node>`` as it opens);
 2. the node, built by :func:`deploy.nodes.make_node` (the code path ``simulate`` uses) or, for the
    telemetry bridge, by the caller;
-3. optionally, wait until named peers are alive (liveliness), so a run starts together;
-4. optionally (``--rt``), affinity, SCHED_FIFO and mlockall via :mod:`rt_arm.realtime`;
+3. optionally (``--rt``), affinity, SCHED_FIFO and mlockall via :mod:`rt_arm.realtime`;
+4. the token ``remanip/<robot>/ready/<node>`` (:class:`ReadyBarrier`), and optionally a wait until named
+   peers are ready too, so the loops of a run start together;
 5. :func:`common.node.run_wall` until SIGINT / SIGTERM or the duration; ``run_wall`` calls
    ``node.stop()`` on the way out (the final safe command: brakes, zero velocity), then the bus
    lingers :data:`LINGER_S` so that command leaves, and closes; exit status 0.
@@ -234,23 +235,25 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
             raise
         say(name, f"cannot take the {name} place of the mesh ({e}); joining as {alias}")
         bus = bus_opts.open(clock, alias)
+    barrier = None
     try:
         node = build(clock, bus)
-        peers = sorted(set(wait_for) - {name})
-        say(name, f"alive as remanip/{bus_opts.robot}/alive/{name} (pid {os.getpid()})"
-            + (f", waiting for {', '.join(peers)}" if peers else ""))
-        while peers and not stopper.event.is_set():
-            if bus.wait_for_nodes(peers, timeout=0.2):
-                break
-        if stopper.event.is_set():
-            say(name, f"stopped by {stopper.signal} before starting")
-            return 0
         if rt is not None:
             apply_rt(name, rt)
         if name in tune.get("cpus", {}):
             from rt_arm.realtime import set_affinity
 
             say(name, f"affinity {tune['cpus'][name]}: {set_affinity(tune['cpus'][name]) or 'granted'}")
+        peers = sorted(set(wait_for) - {name})
+        barrier = ReadyBarrier(bus, bus_opts.robot, bus.node)
+        say(name, f"alive as remanip/{bus_opts.robot}/alive/{name} (pid {os.getpid()})"
+            + (f", waiting for {', '.join(peers)} to be ready" if peers else ""))
+        while peers and not stopper.event.is_set():
+            if barrier.wait(peers, timeout=0.2):
+                break
+        if stopper.event.is_set():
+            say(name, f"stopped by {stopper.signal} before starting")
+            return 0
         say(name, "running" + (f" for {duration:g} s" if duration else " (Ctrl-C or SIGTERM stops)"))
         wall0 = time.monotonic()
         run_wall(node, clock, stopper.event, gc_in_slack=gc_in_slack, duration=duration)  # node.stop() inside
@@ -258,9 +261,51 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
         say(name, f"stopped {why} after {time.monotonic() - wall0:.1f} s: {stopped_note}")
         time.sleep(LINGER_S)
     finally:
+        if barrier is not None:
+            barrier.close()
         _close(name, bus)
         stopper.restore()
     return 0
+
+
+class ReadyBarrier:
+    """The liveliness token ``remanip/<robot>/ready/<node>``, declared once the node is built and set up (after
+    ``--rt``'s mlockall, which takes a while), and a watch on the others' ready tokens.
+
+    ``--wait-for`` waits on these rather than on the ``alive`` tokens the bus declares as it opens, so every loop
+    starts within a few milliseconds of the others: the plant does not integrate gravity on an arm whose
+    controller is still locking its memory.
+    """
+
+    def __init__(self, bus, robot: str, node: str) -> None:
+        import zenoh
+
+        self._kind_put = zenoh.SampleKind.PUT
+        self._ready: set[str] = set()
+        self._cv = threading.Condition()
+        live = bus.session.liveliness()
+        self._sub = live.declare_subscriber(f"remanip/{robot}/ready/*", self._on, history=True)
+        self._token = live.declare_token(f"remanip/{robot}/ready/{node}")
+
+    def _on(self, sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self._cv:
+            (self._ready.add if sample.kind == self._kind_put else self._ready.discard)(name)
+            self._cv.notify_all()
+
+    def wait(self, names: Iterable[str], timeout: float) -> bool:
+        """Whether all ``names`` are ready, waiting up to ``timeout`` [s]."""
+        want = set(names)
+        with self._cv:
+            return self._cv.wait_for(lambda: want <= self._ready, timeout)
+
+    def close(self) -> None:
+        """Undeclare (a callback subscriber left declared would hang the interpreter's exit)."""
+        for entity in (self._sub, self._token):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - already gone with the session: nothing to release
+                pass
 
 
 def _close(name: str, bus) -> None:
