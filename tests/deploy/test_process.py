@@ -123,7 +123,7 @@ def test_nodes_as_processes_hold_tokens_publish_health_and_stop_safely(tmp_path)
 
 @pytest.mark.timeout(120)
 def test_a_node_waits_for_its_peers_and_a_second_signal_is_not_needed(tmp_path):
-    """--wait-for holds the loop (token up, no health) until the peers are alive; SIGINT there exits 0."""
+    """--wait-for holds the loop (alive token up, no health) until the peers are ready; SIGINT there exits 0."""
     port = free_port(span=4)
     p = start("base", "--scenario", "line", "--port", str(port), "--wait-for", "plant", log=tmp_path / "base.log")
     probe = ZenohBus(WallClock(), "probe", port=port)
