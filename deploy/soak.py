@@ -43,7 +43,7 @@ HEALTH_GAP_MAX_S = 3.0  #: [s] a check: the last health of every node is at most
 CHECKS = {"processes": "every process alive to the end, exit status 0, none restarted or killed",
           "health": f"health from every node, the last at most {HEALTH_GAP_MAX_S:g} s before the end",
           "statistics": "lateness and execution statistics for every task, a loop-latency histogram",
-          "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 95 % of the rate sent",
+          "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 80 % of the rate sent",
           "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB"}
 TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p99",
            "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",

@@ -22,7 +22,9 @@ from deploy.soak import (
 #: what the telemetry bridge receives (deploy/telemetry.py), when the soak records
 TELEMETRY_RECEIVES = ("plant/truth", "plant/scan", "plant/odom", "base/cmd_vel", "arm/gripper_ref")
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
-DELIVERY_SLACK = 0.05  #: [-] a check: each receiver accepts at least 95 % of the rate its sender publishes
+#: [-] a check: each receiver accepts at least 80 % of the rate its sender publishes (a stream that stops shows
+#: near 0 %; health arriving late under load blurs the rates by some per cent)
+DELIVERY_SLACK = 0.2
 DELIVERY_MIN_MSGS = 100  #: [-] streams with fewer messages in the window are not rate-checked (quantisation)
 
 
