@@ -115,7 +115,9 @@ class Scan(Message):
 
 @dataclass(slots=True)
 class GripperRef(Message):
-    """arm -> base, 65 Hz: reference r_dg [m] (world), progress s, factor C, arm's estimate r_g [m] and r_b [m]."""
+    """arm -> base, 65 Hz: reference r_dg [m] (world), progress s, factor C, arm's estimate r_g [m] and r_b [m];
+    t_plant [s]: the stamp (plant clock) of the joint state the step used, so a receiver can pair the reference
+    with ground truth of the same moment."""
 
     r_dg: np.ndarray
     s: float
@@ -123,10 +125,12 @@ class GripperRef(Message):
     r_g: np.ndarray
     r_b: np.ndarray
     done: bool = False
+    t_plant: float = 0.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
-    SPEC: ClassVar[dict[str, Any]] = {"r_dg": V(3), "s": F, "C": F, "r_g": V(3), "r_b": V(3), "done": B}
+    SPEC: ClassVar[dict[str, Any]] = {"r_dg": V(3), "s": F, "C": F, "r_g": V(3), "r_b": V(3), "done": B,
+                                      "t_plant": F}
 
 
 @dataclass(slots=True)

@@ -36,6 +36,7 @@ the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from i
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,6 +57,8 @@ METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_ba
 STATE = ("state/ref", "state/gripper", "state/base")
 ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
 #: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
+REF_QUEUE = 4096  #: [-] references kept waiting for their ground truth (about a minute at 65 Hz)
+REF_RESTART_S = 1.0  #: [s] a reference this far ahead of the truth predates a plant restart
 HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")
 HIST_KEYS = ("p50", "p99", "max")  #: values of health/<node>/<task> for a histogram pseudo-task [ms]
 _MS = {"late_p50", "late_p99", "late_max", "exec_p99", "p50", "p99", "max"}  #: keys logged in ms
@@ -136,13 +139,17 @@ class TelemetryBridge(Node):
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
         self._health_keys: dict[str, tuple[str, ...]] = {}  # task series -> the keys of its columns
         self._named: set[str] = set()  # health entities logged so far (from their first non-zero value)
-        self._ref = self.latest("arm/gripper_ref")  # latest-value slot: no callback per reference
+        # references wait here until ground truth of their moment arrives (paired by plant clock, not by arrival:
+        # a starved bridge receives truth and references in bursts from two streams)
+        self._refs: deque[GripperRef] = deque(maxlen=REF_QUEUE)
+        self._ref: GripperRef | None = None
         self._truth_t, self._truth_rx, self._pose = float("nan"), 0.0, None
         self._next_scene = self._next_scan = float("-inf")
         self._trails = {"base": _Trail(), "gripper": _Trail()}
         self._last_C: float | None = None
         self._done_logged = False
         self._closed = False
+        self._listen("arm/gripper_ref", self._refs.append, name="gripper_ref")
         self._listen("plant/truth", self._on_truth)
         self._listen("plant/scan", self._on_scan)
         self._listen("plant/odom", self._on_odom)
@@ -168,7 +175,7 @@ class TelemetryBridge(Node):
         row[_VB:_RG] = m.v_b
         row[_RG:_CLR] = m.r_g
         row[_CLR] = m.clearance
-        ref: GripperRef | None = self._ref.value  # type: ignore[assignment]
+        ref = self._ref_at(m.stamp)
         if ref is not None:
             row[_HAS] = 1.0
             row[_RDG:_S] = ref.r_dg
@@ -188,6 +195,16 @@ class TelemetryBridge(Node):
                 s[13:16], s[16] = ref.r_dg, 1.0
             else:
                 s[16] = 0.0
+
+    def _ref_at(self, stamp: float) -> GripperRef | None:
+        """The newest reference computed from a joint state no later than the truth stamp ``stamp`` (plant clock).
+
+        A reference stamped more than ``REF_RESTART_S`` after the truth comes from before a plant restart (its
+        clock started again at 0): it is dropped."""
+        q = self._refs
+        while q and (q[0].t_plant <= stamp or q[0].t_plant > stamp + REF_RESTART_S):
+            self._ref = q.popleft()
+        return self._ref
 
     def plant_time(self, stamp: float) -> float:
         """Plant time [s] now: last Truth.t + time since it arrived; ``stamp`` before the first Truth."""

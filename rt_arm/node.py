@@ -224,7 +224,8 @@ class ArmNode(Node):
         if self.wrap and self.s >= 1.0:
             self.s -= 1.0
             self.count("laps")
-        self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap))
+        self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap,
+                                    t_plant=js.stamp))
 
     def _enter(self, mode: str, reason: str) -> None:
         if self.mode != mode:
@@ -248,7 +249,7 @@ class ArmNode(Node):
         r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
         r_dg = self.path.p(self.s)
         self.pub_ref.put(GripperRef(r_dg=r_dg, s=self.s, C=0.0, r_g=r_g, r_b=base_position(pose, pp.mount_xy),
-                                    done=self.s >= 1.0 and not self.wrap))
+                                    done=self.s >= 1.0 and not self.wrap, t_plant=js.stamp))
 
     def _brake(self) -> None:
         self.pub_tau.put(JointTorque(tau=np.zeros(6), js_seq=self._last_js_seq, brake=True))

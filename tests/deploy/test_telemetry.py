@@ -251,3 +251,28 @@ def test_serving_on_a_busy_port_is_refused_with_the_port(synthetic_sc):
         clock = VirtualClock()
         with pytest.raises(BusError, match=str(port)):
             TelemetryBridge(clock, InMemoryBus(clock).view("telemetry"), synthetic_sc, Sink(serve=True, port=port))
+
+
+def test_references_pair_with_truth_by_plant_time_not_by_arrival(tmp_path, synthetic_sc):
+    """A starved bridge gets references in a burst ahead of the truth of their moment: each truth sample must
+    still pair with the newest reference whose joint state (t_plant) is not later than the truth's stamp."""
+    from common.messages import GripperRef
+
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    bridge = TelemetryBridge(clock, hub.view("telemetry"), synthetic_sc, Sink(save=tmp_path / "t.rrd"))
+    arm, plant = hub.view("arm").publisher("arm/gripper_ref"), hub.view("plant").publisher("plant/truth")
+    z3 = np.zeros(3)
+    for i in range(10):  # all references arrive at once, at t = 0, for plant times 0.0 .. 0.9
+        arm.put(GripperRef(r_dg=np.array([float(i), 0.0, 0.0]), s=i / 10, C=1.0, r_g=z3, r_b=z3, t_plant=0.1 * i))
+
+    def truth(k: int) -> None:
+        plant.put(Truth(t=clock.now(), base=z3, v_b=np.zeros(2), r_g=z3, q=np.zeros(6), clearance=1.0))
+
+    for k in range(10):
+        clock.call_at(0.05 + 0.1 * k, lambda k=k: truth(k))
+    clock.run_until(1.0)
+    bridge.stop()
+    t, ref = read_scalars(tmp_path / "t.rrd", "state/ref")
+    np.testing.assert_allclose(t, 0.05 + 0.1 * np.arange(10), atol=1e-9)
+    np.testing.assert_array_equal(ref[:, 0], np.arange(10.0))  # truth k with reference k, not with the last one
