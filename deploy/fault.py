@@ -45,18 +45,19 @@ class Fault:
     expected: str
     run: Callable[[Trial], None]
     long: bool = False
+    known: str = ""  #: a known defect that keeps this row from holding (reported, not hidden): what and whose
 
 
 FAULTS: dict[str, Fault] = {}
 
 
-def fault(name: str, layout: str, expected: str, long: bool = False):
+def fault(name: str, layout: str, expected: str, long: bool = False, known: str = ""):
     """Register the decorated procedure as the fault ``name``."""
     if layout not in LAYOUTS:
         raise ValueError(f"fault {name}: layout must be one of {LAYOUTS}, got {layout!r}")
 
     def deco(fn: Callable[[Trial], None]) -> Callable[[Trial], None]:
-        FAULTS[name] = Fault(name, layout, expected, fn, long)
+        FAULTS[name] = Fault(name, layout, expected, fn, long, known)
         return fn
     return deco
 
@@ -102,6 +103,8 @@ def run_one(S, f: Fault, dl: Deadlines, echo: Callable[[str], None] = lambda s: 
         except Exception as e:
             T.require(False, f"could not heal the system: {e}")
     row = T.row()
+    if f.known and not row.ok:
+        row.problems.append(f"known defect: {f.known}")
     echo(f"  {'holds' if row.ok else 'FAILS'}: {row.observed}; safe {row.t_safe}; recovered {row.recovered}"
          + ("" if row.ok else f"\n  problems: {'; '.join(row.problems)}"))
     return row

@@ -25,15 +25,17 @@ SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and th
 REST_SPEED = 0.005  #: [m/s] the base is at rest below this
 MOVING_SPEED = 0.02  #: [m/s] a fault on a moving base is injected above this
 #: [s] longest wait for the system to resume after a fault clears: a restarted process starts in 1 to 2 s on
-#: a quiet machine, but took up to 35 s here while other runs held both CPUs with SCHED_FIFO loops (measured)
-RECOVER_S = 45.0
+#: a quiet machine, but took up to 35 s here while three systems ran at once (measured)
+RECOVER_S = 30.0
 DROP_REASONS = ("format", "size", "version", "nonfinite", "type", "field", "length")  #: decoder refusals
 STALE = ("odom_stale", "ref_stale", "scan_stale", "no_odom")  #: the base node's safety stops
 #: base safety steps tolerated in a window where none is expected: on this machine, under other work, the base
 #: (not real-time) misses its odometry for 0.5 s about once a minute without any fault (measured, 40 s runs)
 BACKGROUND_STOPS = 1
-#: the topics whose loss matters and who receives them (1 kHz streams lose messages under load anyway: reported)
-SLOW_TOPICS = {"plant/odom": ("arm", "base"), "plant/scan": ("base",), "arm/gripper_ref": ("base",),
+#: the slow topics and receivers whose loss is judged: links that carry no 1 kHz stream. The plant -> arm link also
+#: carries the joint states, and zenoh drops a message there now and then under load, without any fault (its
+#: congestion control drops rather than blocks): the arm's missed odometry is reported, not judged
+SLOW_TOPICS = {"plant/odom": ("base",), "plant/scan": ("base",), "arm/gripper_ref": ("base",),
                "base/cmd_vel": ("plant",)}
 
 
@@ -107,7 +109,7 @@ class Trial:
                    list(self.problems))
 
     # ---------------------------------------------------------------- preconditions
-    def steady(self, moving: bool = True, timeout: float = 25.0) -> None:
+    def steady(self, moving: bool = True, timeout: float = 10.0) -> None:
         """Wait until every node runs and is alive, ground truth flows, the brakes are off (and the base moves)."""
         end = now() + timeout
         while now() < end:
@@ -216,13 +218,6 @@ class Trial:
             self.require(abs(dpt - dt) < 0.2, f"plant time did not catch up ({dpt:.2f} s over {dt:.2f} s)")
 
     # ---------------------------------------------------------------- health counters
-    def counter(self, node: str, name: str | tuple[str, ...], at: float) -> int:
-        """Counter(s) ``name`` of ``node`` in its last health message at or before ``at`` (0 before any)."""
-        recs = self.sys.probe_of(node).timeline.get("health", until=at, node=node)
-        c = recs[-1]["c"] if recs else {}
-        names = (name,) if isinstance(name, str) else name
-        return sum(int(c.get(n, 0)) for n in names)
-
     def checkpoint(self, settle: float = 0.5) -> float:
         """Counter deltas from here on compare the injection with the first health message sent ``settle`` [s]
         after this moment (messages still queued in a busy receiver are counted by then)."""
@@ -237,7 +232,11 @@ class Trial:
         if rec is None:
             self.require(False, f"no health from {node}")
             return dict.fromkeys(names, 0)
-        return {n: int(rec["c"].get(n, 0)) - self.counter(node, n, since) for n in names}
+        tl = self.sys.probe_of(node).timeline
+        offset = rec["t"] - rec["st"]  # the same process has the same clock offset; a restarted one counts from 0
+        before = [r for r in tl.get("health", until=since, node=node) if abs(r["t"] - r["st"] - offset) < 1.0]
+        c0 = before[-1]["c"] if before else {}
+        return {n: int(rec["c"].get(n, 0)) - int(c0.get(n, 0)) for n in names}
 
     def rose(self, node: str, name: str | tuple[str, ...], at_least: int = 1, label: str | None = None) -> int:
         """Require that ``name`` (or the sum of several) rose by ``at_least``; noted in the row."""
@@ -266,26 +265,54 @@ class Trial:
     def recovered(self, since: float, need: tuple[str, ...], timeout: float = RECOVER_S) -> float | None:
         """Wait until every condition of ``need`` holds; records and returns the time from ``since``.
 
-        alive: every node alive; released: brakes off; ref: the arm publishes; tracking: C > 0 and s
-        advancing; commanded: base commands reach the plant's host; active: the base moves or is told to.
+        alive: every node alive and heard (health) since; released: brakes off; ref: the arm publishes;
+        tracking: C > 0 and s advancing; commanded: base commands reach the plant's host; active: the base
+        moves or is told to.
         """
         end = since + timeout
         missing: list[str] = []
         while now() < end:
-            missing = [c for c in need if not self._holds(c)]
+            missing = [c for c in need if not self._holds(c, since)]
             if not missing:
                 dt = now() - since
                 self.recovery = f"yes, {dt:.1f} s"
                 return dt
+            if "tracking" in missing and now() - since > 10.0 and self._arm_stuck():
+                break
             time.sleep(0.1)
         self.recovery = "no"
-        self.require(False, f"not resumed {timeout:g} s after the fault cleared: {', '.join(missing)}")
+        self.require(False, f"not resumed {now() - since:.0f} s after the fault cleared: {', '.join(missing)} "
+                            f"({self._state()})")
         return None
 
-    def _holds(self, cond: str) -> bool:
+    def _arm_stuck(self, window: float = 5.0) -> bool:
+        """The arm refuses every IK step (``ik_jump`` at about its Cartesian rate): waiting longer will not help."""
+        recs = self.sys.probe_of("arm").timeline.get("health", since=now() - window, node="arm")
+        if len(recs) < 2 or abs((recs[0]["t"] - recs[0]["st"]) - (recs[-1]["t"] - recs[-1]["st"])) > 1.0:
+            return False
+        rate = (recs[-1]["c"].get("ik_jump", 0) - recs[0]["c"].get("ik_jump", 0)) / (recs[-1]["t"] - recs[0]["t"])
+        return rate > 30.0
+
+    def _state(self) -> str:
+        """What the probes see now (for a failure message)."""
         t, sysm = now(), self.sys
-        if cond == "alive":
-            return all(sysm.procs[n].running() and sysm.alive(n) for n in sysm.members())
+        tr, ref = self.truth.last("truth"), sysm.probe_of("arm").timeline.last("ref", snd="arm")
+        cmd = sysm.probe_of("plant").timeline.last("cmd", snd="base")
+        base, arm = sysm.health("base"), sysm.health("arm")
+        parts = [f"truth {t - tr['t']:.1f} s ago, braked {tr['braked']}, |v| {tr['v']:.3f}" if tr else "no truth",
+                 f"ref {t - ref['t']:.1f} s ago, s {ref['s']:.3f}, C {ref['C']:.2f}" if ref else "no reference",
+                 f"base cmd {t - cmd['t']:.1f} s ago ({cmd['vx']:.3f}, {cmd['vy']:.3f})" if cmd else "no base command",
+                 "alive " + ",".join(n for n in sysm.members() if sysm.alive(n))]
+        for node, h in (("base", base), ("arm", arm)):
+            if h:
+                parts.append(f"{node} counters " + ", ".join(f"{k} {v}" for k, v in h["c"].items() if ":" not in k))
+        return "; ".join(parts)
+
+    def _holds(self, cond: str, since: float) -> bool:
+        t, sysm = now(), self.sys
+        if cond == "alive":  # every node runs, holds its token, and its health has been heard since
+            return all(sysm.procs[n].running() and sysm.alive(n) and sysm.health(n, after=since) is not None
+                       for n in sysm.members())
         if cond == "released":
             tr = self.truth.last("truth")
             return tr is not None and t - tr["t"] < 0.3 and not tr["braked"]

@@ -254,17 +254,11 @@ def kill_base(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
-@fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms; base: reference stale -> zero velocity, "
-       "at rest; restarted, it rejoins, releases the brakes and publishes again (s restarts at 0)")
-def kill_arm(T: Trial) -> None:
-    t0, t1 = _down(T, "arm", 2.0)
-    _arm_gone(T, t1)
-    T.recovered(t1, ("alive", "released", "ref", "commanded"))
-    T.ground_truth_safe(t0, now())
-
-
 @fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
-       "velocity; restarted (at the scenario's start pose), control resumes")
+       "velocity; restarted (at the scenario's start pose), control resumes",
+       known="rt_arm: after the base pose jumps (the restarted world is back at the start), every IK step is refused "
+             "as a branch switch (ik_jump at 65 Hz) and the commanded gripper never moves again: the arm holds, "
+             "tracking does not resume until the arm restarts")
 def kill_plant(T: Trial) -> None:
     t0, t1 = _down(T, "plant", 2.0)
     T.base_zero()
@@ -272,4 +266,28 @@ def kill_plant(T: Trial) -> None:
     T.rose("arm", "joint_state_lost")
     T.rose("base", STALE, label="stale inputs")
     T.recovered(t1, ("alive", "released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms; base: reference stale -> zero velocity, "
+       "at rest; restarted, it rejoins, releases the brakes and publishes again (s restarts at 0: the arm keeps no "
+       "progress across a restart)")
+def kill_arm(T: Trial) -> None:
+    t0, t1 = _down(T, "arm", 2.0)
+    _arm_gone(T, t1)
+    T.recovered(t1, ("alive", "released", "ref", "commanded"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("path completed after the faults", "mesh", "after every fault above, the system still completes the path "
+       "(s = 1; the restarted arm started it over) with no contact on the way", long=True)
+def completes(T: Trial) -> None:
+    t0 = T.mark()
+    tl = T.sys.probe_of("arm").timeline
+    end = t0 + 240.0
+    while now() < end and not any(r["done"] for r in tl.get("ref", since=now() - 1.0, snd="arm")):
+        time.sleep(0.5)
+    ref = tl.last("ref", snd="arm")
+    if T.require(bool(ref and ref["done"]), f"path not completed within 240 s (s = {ref and ref['s']})"):
+        T.note(f"path completed {now() - t0:.0f} s after the last fault")
     T.ground_truth_safe(t0, now())

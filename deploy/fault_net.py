@@ -147,3 +147,8 @@ def loss(T: Trial) -> None:
        "base it no longer hears; never moves blind on an old command; resumes when the loss ends")
 def loss_heavy(T: Trial) -> None:
     _loss(T, 0.9, 4.0)
+
+
+@fault("loss 30 % for 30 s (UDP)", "udp", "as loss 30 %, held 30 s", long=True)
+def loss_long(T: Trial) -> None:
+    _loss(T, 0.3, 30.0)

@@ -41,6 +41,8 @@ HOST_OF = {"plant": "rt", "arm": "rt", "router_rt": "rt", "base": "linux", "tele
            "router_linux": "linux"}
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "router_linux": 3}
 STOP_TIMEOUT_S = 5.0
+#: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)
+RELAY_PRIORITY = 45
 
 #: the fault suite's scenario: a 10 m line past three small obstacles near the base's track, a brisk
 #: reference (the base moves at 0.07 to 0.1 m/s most of the way), about 130 s to complete
@@ -193,7 +195,8 @@ class System:
         relayed = f"{proto}/127.0.0.1:{p_relay}"
         fwd = [(f"127.0.0.1:{p_relay}", f"{RT_ADDR}:{p_link}")]
         self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
-                                  prefix=self._prefix("linux"), log=open(self.workdir / "relay.log", "ab"))
+                                  prefix=self._prefix("linux"), log=open(self.workdir / "relay.log", "ab"),
+                                  rt_priority=RELAY_PRIORITY if self.rt else 0)
         self._add("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", tcp("127.0.0.1", p_rt),
                                       "--listen", link])
         self._add("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen",

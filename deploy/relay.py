@@ -12,7 +12,9 @@ profile come from a relay the linux host's router connects through (``deploy.net
 - **UDP** (``--udp LISTEN=UPSTREAM``): a datagram proxy (one upstream socket per client address) that
   drops each datagram with probability ``loss``, after the same delay and jitter (datagrams may reorder).
 
-The shaping applies to both directions and changes at run time: one JSON object per line on stdin
+With ``--rt-priority`` (where permitted) it runs at SCHED_FIFO: it stands for the network, so the
+machine's own load must not pass for the link's delay. The shaping applies to both directions and
+changes at run time: one JSON object per line on stdin
 (``{"delay": 0.1, "jitter": 0.05}``, ``{"loss": 0.3}``, ``{"stall": 1.5}`` [s from now], ``{"stats": true}``),
 answered by one JSON line on stdout with the shaping in force and the counters (bytes and datagrams
 in/out per direction, datagrams lost, connections). ``{"ready": ...}`` is printed once listening.
@@ -27,6 +29,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import queue
 import random
 import subprocess
@@ -233,9 +236,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jitter", type=float, default=0.0, help="uniform extra delay [ms]")
     p.add_argument("--loss", type=float, default=0.0, help="UDP datagram loss probability [0, 1)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority where permitted (0: none)")
     args = p.parse_args(argv)
     if not (args.tcp or args.udp):
         p.error("give at least one --tcp or --udp forward")
+    if args.rt_priority:
+        try:  # the relay stands for the network: the machine's load must not pass for the link's delay
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except (OSError, AttributeError) as e:
+            print(json.dumps({"notice": f"no SCHED_FIFO for the relay: {e}"}), file=sys.stderr, flush=True)
     try:
         asyncio.run(_main(args))  # ends when stdin closes
     except KeyboardInterrupt:
@@ -247,8 +256,8 @@ class RelayProcess:
     """A relay child process (``prefix``: e.g. ``ip netns exec NS``), driven over its stdin / stdout."""
 
     def __init__(self, tcp: list[tuple[str, str]] = (), udp: list[tuple[str, str]] = (), prefix: list[str] = (),
-                 seed: int = 0, log=None) -> None:
-        argv = [*prefix, sys.executable, "-m", "deploy.relay", "--seed", str(seed)]
+                 seed: int = 0, log=None, rt_priority: int = 0) -> None:
+        argv = [*prefix, sys.executable, "-m", "deploy.relay", "--seed", str(seed), "--rt-priority", str(rt_priority)]
         argv += sum((["--tcp", f"{a}={b}"] for a, b in tcp), [])
         argv += sum((["--udp", f"{a}={b}"] for a, b in udp), [])
         self.proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log or None,

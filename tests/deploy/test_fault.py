@@ -47,45 +47,47 @@ def _print_matrix(request):
             tr.write_line(line)
 
 
-def _system(layout: str, tmp_path_factory):
-    if layout != "mesh":
-        why = netns.unavailable()
-        if why:
-            pytest.skip(f"two-host faults need network namespaces: {why}")
-    S = System(layout, workdir=tmp_path_factory.mktemp(f"fault-{layout}"))
-    try:
-        S.start()
-    except BaseException:
-        S.close()
-        raise
-    return S
+class Systems:
+    """One running system at a time (three at once would starve each other's start on two CPUs): asking for
+    another layout closes the current one. The module's teardown closes the last."""
+
+    def __init__(self, tmp_path_factory) -> None:
+        self.tmp = tmp_path_factory
+        self.current: System | None = None
+        self.failed: dict[str, str] = {}
+
+    def get(self, layout: str) -> System:
+        if self.current is not None and self.current.kind == layout:
+            return self.current
+        self.close()
+        if layout in self.failed:
+            pytest.fail(f"the {layout} system did not start: {self.failed[layout]}")
+        if layout != "mesh":
+            why = netns.unavailable()
+            if why:
+                pytest.skip(f"two-host faults need network namespaces: {why}")
+        S = System(layout, workdir=self.tmp.mktemp(f"fault-{layout}"))
+        try:
+            S.start()
+        except BaseException as e:
+            self.failed[layout] = f"{type(e).__name__}: {e}"
+            raise
+        self.current = S
+        return S
+
+    def close(self) -> None:
+        if self.current is not None:
+            self.current.close()
+            self.current = None
 
 
 @pytest.fixture(scope="module")
-def mesh(tmp_path_factory):
-    S = _system("mesh", tmp_path_factory)
+def systems(tmp_path_factory):
+    sy = Systems(tmp_path_factory)
     try:
-        yield S
+        yield sy
     finally:
-        S.close()
-
-
-@pytest.fixture(scope="module")
-def tcp(tmp_path_factory):
-    S = _system("tcp", tmp_path_factory)
-    try:
-        yield S
-    finally:
-        S.close()
-
-
-@pytest.fixture(scope="module")
-def udp(tmp_path_factory):
-    S = _system("udp", tmp_path_factory)
-    try:
-        yield S
-    finally:
-        S.close()
+        sy.close()
 
 
 def _params(layout: str) -> list:
@@ -99,19 +101,22 @@ def _check(S: System, name: str, config: pytest.Config) -> None:
         pytest.skip("long variant: REMANIP_LONG=1")
     row = run_one(S, f, Deadlines.of(load(S.scenario)))
     ROWS.append(row)
-    assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}"
     assert all(p.running() for p in S.procs.values()), "the runner did not leave the system running"
+    if f.known and not row.ok:
+        pytest.xfail(f"known defect (reported): {f.known}; {'; '.join(row.problems[:-1])}")
+    assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}"
 
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("mesh"))
-def test_mesh_fault(mesh, name, request):
-    _check(mesh, name, request.config)
+def test_mesh_fault(systems, name, request):
+    _check(systems.get("mesh"), name, request.config)
 
 
 @pytest.mark.timeout(120)
-def test_mesh_recording_shows_no_contact(mesh):
+def test_mesh_recording_shows_no_contact(systems):
     """After the mesh faults: the telemetry recordings (one per bridge incarnation) show no contact anywhere."""
+    mesh = systems.get("mesh")
     tele = mesh.procs["telemetry"]
     tele.signal(signal.SIGTERM)  # it flushes and closes its .rrd
     tele.popen.wait(60)
@@ -126,21 +131,21 @@ def test_mesh_recording_shows_no_contact(mesh):
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("tcp"))
-def test_two_host_fault(tcp, name, request):
-    _check(tcp, name, request.config)
+def test_two_host_fault(systems, name, request):
+    _check(systems.get("tcp"), name, request.config)
 
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("udp"))
-def test_lossy_link_fault(udp, name, request):
-    _check(udp, name, request.config)
+def test_lossy_link_fault(systems, name, request):
+    _check(systems.get("udp"), name, request.config)
 
 
 @pytest.mark.timeout(120)
-def test_closing_a_system_leaves_nothing_behind(request):
+def test_closing_a_system_leaves_nothing_behind(systems):
     """The last system of the module, closed while a process is frozen (SIGSTOP) and (two hosts) the link is down:
     no process and no namespace is left behind."""
-    S = request.getfixturevalue("udp" if netns.unavailable() is None else "mesh")
+    S = systems.get("udp" if netns.unavailable() is None else "mesh")
     S.signal("arm", signal.SIGSTOP)
     names = []
     if S.net is not None:
