@@ -23,14 +23,21 @@ The lease is 3 s (keep-alive every 0.75 s): a process that dies without closing 
 socket (SIGKILL closes it; a frozen or unplugged one does not) is declared gone, and its
 liveliness token dropped, within 3 s; a stall of a few hundred ms does not cut the link.
 
-``lowlatency=True`` switches the unicast transport to Zenoh's low-latency mode (no
-batching, no QoS priorities). Measured with ``python -m deploy.bench.bench_bus`` on the
+The mesh profile uses Zenoh's **low-latency** unicast transport (no batching, no QoS
+priorities; :data:`LOWLATENCY`), chosen by measurement (docs/performance.md, "Tuning"): with
+the default transport, a 1 kHz publisher whose transmit thread is starved (a loaded machine)
+fills the two-batch queue and, after waiting 1 ms inside ``put``, drops: 26 of 28 soaks lost
+joint states and torques (up to 19 % of the joint states), and the plant stalled in ``put``; in
+the low-latency transport the caller writes the socket itself, and 10 of 10 soaks lost nothing.
+``lowlatency=True`` applies the same keys to any profile (two-host, secured), where they are
+off unless asked for. Measured with ``python -m deploy.bench.bench_bus`` on the
 shared 2-core VM, over four runs: the median two-process round trip of raw Zenoh bytes
 drops by 13 to 34 %, that of the full ZenohBus path (codec and validation on both sides
 included) by 7 to 20 %; p99 is usually lower too. Caveats (zenoh 1.10): a link between a
 low-latency and a normal peer opens, but as a normal transport without QoS, so use the
 setting on every process; and ``session.info.transports()`` / ``links()`` panic in this
-mode (remanip never calls them). Off by default.
+mode (remanip never calls them). On in the mesh profile; off in the shipped JSON5 files
+of the two-host and secured profiles unless ``--lowlatency``.
 
 ``deploy/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
@@ -63,6 +70,8 @@ LOOPBACK_PEER: dict[str, Any] = {
     "listen/exit_on_failure": True,
     "transport/link/tx/lease": 3000,
     "transport/link/tx/keep_alive": 4,
+    "transport/unicast/lowlatency": True,  # no loss under CPU starvation (docs/performance.md)
+    "transport/unicast/qos/enabled": False,  # (the low-latency transport has no QoS)
 }
 
 LOWLATENCY: dict[str, Any] = {
