@@ -23,8 +23,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                      "that repeats: loop)."),
         json_file: Path | None = typer.Option(None, "--json", help="Write the whole report (series included) here."),
         rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall for plant, arm and the floors."),
-        lowlatency: bool = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (system and "
-                                        "ping-pong floor)."),
+        lowlatency: bool = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (already the mesh "
+                                        "profile's; this adds it on any profile)."),
         pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "
                                                "joint_state or clock."),
         tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '

@@ -215,7 +215,8 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
             return
         echo(f"soak: floors {side} the run ({fs:g} s bare 1 kHz loop, {fs:g} s zenoh ping-pong)")
         floors["loop"].append(bench_loop.run_loop(fs, spin, opts.rt))
-        floors["pingpong"].append(bench_loop.run_pingpong(fs, opts.lowlatency, spin_s=spin, rt=opts.rt))
+        floors["pingpong"].append(bench_loop.run_pingpong(fs, opts.lowlatency, spin_s=spin, rt=opts.rt,
+                                                          overrides=(opts.tune or {}).get("zenoh")))
 
     run_floors("before")
     old_env = os.environ.get(TUNING_ENV)

@@ -106,16 +106,16 @@ def role_loop(seconds: float, spin_s: float) -> dict:
     return {"floor": "loop", "seconds": seconds, "spin_s": spin_s, "task": st.to_dict(), "task_catch_up": cu.to_dict()}
 
 
-def _session(node: str, port: int, lowlatency: bool):
+def _session(node: str, port: int, lowlatency: bool, overrides: dict | None = None):
     import zenoh
 
     from common.zenoh_config import mesh_endpoints, zenoh_config
 
     listen, connect = mesh_endpoints(node, nodes=("plant", "arm"), port=port)
-    return zenoh.open(zenoh_config(None, listen, connect, lowlatency=lowlatency))
+    return zenoh.open(zenoh_config(None, listen, connect, overrides, lowlatency=lowlatency))
 
 
-def role_ping(seconds: float, port: int, lowlatency: bool, spin_s: float) -> dict:
+def role_ping(seconds: float, port: int, lowlatency: bool, spin_s: float, overrides: dict | None = None) -> dict:
     """The pinger: JointState-sized puts at 1 kHz, round trips of the echoes."""
     clock = WallClock(spin_s)
     ring = 1024
@@ -136,7 +136,7 @@ def role_ping(seconds: float, port: int, lowlatency: bool, spin_s: float) -> dic
                 sent_k[i] = -1
                 rtt.add(now - sent_t[i])
 
-    session = _session("plant", port, lowlatency)
+    session = _session("plant", port, lowlatency, overrides)
     try:
         pub = session.declare_publisher(PING_KEY, express=True)
         sub = session.declare_subscriber(PONG_KEY, on_pong)
@@ -173,11 +173,11 @@ def role_ping(seconds: float, port: int, lowlatency: bool, spin_s: float) -> dic
             "sent": sent, "answered": rtt.n, "rtt": _hist_dict(rtt), "task": st.to_dict()}
 
 
-def role_pong(port: int, lowlatency: bool, max_s: float) -> dict:
+def role_pong(port: int, lowlatency: bool, max_s: float, overrides: dict | None = None) -> dict:
     """The ponger: every ping straight back from the callback, until SIGTERM (or ``max_s`` [s])."""
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    session = _session("arm", port, lowlatency)
+    session = _session("arm", port, lowlatency, overrides)
     n = [0]
     try:
         pub = session.declare_publisher(PONG_KEY, express=True)
@@ -224,13 +224,17 @@ def run_loop(seconds: float, spin_s: float | None = None, rt: bool = False) -> d
 
 
 def run_pingpong(seconds: float, lowlatency: bool = False, port: int | None = None,
-                 spin_s: float | None = None, rt: bool = False) -> dict:
-    """The ping-pong floor in two child processes; returns the pinger's result (``rtt``: round trips [s])."""
+                 spin_s: float | None = None, rt: bool = False, overrides: dict | None = None) -> dict:
+    """The ping-pong floor in two child processes; returns the pinger's result (``rtt``: round trips [s]).
+
+    ``overrides``: zenoh config path -> value on top of the mesh profile (as ``REMANIP_TUNING`` ``zenoh``)."""
     from common.zenoh_config import free_port
 
     port = port or free_port(span=2)
     spin = WallClock().spin_s if spin_s is None else spin_s
     low = (["--lowlatency"] if lowlatency else []) + (["--rt"] if rt else [])
+    if overrides:
+        low += ["--zenoh-json", json.dumps(overrides)]
     pong = _child(["--role", "pong", "--port", str(port), "--seconds", str(seconds + 90), *low])
     try:
         ping = _child(["--role", "ping", "--port", str(port), "--seconds", str(seconds), "--spin-s", str(spin), *low])
@@ -272,6 +276,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, default=None, help="write both results here")
     ap.add_argument("--role", choices=("loop", "ping", "pong"), default=None, help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--zenoh-json", default="", help="zenoh config overrides for the ping-pong, a JSON map")
     a = ap.parse_args(argv)
     spin = WallClock().spin_s if a.spin_s is None else a.spin_s
     if a.role is not None and a.rt:
@@ -283,16 +288,17 @@ def main(argv: list[str] | None = None) -> None:
     if a.role == "loop":
         print(json.dumps(role_loop(a.seconds, spin)))
         return
+    overrides = json.loads(a.zenoh_json) if a.zenoh_json else None
     if a.role == "ping":
-        print(json.dumps(role_ping(a.seconds, a.port, a.lowlatency, spin)))
+        print(json.dumps(role_ping(a.seconds, a.port, a.lowlatency, spin, overrides)))
         return
     if a.role == "pong":
-        print(json.dumps(role_pong(a.port, a.lowlatency, a.seconds)))
+        print(json.dumps(role_pong(a.port, a.lowlatency, a.seconds, overrides)))
         return
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
     print(f"floors, {a.seconds:g} s each at {RATE_HZ:g} Hz (load average {load})")
     loop = run_loop(a.seconds, spin, a.rt)
-    pp = run_pingpong(a.seconds, a.lowlatency, spin_s=spin, rt=a.rt)
+    pp = run_pingpong(a.seconds, a.lowlatency, spin_s=spin, rt=a.rt, overrides=overrides)
     lt, lc, rt = loop["task"], loop["task_catch_up"], pp["rtt"]
     print(f"  {'':34s} {'p50':>9s} {'p99':>9s} {'p99.9':>9s} {'max':>9s}  [us]")
     print(f"  {'bare 1 kHz loop: lateness':34s}{_fmt_us(lt['late_p50'])}{_fmt_us(lt['late_p99'])}"
