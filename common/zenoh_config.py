@@ -144,13 +144,20 @@ def zenoh_config(profile: str | Path | None = None, listen: Iterable[str] | None
     return cfg
 
 
+#: ports free_port() picks from: below the kernel's ephemeral range (32768-60999 here), which any outgoing
+#: connection on the machine may take as its source port between our check and a node's bind (seen: a
+#: soak's arm failed with "address already in use" on a port free_port had just found)
+PORT_RANGE = (20000, 32767)
+
+
 def free_port(host: str = LOOPBACK, span: int = 1) -> int:
     """A TCP port such that ``port .. port + span - 1`` were all free a moment ago (for tests and tools)."""
     import random
     import socket
 
+    lo, hi = PORT_RANGE
     for _ in range(200):
-        base = random.randint(20000, 60000 - span)
+        base = random.randint(lo, hi - span + 1)
         socks = []
         try:
             for k in range(span):
