@@ -47,7 +47,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         layout: str | None = typer.Option(None, "--layout", help="Only the faults of this layout: mesh, tcp, udp."),
         long: bool = typer.Option(False, "--long", help="Include the long variants."),
         scenario: Path | None = typer.Option(None, "--scenario", "-s", help="Scenario TOML (default: the fault "
-                                             "suite's own, deploy/fault_system.py)."),
+                                             "suite's own, deploy/fault.py)."),
         workdir: Path | None = typer.Option(None, "--workdir", help="Logs, recordings and the scenario go here "
                                             "(default: a temporary directory per layout)."),
         markdown: Path | None = typer.Option(None, "--markdown", help="Also write the matrix to this file."),

@@ -21,6 +21,10 @@ network namespaces: partitions, delay and jitter, stalls, router crashes; loss o
 layout share one running system, in registry order; :func:`run_one` heals what a fault left behind
 (a frozen or dead process, a cut or shaped link). ``long`` faults run only in the long variant.
 ``remanip fault run`` and ``tests/deploy/test_fault.py`` both go through :func:`run_one`.
+
+The workload (:data:`SCENARIO_TOML`): a 10 m line past three small obstacles with a brisk reference, so the
+base is moving (0.07 to 0.1 m/s) when a fault hits, and R_L kept 0.1 m above the base's radius, so that
+contact is a fault and not a near miss; about 130 s to complete.
 """
 
 from __future__ import annotations
@@ -34,6 +38,52 @@ from common.scenario import Scenario
 from deploy.fault_check import Deadlines, Row, Trial
 
 LAYOUTS = ("mesh", "tcp", "udp")
+
+#: the fault suite's scenario: a 10 m line past three small obstacles near the base's track, a brisk
+#: reference (the base moves at 0.07 to 0.1 m/s most of the way), about 130 s to complete
+SCENARIO_TOML = """\
+# Written by deploy/fault.py: the fault suite's scenario. R_L, R_U above the paper's so that the
+# obstacle field keeps 0.1 m between the base's footprint (radius 0.3 m) and an obstacle: contact is a real fault.
+name = "fault"
+description = "10 m line past three small obstacles, brisk reference: the fault suite's workload"
+seed = 7
+duration = 300.0
+
+[path]
+type = "line"
+start = [0.0, 0.0, 0.0]
+end = [10.0, 0.0, 0.0]
+
+[[obstacles]]
+type = "circle"
+centre = [1.5, -0.15]
+radius = 0.1
+
+[[obstacles]]
+type = "circle"
+centre = [4.0, -0.15]
+radius = 0.1
+
+[[obstacles]]
+type = "circle"
+centre = [6.5, -0.15]
+radius = 0.1
+
+[start]
+base = [0.0, -0.6, 0.0]
+
+[paper]
+v_ref = 0.1
+R_L = 0.4
+R_U = 0.7
+"""
+
+
+def write_scenario(directory: Path) -> Path:
+    """Write :data:`SCENARIO_TOML` as ``directory/fault.toml``; returns the path."""
+    p = directory / "fault.toml"
+    p.write_text(SCENARIO_TOML, encoding="utf-8")
+    return p
 
 
 @dataclass(frozen=True)

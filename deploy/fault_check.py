@@ -209,13 +209,15 @@ class Trial:
         self.require(blind <= limit, f"the base moved {blind:.2f} s after its last command (limit {limit:.2f} s)")
 
     def plant_time(self, t_before: float, t_after: float) -> None:
-        """Plant time across a stall: it must catch up, not stretch (fixed steps)."""
-        a = self.truth.get("truth", until=t_before)[-1:]
-        b = self.truth.get("truth", since=t_after + 1.0)[:1]
+        """Plant time across a stall of the plant: it must catch up (fixed steps), not stretch. Plant time minus the
+        plant's own clock, from the last sample sent before ``t_before`` to one sent a second after ``t_after``."""
+        tl = self.truth
+        a = [r for r in tl.get("truth", since=t_before - 2.0, until=t_before + 2.0) if tl.event_time(r) < t_before]
+        b = [r for r in tl.get("truth", since=t_after + 1.0, until=t_after + 4.0) if tl.event_time(r) > t_after + 1.0]
         if a and b:
-            dpt, dt = b[0]["pt"] - a[0]["pt"], b[0]["t"] - a[0]["t"]
-            self.note(f"plant time advanced {dpt:.2f} s over {dt:.2f} s of wall time")
-            self.require(abs(dpt - dt) < 0.2, f"plant time did not catch up ({dpt:.2f} s over {dt:.2f} s)")
+            lag = (b[0]["st"] - b[0]["pt"]) - (a[-1]["st"] - a[-1]["pt"])
+            self.note(f"plant time {1e3 * lag:.0f} ms behind its clock a second after the stall")
+            self.require(abs(lag) < 0.1, f"plant time did not catch up: {lag:.2f} s behind its clock")
 
     # ---------------------------------------------------------------- health counters
     def checkpoint(self, settle: float = 0.5) -> float:

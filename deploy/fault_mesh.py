@@ -187,10 +187,14 @@ def _down(T: Trial, name: str, seconds: float) -> tuple[float, float]:
 
 
 @fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (on-time ticks); base: reference stale -> "
-       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs)")
+       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs)",
+       known="rt_arm: after its own 2 s stall the arm enters its brake mode once (joint_state_lost +1, 4 runs of 4): "
+             "its own stall is partly taken for silent joint states; meanwhile it answers every one of the ~2000 "
+             "joint states queued during the stall (zenoh drops none), each with a torque for a state 2 s old")
 def freeze_arm(T: Trial) -> None:
     t0, t1 = _freeze(T, "arm", 2.0)
     _arm_gone(T, t1)
+    T.unchanged("arm", ("joint_state_lost",))  # its own 2 s stall is not taken for silent inputs
     T.recovered(t1, ("released", "tracking", "active"))
     T.ground_truth_safe(t0, now())
 
@@ -211,6 +215,8 @@ def freeze_plant(T: Trial) -> None:
     T.checkpoint()
     T.rose("arm", "joint_state_lost")
     T.rose("base", STALE, label="stale inputs")
+    trips = T.deltas("plant", ("watchdog_trips",))["watchdog_trips"]  # reported: the arm may lag the catch-up burst
+    T.note(f"plant watchdog trips after its own stall: {trips}")
     T.recovered(t1, ("released", "tracking", "active"))
     T.plant_time(t0, t1)
     T.ground_truth_safe(t0, now())

@@ -9,6 +9,7 @@ the one-way delay of the link.
 
 from __future__ import annotations
 
+import signal
 import statistics
 import time
 
@@ -101,6 +102,21 @@ def kill_router_rt(T: Trial) -> None:
     t0, t1 = _down(T, "router_rt", 2.0)
     T.note("ground truth unobservable during the outage (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("alive", "released", "ref", "commanded"))
+    T.checkpoint()
+    T.rose("plant", "watchdog_trips")
+    T.rose("plant", "base_cmd_timeouts")
+    T.ground_truth_safe(t0, now())
+
+
+@fault("SIGSTOP router_rt 2 s", "tcp", "a frozen router keeps its sockets open (no link error, within the lease): "
+       "plant and arm lose each other, the plant's watchdog brakes and its base times out to rest; after SIGCONT "
+       "the queued traffic flows and control resumes")
+def freeze_router_rt(T: Trial) -> None:
+    t0 = T.mark(T.sys.signal("router_rt", signal.SIGSTOP))
+    time.sleep(2.0)
+    t1 = T.sys.signal("router_rt", signal.SIGCONT)
+    T.note("ground truth unobservable while it is frozen (the rt probe's route is that router): judged by counters")
+    T.recovered(t1, ("released", "ref", "commanded", "tracking"))
     T.checkpoint()
     T.rose("plant", "watchdog_trips")
     T.rose("plant", "base_cmd_timeouts")

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.zenoh_config import free_port, tcp
-from deploy.fault_probe import Probe
+from deploy.fault_timeline import Probe
 from deploy.netns import RT_ADDR, TwoHosts
 from deploy.relay import RelayProcess
 from deploy.topology import CLI, RT_PRIORITY
@@ -43,53 +43,6 @@ STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "route
 STOP_TIMEOUT_S = 5.0
 #: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)
 RELAY_PRIORITY = 45
-
-#: the fault suite's scenario: a 10 m line past three small obstacles near the base's track, a brisk
-#: reference (the base moves at 0.07 to 0.1 m/s most of the way), about 130 s to complete
-SCENARIO_TOML = """\
-# Written by deploy/fault_system.py: the fault suite's scenario. R_L, R_U above the paper's so that the
-# obstacle field keeps 0.1 m between the base's footprint (radius 0.3 m) and an obstacle: contact is a real fault.
-name = "fault"
-description = "10 m line past three small obstacles, brisk reference: the fault suite's workload"
-seed = 7
-duration = 300.0
-
-[path]
-type = "line"
-start = [0.0, 0.0, 0.0]
-end = [10.0, 0.0, 0.0]
-
-[[obstacles]]
-type = "circle"
-centre = [1.5, -0.15]
-radius = 0.1
-
-[[obstacles]]
-type = "circle"
-centre = [4.0, -0.15]
-radius = 0.1
-
-[[obstacles]]
-type = "circle"
-centre = [6.5, -0.15]
-radius = 0.1
-
-[start]
-base = [0.0, -0.6, 0.0]
-
-[paper]
-v_ref = 0.1
-R_L = 0.4
-R_U = 0.7
-"""
-
-
-def write_scenario(directory: Path) -> Path:
-    """Write :data:`SCENARIO_TOML` as ``directory/fault.toml``; returns the path."""
-    p = directory / "fault.toml"
-    p.write_text(SCENARIO_TOML, encoding="utf-8")
-    return p
-
 
 @dataclass
 class Proc:
@@ -147,7 +100,11 @@ class System:
         self.echo = echo or (lambda s: None)
         self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix=f"remanip-fault-{kind}-"))
         self.workdir.mkdir(parents=True, exist_ok=True)
-        self.scenario = Path(scenario) if scenario else write_scenario(self.workdir)
+        if scenario is None:
+            from deploy.fault import write_scenario
+
+            scenario = write_scenario(self.workdir)
+        self.scenario = Path(scenario)
         self.procs: dict[str, Proc] = {}
         self.probes: dict[str, Probe] = {}
         self.net: TwoHosts | None = None

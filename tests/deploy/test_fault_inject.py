@@ -14,11 +14,10 @@ from hypothesis import strategies as st
 from common.errors import MessageError
 from common.messages import MAX_PAYLOAD, TOPICS, Odom, decode, encode, message_type
 from common.scenario import load
-from deploy.fault import FAULTS, LAYOUTS, matrix, select
+from deploy.fault import FAULTS, LAYOUTS, SCENARIO_TOML, matrix, select, write_scenario
 from deploy.fault_check import Deadlines, Row
 from deploy.fault_inject import BAD_KINDS, OUT_OF_RANGE, SENDER, bad_payload, forged, out_of_range, template
-from deploy.fault_probe import Timeline
-from deploy.fault_system import SCENARIO_TOML, write_scenario
+from deploy.fault_timeline import Timeline
 
 ALL_TOPICS = [*TOPICS, "plant/health", "telemetry/health"]
 
