@@ -45,6 +45,9 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
   set-points (the integral is frozen while the plant reports its brakes engaged);
 - ``stop()``: a final JointTorque with brake = True and zero torque.
+- resuming to track after the brakes, and after the IK has refused the command for ``RESEED_AFTER_S``
+  (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
+  measured pose (set-points = measured q), counted as ``reseed``.
 
 ``ArmParams.odometry_compensation``: the base pose is extrapolated between odometry samples with the
 velocity they carry (``rt_arm.estimator``); off by default, as in the paper.
@@ -77,6 +80,7 @@ from rt_arm.gripper import (
 from rt_arm.pid import JointPID
 
 _ZERO6 = (0.0,) * 6
+RESEED_AFTER_S = 0.2  #: [s] IK refusing the command this long restarts it from the measured pose
 
 
 class Freshness:
@@ -126,6 +130,7 @@ class ArmNode(Node):
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
+        self._refused = 0  #: consecutive Cartesian steps whose set-points the IK refused
         self._stall_total = 0.0  #: [s] this node's own lateness beyond tolerance, summed
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
@@ -196,6 +201,8 @@ class ArmNode(Node):
             self.C = 0.0
             self._publish_ref(js)
             return
+        if self.mode == "brake":
+            self._reseed(js)  # resuming after the brakes: from where the arm is, not where it was told to be
         self._enter("run", "")
         pose = self._base_pose(odom, now)
         pp = self.plant_p
@@ -212,9 +219,14 @@ class ArmNode(Node):
         if sp.status != OK:
             self.count(f"ik_{sp.status}")
         if sp.status in (OK, CLAMPED):
+            self._refused = 0
             self.r_g_cmd = base_to_world(sp.p, pose, pp.mount_xy, pp.mount_yaw)
             self.q_set = sp.q
             self._update_ff()
+        else:
+            self._refused += 1
+            if self._refused * self.dt_cart >= RESEED_AFTER_S:
+                self._reseed(js)  # e.g. the base pose jumped (plant restarted): the old command is out of reach
         # virtual vehicle on the arm's own error estimate
         r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
         self.e_norm = float(np.linalg.norm(r_dg - r_g))
@@ -226,6 +238,14 @@ class ArmNode(Node):
             self.count("laps")
         self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap,
                                     t_plant=js.stamp))
+
+    def _reseed(self, js: JointState) -> None:
+        """Restart the Cartesian command from the measured pose: set-points = measured q, r_g,cmd from them."""
+        self.q_set = js.q.tolist()
+        self.r_g_cmd = None
+        self._refused = 0
+        self._update_ff()
+        self.count("reseed")
 
     def _enter(self, mode: str, reason: str) -> None:
         if self.mode != mode:

@@ -277,3 +277,24 @@ def test_gravity_feed_forward_takes_the_load_off_the_integral():
     # left is Coulomb friction, about 14 N m on joint 2, as the odometry noise keeps the set-point moving)
     assert held[False][1] - held[True][1] == pytest.approx(g[1], abs=2.0)
     assert abs(held[True][1]) < abs(held[False][1])
+
+
+@pytest.mark.timeout(120)
+def test_a_jump_of_the_base_pose_restarts_the_command_and_tracking_resumes():
+    """A restarted plant comes back at its start pose: the arm's world-frame command is then out of reach. The IK
+    refuses it, and after RESEED_AFTER_S the arm restarts the command from where it is and tracks again."""
+    from rt_arm.node import RESEED_AFTER_S
+
+    rig = Rig(_scenario(v_ref=0.02))
+    rig.run(6.0)
+    s_before = rig.ref.value.s
+    w = rig.plant.world
+    for o in (w.base, w.odometry):  # the base (and what odometry says of it) is 0.2 m back at once; the
+        o.x -= 0.2                   # reference stays inside (R_min, R_max), so it need not wait for a base
+    rig.run(6.0 + 1.0)
+    assert rig.arm.counters.get("reseed", 0) >= 1, "the refused command was never restarted"
+    assert rig.arm.counters.get("ik_jump", 0) * rig.arm.dt_cart < 2 * RESEED_AFTER_S + 0.1
+    rig.run(6.0 + 10.0)
+    t, s, C, e = rig.arrays(t0=6.0 + 6.0)
+    assert s[-1] > s_before + 0.05, "the reference did not move again"
+    assert e.max() < 0.02, f"tracking did not resume: error {e.max() * 1000:.1f} mm"
