@@ -89,7 +89,7 @@ def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
             c = counters.get(r, {})
             missed = c.get(f"{topic}:missed", 0)
             drops = {k.split(":", 1)[1]: v for k, v in c.items()
-                     if k.startswith(f"{topic}:") and k.split(":", 1)[1] not in ("sent", "missed")}
+                     if k.startswith(f"{topic}:") and k.split(":", 1)[1] not in ("sent", "missed", "received")}
             tx, rx = _rate(watcher, sender, f"{topic}:sent"), _rate(watcher, r, f"{topic}:received")
             delivered = rx[0] / tx[0] if tx and tx[1] >= DELIVERY_MIN_MSGS and tx[0] > 0 else None
             if delivered is not None and rx is None:

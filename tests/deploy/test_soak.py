@@ -166,7 +166,7 @@ def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
 def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
     ok = _analyse(_watcher(missed=0, rss_end=100.0))
     row = next(r for r in ok["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
-    assert row["delivered"] == pytest.approx(1.0)
+    assert row["delivered"] == pytest.approx(1.0) and row["dropped"] == {} and row["received"] == 10000
     stalled = _analyse(_watcher(missed=0, rss_end=100.0, js_received=1200))  # the arm stopped hearing joint states
     row = next(r for r in stalled["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
     assert row["missed"] == 0 and row["delivered"] == pytest.approx(200 / 9000)
