@@ -238,7 +238,8 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
         watcher.run_sampler(procs)
         outcome = launcher.run()
         watcher.stop()
-        t_end = watcher.t()
+        # the end of the run: launcher.run() returns after the staged stop (and, recording, the summary: seconds)
+        t_end = min(watcher.t(), outcome.wall_s) if outcome.wall_s > 0 else watcher.t()
         missed_health = bus.link_counts()
         bus.close()
     finally:
