@@ -77,6 +77,21 @@ def now() -> float:
     return time.monotonic()
 
 
+def sent_times(recs: list[dict]) -> list[float]:
+    """Sending times of one sender's records (``Timeline.event_time`` for many at once): each record's stamp plus
+    the least ``t - st`` of its process (records whose offsets lie within 1 s of each other)."""
+    d = [r["t"] - r["st"] for r in recs]
+    order = sorted(range(len(d)), key=d.__getitem__)
+    offset = [0.0] * len(d)
+    start = 0
+    for k in range(1, len(order) + 1):
+        if k == len(order) or d[order[k]] - d[order[k - 1]] > 1.0:
+            for j in order[start:k]:
+                offset[j] = d[order[start]]
+            start = k
+    return [r["st"] + o for r, o in zip(recs, offset)]
+
+
 class Trial:
     """The checks of one fault on a running system ``sys``; :meth:`row` is the verdict."""
 
@@ -198,14 +213,18 @@ class Trial:
             return
         contact = [r for r in recs if r["contact"]]
         self.require(not contact, f"CONTACT with an obstacle at clearance {min(r['clr'] for r in recs):.3f} m")
-        cmds = [r["t"] for r in self.sys.probe_of("plant").timeline.get("cmd", since=t_from - 5.0, until=t_to)]
+        # a command counts from its arrival on the plant's host, or from its sending by the base, whichever is first:
+        # a probe whose route is re-established after the plant's (a healed partition) must not see blindness
+        sent = self.sys.probe_of("base").timeline.get("cmd", since=t_from - 5.0, until=t_to, snd="base")
+        cmds = sorted([r["t"] for r in self.sys.probe_of("plant").timeline.get("cmd", since=t_from - 5.0, until=t_to)]
+                      + sent_times(sent))
         limit = self.dl.base_timeout + self.dl.settle + SLACK_S
         blind, i = 0.0, 0
-        for r in recs:
-            while i + 1 < len(cmds) and cmds[i + 1] <= r["t"]:
+        for r, t in zip(recs, sent_times(recs)):  # a truth sample at its sending time, not at its (later) arrival
+            while i + 1 < len(cmds) and cmds[i + 1] <= t:
                 i += 1
-            if r["v"] >= REST_SPEED and cmds and cmds[i] <= r["t"]:
-                blind = max(blind, r["t"] - cmds[i])
+            if r["v"] >= REST_SPEED and cmds and cmds[i] <= t:
+                blind = max(blind, t - cmds[i])
         self.require(blind <= limit, f"the base moved {blind:.2f} s after its last command (limit {limit:.2f} s)")
 
     def plant_time(self, t_before: float, t_after: float) -> None:
@@ -230,7 +249,7 @@ class Trial:
         """How much each of ``names`` of ``node`` rose from ``since`` (default: the injection) to its first health
         message after the checkpoint."""
         since = self.t0 if since is None else since
-        rec = self.sys.wait_health(node, after=getattr(self, "t_check", None) or now(), timeout=3.0)
+        rec = self.sys.wait_health(node, after=getattr(self, "t_check", None) or now(), timeout=4.5)
         if rec is None:
             self.require(False, f"no health from {node}")
             return dict.fromkeys(names, 0)

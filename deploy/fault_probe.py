@@ -36,6 +36,8 @@ import threading
 import time
 from typing import Any
 
+import zenoh
+
 from common.errors import MessageError
 from common.messages import decode, message_type
 from common.zenoh_bus import key_expr
@@ -44,6 +46,10 @@ OBSERVED = ("plant/truth", "arm/gripper_ref", "base/cmd_vel", "plant/odom", "pla
 HEALTH_OF = ("plant", "arm", "base", "telemetry")
 RING = 16  #: real messages remembered per topic, for replay and forge
 FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
+#: [s] a "fresh" replay follows the real message by this much: late enough that a receiver a little behind has
+#: the original first, early enough to stay within common.zenoh_bus.RESTART_GAP_S (0.25 s) of it, beyond which
+#: the receiving bus would take the old seq for a restarted sender
+FRESH_DELAY_S = 0.08
 
 
 def _record(topic: str, m: Any, t: float) -> dict | None:
@@ -145,6 +151,7 @@ class _ProbeProcess:
                 if cmd.get("fresh"):
                     self._send(out, gap)
                     self._next(topic)
+                    time.sleep(FRESH_DELAY_S)
                 out += [(key, self._latest(topic, int(cmd.get("back", 0)))[0])] * n
             elif op == "forge":
                 _data, m = self._latest(topic)
@@ -173,7 +180,7 @@ class _ProbeProcess:
                 time.sleep(gap)
             if not self._n_sent:
                 self._t_first = time.monotonic()
-            self.session.put(key, p)
+            self.session.put(key, p, congestion_control=zenoh.CongestionControl.BLOCK)  # nothing injected is lost here
             self._n_sent += 1
         out.clear()
 
@@ -206,7 +213,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--port", type=int, default=7447)
     p.add_argument("--zenoh", default=None)
     p.add_argument("--connect", action="append", default=None)
+    p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority where permitted (0: none)")
     args = p.parse_args(argv)
+    if args.rt_priority:  # an observer the machine keeps waiting sees everything late
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+        except (OSError, AttributeError) as e:
+            print(f"probe: no SCHED_FIFO: {e}", file=sys.stderr, flush=True)
     opts = BusOptions(robot=args.robot, profile=args.zenoh, port=args.port,
                       connect=tuple(args.connect) if args.connect else None)
     bus = opts.open(WallClock(), f"probe-{os.getpid()}")

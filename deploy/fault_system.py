@@ -43,6 +43,8 @@ STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "route
 STOP_TIMEOUT_S = 5.0
 #: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)
 RELAY_PRIORITY = 45
+#: SCHED_FIFO priority of the probes (observers): below every node, above ordinary processes
+PROBE_PRIORITY = 30
 
 @dataclass
 class Proc:
@@ -182,7 +184,8 @@ class System:
             self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
         for host, args in self._bus_args.items():
             log = open(self.workdir / f"probe-{host}.log", "ab")
-            self.probes[host] = Probe(host, [*args, "--robot", self.robot], prefix=self._prefix(host), log=log)
+            rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
+            self.probes[host] = Probe(host, [*args, "--robot", self.robot, *rt], prefix=self._prefix(host), log=log)
         for name in self.members():
             self._add(name, self._node_argv(name)).start()
         self._wait(lambda: all(self.alive(n) for n in self.members()), deadline, "every node alive")
