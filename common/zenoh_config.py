@@ -78,6 +78,11 @@ LOWLATENCY: dict[str, Any] = {
     "transport/unicast/lowlatency": True,
     "transport/unicast/qos/enabled": False,
 }
+#: Zenoh's own default, the queued transport (batching, QoS priorities): as overrides, for comparisons
+QUEUED: dict[str, Any] = {
+    "transport/unicast/lowlatency": False,
+    "transport/unicast/qos/enabled": True,
+}
 
 
 def tcp(host: str, port: int) -> str:

@@ -7,8 +7,9 @@ Figures, never assertions (the VM is shared and noisy), all measured in one run:
 - round trip between two OS processes, a JointState-sized message each way [us], p50 / p99 / max:
   a raw TCP socket ping-pong (the floor), raw Zenoh bytes (express publishers), and the full
   ZenohBus path (JointState out, JointTorque back, encode + validate + decode on both sides:
-  what the 1 kHz joint_state -> joint_torque loop pays), each also with Zenoh's low-latency
-  transport; with their ratios to the floor. The variants take turns, one round trip each, so
+  what the 1 kHz joint_state -> joint_torque loop pays), each with Zenoh's queued transport
+  (``QUEUED``, Zenoh's own default) and with the low-latency one (the mesh profile's default since
+  docs/performance.md, "Tuning"); with their ratios to the floor. The variants take turns, one round trip each, so
   they share the machine's load.
 """
 
@@ -40,7 +41,7 @@ from common.messages import (
     encode,
 )
 from common.stats import TaskStats
-from common.zenoh_config import free_port, tcp
+from common.zenoh_config import QUEUED, free_port, tcp
 
 JS, JT = "plant/joint_state", "arm/joint_torque"
 NO_GOSSIP = {"scouting/gossip/enabled": False}
@@ -128,7 +129,7 @@ def pong_zenoh(port: int, robot: str, lowlatency: bool) -> None:
     from common.zenoh_bus import ZenohBus, key_expr
 
     bus = ZenohBus(WallClock(), "bench_pong", robot=robot, listen=[tcp("127.0.0.1", port)], connect=[],
-                   overrides=NO_GOSSIP, lowlatency=lowlatency)
+                   overrides=NO_GOSSIP | ({} if lowlatency else QUEUED), lowlatency=lowlatency)
     torque = bus.publisher(JT)
     bus.subscribe(JS, lambda m: torque.put(JointTorque(tau=m.q, js_seq=m.seq)))
     raw = bus.session.declare_publisher(key_expr(robot, "bench/pong"), express=True)
@@ -180,7 +181,7 @@ class ZenohPing:
         from common.zenoh_bus import ZenohBus, key_expr
 
         self.bus = ZenohBus(WallClock(), "bench_ping", robot=robot, listen=[], connect=[tcp("127.0.0.1", port)],
-                            overrides=NO_GOSSIP, lowlatency=lowlatency)
+                            overrides=NO_GOSSIP | ({} if lowlatency else QUEUED), lowlatency=lowlatency)
         if not self.bus.wait_for_nodes(["bench_pong"], 10.0):
             raise RuntimeError("the pong session never came up")
         self.event = threading.Event()
