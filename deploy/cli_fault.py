@@ -71,7 +71,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         rows = run_faults(faults, workdir=workdir, scenario=scenario, echo=lambda s: typer.echo(s, err=True))
         table = matrix(rows)
         typer.echo(table)
-        bad = [r.fault for r in rows if not r.ok]
+        bad = [r.fault + (" (known defect)" if any(p.startswith("known defect") for p in r.problems) else "")
+               for r in rows if not r.ok]
         summary = (f"{len(rows) - len(bad)} of {len(rows)} rows hold ({time.monotonic() - t0:.0f} s wall)"
                    + (f"; NOT holding: {', '.join(bad)}" if bad else ""))
         typer.echo(summary)
