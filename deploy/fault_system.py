@@ -113,6 +113,7 @@ class System:
         self.relay: RelayProcess | None = None
         self.recordings: list[Path] = []
         self._bus_args: dict[str, list[str]] = {}
+        self._logs: list = []
         self._closed = False
 
     # ---------------------------------------------------------------- layout
@@ -154,7 +155,7 @@ class System:
         relayed = f"{proto}/127.0.0.1:{p_relay}"
         fwd = [(f"127.0.0.1:{p_relay}", f"{RT_ADDR}:{p_link}")]
         self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
-                                  prefix=self._prefix("linux"), log=open(self.workdir / "relay.log", "ab"),
+                                  prefix=self._prefix("linux"), log=self._log("relay.log"),
                                   rt_priority=RELAY_PRIORITY if self.rt else 0)
         self._add("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", tcp("127.0.0.1", p_rt),
                                       "--listen", link])
@@ -183,7 +184,7 @@ class System:
             r.start()
             self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
         for host, args in self._bus_args.items():
-            log = open(self.workdir / f"probe-{host}.log", "ab")
+            log = self._log(f"probe-{host}.log")
             rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
             self.probes[host] = Probe(host, [*args, "--robot", self.robot, *rt], prefix=self._prefix(host), log=log)
         for name in self.members():
@@ -192,6 +193,11 @@ class System:
         self._wait(lambda: self.truth_probe.timeline.last("truth") is not None, deadline, "ground truth")
         self.echo(f"{self.kind} system up ({', '.join(f'{k} {v}' for k, v in self.ports.items())}); "
                   f"logs in {self.workdir}")
+
+    def _log(self, name: str):
+        f = open(self.workdir / name, "ab")  # closed by close(), after the child it serves
+        self._logs.append(f)
+        return f
 
     def _wait(self, cond: Callable[[], bool], deadline: float, what: str) -> None:
         while not cond():
@@ -233,6 +239,8 @@ class System:
             pr.close()
         if self.net is not None:
             self.net.close()
+        for f in self._logs:
+            f.close()
 
     def __enter__(self) -> System:
         return self.start()
