@@ -124,7 +124,9 @@ def freeze_router_rt(T: Trial) -> None:
 
 
 @fault("kill -9 router_linux", "tcp", "the linux host is cut off: the plant times the base out to rest; base and "
-       "telemetry reconnect to the restarted router")
+       "telemetry reconnect to the restarted router",
+       long=True)  # long variant: once in a loaded CI-like run the rest of the base was never seen by the probe
+
 def kill_router_linux(T: Trial) -> None:
     t0, t1 = _down(T, "router_linux", 2.0)
     _cut(T, t0, t1)
