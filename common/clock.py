@@ -9,17 +9,18 @@ from __future__ import annotations
 
 import heapq
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 
-class Clock:
+class Clock(ABC):
     """What a node sees of time."""
 
     virtual = False
 
-    def now(self) -> float:  # pragma: no cover - interface
+    @abstractmethod
+    def now(self) -> float:
         """Current time [s] on this clock's time line."""
-        raise NotImplementedError("Clock is an interface; use WallClock or VirtualClock")
 
 
 class WallClock(Clock):

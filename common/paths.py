@@ -9,6 +9,7 @@ with :meth:`Path.max_abs_z`.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,16 +17,18 @@ import numpy as np
 from common.errors import ParamError
 
 
-class Path:
+class Path(ABC):
     """Base of every path: subclasses give ``p(s)`` and ``dp(s)``; the rest is derived."""
 
     closed = False  #: True when p(1) == p(0) and the path may be repeated
 
-    def p(self, s: float) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def p(self, s: float) -> np.ndarray:
+        """Point p(s) [m], world frame, s in [0, 1]."""
 
-    def dp(self, s: float) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abstractmethod
+    def dp(self, s: float) -> np.ndarray:
+        """Derivative p'(s) = dp/ds [m per unit s]."""
 
     def speed(self, s: float) -> float:
         """||p'(s)|| [m per unit s]."""

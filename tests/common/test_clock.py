@@ -101,8 +101,8 @@ def test_virtual_runs_are_deterministic():
 
 
 def test_clock_interface_and_flags():
-    with pytest.raises(NotImplementedError):
-        Clock().now()
+    with pytest.raises(TypeError):  # an interface: only WallClock and VirtualClock can be made
+        Clock()
     assert VirtualClock.virtual and not WallClock.virtual
 
 
