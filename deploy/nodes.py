@@ -7,8 +7,6 @@ Neither mode has control logic of its own.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from common.bus import Bus
@@ -28,15 +26,10 @@ def initial_q(scenario: Scenario) -> np.ndarray:
     if scenario.q_start is not None:
         return np.array(scenario.q_start, dtype=float)
     from rt_arm import ik
+    from rt_arm.gripper import world_to_base
 
-    x, y, th = scenario.base_start
     pp = scenario.params.plant
-    c, s = math.cos(th), math.sin(th)
-    r_b = np.array([x + c * pp.mount_xy[0] - s * pp.mount_xy[1], y + s * pp.mount_xy[0] + c * pp.mount_xy[1], 0.0])
-    d = scenario.path.p(0.0) - r_b
-    a = -(th + pp.mount_yaw)
-    ca, sa = math.cos(a), math.sin(a)
-    p_shoulder = np.array([ca * d[0] - sa * d[1], sa * d[0] + ca * d[1], d[2]])
+    p_shoulder = world_to_base(scenario.path.p(0.0), scenario.base_start, pp.mount_xy, pp.mount_yaw)
     return ik.nearest_position(p_shoulder, ik.Q_HOME)
 
 
