@@ -42,6 +42,15 @@ def _figure(w: float, h: float, rows: int = 1):
     return fig, [fig.add_subplot(rows, 1, i + 1) for i in range(rows)]
 
 
+def _style(ax, xlabel: str, ylabel: str, title: str) -> None:
+    """Axis labels, title, legend and grid, the same on every figure."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=7)
+    ax.grid(alpha=0.3)
+
+
 def _at(t_from: np.ndarray, v_from: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Columns of ``v_from`` sampled at times ``t`` [s] (linear interpolation)."""
     return np.column_stack([np.interp(t, t_from, v_from[:, j]) for j in range(v_from.shape[1])])
@@ -72,11 +81,7 @@ def plot_paths(data: Data, sc: Scenario, out: Path, join_every_s: float = 1.0) -
             ax.plot([b[k, 0], g[k, 0]], [b[k, 1], g[k, 1]], color="0.3", lw=0.5,
                     label=f"simultaneous positions (every {join_every_s:g} s)" if k == 0 else None)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{sc.name}: base and gripper paths")
-    ax.legend(loc="best", fontsize=7)
-    ax.grid(alpha=0.3)
+    _style(ax, "x [m]", "y [m]", f"{sc.name}: base and gripper paths")
     fig.savefig(out)
     return out
 
@@ -95,11 +100,7 @@ def plot_distance(data: Data, sc: Scenario, out: Path) -> Path:
         ax.axhline(v, color="tab:red" if ls == "-" else "0.4", lw=0.9, ls=ls)
         ax.annotate(f"{name}", (1.0, v), xycoords=("axes fraction", "data"), xytext=(3, -3),
                     textcoords="offset points", fontsize=7)
-    ax.set_xlabel("reference x [m]")
-    ax.set_ylabel("distance [m]")
-    ax.set_title(f"{sc.name}: reference-base distance")
-    ax.legend(loc="best", fontsize=7)
-    ax.grid(alpha=0.3)
+    _style(ax, "reference x [m]", "distance [m]", f"{sc.name}: reference-base distance")
     fig.savefig(out)
     return out
 
@@ -112,11 +113,7 @@ def plot_error(data: Data, sc: Scenario, out: Path) -> Path:
     if "metrics/gripper_error_est" in data:
         te, ee = data["metrics/gripper_error_est"]
         ax.plot(te, 1e3 * ee[:, 0], color="tab:blue", lw=0.8, alpha=0.7, label="arm's estimate")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("gripper error [mm]")
-    ax.set_title(f"{sc.name}: gripper error")
-    ax.legend(loc="best", fontsize=7)
-    ax.grid(alpha=0.3)
+    _style(ax, "time [s]", "gripper error [mm]", f"{sc.name}: gripper error")
     f, a = spectrum(t, e[:, 0])
     odom = sc.params.rates.odom_hz
     f_hi = min(f[-1] if len(f) else 10.0, 4 * odom)
