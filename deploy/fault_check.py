@@ -24,6 +24,7 @@ from common.scenario import Scenario
 SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
 REST_SPEED = 0.005  #: [m/s] the base is at rest below this
 MOVING_SPEED = 0.02  #: [m/s] a fault on a moving base is injected above this
+HEALTH_FRESH_S = 2.5  #: [s] a node whose health (1 Hz) the probe has not had for this long is not observed
 #: [s] longest wait for the system to resume after a fault clears: a restarted process starts in 1 to 2 s on
 #: a quiet machine, but took up to 35 s here while three systems ran at once (measured)
 RECOVER_S = 30.0
@@ -130,7 +131,7 @@ class Trial:
         while now() < end:
             tr = self.truth.last("truth")
             ok = (all(self.sys.alive(n) for n in self.sys.members()) and tr is not None and now() - tr["t"] < 0.3
-                  and not tr["braked"])
+                  and not tr["braked"] and not self._silent())
             if ok and (not moving or tr["v"] > MOVING_SPEED):
                 return
             time.sleep(0.05)
@@ -138,8 +139,14 @@ class Trial:
         if tr is None or now() - tr["t"] > 0.3 or not all(self.sys.alive(n) for n in self.sys.members()):
             raise RuntimeError(f"the system is not running before the fault (alive: "
                                f"{[n for n in self.sys.members() if self.sys.alive(n)]})")
+        if self._silent():
+            raise RuntimeError(f"the probe receives nothing from {', '.join(self._silent())} before the fault")
         if moving:
             self.note(f"(base at {tr['v']:.3f} m/s when injected)")
+
+    def _silent(self) -> list[str]:
+        """Running nodes whose health (1 Hz) has not reached the probe lately: a link the fault would miss."""
+        return [n for n in self.sys.members() if self.sys.health(n, after=now() - HEALTH_FRESH_S) is None]
 
     # ---------------------------------------------------------------- ground truth
     def _deadline(self, label: str, t: float | None, deadline: float, what: str) -> float | None:

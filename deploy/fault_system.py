@@ -45,6 +45,8 @@ STOP_TIMEOUT_S = 5.0
 RELAY_PRIORITY = 45
 #: SCHED_FIFO priority of the probes (observers): below every node, above ordinary processes
 PROBE_PRIORITY = 30
+#: [s] how long a probe may go without data from a running node at start-up before it is started again
+LINK_WAIT_S = 8.0
 
 @dataclass
 class Proc:
@@ -183,16 +185,45 @@ class System:
         for r in [p for n, p in self.procs.items() if n.startswith("router")]:
             r.start()
             self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
-        for host, args in self._bus_args.items():
-            log = self._log(f"probe-{host}.log")
-            rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
-            self.probes[host] = Probe(host, [*args, "--robot", self.robot, *rt], prefix=self._prefix(host), log=log)
+        for host in self._bus_args:
+            self.probes[host] = self._probe(host)
         for name in self.members():
             self._add(name, self._node_argv(name)).start()
         self._wait(lambda: all(self.alive(n) for n in self.members()), deadline, "every node alive")
         self._wait(lambda: self.truth_probe.timeline.last("truth") is not None, deadline, "ground truth")
+        self._wait_links(deadline)
         self.echo(f"{self.kind} system up ({', '.join(f'{k} {v}' for k, v in self.ports.items())}); "
                   f"logs in {self.workdir}")
+
+    def _wait_links(self, deadline: float) -> None:
+        """Wait until each probe receives every node of its view directly (their health, 1 Hz): alive tokens and
+        ground truth alone do not prove it, and in the mesh a peer forwards no data between two others. A probe
+        whose link to a node has not come up within ``LINK_WAIT_S`` is started again, once (seen in CI under
+        load: a probe that received the plant's truth, the others' health and the arm's liveliness but none of the
+        arm's data, so every injection towards the arm went nowhere)."""
+        for attempt in (1, 2):
+            end = min(deadline, time.monotonic() + LINK_WAIT_S)
+            missing = self._unlinked()
+            while missing and time.monotonic() < end:
+                time.sleep(0.1)
+                missing = self._unlinked()
+            if not missing:
+                return
+            if attempt == 1:
+                self.echo(f"probe sees no data from {', '.join(missing)} yet: starting the probe(s) again")
+                for host in {self.host(n) for n in missing}:
+                    self.probes[host].close()
+                    self.probes[host] = self._probe(host)
+        raise TimeoutError(f"the probe(s) receive nothing from {', '.join(missing)}: see the logs in {self.workdir}")
+
+    def _unlinked(self) -> list[str]:
+        t = time.monotonic() - LINK_WAIT_S
+        return [n for n in self.members() if self.health(n, after=t) is None]
+
+    def _probe(self, host: str) -> Probe:
+        rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
+        return Probe(host, [*self._bus_args[host], "--robot", self.robot, *rt], prefix=self._prefix(host),
+                     log=self._log(f"probe-{host}.log"))
 
     def _log(self, name: str):
         f = open(self.workdir / name, "ab")  # closed by close(), after the child it serves
