@@ -193,14 +193,13 @@ def _down(T: Trial, name: str, seconds: float) -> tuple[float, float]:
 
 
 @fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (on-time ticks); base: reference stale -> "
-       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs)",
-       known="rt_arm: after its own 2 s stall the arm enters its brake mode once (joint_state_lost +1, 4 runs of 4): "
-             "its own stall is partly taken for silent joint states; meanwhile it answers every one of the ~2000 "
-             "joint states queued during the stall (zenoh drops none), each with a torque for a state 2 s old")
+       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs) and "
+       "answers none of the joint states queued during the stall (joint_state_late)")
 def freeze_arm(T: Trial) -> None:
     t0, t1 = _freeze(T, "arm", 2.0)
     _arm_gone(T, t1)
     T.unchanged("arm", ("joint_state_lost",))  # its own 2 s stall is not taken for silent inputs
+    T.rose("arm", "joint_state_late")  # the backlog queued during the stall is not answered
     T.recovered(t1, ("released", "tracking", "active"))
     T.ground_truth_safe(t0, now())
 
@@ -267,10 +266,7 @@ def kill_base(T: Trial) -> None:
 
 
 @fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
-       "velocity; restarted (at the scenario's start pose), control resumes",
-       known="rt_arm: after the base pose jumps (the restarted world is back at the start), every IK step is refused "
-             "as a branch switch (ik_jump at 65 Hz) and the commanded gripper never moves again: the arm holds, "
-             "tracking does not resume until the arm restarts")
+       "velocity; restarted (at the scenario's start pose), control resumes")
 def kill_plant(T: Trial) -> None:
     t0, t1 = _down(T, "plant", 2.0)
     T.base_zero()

@@ -44,6 +44,8 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   (the plant keeps the last one; its own 50 ms watchdog brakes); older than ``ArmParams.js_brake_s``:
   brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
   set-points (the integral is frozen while the plant reports its brakes engaged);
+- a joint state arriving more than ``Safety.torque_timeout_s`` later than the quickest transit seen (the
+  backlog queued while this process was frozen) is not answered, counted as ``joint_state_late``;
 - ``stop()``: a final JointTorque with brake = True and zero torque.
 - resuming to track after the brakes, and after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
@@ -59,13 +61,14 @@ import math
 
 import numpy as np
 
-from common.bus import Bus, Slot
+from common.bus import Bus
 from common.clock import Clock
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
 from rt_arm.estimator import predict_pose
+from rt_arm.freshness import Freshness, OwnStalls, Transit
 from rt_arm.gripper import (
     CLAMPED,
     OK,
@@ -81,23 +84,6 @@ from rt_arm.pid import JointPID
 
 _ZERO6 = (0.0,) * 6
 RESEED_AFTER_S = 0.2  #: [s] IK refusing the command this long restarts it from the measured pose
-
-
-class Freshness:
-    """Age [s] of an input slot, minus the time the receiver itself was stalled since that input last changed."""
-
-    __slots__ = ("slot", "_count", "_stall_at_rx")
-
-    def __init__(self, slot: Slot) -> None:
-        self.slot = slot
-        self._count = -1
-        self._stall_at_rx = 0.0
-
-    def age(self, now: float, stall_total: float) -> float:
-        if self.slot.count != self._count:
-            self._count = self.slot.count
-            self._stall_at_rx = stall_total
-        return self.slot.age(now) - (stall_total - self._stall_at_rx)
 
 
 class ArmNode(Node):
@@ -116,7 +102,9 @@ class ArmNode(Node):
         self.pid = JointPID.from_params(prm.arm, prm.plant, prm.rates.pid_hz)
         self.js = self.latest("plant/joint_state")
         self.odom = self.latest("plant/odom")
-        self._js_fresh, self._odom_fresh = Freshness(self.js), Freshness(self.odom)
+        self.stalls = OwnStalls()  #: this node's own lateness beyond tolerance (not blamed on its inputs)
+        self._js_fresh, self._odom_fresh = Freshness(self.js, self.stalls), Freshness(self.odom, self.stalls)
+        self._js_transit = Transit()
         self.pub_tau = self.publisher("arm/joint_torque")
         self.pub_ref = self.publisher("arm/gripper_ref")
         # state
@@ -131,7 +119,6 @@ class ArmNode(Node):
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
         self._refused = 0  #: consecutive Cartesian steps whose set-points the IK refused
-        self._stall_total = 0.0  #: [s] this node's own lateness beyond tolerance, summed
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
         else:
@@ -154,6 +141,9 @@ class ArmNode(Node):
         if not math.isfinite(sum(q) + sum(dq)):
             self.count("joint_state_nonfinite")
             return
+        if self._js_transit.late(self.js.t_rx, msg.stamp) > self.safety.torque_timeout_s:
+            self.count("joint_state_late")  # queued while this process stalled: not answered (see freshness.py)
+            return
         self._last_js_seq = msg.seq
         if self.q_set is None:
             self.q_set = q  # the first command holds the measured pose
@@ -170,7 +160,7 @@ class ArmNode(Node):
         if self._t_cart is not None:
             excess = now - self._t_cart - self.dt_cart - self.safety.ontime_tolerance_s
             if excess > 0.0:
-                self._stall_total += excess
+                self.stalls.add(now, excess)
                 self.count("own_stall")
         self._t_cart = now
 
@@ -182,7 +172,7 @@ class ArmNode(Node):
             self.count("wait_joint_state")  # Cartesian ticks spent waiting for the first joint state
             self._brake()
             return
-        js_age = self._js_fresh.age(now, self._stall_total)
+        js_age = self._js_fresh.age(now)
         if js_age > self.arm.js_brake_s:
             self._enter("brake", "joint_state_lost")
             self._brake()
@@ -196,7 +186,7 @@ class ArmNode(Node):
         if odom is None:
             self.count("waiting_odom")
             return
-        if self._odom_fresh.age(now, self._stall_total) > self.safety.odom_stale_s:
+        if self._odom_fresh.age(now) > self.safety.odom_stale_s:
             self._enter("hold_odom", "odom_stale")
             self.C = 0.0
             self._publish_ref(js)

@@ -244,22 +244,6 @@ def test_runs_on_the_wall_clock_and_stops_safely():
     assert h.value is not None and "cart" in h.value.tasks
 
 
-def test_freshness_does_not_blame_the_sender_for_the_receivers_own_stall():
-    from common.bus import Slot
-    from rt_arm.node import Freshness
-
-    slot = Slot("plant/joint_state")
-    f = Freshness(slot)
-    assert f.age(0.0, 0.0) == float("inf")  # nothing received yet
-    slot.t_rx, slot.count = 1.0, 1
-    assert f.age(1.004, 0.0) == pytest.approx(0.004)
-    # the receiver stalled 50 ms since the message: only the on-time part counts
-    assert f.age(1.06, 0.05) == pytest.approx(0.01)
-    # a new message resets the reference point of the stall total
-    slot.t_rx, slot.count = 1.07, 2
-    assert f.age(1.08, 0.05) == pytest.approx(0.01)
-
-
 @pytest.mark.timeout(60)
 def test_gravity_feed_forward_takes_the_load_off_the_integral():
     from common.puma560 import gravity
