@@ -10,7 +10,8 @@ Nodes cannot tell which implementation they have (STYLE.md, habit 5):
 
 Both apply the same receive rules in :meth:`Bus._deliver`: a message older than or equal
 to the last one from the same sender (``seq``, duplicates, reordering) is dropped and
-counted; a much smaller seq means the sender restarted and is accepted. A seq that jumps
+counted, unless it comes from a restarted sender (:func:`restarted`: numbered afresh after a
+silence, with a newer stamp), which is accepted and counted in ``restarts``. A seq that jumps
 ahead counts the skipped numbers as ``missed`` (messages this receiver never saw: lost on
 the way, or reordered and then dropped); with the publishers' own counts (``sent``) these
 are the loss figures every node's health carries (:meth:`Bus.link_counts`).
@@ -30,8 +31,32 @@ from common.messages import Message, decode, encode, message_type
 
 log = logging.getLogger("remanip.bus")
 
-#: a seq this far below the last one from a sender means that sender restarted
+#: a seq this far below the last one from a sender, stamped no earlier, means that sender restarted
 RESTART_WINDOW = 1000
+#: [s] a sender silent this long that resumes with a lower seq and a newer stamp is a restarted process
+RESTART_GAP_S = 0.25
+#: [s] a sender silent this long that resumes with a lower seq is a new process whatever its stamps (a rebooted
+#: host: a new clock)
+REBOOT_GAP_S = 5.0
+
+
+def restarted(seq: int, last_seq: int, stamp: float, last_stamp: float, silence: float) -> bool:
+    """Whether a message numbered ``seq`` <= ``last_seq`` comes from a new process of its sender, not from the past.
+
+    restarted = (silence >= RESTART_GAP_S and stamp > last_stamp)
+                or (last_seq - seq >= RESTART_WINDOW and stamp >= last_stamp)
+                or silence >= REBOOT_GAP_S
+
+    ``silence`` [s] is the receiver's time since it accepted that sender's last message. A restart takes far longer
+    than RESTART_GAP_S, and a restarted process on the same host stamps with the same monotonic clock, so its stamps
+    are newer; a duplicate or a late copy carries the stamp it was sent with, no newer than the last accepted one,
+    however late it arrives.
+    """
+    if silence >= REBOOT_GAP_S:
+        return True
+    if silence >= RESTART_GAP_S and stamp > last_stamp:
+        return True
+    return last_seq - seq >= RESTART_WINDOW and stamp >= last_stamp
 
 
 class Slot:
@@ -85,6 +110,9 @@ class Bus:
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
         self._last_seq: dict[tuple[str, str], int] = {}
+        self._last_stamp: dict[tuple[str, str], float] = {}  #: sender's stamp of its last accepted message
+        self._last_rx: dict[tuple[str, str], float] = {}  #: when it was accepted, on this receiver's clock
+        self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted (lower seq)
         self._warned: dict[tuple[str, str], float] = {}
         self.warn_interval = 5.0  #: [s] at most one warning per (topic, reason) in this interval
 
@@ -165,14 +193,16 @@ class Bus:
     def _deliver(self, topic: str, msg: Message) -> None:
         key = (topic, msg.sender)  # type: ignore[attr-defined]
         last = self._last_seq.get(key)
-        seq = msg.seq  # type: ignore[attr-defined]
+        seq, stamp, now = msg.seq, msg.stamp, self.clock.now()  # type: ignore[attr-defined]
         if last is not None and seq != last + 1:  # not the next one: old (dropped), restarted, or after a gap
-            if last - RESTART_WINDOW < seq <= last:
-                self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
-                return
             if seq > last:
                 self.missed[topic] += seq - last - 1
-        self._last_seq[key] = seq
+            elif restarted(seq, last, stamp, self._last_stamp[key], now - self._last_rx[key]):
+                self.restarts[topic] += 1
+            else:
+                self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
+                return
+        self._last_seq[key], self._last_stamp[key], self._last_rx[key] = seq, stamp, now
         self.received[topic] += 1
         slot = self._slots.get(topic)
         if slot is not None:

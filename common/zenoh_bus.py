@@ -11,10 +11,9 @@ is counted (reason ``"callback"``) and logged, never propagated into Zenoh.
 Restarts: a restarted process numbers its messages from 1 again, and its first messages
 may be lost before the routes are set up, so the seq rule alone (a much smaller seq) would
 drop a restarted sender's stream until it passed the old count, a long time for a 2 Hz
-topic. Two signals reset a sender's numbering here: its node's liveliness token going
-away, and a lower seq after :data:`RESTART_GAP_S` of silence (a process restart takes far
-longer, and one TCP link never reorders). Each silence-detected restart is counted in
-``restarts``.
+topic. Two signals reset a sender's numbering: its node's liveliness token going away
+(here), and the shared rule :func:`common.bus.restarted` (a lower seq after a silence, with
+a newer stamp; counted in ``restarts``).
 
 Publishers are declared ``express`` (no batching delay). No warm-up put is made: the
 first put on a fresh publisher costs about 20 us more than the next ones (1 to 2 us,
@@ -42,7 +41,6 @@ import logging
 import threading
 import time
 import weakref
-from collections import Counter
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -51,15 +49,13 @@ import zenoh
 
 from common.bus import Bus
 from common.clock import Clock
-from common.errors import BusError, MessageError
-from common.messages import Message, decode, encode, message_type
+from common.errors import BusError
+from common.messages import Message, encode
 from common.zenoh_config import DEFAULT_PORT, mesh_endpoints, zenoh_config
 
 log = logging.getLogger("remanip.zenoh")
 
 ROBOT = "xr4000"  #: default robot name in key expressions
-#: [s] a sender silent this long that resumes with a lower seq is a restarted process, not reordering
-RESTART_GAP_S = 0.25
 
 
 def key_expr(robot: str, topic: str) -> str:
@@ -117,8 +113,6 @@ class ZenohBus(Bus):
         except Exception as e:
             raise BusError(f"{node}: cannot open a zenoh session: {e}") from None
         self._lock = threading.Lock()
-        self._last_rx: dict[tuple[str, str], float] = {}
-        self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted by silence
         self._alive: set[str] = set()
         self._alive_cv = threading.Condition()
         self._pubs: dict[str, zenoh.Publisher] = {}
@@ -137,7 +131,7 @@ class ZenohBus(Bus):
 
     def _declare_subscriber(self, topic: str) -> None:
         self._check_open()
-        cls, lock, on_bytes = message_type(topic), self._lock, self._on_bytes
+        lock, on_bytes = self._lock, self._receive_bytes
 
         def on_sample(sample: zenoh.Sample) -> None:
             data = sample.payload.to_bytes()
@@ -145,31 +139,12 @@ class ZenohBus(Bus):
                 if self._closed:  # closing: no node callback may publish while publishers are undeclared
                     return
                 try:
-                    on_bytes(topic, cls, data)
+                    on_bytes(topic, data)
                 except Exception as e:  # a node callback failed: count it, keep the transport alive
                     self.drop(topic, "callback", f"{type(e).__name__}: {e}")
                     log.debug("callback on %s failed", topic, exc_info=True)
 
         self._subs.append(self.session.declare_subscriber(key_expr(self.robot, topic), on_sample))
-
-    def _on_bytes(self, topic: str, cls: type[Message], data: bytes) -> None:
-        """Decode, recognise a restarted sender, then the shared receive rules (under ``_lock``)."""
-        try:
-            msg = decode(cls, data)
-        except MessageError as e:
-            self.drop(topic, e.reason, e.detail)
-            return
-        key = (topic, msg.sender)  # type: ignore[attr-defined]
-        now = self.clock.now()
-        last = self._last_seq.get(key)
-        if last is not None and msg.seq <= last and now - self._last_rx.get(key, now) >= RESTART_GAP_S:  # type: ignore[attr-defined]
-            del self._last_seq[key]  # silent, then numbering from lower down: a new process of that name
-            self.restarts[topic] += 1
-        try:
-            self._deliver(topic, msg)
-        finally:  # a node callback may raise: the message was accepted all the same
-            if self._last_seq.get(key) == msg.seq:  # type: ignore[attr-defined]
-                self._last_rx[key] = now
 
     def _send(self, topic: str, msg: Message) -> None:
         pub = self._pubs.get(topic)

@@ -47,8 +47,8 @@ HEALTH_OF = ("plant", "arm", "base", "telemetry")
 RING = 16  #: real messages remembered per topic, for replay and forge
 FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
 #: [s] a "fresh" replay follows the real message by this much: late enough that a receiver a little behind has
-#: the original first, early enough to stay within common.zenoh_bus.RESTART_GAP_S (0.25 s) of it, beyond which
-#: the receiving bus would take the old seq for a restarted sender
+#: the original first, as soon as a network duplicate comes (a later one is dropped all the same: its stamp is
+#: old, so common.bus.restarted does not take it for a restarted sender)
 FRESH_DELAY_S = 0.08
 
 

@@ -9,13 +9,14 @@ identically for one seed; the codec path refuses what the wire codec refuses, as
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
 import numpy as np
 import pytest
 
-from common.bus import RESTART_WINDOW, InMemoryBus, Link
+from common.bus import REBOOT_GAP_S, RESTART_GAP_S, RESTART_WINDOW, InMemoryBus, Link, restarted
 from common.clock import VirtualClock, WallClock
 from common.errors import BusError
 from common.messages import CmdVel, JointState, Odom
@@ -133,6 +134,57 @@ def test_sender_restart_is_accepted():
     restarted.put(js(2.0))
     assert slot.count == 2 and slot.value.seq == 1 and slot.value.q[0] == 2.0
     assert not arm.drops
+
+
+def test_a_late_copy_after_a_silence_is_still_old_but_a_restarted_sender_is_new():
+    """The restart rule judges by stamp as well as by silence: a duplicate arriving 0.3 s late on a 2 Hz stream
+    carries its old stamp and is dropped; a new process of the sender, numbering from 1, stamps later."""
+    clock, hub, plant, arm = hub_and_views()
+    slot = arm.latest(JS)
+    pub = plant.publisher(JS)
+    pub.seq = 40
+    first = pub.put(js(1.0))
+    clock.t = 0.5
+    arm._deliver(JS, dataclasses.replace(first))  # the same message again, 0.5 s later
+    assert slot.count == 1 and arm.drop_counts() == {f"{JS}:duplicate": 1} and not arm.restarts
+    older = dataclasses.replace(first, seq=35, stamp=first.stamp - 2.5)  # one from 2.5 s before
+    arm._deliver(JS, older)
+    assert slot.count == 1 and arm.drop_counts()[f"{JS}:reordered"] == 1
+    plant.publisher(JS).put(js(2.0))  # a restarted process: seq 1, stamped now
+    assert slot.count == 2 and slot.value.seq == 1 and arm.restarts[JS] == 1
+
+
+def test_without_the_silence_a_lower_seq_is_reordering_even_with_a_newer_stamp():
+    clock, _, plant, arm = hub_and_views()
+    slot = arm.latest(JS)
+    pub = plant.publisher(JS)
+    pub.seq = 10
+    pub.put(js(1.0))
+    clock.t = RESTART_GAP_S / 2
+    arm._deliver(JS, dataclasses.replace(js(2.0), seq=5, stamp=clock.t, sender="plant"))
+    assert slot.count == 1 and arm.drop_counts() == {f"{JS}:reordered": 1}
+
+
+def test_a_rebooted_sender_with_an_older_clock_is_accepted_after_a_long_silence():
+    clock, _, plant, arm = hub_and_views()
+    slot = arm.latest(JS)
+    clock.t = 1000.0
+    pub = plant.publisher(JS)
+    pub.seq = 10
+    pub.put(js(1.0))
+    clock.t = 1000.0 + REBOOT_GAP_S
+    arm._deliver(JS, dataclasses.replace(js(2.0), seq=1, stamp=3.0, sender="plant"))  # its clock began anew
+    assert slot.count == 2 and slot.value.seq == 1 and arm.restarts[JS] == 1
+
+
+@pytest.mark.parametrize("seq, stamp, silence, expected", [
+    (1, 2.0, RESTART_GAP_S, True),  # silent, numbered afresh, stamped later: a new process
+    (1, 1.0, RESTART_GAP_S, False),  # silent but stamped as the last one: a copy
+    (1, 2.0, 0.0, False),  # not silent: reordering (a fast stream restarted is caught by the window)
+    (100, 0.5, REBOOT_GAP_S, True),  # a long silence: a new process whatever its clock
+])
+def test_restarted_is_the_equation_of_its_docstring(seq, stamp, silence, expected):
+    assert restarted(seq, 100, stamp, 1.0, silence) is expected
 
 
 def test_sequence_numbers_are_tracked_per_sender():

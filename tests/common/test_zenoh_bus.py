@@ -20,10 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.bus import RESTART_GAP_S
 from common.clock import WallClock
 from common.errors import BusError
 from common.messages import JointState
-from common.zenoh_bus import RESTART_GAP_S, ZenohBus, alive_key, key_expr
+from common.zenoh_bus import ZenohBus, alive_key, key_expr
 from common.zenoh_config import DEFAULT_PORT, LOWLATENCY, MESH_NODES, free_port, mesh_endpoints, tcp, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[2]

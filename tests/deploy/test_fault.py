@@ -104,7 +104,16 @@ def _check(S: System, name: str, config: pytest.Config) -> None:
     assert all(p.running() for p in S.procs.values()), "the runner did not leave the system running"
     if f.known and not row.ok:
         pytest.xfail(f"known defect (reported): {f.known}; {'; '.join(row.problems[:-1])}")
-    assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}"
+    assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}\n{_tails(S)}"
+
+
+def _tails(S: System, n: int = 12) -> str:
+    """The last lines of every process log: a clean-clone CI run keeps nothing else of a failed row."""
+    out = []
+    for log in sorted(S.workdir.glob("*.log")):
+        lines = log.read_text(errors="replace").splitlines()[-n:]
+        out.append(f"--- {log.name} (last {len(lines)} lines)\n" + "\n".join(lines))
+    return "\n".join(out)
 
 
 @pytest.mark.timeout(240)
