@@ -205,8 +205,11 @@ class Trial:
         return dt
 
     def holds(self, t_from: float, t_to: float, tol: float = 0.02) -> None:
-        """The arm keeps its pose: every joint within ``tol`` [rad] over [t_from, t_to]."""
-        recs = self.truth.get("truth", since=t_from, until=t_to)
+        """The arm keeps its pose: every joint within ``tol`` [rad] over [t_from, t_to], judged by the truth
+        samples' sending times (``t_from`` is one, from :meth:`c_zero`): a probe the machine keeps waiting
+        receives samples late, and by arrival the window would take in motion from before the hold began."""
+        near = self.truth.get("truth", since=t_from - 5.0, until=t_to + 5.0)
+        recs = [r for r, t in zip(near, sent_times(near)) if t_from <= t <= t_to]
         if not recs:
             return
         span = max(max(r["q"][j] for r in recs) - min(r["q"][j] for r in recs) for j in range(6))
