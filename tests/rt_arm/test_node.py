@@ -37,6 +37,29 @@ class Plant(PlantNode):
             super()._publish_joint_state()
 
 
+class FreezableArm(ArmNode):
+    """The real arm, freezable as by SIGSTOP: while ``frozen`` its ticks do nothing and what arrives for it is
+    queued (as in its socket); :meth:`backlog` then delivers the queue, as the resumed process reads it."""
+
+    frozen = False
+
+    def __init__(self, *a):
+        super().__init__(*a)
+        self.queued: list = []
+        deliver = self._deliver_now = self.bus._deliver
+        self.bus._deliver = lambda topic, msg: self.queued.append((topic, msg)) if self.frozen else deliver(topic, msg)
+
+    def cart_step(self):
+        if not self.frozen:
+            super().cart_step()
+
+    def backlog(self):
+        queued, self.queued = self.queued, []
+        for topic, msg in queued:
+            self._deliver_now(topic, msg)
+        return len(queued)
+
+
 def _q0(sc):
     p = world_to_base(sc.path.p(0.0), sc.base_start)
     return ik.nearest_position(p, ik.Q_HOME)
@@ -45,12 +68,12 @@ def _q0(sc):
 class Rig:
     """Plant + arm on one virtual clock; every gripper_ref is logged with the plant's ground truth."""
 
-    def __init__(self, sc, q0=None, arm_first=False):
+    def __init__(self, sc, q0=None, arm_first=False, arm_cls=ArmNode):
         self.sc = sc
         self.clock = VirtualClock()
         self.hub = InMemoryBus(self.clock)
         self.plant = Plant(self.clock, self.hub.view("plant"), sc, _q0(sc) if q0 is None else q0)
-        self.arm = ArmNode(self.clock, self.hub.view("arm"), sc)
+        self.arm = arm_cls(self.clock, self.hub.view("arm"), sc)
         mon = self.hub.view("monitor")
         self.ref = mon.latest("arm/gripper_ref")
         self.torques: list[JointTorque] = []
@@ -209,6 +232,32 @@ def test_joint_state_silence_holds_then_brakes_then_resumes():
     assert not rig.plant.world.arm.braked and rig.arm.s > s1
     _, _, _, e = rig.arrays(t0=4.0)
     assert e.max() < 0.03
+
+
+@pytest.mark.timeout(60)
+def test_after_its_own_freeze_the_arm_neither_brakes_nor_answers_the_queued_joint_states():
+    """SIGSTOP 2 s, in virtual time: the plant brakes on its watchdog and keeps publishing; the resumed arm's first
+    tick comes before it reads the backlog (the worst order). Its own freeze is not plant silence (no brake mode),
+    and the states queued during it are not answered with torques (joint_state_late)."""
+    rig = Rig(_scenario(v_ref=0.02), arm_cls=FreezableArm)
+    rig.run(2.0)
+    arm = rig.arm
+    arm.frozen = True
+    rig.run(4.0)
+    assert rig.plant.world.arm.braked, "the plant's torque watchdog did not brake a frozen arm"
+    n_tau = len(rig.torques)
+    arm.frozen = False
+    with arm.lock:
+        arm.cart_step()
+        n = arm.backlog()
+    assert n > 1900  # 2 s of 1 kHz joint states (and odometry)
+    assert arm.counters.get("joint_state_lost", 0) == 0, "the arm took its own freeze for silent joint states"
+    late = arm.counters.get("joint_state_late", 0)
+    answered = [m for m in rig.torques[n_tau:] if not m.brake]
+    assert late > 1900 and len(answered) <= 60  # only the states of the last 50 ms (the torque timeout)
+    rig.run(6.0)
+    assert not rig.plant.world.arm.braked and arm.counters.get("joint_state_lost", 0) == 0
+    assert rig.ref.value.C > 0 and rig.ref.value.s > 0.0
 
 
 @pytest.mark.timeout(60)
