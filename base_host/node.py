@@ -22,10 +22,11 @@ v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the b
 
 Safety (DESIGN.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
 ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position is
-unknown), ``ref_stale`` (gripper reference missing or older than Safety.ref_stale_s), ``scan_stale``
-(scan missing or older than Safety.scan_stale_s), ``scan_<fault>`` (a malformed scan is a sensor
-fault, not free space) and ``nonfinite`` (never NaN to the actuator). A well-formed scan without
-returns is free space.
+unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
+kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
+Safety.ref_stale_s), ``scan_stale`` (scan missing or older than Safety.scan_stale_s), ``scan_<fault>``
+(a malformed scan is a sensor fault, not free space) and ``nonfinite`` (never NaN to the actuator). A
+well-formed scan without returns is free space.
 
 Path finished (``gripper_ref.done``): the behaviours keep running. The reference then stands still
 at p(1), so the arm coordination brings the base into the dead zone, where its command is exactly
@@ -51,6 +52,7 @@ from common.bus import Bus
 from common.clock import Clock
 from common.messages import CmdVel, GripperRef, Odom, Scan
 from common.node import Node
+from common.plausibility import V_MOVING, FrozenPose
 from common.scenario import Scenario
 
 ZERO2 = np.zeros(2)
@@ -92,6 +94,9 @@ class BaseNode(Node):
         self._scan = self.latest("plant/scan")
         self._ref = self.latest("arm/gripper_ref")
         self._cmd = self.publisher("base/cmd_vel")
+        # judged at the 2 Hz steps: half a period of slack, or a step a hair early by jitter costs a whole period
+        self._frozen = FrozenPose(self.safety.odom_frozen_s - 0.5 / p.rates.base_hz, self.safety.odom_frozen_retry_s)
+        self._v_cmd = 0.0  #: [m/s] speed of the last command sent: the evidence that the base should move
         self.side = 0  #: boundary-following side handed from one arbitration to the next (0: none)
         self.last: BaseStep | None = None
         self.every(p.rates.base_hz, self.step, name="step")
@@ -103,6 +108,7 @@ class BaseNode(Node):
         if st.reason:
             self.count(st.reason)
         self.last = st
+        self._v_cmd = math.hypot(float(st.v_b[0]), float(st.v_b[1]))
         self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=0.0))
 
     def compute(self, now: float) -> BaseStep:
@@ -113,6 +119,8 @@ class BaseNode(Node):
             return BaseStep(now, ZERO2, "no_odom")
         if self._odom.age(now) > sf.odom_stale_s:
             return BaseStep(now, ZERO2, "odom_stale")
+        if self._frozen.update(now, (odom.x, odom.y, odom.theta), self._v_cmd >= V_MOVING):
+            return BaseStep(now, ZERO2, "odom_frozen")
         if not isinstance(ref, GripperRef) or self._ref.age(now) > sf.ref_stale_s:
             return BaseStep(now, ZERO2, "ref_stale")
         if not isinstance(scan, Scan) or self._scan.age(now) > sf.scan_stale_s:

@@ -106,6 +106,8 @@ class Safety:
     torque_timeout_s: float = 0.05  #: [s] plant: no torque for this long (on-time ticks) -> brakes
     base_cmd_timeout_periods: float = 3.0  #: [-] plant: base periods without cmd_vel -> decelerate to rest
     odom_stale_s: float = 0.5  #: [s] arm: odometry older -> C = 0 and hold
+    odom_frozen_s: float = 1.0  #: [s] arm, base: pose unchanged this long while the base moves -> frozen odometry
+    odom_frozen_retry_s: float = 3.0  #: [s] frozen odometry is judged again after this long (common.plausibility)
     joint_state_stale_s: float = 0.01  #: [s] arm: joint state older -> hold policy
     ref_stale_s: float = 0.5  #: [s] base: gripper reference older -> zero velocity
     scan_stale_s: float = 0.5  #: [s] base: scan older -> zero velocity

@@ -46,6 +46,24 @@ class Path(ABC):
         v = np.array([self.speed(x) for x in s])
         return float((v[0] + v[-1] + 4 * v[1:-1:2].sum() + 2 * v[2:-1:2].sum()) / 3000.0)
 
+    def resume_at(self, point: np.ndarray, tol: float, n: int = 1000) -> float:
+        """Where a (re)started follower takes up the path from ``point`` [m]: the point nearest ``point`` on the
+        first stretch of the path within ``tol`` [m] of it; 0 when no point is that near.
+
+        s* = argmin over the first run of {s_k : ||p(s_k) - point|| <= tol} of ||p(s_k) - point||,  s_k = k / n
+
+        The first stretch, not the nearest point overall: a closed path is near its start at both ends, and a
+        follower standing at p(0) begins at 0.
+        """
+        s = np.linspace(0.0, 1.0, n + 1)
+        d = np.linalg.norm(np.array([self.p(x) for x in s]) - np.asarray(point, dtype=float), axis=1)
+        near = d <= tol
+        if not near.any():
+            return 0.0
+        i = int(np.argmax(near))
+        j = i + int(np.argmin(near[i:])) if not near[i:].all() else n + 1
+        return float(s[i + int(np.argmin(d[i:j]))])
+
     def max_abs_z(self) -> float:
         """Largest |z| [m] along the path (sampled)."""
         return float(np.max(np.abs(self.sample(400)[:, 2])))

@@ -10,6 +10,7 @@ from __future__ import annotations
 import signal
 import time
 
+from common.scenario import load
 from deploy.fault import fault
 from deploy.fault_check import BACKGROUND_STOPS, DROP_REASONS, SLOW_TOPICS, STALE, Trial, now
 from deploy.fault_inject import BAD_KINDS, OUT_OF_RANGE
@@ -172,6 +173,29 @@ def scan_stale(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
+@fault("frozen odometry", "mesh", "the plant re-sends one odometry sample, freshly stamped, for 3 s (SIGRTMIN): fresh "
+       "but implausible (the pose stands still while the base moves): base zero velocity within odom_frozen_s + an "
+       "odometry and a base period, at rest; the arm holds (C = 0); both count odom_frozen; resumes")
+def odom_frozen(T: Trial) -> None:
+    from sim_plant.node import FREEZE_ODOM_SIGNAL
+
+    prm = load(T.sys.scenario).params
+    limit = prm.safety.odom_frozen_s
+    t0 = T.mark(T.sys.signal("plant", FREEZE_ODOM_SIGNAL))
+    time.sleep(3.0)
+    t1 = T.sys.signal("plant", FREEZE_ODOM_SIGNAL)
+    T.base_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.base_hz)
+    T.c_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.cart_hz)
+    T.rest(limit + T.dl.stale + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("base", "odom_frozen")
+    T.rose("arm", "odom_frozen")
+    T.rose("plant", "odom_frozen_sent", 10)
+    T.unchanged("arm", ("odom_stale", "joint_state_lost"))
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
 def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
     from sim_plant.node import DROPOUT_SIGNALS
 
@@ -278,17 +302,27 @@ def kill_plant(T: Trial) -> None:
 
 
 @fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms; base: reference stale -> zero velocity, "
-       "at rest; restarted, it rejoins, releases the brakes and publishes again (s restarts at 0: the arm keeps no "
-       "progress across a restart)")
+       "at rest; restarted, it rejoins, releases the brakes and publishes again, taking the path up where its "
+       "held gripper stands (s near the path point it had reached, not 0)")
 def kill_arm(T: Trial) -> None:
+    tl = T.sys.probe_of("arm").timeline
+    before = tl.last("ref", snd="arm")
     t0, t1 = _down(T, "arm", 2.0)
     _arm_gone(T, t1)
     T.recovered(t1, ("alive", "released", "ref", "commanded"))
+    after = tl.get("ref", since=t1, snd="arm")
+    if before and after:
+        from rt_arm.node import RESUME_TOL
+
+        L = load(T.sys.scenario).path.arc_length
+        ds = (after[0]["s"] - before["s"]) * L
+        T.note(f"s taken up {ds * 100:+.1f} cm along the path from where it was")
+        T.require(abs(ds) <= RESUME_TOL + 0.05, f"the restarted arm took the path up {ds:+.3f} m from where it was")
     T.ground_truth_safe(t0, now())
 
 
 @fault("path completed after the faults", "mesh", "after every fault above, the system still completes the path "
-       "(s = 1; the restarted arm started it over) with no contact on the way", long=True)
+       "(s = 1) with no contact on the way", long=True)
 def completes(T: Trial) -> None:
     t0 = T.mark()
     tl = T.sys.probe_of("arm").timeline

@@ -39,7 +39,9 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
 
 - before the first joint_state: brake requests (tau = 0, brake = True) at the Cartesian rate, no torques;
 - odometry older than ``Safety.odom_stale_s`` (or none yet): C = 0, s and the commanded gripper frozen:
-  the arm holds its pose (no gripper_ref before the first odometry);
+  the arm holds its pose (no gripper_ref before the first odometry); the same for fresh odometry whose pose
+  has not changed for ``Safety.odom_frozen_s`` while its own velocity says the base moves (``odom_frozen``,
+  ``common.plausibility``);
 - joint state older than ``Safety.joint_state_stale_s``: hold: C = 0, set-points kept, no new torque
   (the plant keeps the last one; its own 50 ms watchdog brakes); older than ``ArmParams.js_brake_s``:
   brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
@@ -47,6 +49,11 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
 - a joint state arriving more than ``Safety.torque_timeout_s`` later than the quickest transit seen (the
   backlog queued while this process was frozen) is not answered, counted as ``joint_state_late``;
 - ``stop()``: a final JointTorque with brake = True and zero torque.
+- a (re)started arm takes the path up where its gripper stands: at its first step with a pose, s is the point of
+  the path nearest the measured gripper on the first stretch within ``RESUME_TOL`` (``Path.resume_at``; 0 for a
+  gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
+  base that has moved on (seen: the reference then fell behind the base, where joint 1's limits keep the arm
+  from reaching, and the IK failed at 65 Hz for good);
 - resuming to track after the brakes, and after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
   measured pose (set-points = measured q), counted as ``reseed``.
@@ -65,6 +72,7 @@ from common.bus import Bus
 from common.clock import Clock
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
+from common.plausibility import V_MOVING, FrozenPose
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
 from rt_arm.estimator import predict_pose
@@ -84,6 +92,9 @@ from rt_arm.pid import JointPID
 
 _ZERO6 = (0.0,) * 6
 RESEED_AFTER_S = 0.2  #: [s] IK refusing the command this long restarts it from the measured pose
+#: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
+#: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
+RESUME_TOL = 0.25
 
 
 class ArmNode(Node):
@@ -105,6 +116,7 @@ class ArmNode(Node):
         self.stalls = OwnStalls()  #: this node's own lateness beyond tolerance (not blamed on its inputs)
         self._js_fresh, self._odom_fresh = Freshness(self.js, self.stalls), Freshness(self.odom, self.stalls)
         self._js_transit = Transit()
+        self._frozen = FrozenPose(self.safety.odom_frozen_s, self.safety.odom_frozen_retry_s)
         self.pub_tau = self.publisher("arm/joint_torque")
         self.pub_ref = self.publisher("arm/gripper_ref")
         # state
@@ -114,11 +126,13 @@ class ArmNode(Node):
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
-        self.mode = "wait"  #: wait (no joint state yet) | run | hold_joint_state | hold_odom | brake
+        self.mode = "wait"  #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom
+        #: | brake
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
         self._refused = 0  #: consecutive Cartesian steps whose set-points the IK refused
+        self._taken_up = False  #: whether s was taken up from the measured gripper (the first step with a pose)
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
         else:
@@ -191,11 +205,22 @@ class ArmNode(Node):
             self.C = 0.0
             self._publish_ref(js)
             return
+        if self._frozen.update(now, (odom.x, odom.y, odom.theta), math.hypot(odom.vx, odom.vy) >= V_MOVING):
+            self._enter("hold_frozen_odom", "odom_frozen")
+            self.C = 0.0
+            self._publish_ref(js)
+            return
         if self.mode == "brake":
             self._reseed(js)  # resuming after the brakes: from where the arm is, not where it was told to be
         self._enter("run", "")
         pose = self._base_pose(odom, now)
         pp = self.plant_p
+        if not self._taken_up:  # the first step with a pose: where on the path the gripper stands (restart)
+            self._taken_up = True
+            self.s = self.path.resume_at(base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw),
+                                         RESUME_TOL)
+            if self.s > 0.0:
+                self.count("resumed")
         r_b = base_position(pose, pp.mount_xy)
         r_dg = self.path.p(self.s)
         r_dgb = r_dg - r_b

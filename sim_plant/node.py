@@ -29,7 +29,8 @@ command that answers it (js_seq = N), on this node's clock.
 
 Sensor dropouts (fault injection, ``remanip fault``): on a wall clock, SIGUSR1 toggles the odometry
 and SIGUSR2 the laser off and on; while off, the sensor publishes nothing (counted ``odom_withheld``,
-``scan_withheld``) and everything else runs on: a stale sensor, not a stopped robot.
+``scan_withheld``) and everything else runs on: a stale sensor, not a stopped robot. SIGRTMIN toggles frozen
+odometry: the values of that moment re-sent at 5 Hz with fresh stamps and seq (``odom_frozen_sent``).
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from sim_plant.world import PlantWorld
 
 RING = 1024  #: joint-state publish times remembered for the loop-latency measurement (power of 2)
 DROPOUT_SIGNALS = {"odom": signal.SIGUSR1, "scan": signal.SIGUSR2}  #: toggle a sensor off / on (fault injection)
+FREEZE_ODOM_SIGNAL = signal.SIGRTMIN  #: toggle frozen odometry: the last values re-sent, freshly stamped
 
 
 def histogram_dict(h: Histogram) -> dict[str, object]:
@@ -85,6 +87,8 @@ class PlantNode(Node):
         self.every(rates.truth_hz, self.publish_truth, name="truth")
         self.on_message("arm/joint_torque", self._on_torque, name="joint_torque")
         self.withheld = dict.fromkeys(DROPOUT_SIGNALS, False)  #: sensors switched off by a dropout signal
+        self.freeze_odom = False  #: re-send the odometry values of the moment this was set (FREEZE_ODOM_SIGNAL)
+        self._frozen_odom: tuple[float, ...] | None = None
         if not self._virtual:
             self._dropout_signals()
 
@@ -92,6 +96,7 @@ class PlantNode(Node):
         try:
             for sensor, sig in DROPOUT_SIGNALS.items():
                 signal.signal(sig, lambda *_a, s=sensor: self.withheld.__setitem__(s, not self.withheld[s]))
+            signal.signal(FREEZE_ODOM_SIGNAL, lambda *_a: setattr(self, "freeze_odom", not self.freeze_odom))
         except ValueError:  # not the main thread: no dropout signals
             pass
 
@@ -148,8 +153,14 @@ class PlantNode(Node):
         if self.withheld["odom"]:
             self.count("odom_withheld")
             return
-        x, y, th, vx, vy, w = self.world.odom()
-        self._odom_pub.put(Odom(x, y, th, vx, vy, w))
+        values = tuple(self.world.odom())
+        if self.freeze_odom:
+            self._frozen_odom = self._frozen_odom or values
+            values = self._frozen_odom
+            self.count("odom_frozen_sent")
+        else:
+            self._frozen_odom = None
+        self._odom_pub.put(Odom(*values))
 
     def publish_scan(self) -> None:
         if self.withheld["scan"]:

@@ -254,6 +254,36 @@ def test_stale_inputs_give_zero_velocity(stale, reason):
     assert h.base.counters[reason] == 1
 
 
+def test_frozen_odometry_with_fresh_stamps_stops_the_base_then_it_tries_again():
+    """The same pose re-sent, freshly stamped, while the base keeps commanding motion: after odom_frozen_s the
+    command is zero (odom_frozen), held while the pose stays the same, judged again after odom_frozen_retry_s;
+    odometry that moves again clears it at once."""
+    h = Harness()
+    sf = h.base.safety
+    t, moving = 0.0, []
+    while t < sf.odom_frozen_s + sf.odom_frozen_retry_s + 0.6:
+        h.clock.t = t
+        h.feed(odom=(0.0, 0.0, 0.0), r_dg=(2.0, 0.0, 0.0))  # fresh stamps, one pose: frozen values
+        moving.append((t, bool(np.linalg.norm(h.step()) > 0)))
+        t += 0.5
+    stopped = [t for t, m in moving if not m]
+    assert moving[0][1] and stopped[0] == pytest.approx(sf.odom_frozen_s, abs=0.5)
+    assert h.base.counters["odom_frozen"] >= 2
+    assert [t for t, m in moving if m and t > stopped[0]][0] >= stopped[0] + sf.odom_frozen_retry_s  # tried again
+    h.clock.t = t
+    h.feed(odom=(0.02, 0.0, 0.0), r_dg=(2.0, 0.0, 0.0))  # the pose moves: live odometry
+    assert np.linalg.norm(h.step()) > 0
+
+
+def test_a_base_told_to_stand_still_never_takes_its_unchanging_odometry_for_frozen():
+    h = Harness()
+    for k in range(20):  # 10 s in the dead zone: zero commands, one pose
+        h.clock.t = 0.5 * k
+        h.feed(odom=(0.0, 0.0, 0.0), r_dg=(0.6, 0.0, 0.0))
+        assert np.all(h.step() == 0.0)
+    assert "odom_frozen" not in h.base.counters
+
+
 def test_missing_reference_and_malformed_scan_are_zero_and_counted():
     h = Harness()
     h.feed(r_dg=None)

@@ -71,3 +71,18 @@ def test_max_abs_z():
 def test_bad_paths_are_refused(make):
     with pytest.raises(ParamError):
         make()
+
+
+def test_resume_at_takes_the_path_up_at_the_nearest_point_of_the_first_near_stretch():
+    line = Line((0.0, 0.0, 0.0), (10.0, 0.0, 0.0))
+    assert line.resume_at(np.array([3.0, 0.02, 0.0]), 0.05) == pytest.approx(0.3)
+    assert line.resume_at(np.array([0.0, 0.0, 0.0]), 0.05) == 0.0
+    assert line.resume_at(np.array([10.0, 0.0, 0.0]), 0.05) == 1.0
+    assert line.resume_at(np.array([3.0, 1.0, 0.0]), 0.05) == 0.0  # far from the path: from the start
+
+
+def test_resume_at_on_a_closed_path_begins_at_the_start_not_at_the_end():
+    c = Circle((0.0, 0.0, 0.0), 1.0)
+    assert c.closed
+    assert c.resume_at(c.p(0.0), 0.05) == 0.0
+    assert c.resume_at(c.p(0.6), 0.05) == pytest.approx(0.6, abs=1e-3)

@@ -8,7 +8,7 @@ import pytest
 
 from common.bus import InMemoryBus
 from common.clock import VirtualClock, WallClock
-from common.messages import JointTorque
+from common.messages import CmdVel, JointTorque
 from common.node import run_virtual, run_wall
 from common.params import PaperParams
 from common.paths import Circle, Line
@@ -258,6 +258,49 @@ def test_after_its_own_freeze_the_arm_neither_brakes_nor_answers_the_queued_join
     rig.run(6.0)
     assert not rig.plant.world.arm.braked and arm.counters.get("joint_state_lost", 0) == 0
     assert rig.ref.value.C > 0 and rig.ref.value.s > 0.0
+
+
+@pytest.mark.timeout(60)
+def test_frozen_odometry_of_a_moving_base_makes_the_arm_hold_and_live_odometry_releases_it():
+    """The plant re-sends one odometry sample with fresh stamps while the base drives at 3 cm/s: the odometry's
+    own velocity says the base moves, its pose does not: after odom_frozen_s the arm holds (C = 0)."""
+    rig = Rig(_scenario(v_ref=0.02))
+    drive = rig.hub.view("base").publisher("base/cmd_vel")
+
+    def tick():
+        drive.put(CmdVel(vx=0.0, vy=0.03, omega=0.0))  # along the line: the reference stays in range
+        rig.clock.call_at(rig.clock.now() + 0.5, tick)
+
+    rig.clock.call_at(0.0, tick)
+    rig.run(3.0)
+    assert rig.ref.value.C > 0 and "odom_frozen" not in rig.arm.counters
+    rig.plant.freeze_odom = True
+    limit = rig.arm.safety.odom_frozen_s
+    rig.run(3.0 + limit - 0.1)
+    assert rig.ref.value.C > 0  # not yet: a still pose alone is no verdict
+    rig.run(3.0 + limit + 0.3)
+    assert rig.arm.counters["odom_frozen"] == 1 and rig.ref.value.C == 0.0 and rig.arm.mode == "hold_frozen_odom"
+    assert rig.plant.counters["odom_frozen_sent"] >= 5
+    rig.plant.freeze_odom = False
+    rig.run(3.0 + limit + 1.0)
+    assert rig.ref.value.C > 0 and rig.arm.mode == "run", (rig.arm.mode, rig.arm.counters, rig.ref.value)
+
+
+@pytest.mark.timeout(60)
+def test_an_arm_started_with_its_gripper_on_the_path_takes_it_up_there():
+    """A restarted arm finds its gripper where its predecessor left it (the brakes held it): it goes on from there
+    rather than from s = 0, which may lie behind a base that has moved on."""
+    sc = _scenario(v_ref=0.02)
+    q0 = ik.nearest_position(world_to_base(sc.path.p(0.4), sc.base_start), ik.Q_HOME)
+    rig = Rig(sc, q0=q0)
+    rig.run(1.0)
+    assert rig.arm.counters["resumed"] == 1
+    assert 0.4 <= rig.ref.value.s < 0.45
+    _, _, _, e = rig.arrays()
+    assert e.max() < 0.01  # no swing back to p(0)
+    fresh = Rig(sc)  # a first start: the gripper is put at p(0)
+    fresh.run(1.0)
+    assert "resumed" not in fresh.arm.counters and fresh.ref.value.s < 0.05
 
 
 @pytest.mark.timeout(60)
