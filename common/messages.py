@@ -149,7 +149,8 @@ class CmdVel(Message):
 @dataclass(slots=True)
 class Truth(Message):
     """plant -> telemetry, 65 Hz: ground truth. base = (x, y, theta) [m, rad]; v_b [m/s]; r_g [m] world;
-    q [rad]; clearance [m] from the base centre to the nearest obstacle surface; contact; limit_hits (count)."""
+    q [rad]; clearance [m] from the base centre to the nearest obstacle surface; contact; limit_hits (count);
+    cmd_age [s]: plant time since the base command it applies arrived (-1: none yet)."""
 
     t: float
     base: np.ndarray
@@ -160,11 +161,12 @@ class Truth(Message):
     contact: bool = False
     limit_hits: int = 0
     braked: bool = False
+    cmd_age: float = -1.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     SPEC: ClassVar[dict[str, Any]] = {"t": F, "base": V(3), "v_b": V(2), "r_g": V(3), "q": V(6),
-                                      "clearance": F, "contact": B, "limit_hits": I, "braked": B}
+                                      "clearance": F, "contact": B, "limit_hits": I, "braked": B, "cmd_age": F}
 
 
 @dataclass(slots=True)

@@ -217,24 +217,18 @@ class Trial:
         self.require(span <= tol, f"the arm did not hold its pose (joints moved {span:.3f} rad > {tol})")
 
     def ground_truth_safe(self, t_from: float, t_to: float) -> None:
-        """No contact, and the base never moves on a base command older than the plant's timeout (+ settle)."""
+        """No contact, and the base never moves on a base command older than the plant's timeout (+ settle), by
+        the age of the command the plant itself reports applying."""
         recs = self.truth.get("truth", since=t_from, until=t_to)
         if not recs:
             return
         contact = [r for r in recs if r["contact"]]
         self.require(not contact, f"CONTACT with an obstacle at clearance {min(r['clr'] for r in recs):.3f} m")
-        # a command counts from its arrival on the plant's host, or from its sending by the base, whichever is first:
-        # a probe whose route is re-established after the plant's (a healed partition) must not see blindness
-        sent = self.sys.probe_of("base").timeline.get("cmd", since=t_from - 5.0, until=t_to, snd="base")
-        cmds = sorted([r["t"] for r in self.sys.probe_of("plant").timeline.get("cmd", since=t_from - 5.0, until=t_to)]
-                      + sent_times(sent))
+        # the age of the command the plant applies is ground truth (Truth.cmd_age, plant time since it arrived):
+        # what the probes see of the commands would depend on their own links (a probe re-linking to a restarted
+        # base after the plant did saw the base "move blind" for seconds)
         limit = self.dl.base_timeout + self.dl.settle + SLACK_S
-        blind, i = 0.0, 0
-        for r, t in zip(recs, sent_times(recs)):  # a truth sample at its sending time, not at its (later) arrival
-            while i + 1 < len(cmds) and cmds[i + 1] <= t:
-                i += 1
-            if r["v"] >= REST_SPEED and cmds and cmds[i] <= t:
-                blind = max(blind, t - cmds[i])
+        blind = max((r["ca"] for r in recs if r["v"] >= REST_SPEED and r["ca"] >= 0.0), default=0.0)
         self.require(blind <= limit, f"the base moved {blind:.2f} s after its last command (limit {limit:.2f} s)")
 
     def plant_time(self, t_before: float, t_after: float) -> None:

@@ -57,7 +57,7 @@ def _record(topic: str, m: Any, t: float) -> dict | None:
     if topic == "plant/truth":
         return {"k": "truth", **h, "pt": m.t, "x": float(m.base[0]), "y": float(m.base[1]), "th": float(m.base[2]),
                 "v": math.hypot(*m.v_b.tolist()), "clr": m.clearance, "contact": m.contact, "braked": m.braked,
-                "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits}
+                "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits, "ca": m.cmd_age}
     if topic == "arm/gripper_ref":
         return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done}
     if topic == "base/cmd_vel":

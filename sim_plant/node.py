@@ -35,6 +35,7 @@ odometry: the values of that moment re-sent at 5 Hz with fresh stamps and seq (`
 
 from __future__ import annotations
 
+import math
 import signal
 
 import numpy as np
@@ -174,7 +175,8 @@ class PlantNode(Node):
         tr = w.truth()
         self._truth_pub.put(Truth(t=tr.t, base=np.array(tr.base), v_b=np.array(tr.v_b), r_g=tr.r_g,
                                   q=w.arm.q.copy(), clearance=tr.clearance, contact=tr.contact,
-                                  limit_hits=w.arm.limit_hits, braked=w.arm.braked))
+                                  limit_hits=w.arm.limit_hits, braked=w.arm.braked,
+                                  cmd_age=tr.t - w.base.t_cmd if w.base.t_cmd > -math.inf else -1.0))
 
     # ---- health
     def health(self) -> Health:
