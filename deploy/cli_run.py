@@ -169,6 +169,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         robot: str = _ROBOT,
         two_host: bool = typer.Option(False, "--two-host", help="The two-host profile on loopback: a router per "
                                       "host (rt: plant, arm; linux: base, telemetry)."),
+        secure: Path | None = typer.Option(None, "--secure", help="The secured profile: mutual TLS and access "
+                                           "control through one router (docs/security.md), certificates in this "
+                                           "directory; a test CA and certificates are made there if it has none."),
         lowlatency: bool = _LOWLAT,
         restart: str = typer.Option("never", "--restart", help="never | on-failure | always: restart a process "
                                     "that dies."),
@@ -194,11 +197,15 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail(f"--restart must be one of {', '.join(RESTART)}, got {restart!r}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
+        if secure is not None and two_host:
+            fail("--secure and --two-host are two different profiles: choose one")
+        if secure is not None and secure.exists() and not secure.is_dir():
+            fail(f"--secure {secure}: not a directory")
         arg = str(Path(scenario).resolve()) if Path(scenario).suffix == ".toml" or Path(scenario).exists() else scenario
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
-                          rt=rt, port=port or None, robot=robot, two_host=two_host, lowlatency=lowlatency,
-                          restart=restart, max_restarts=max_restarts, startup_timeout=startup_timeout,
-                          status_every=status_every)
+                          rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
+                          lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
+                          startup_timeout=startup_timeout, status_every=status_every)
         try:
             out = launch(sc, opts)
         except RemanipError as e:

@@ -60,6 +60,7 @@ class RunOptions:
     port: int | None = None  #: first mesh port; None: a random free run of ports
     robot: str = "xr4000"
     two_host: bool = False  #: the two-host profile on loopback: one router per "host"
+    secure: Path | None = None  #: the secured profile (mutual TLS, access control) with its certificates here
     lowlatency: bool = False
     restart: str = "never"
     max_restarts: int = 3

@@ -33,6 +33,7 @@ from common.errors import BusError
 
 TEMPLATES = Path(__file__).parent / "zenoh" / "secure"
 NODES = ("plant", "arm", "base", "telemetry")  #: subjects of the access control (certificate common names)
+LAUNCHER = "launcher"  #: the observer of ``remanip run --secure``: reads everything, publishes nothing
 ROUTER = "router"
 DEFAULT_PORT = 7446  #: [-] the router's TLS port in the templates
 HOSTS = ("localhost", "127.0.0.1")
@@ -44,6 +45,7 @@ ACCESS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "arm": (("arm/*",), ("plant/joint_state", "plant/odom")),
     "base": (("base/*",), ("plant/odom", "plant/scan", "arm/gripper_ref")),
     "telemetry": (("telemetry/health",), ("**",)),
+    LAUNCHER: ((), ("**",)),
 }
 
 
@@ -101,7 +103,7 @@ def make_cert(out: Path, cn: str, ca: tuple[Path, Path], hosts: Iterable[str] = 
     return cert, key
 
 
-def make_certs(out: Path, names: Iterable[str] = (ROUTER, *NODES), hosts: Iterable[str] = HOSTS,
+def make_certs(out: Path, names: Iterable[str] = (ROUTER, *NODES, LAUNCHER), hosts: Iterable[str] = HOSTS,
                days: int = DAYS) -> dict[str, tuple[Path, Path]]:
     """The test CA and a certificate per name in ``out``; returns ``{name: (certificate, key)}`` (``"ca"`` too)."""
     hosts = tuple(hosts)
@@ -125,7 +127,8 @@ def render(template: str | Path, certs: Path, node: str = "", endpoint: str | No
     return text
 
 
-def write_profiles(out: Path, endpoint: str | None = None, nodes: Iterable[str] = NODES) -> dict[str, Path]:
+def write_profiles(out: Path, endpoint: str | None = None,
+                   nodes: Iterable[str] = (*NODES, LAUNCHER)) -> dict[str, Path]:
     """``out/router.json5`` and ``out/<node>.json5`` for the certificates in ``out``; returns ``{name: path}``."""
     files = {ROUTER: out / "router.json5"}
     files[ROUTER].write_text(render("router", out, endpoint=endpoint))
@@ -133,6 +136,21 @@ def write_profiles(out: Path, endpoint: str | None = None, nodes: Iterable[str] 
         files[n] = out / f"{n}.json5"
         files[n].write_text(render("node", out, n, endpoint))
     return files
+
+
+def ensure(out: Path, port: int, host: str = "127.0.0.1") -> dict[str, Path]:
+    """Profiles in ``out`` for a router on ``tls/<host>:<port>``, keeping the CA and certificates already there
+    (a missing certificate is issued by that CA; a directory without a CA gets a new one): ``remanip run
+    --secure DIR``, run after run on a fresh port."""
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "ca.key").exists():
+        make_certs(out, hosts=dict.fromkeys((*HOSTS, host)))
+    else:
+        ca = (out / "ca.pem", out / "ca.key")
+        for n in (ROUTER, *NODES, LAUNCHER):
+            if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists():
+                make_cert(out, n, ca, dict.fromkeys((*HOSTS, host)))
+    return write_profiles(out, f"tls/{host}:{port}")
 
 
 def setup(out: Path, port: int = DEFAULT_PORT, host: str = "127.0.0.1", extra_hosts: Iterable[str] = (),
@@ -161,12 +179,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     ep = f"tls/{a.host}:{a.port}"
-    print(f"test CA, certificates ({', '.join([ROUTER, *NODES])}) and profiles in {a.dir.resolve()}:")
+    print(f"test CA, certificates ({', '.join([ROUTER, *NODES, LAUNCHER])}) and profiles in {a.dir.resolve()}:")
     print(f"  remanip router --profile {files[ROUTER]}")
     for n in NODES:
         cmd = "telemetry --save run.rrd" if n == "telemetry" else f"{n} --scenario paper"
         print(f"  remanip {cmd} --zenoh {files[n]}")
-    print(f"(router on {ep}; private keys are mode 0600: keep DIR out of version control)")
+    print(f"(router on {ep}; private keys are mode 0600: keep DIR out of version control; or all in one: "
+          f"remanip run --secure {a.dir})")
     return 0
 
 

@@ -1,13 +1,17 @@
 """Which processes a ``remanip run`` starts (:class:`Spec`), with which Zenoh endpoints (DESIGN.md, "Zenoh
 deployment"), and one started process (:class:`Child`: its own session and process group, output to a log).
 
-Two topologies, both on this machine:
+Three topologies, all on this machine:
 
 - **loopback mesh** (default): every node a Zenoh peer on 127.0.0.1, node k listening on
   ``port + k`` (plant, arm, base, telemetry) and connecting to the others
   (:mod:`common.zenoh_config`). ``port`` is a random free run of four ports unless given, so
   two runs or parallel tests never collide. The launcher itself listens on nothing and connects
   to every node.
+- **secured** (``--secure DIR``): one router on a TLS port with the access control of
+  ``deploy/zenoh/secure/``, every node (and the launcher, subject ``launcher``: reads, never publishes) a client
+  with its own certificate from DIR; a test CA and certificates are made there when DIR has none
+  (docs/security.md).
 - **two hosts on loopback** (``--two-host``): the profile of ``deploy/zenoh/two_host/`` with its
   addresses replaced by loopback ports: a router for the "rt" host (plant, arm) and one for the
   "linux" host (base, telemetry, the launcher), each node a client of its host's router, the
@@ -66,9 +70,12 @@ class Topology:
     launcher_bus: BusOptions
     kind: str
     ports: dict[str, int] = field(default_factory=dict)
+    attach_bus: BusOptions | None = None  #: a second telemetry bridge's bus, where it is not the launcher's
 
     @classmethod
     def make(cls, opts: RunOptions) -> Topology:
+        if opts.secure is not None:
+            return _secure(opts)
         return _two_host(opts) if opts.two_host else _mesh(opts)
 
     def describe(self) -> str:
@@ -82,7 +89,7 @@ class Topology:
 
     def attach_args(self) -> list[str]:
         """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
-        b = self.launcher_bus
+        b = self.attach_bus or self.launcher_bus
         if b.profile:
             return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), [])]
         return ["--port", str(b.port)]
@@ -219,3 +226,23 @@ def _two_host(opts: RunOptions) -> Topology:
     ]
     return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
                     {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
+
+
+def _secure(opts: RunOptions) -> Topology:
+    """The secured profile (docs/security.md): one router on ``tls/127.0.0.1:<port>`` with the access control,
+    every node and the launcher a client presenting its own certificate from ``opts.secure``."""
+    from deploy import secure
+
+    assert opts.secure is not None
+    port = opts.port if opts.port else free_port()
+    files = secure.ensure(Path(opts.secure).resolve(), port)
+
+    def client(name: str) -> BusOptions:
+        return BusOptions(robot=opts.robot, profile=str(files[name]), lowlatency=opts.lowlatency)
+
+    router = Spec("router", CLI + ["router", "--profile", str(files[secure.ROUTER]),
+                                   *(["--lowlatency"] if opts.lowlatency else [])], "router", ROUTER_STAGE,
+                  ready_port=port)
+    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
+                    client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
+                    attach_bus=client("telemetry"))

@@ -48,7 +48,6 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   set-points (the integral is frozen while the plant reports its brakes engaged);
 - a joint state arriving more than ``Safety.torque_timeout_s`` later than the quickest transit seen (the
   backlog queued while this process was frozen) is not answered, counted as ``joint_state_late``;
-- ``stop()``: a final JointTorque with brake = True and zero torque.
 - a (re)started arm takes the path up where its gripper stands: at its first step with a pose, s is the point of
   the path nearest the measured gripper on the first stretch within ``RESUME_TOL`` (``Path.resume_at``; 0 for a
   gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
@@ -57,9 +56,11 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
 - resuming to track after the brakes, and after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
   measured pose (set-points = measured q), counted as ``reseed``.
+- ``stop()``: a final JointTorque with brake = True and zero torque.
 
 ``ArmParams.odometry_compensation``: the base pose is extrapolated between odometry samples with the
-velocity they carry (``rt_arm.estimator``); off by default, as in the paper.
+velocity they carry (``rt_arm.estimator``); on by default (docs/experiment.md), off in ``paper.toml`` as in the
+paper.
 """
 
 from __future__ import annotations
@@ -126,8 +127,8 @@ class ArmNode(Node):
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
-        self.mode = "wait"  #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom
-        #: | brake
+        #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom | brake
+        self.mode = "wait"
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None

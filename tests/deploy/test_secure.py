@@ -396,6 +396,47 @@ def test_the_whole_system_runs_on_the_secure_profile(tmp_path):
     assert codes == [0, 0, 0, 0], [(p.args[-6:], _tail(p)) for p in procs if p.returncode]
 
 
+def test_ensure_keeps_the_ca_and_issues_only_what_is_missing(tmp_path):
+    from deploy.secure import LAUNCHER, ensure
+
+    first = ensure(tmp_path, 20001)
+    ca = (tmp_path / "ca.pem").read_bytes()
+    (tmp_path / f"{LAUNCHER}.pem").unlink()  # a directory made before the launcher had a certificate
+    second = ensure(tmp_path, 20002)
+    assert (tmp_path / "ca.pem").read_bytes() == ca, "the CA was replaced: every earlier certificate would be void"
+    assert (tmp_path / f"{LAUNCHER}.pem").exists()
+    assert "tls/127.0.0.1:20002" in second["arm"].read_text() and set(first) == set(second)
+
+
+def test_run_refuses_two_profiles_at_once(tmp_path):
+    from typer.testing import CliRunner
+
+    from deploy.cli import app
+
+    res = CliRunner().invoke(app, ["run", "--scenario", "line", "--secure", str(tmp_path), "--two-host"])
+    assert res.exit_code == 2 and "--secure" in res.output and "--two-host" in res.output
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_remanip_run_secure_runs_the_system_through_the_access_control(tmp_path):
+    """`remanip run --secure DIR`: a test CA made in DIR, the router, the nodes and the recording bridge on mutual
+    TLS; the launcher itself watches as the read-only subject `launcher`. The path advances, the recording has it."""
+    from deploy.recording import read_scalars
+
+    certs, rec = tmp_path / "certs", tmp_path / "run"
+    res = subprocess.run([*CLI, "run", "--secure", str(certs), "--scenario", "line", "--duration", "12", "--no-rt",
+                          "--record", str(rec), "--status-every", "3"], capture_output=True, text=True, timeout=200)
+    out = res.stdout + res.stderr
+    assert res.returncode == 1, out  # 1: not completed within the 12 s asked for (the path takes longer)
+    assert "secured: mutual TLS and access control" in out and "all alive" in out
+    assert (certs / "ca.key").exists() and stat.S_IMODE((certs / "launcher.key").stat().st_mode) == 0o600
+    t, s_ = read_scalars(rec / "telemetry.rrd", "metrics/s")
+    assert len(t) > 100 and s_[-1, 0] > s_[0, 0] + 0.05, "the path did not advance on the secured profile"
+    summary = json.loads((rec / "summary.json").read_text())
+    assert summary["completed"] is False and summary["clearance_min"] > 0.3
+
+
 if __name__ == "__main__":
     which, *args = sys.argv[1:]
     out = probe_intruder(*args) if which == "intruder" else probe_node(*args)
