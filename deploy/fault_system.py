@@ -47,6 +47,10 @@ RELAY_PRIORITY = 45
 PROBE_PRIORITY = 30
 #: [s] how long a probe may go without data from a running node at start-up before it is started again
 LINK_WAIT_S = 8.0
+#: the probes' reach test at start-up: topic -> the nodes that receive it (a replayed copy each)
+REACH = {"plant/odom": ("arm", "base", "telemetry"), "base/cmd_vel": ("plant", "telemetry")}
+REACH_WAIT_S = 6.0  #: [s] for the copies to show in every receiver's health (1 Hz)
+LINK_ATTEMPTS = 3  #: probe starts at the most before the system counts as not started
 
 @dataclass
 class Proc:
@@ -196,25 +200,56 @@ class System:
                   f"logs in {self.workdir}")
 
     def _wait_links(self, deadline: float) -> None:
-        """Wait until each probe receives every node of its view directly (their health, 1 Hz): alive tokens and
-        ground truth alone do not prove it, and in the mesh a peer forwards no data between two others. A probe
-        whose link to a node has not come up within ``LINK_WAIT_S`` is started again, once (seen in CI under
-        load: a probe that received the plant's truth, the others' health and the arm's liveliness but none of the
-        arm's data, so every injection towards the arm went nowhere)."""
-        for attempt in (1, 2):
+        """Wait until each probe and every node of its view reach each other: the probe receives the node's health
+        (1 Hz), and the node receives the probe's messages (:meth:`_unreached`). Alive tokens and ground truth
+        alone prove neither, and in the mesh a peer forwards no data between two others. A probe that fails either
+        test is started again, up to ``LINK_ATTEMPTS`` starts (seen in CI, twice, both times with the arm: a probe
+        that received the arm's health while nothing it sent reached the arm, so every injection towards the arm
+        went nowhere; docs/reliability.md, finding 12)."""
+        for attempt in range(1, LINK_ATTEMPTS + 1):
             end = min(deadline, time.monotonic() + LINK_WAIT_S)
             missing = self._unlinked()
             while missing and time.monotonic() < end:
                 time.sleep(0.1)
                 missing = self._unlinked()
             if not missing:
+                missing = self._unreached()
+            if not missing:
                 return
-            if attempt == 1:
-                self.echo(f"probe sees no data from {', '.join(missing)} yet: starting the probe(s) again")
+            if attempt < LINK_ATTEMPTS:
+                self.echo(f"probe and {', '.join(missing)} do not reach each other yet: starting the probe(s) again")
                 for host in {self.host(n) for n in missing}:
                     self.probes[host].close()
                     self.probes[host] = self._probe(host)
-        raise TimeoutError(f"the probe(s) receive nothing from {', '.join(missing)}: see the logs in {self.workdir}")
+        raise TimeoutError(f"the probe(s) and {', '.join(missing)} do not reach each other: see the logs in "
+                           f"{self.workdir}")
+
+    def _unreached(self) -> list[str]:
+        """Nodes that the probes' own messages do not reach: one replayed copy of the latest odometry and base
+        command (a duplicate, which every receiver drops and counts) must show in each node's health. Seen in CI:
+        a probe that received a node's health while nothing it sent reached that node (nor its later
+        subscriptions), so every injection towards it went nowhere."""
+        t0 = time.monotonic()
+        before = {n: self.health(n) for n in self.members()}
+        for pr in self.probes.values():
+            for topic in REACH:
+                try:
+                    pr.command("replay", topic=topic, back=0, n=1, fresh=True, timeout=10.0)
+                except RuntimeError:
+                    pass  # that host's probe has not seen the topic: its nodes show as unreached below
+        out = []
+        for n in self.members():
+            keys = [f"{t}:{r}" for t, rx in REACH.items() if n in rx for r in ("duplicate", "reordered")]
+            got = False
+            while not got and time.monotonic() < t0 + REACH_WAIT_S:
+                rec = self.health(n, after=t0)
+                got = rec is not None and sum(rec["c"].get(k, 0) for k in keys) > sum(
+                    (before[n] or {"c": {}})["c"].get(k, 0) for k in keys)
+                if not got:
+                    time.sleep(0.1)
+            if not got:
+                out.append(n)
+        return out
 
     def _unlinked(self) -> list[str]:
         t = time.monotonic() - LINK_WAIT_S
