@@ -203,24 +203,31 @@ class System:
         """Wait until each probe and every node of its view reach each other: the probe receives the node's health
         (1 Hz), and the node receives the probe's messages (:meth:`_unreached`). Alive tokens and ground truth
         alone prove neither, and in the mesh a peer forwards no data between two others. A probe that fails either
-        test is started again, up to ``LINK_ATTEMPTS`` starts (seen in CI, twice, both times with the arm: a probe
+        test is started again, then also the nodes it cannot reach, up to ``LINK_ATTEMPTS`` tries in all, before any
+        fault is injected (seen in CI, twice, both times with the arm: a probe
         that received the arm's health while nothing it sent reached the arm, so every injection towards the arm
         went nowhere; docs/reliability.md, finding 12)."""
         for attempt in range(1, LINK_ATTEMPTS + 1):
-            end = min(deadline, time.monotonic() + LINK_WAIT_S)
-            missing = self._unlinked()
+            t_try = time.monotonic()
+            end = min(deadline, t_try + LINK_WAIT_S * (1 if attempt <= 2 else 3))  # a restarted node takes longer
+            missing = self._unlinked(t_try)
             while missing and time.monotonic() < end:
                 time.sleep(0.1)
-                missing = self._unlinked()
+                missing = self._unlinked(t_try)
             if not missing:
                 missing = self._unreached()
             if not missing:
                 return
             if attempt < LINK_ATTEMPTS:
-                self.echo(f"probe and {', '.join(missing)} do not reach each other yet: starting the probe(s) again")
+                self.echo(f"probe and {', '.join(missing)} do not reach each other yet: starting the probe(s) "
+                          + ("again" if attempt == 1 else "and those nodes again"))
                 for host in {self.host(n) for n in missing}:
                     self.probes[host].close()
                     self.probes[host] = self._probe(host)
+                if attempt > 1:  # a new probe did not help: the node's side of the link is the stuck one
+                    for n in missing:
+                        self.kill(n)
+                        self.restart(n)
         raise TimeoutError(f"the probe(s) and {', '.join(missing)} do not reach each other: see the logs in "
                            f"{self.workdir}")
 
@@ -251,9 +258,9 @@ class System:
                 out.append(n)
         return out
 
-    def _unlinked(self) -> list[str]:
-        t = time.monotonic() - LINK_WAIT_S
-        return [n for n in self.members() if self.health(n, after=t) is None]
+    def _unlinked(self, since: float) -> list[str]:
+        """Nodes whose health has not reached their probe since ``since`` [s, monotonic]."""
+        return [n for n in self.members() if self.health(n, after=since) is None]
 
     def _probe(self, host: str) -> Probe:
         rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
