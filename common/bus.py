@@ -109,9 +109,8 @@ class Bus:
         self._publishers: list[Publisher] = []
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
-        self._last_seq: dict[tuple[str, str], int] = {}
-        self._last_stamp: dict[tuple[str, str], float] = {}  #: sender's stamp of its last accepted message
-        self._last_rx: dict[tuple[str, str], float] = {}  #: when it was accepted, on this receiver's clock
+        #: (topic, sender) -> (seq, sender's stamp, time accepted on this receiver's clock) of its last accepted message
+        self._last: dict[tuple[str, str], tuple[int, float, float]] = {}
         self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted (lower seq)
         self._warned: dict[tuple[str, str], float] = {}
         self.warn_interval = 5.0  #: [s] at most one warning per (topic, reason) in this interval
@@ -192,22 +191,23 @@ class Bus:
 
     def _deliver(self, topic: str, msg: Message) -> None:
         key = (topic, msg.sender)  # type: ignore[attr-defined]
-        last = self._last_seq.get(key)
+        prev = self._last.get(key)
         seq, stamp, now = msg.seq, msg.stamp, self.clock.now()  # type: ignore[attr-defined]
-        if last is not None and seq != last + 1:  # not the next one: old (dropped), restarted, or after a gap
+        if prev is not None and seq != prev[0] + 1:  # not the next one: old (dropped), restarted, or after a gap
+            last, last_stamp, last_rx = prev
             if seq > last:
                 self.missed[topic] += seq - last - 1
-            elif restarted(seq, last, stamp, self._last_stamp[key], now - self._last_rx[key]):
+            elif restarted(seq, last, stamp, last_stamp, now - last_rx):
                 self.restarts[topic] += 1
             else:
                 self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
                 return
-        self._last_seq[key], self._last_stamp[key], self._last_rx[key] = seq, stamp, now
+        self._last[key] = (seq, stamp, now)
         self.received[topic] += 1
         slot = self._slots.get(topic)
         if slot is not None:
             slot.value = msg
-            slot.t_rx = self.clock.now()
+            slot.t_rx = now
             slot.count += 1
         cbs = self._callbacks.get(topic)
         if cbs:

@@ -169,8 +169,8 @@ class ZenohBus(Bus):
             self._alive_cv.notify_all()
         if sample.kind != zenoh.SampleKind.PUT:
             with self._lock:  # its next incarnation numbers from 1 again
-                for key in [k for k in self._last_seq if k[1] == name]:
-                    del self._last_seq[key]
+                for key in [k for k in self._last if k[1] == name]:
+                    del self._last[key]
 
     def alive_nodes(self) -> set[str]:
         """Names of the nodes whose liveliness token is currently seen (this node included)."""
