@@ -41,7 +41,7 @@ import logging
 import threading
 import time
 import weakref
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +66,46 @@ def key_expr(robot: str, topic: str) -> str:
 def alive_key(robot: str, node: str) -> str:
     """The liveliness token key of ``node``: ``remanip/<robot>/alive/<node>``."""
     return f"remanip/{robot}/alive/{node}"
+
+
+class Tokens:
+    """The names holding a liveliness token ``remanip/<robot>/<kind>/<name>``, kept up to date by a liveliness
+    subscriber with history (tokens declared before it are seen); ``on_gone(name)`` runs when one goes away.
+    ZenohBus watches ``alive`` with it, deploy.process's ready barrier ``ready``."""
+
+    def __init__(self, session: zenoh.Session, robot: str, kind: str,
+                 on_gone: Callable[[str], None] | None = None) -> None:
+        self._names: set[str] = set()
+        self._cv = threading.Condition()
+        self._on_gone = on_gone
+        self._sub = session.liveliness().declare_subscriber(f"remanip/{robot}/{kind}/*", self._on, history=True)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        put = sample.kind == zenoh.SampleKind.PUT
+        with self._cv:
+            (self._names.add if put else self._names.discard)(name)
+            self._cv.notify_all()
+        if not put and self._on_gone is not None:
+            self._on_gone(name)
+
+    def names(self) -> set[str]:
+        with self._cv:
+            return set(self._names)
+
+    def wait(self, names: Iterable[str], timeout: float, present: bool = True) -> bool:
+        """Wait up to ``timeout`` [s, wall] until all ``names`` hold their token (``present=False``: none does);
+        returns whether that holds."""
+        want = set(names)
+        with self._cv:
+            return self._cv.wait_for(lambda: want <= self._names if present else not (want & self._names), timeout)
+
+    def close(self) -> None:
+        """Undeclare the subscriber (a callback subscriber left declared would hang the interpreter's exit)."""
+        try:
+            self._sub.undeclare()
+        except zenoh.ZError:  # already gone with the session
+            pass
 
 
 def _close_at_exit(bus: ZenohBus) -> None:
@@ -113,13 +153,10 @@ class ZenohBus(Bus):
         except Exception as e:
             raise BusError(f"{node}: cannot open a zenoh session: {e}") from None
         self._lock = threading.Lock()
-        self._alive: set[str] = set()
-        self._alive_cv = threading.Condition()
         self._pubs: dict[str, zenoh.Publisher] = {}
         self._subs: list[Any] = []
         self._closed = False
-        self._alive_sub = self.session.liveliness().declare_subscriber(
-            alive_key(robot, "*"), self._on_alive, history=True)
+        self._alive = Tokens(self.session, robot, "alive", on_gone=self._forget)
         self._token = self.session.liveliness().declare_token(alive_key(robot, node))
         _close_at_exit(self)
 
@@ -159,42 +196,22 @@ class ZenohBus(Bus):
             self.drop(topic, "send", str(e))
 
     # ---- liveliness
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._alive_cv:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(name)
-            else:
-                self._alive.discard(name)
-            self._alive_cv.notify_all()
-        if sample.kind != zenoh.SampleKind.PUT:
-            with self._lock:  # its next incarnation numbers from 1 again
-                for key in [k for k in self._last if k[1] == name]:
-                    del self._last[key]
+    def _forget(self, name: str) -> None:
+        """``name``'s token went away: its next incarnation numbers from 1 again."""
+        with self._lock:
+            for key in [k for k in self._last if k[1] == name]:
+                del self._last[key]
 
     def alive_nodes(self) -> set[str]:
         """Names of the nodes whose liveliness token is currently seen (this node included)."""
-        with self._alive_cv:
-            return set(self._alive)
+        return self._alive.names()
 
     def wait_for_nodes(self, names: Iterable[str], timeout: float, alive: bool = True) -> bool:
         """Wait up to ``timeout`` [s, wall] until all ``names`` are alive (``alive=False``: all gone).
 
         Returns whether the condition holds.
         """
-        want = set(names)
-        deadline = time.monotonic() + timeout
-
-        def done() -> bool:
-            return want <= self._alive if alive else not (want & self._alive)
-
-        with self._alive_cv:
-            while not done():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return False
-                self._alive_cv.wait(left)
-            return True
+        return self._alive.wait(names, timeout, present=alive)
 
     def wait_for_subscribers(self, topic: str, timeout: float) -> bool:
         """Wait up to ``timeout`` [s, wall] until some session subscribes to ``topic``; returns whether one does.
@@ -224,11 +241,12 @@ class ZenohBus(Bus):
         self._closed = True
         with self._lock:  # wait out a delivery in flight (its callback may be publishing: "Already borrowed")
             pass
-        for entity in [*self._subs, *self._pubs.values(), self._token, self._alive_sub]:
+        for entity in [*self._subs, *self._pubs.values(), self._token]:
             try:
                 entity.undeclare()
             except zenoh.ZError:  # already gone with the session
                 pass
+        self._alive.close()
         self._subs.clear()
         self._pubs.clear()
         try:

@@ -270,7 +270,8 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
 
 class ReadyBarrier:
     """The liveliness token ``remanip/<robot>/ready/<node>``, declared once the node is built and set up (after
-    ``--rt``'s mlockall, which takes a while), and a watch on the others' ready tokens.
+    ``--rt``'s mlockall, which takes a while), and a watch on the others' ready tokens
+    (:class:`common.zenoh_bus.Tokens`).
 
     ``--wait-for`` waits on these rather than on the ``alive`` tokens the bus declares as it opens, so every loop
     starts within a few milliseconds of the others: the plant does not integrate gravity on an arm whose
@@ -278,34 +279,22 @@ class ReadyBarrier:
     """
 
     def __init__(self, bus, robot: str, node: str) -> None:
-        import zenoh
+        from common.zenoh_bus import Tokens
 
-        self._kind_put = zenoh.SampleKind.PUT
-        self._ready: set[str] = set()
-        self._cv = threading.Condition()
-        live = bus.session.liveliness()
-        self._sub = live.declare_subscriber(f"remanip/{robot}/ready/*", self._on, history=True)
-        self._token = live.declare_token(f"remanip/{robot}/ready/{node}")
-
-    def _on(self, sample) -> None:
-        name = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._cv:
-            (self._ready.add if sample.kind == self._kind_put else self._ready.discard)(name)
-            self._cv.notify_all()
+        self._ready = Tokens(bus.session, robot, "ready")
+        self._token = bus.session.liveliness().declare_token(f"remanip/{robot}/ready/{node}")
 
     def wait(self, names: Iterable[str], timeout: float) -> bool:
         """Whether all ``names`` are ready, waiting up to ``timeout`` [s]."""
-        want = set(names)
-        with self._cv:
-            return self._cv.wait_for(lambda: want <= self._ready, timeout)
+        return self._ready.wait(names, timeout)
 
     def close(self) -> None:
-        """Undeclare (a callback subscriber left declared would hang the interpreter's exit)."""
-        for entity in (self._sub, self._token):
-            try:
-                entity.undeclare()
-            except Exception:  # noqa: BLE001 - already gone with the session: nothing to release
-                pass
+        """Undeclare the watch and the token."""
+        self._ready.close()
+        try:
+            self._token.undeclare()
+        except Exception:  # noqa: BLE001 - already gone with the session: nothing to release
+            pass
 
 
 def _close(name: str, bus) -> None:
