@@ -33,6 +33,13 @@ STALE = ("odom_stale", "ref_stale", "scan_stale", "no_odom")  #: the base node's
 #: base safety steps tolerated in a window where none is expected: on this machine, under other work, the base
 #: (not real-time) misses its odometry for 0.5 s about once a minute without any fault (measured, 40 s runs)
 BACKGROUND_STOPS = 1
+#: who receives each topic (DESIGN.md's table; the telemetry bridge takes all it draws)
+RECEIVERS: dict[str, tuple[str, ...]] = {
+    "plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base", "telemetry"),
+    "plant/scan": ("base", "telemetry"), "arm/gripper_ref": ("base", "telemetry"),
+    "base/cmd_vel": ("plant", "telemetry"), "plant/truth": ("telemetry",), "plant/health": ("telemetry",),
+    "arm/health": ("telemetry",), "base/health": ("telemetry",), "telemetry/health": (),
+}
 #: the slow topics and receivers whose loss is judged: links that carry no 1 kHz stream. The plant -> arm link also
 #: carries the joint states, and zenoh drops a message there now and then under load, without any fault (its
 #: congestion control drops rather than blocks): the arm's missed odometry is reported, not judged

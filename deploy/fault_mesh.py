@@ -2,7 +2,7 @@
 processes (registered in :data:`deploy.fault.FAULTS`; see :mod:`deploy.fault` for the expected behaviours).
 
 Bad input goes out through the probe (``deploy.fault_probe``); its drops are read back from the health of
-every receiver (:data:`RECEIVERS`) and its warnings from their logs.
+every receiver (:data:`deploy.fault_check.RECEIVERS`) and its warnings from their logs.
 """
 
 from __future__ import annotations
@@ -12,16 +12,9 @@ import time
 
 from common.scenario import load
 from deploy.fault import fault
-from deploy.fault_check import BACKGROUND_STOPS, DROP_REASONS, SLOW_TOPICS, STALE, Trial, now
+from deploy.fault_check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
 from deploy.fault_inject import BAD_KINDS, OUT_OF_RANGE
 
-#: who receives each topic (DESIGN.md's table; the telemetry bridge takes all it draws)
-RECEIVERS: dict[str, tuple[str, ...]] = {
-    "plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base", "telemetry"),
-    "plant/scan": ("base", "telemetry"), "arm/gripper_ref": ("base", "telemetry"),
-    "base/cmd_vel": ("plant", "telemetry"), "plant/truth": ("telemetry",), "plant/health": ("telemetry",),
-    "arm/health": ("telemetry",), "base/health": ("telemetry",), "telemetry/health": (),
-}
 REPLAYED = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "plant/joint_state", "arm/joint_torque")
 N_BAD, N_REPLAY = 4, 3  #: messages per (topic, kind) of bad input; replays per topic
 WARN_INTERVAL_S = 5.0  #: the bus's rate limit: one warning per (topic, reason) per this many seconds
@@ -181,9 +174,7 @@ def odom_frozen(T: Trial) -> None:
 
     prm = load(T.sys.scenario).params
     limit = prm.safety.odom_frozen_s
-    t0 = T.mark(T.sys.signal("plant", FREEZE_ODOM_SIGNAL))
-    time.sleep(3.0)
-    t1 = T.sys.signal("plant", FREEZE_ODOM_SIGNAL)
+    t0, t1 = _signalled(T, "plant", FREEZE_ODOM_SIGNAL, 3.0)
     T.base_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.base_hz)
     T.c_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.cart_hz)
     T.rest(limit + T.dl.stale + T.dl.settle, until=t1)
@@ -196,18 +187,22 @@ def odom_frozen(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
+def _signalled(T: Trial, name: str, on: int, seconds: float, off: int | None = None) -> tuple[float, float]:
+    """Signal ``on`` to ``name`` (the injection), wait ``seconds``, then ``off`` (default: ``on`` again, a toggle);
+    returns the two times."""
+    t0 = T.mark(T.sys.signal(name, on))
+    time.sleep(seconds)
+    return t0, T.sys.signal(name, on if off is None else off)
+
+
 def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
     from sim_plant.node import DROPOUT_SIGNALS
 
-    t0 = T.mark(T.sys.signal("plant", DROPOUT_SIGNALS[sensor]))
-    time.sleep(seconds)
-    return t0, T.sys.signal("plant", DROPOUT_SIGNALS[sensor])
+    return _signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
 
 
 def _freeze(T: Trial, name: str, seconds: float) -> tuple[float, float]:
-    t0 = T.mark(T.sys.signal(name, signal.SIGSTOP))
-    time.sleep(seconds)
-    return t0, T.sys.signal(name, signal.SIGCONT)
+    return _signalled(T, name, signal.SIGSTOP, seconds, signal.SIGCONT)
 
 
 def _down(T: Trial, name: str, seconds: float) -> tuple[float, float]:

@@ -9,13 +9,12 @@ the one-way delay of the link.
 
 from __future__ import annotations
 
-import signal
 import statistics
 import time
 
 from deploy.fault import fault
 from deploy.fault_check import BACKGROUND_STOPS, STALE, Trial, now
-from deploy.fault_mesh import _down
+from deploy.fault_mesh import _down, _freeze
 
 
 def _cut(T: Trial, t0: float, t1: float) -> None:
@@ -112,9 +111,7 @@ def kill_router_rt(T: Trial) -> None:
        "plant and arm lose each other, the plant's watchdog brakes and its base times out to rest; after SIGCONT "
        "the queued traffic flows and control resumes")
 def freeze_router_rt(T: Trial) -> None:
-    t0 = T.mark(T.sys.signal("router_rt", signal.SIGSTOP))
-    time.sleep(2.0)
-    t1 = T.sys.signal("router_rt", signal.SIGCONT)
+    t0, t1 = _freeze(T, "router_rt", 2.0)
     T.note("ground truth unobservable while it is frozen (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("released", "ref", "commanded", "tracking"))
     T.checkpoint()

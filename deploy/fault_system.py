@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.zenoh_config import free_port, tcp
+from deploy.fault_check import RECEIVERS
 from deploy.fault_timeline import Probe
 from deploy.netns import RT_ADDR, TwoHosts
 from deploy.relay import RelayProcess
@@ -47,8 +48,8 @@ RELAY_PRIORITY = 45
 PROBE_PRIORITY = 30
 #: [s] how long a probe may go without data from a running node at start-up before it is started again
 LINK_WAIT_S = 8.0
-#: the probes' reach test at start-up: topic -> the nodes that receive it (a replayed copy each)
-REACH = {"plant/odom": ("arm", "base", "telemetry"), "base/cmd_vel": ("plant", "telemetry")}
+#: the probes' reach test at start-up: a replayed copy of each, whose receivers (RECEIVERS) cover every node
+REACH = ("plant/odom", "base/cmd_vel")
 REACH_WAIT_S = 6.0  #: [s] for the copies to show in every receiver's health (1 Hz)
 LINK_ATTEMPTS = 3  #: probe starts at the most before the system counts as not started
 
@@ -246,7 +247,7 @@ class System:
                     pass  # that host's probe has not seen the topic: its nodes show as unreached below
         out = []
         for n in self.members():
-            keys = [f"{t}:{r}" for t, rx in REACH.items() if n in rx for r in ("duplicate", "reordered")]
+            keys = [f"{t}:{r}" for t in REACH if n in RECEIVERS[t] for r in ("duplicate", "reordered")]
             got = False
             while not got and time.monotonic() < t0 + REACH_WAIT_S:
                 rec = self.health(n, after=t0)

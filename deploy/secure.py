@@ -143,13 +143,14 @@ def ensure(out: Path, port: int, host: str = "127.0.0.1") -> dict[str, Path]:
     (a missing certificate is issued by that CA; a directory without a CA gets a new one): ``remanip run
     --secure DIR``, run after run on a fresh port."""
     out.mkdir(parents=True, exist_ok=True)
+    hosts = dict.fromkeys((*HOSTS, host))
     if not (out / "ca.key").exists():
-        make_certs(out, hosts=dict.fromkeys((*HOSTS, host)))
+        make_certs(out, hosts=hosts)
     else:
         ca = (out / "ca.pem", out / "ca.key")
         for n in (ROUTER, *NODES, LAUNCHER):
             if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists():
-                make_cert(out, n, ca, dict.fromkeys((*HOSTS, host)))
+                make_cert(out, n, ca, hosts)
     return write_profiles(out, f"tls/{host}:{port}")
 
 
