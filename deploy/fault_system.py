@@ -34,7 +34,7 @@ from deploy.fault_check import RECEIVERS
 from deploy.fault_timeline import Probe
 from deploy.netns import RT_ADDR, TwoHosts
 from deploy.relay import RelayProcess
-from deploy.topology import CLI, RT_PRIORITY
+from deploy.topology import CLI, RT_PRIORITY, child_env
 
 KINDS = ("mesh", "tcp", "udp")
 NODES = ("plant", "arm", "base")
@@ -66,12 +66,11 @@ class Proc:
     all_popens: list[subprocess.Popen] = field(default_factory=list)
 
     def start(self) -> None:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         with open(self.log, "ab") as out:
             out.write(f"---- start {self.starts + 1}: {' '.join(self.argv)}\n".encode())
             out.flush()
             self.popen = subprocess.Popen([*self.argv, "--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
-                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=env)
+                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=child_env())
         self.starts += 1
         self.all_popens.append(self.popen)
 

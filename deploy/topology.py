@@ -113,7 +113,7 @@ class Child:
         with open(self.log, "ab") as out:
             self.proc = subprocess.Popen(self.spec.argv + ["--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                                         env=_child_env())
+                                         env=child_env())
 
     def poll(self) -> int | None:
         return None if self.proc is None else self.proc.poll()
@@ -133,7 +133,8 @@ class Child:
             return []
 
 
-def _child_env() -> dict[str, str]:
+def child_env() -> dict[str, str]:
+    """The environment of a child process: this one's, with unbuffered Python output (its log is read live)."""
     env = dict(os.environ)
     env["PYTHONUNBUFFERED"] = "1"
     return env
