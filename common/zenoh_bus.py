@@ -71,7 +71,7 @@ def alive_key(robot: str, node: str) -> str:
 class Tokens:
     """The names holding a liveliness token ``remanip/<robot>/<kind>/<name>``, kept up to date by a liveliness
     subscriber with history (tokens declared before it are seen); ``on_gone(name)`` runs when one goes away.
-    ZenohBus watches ``alive`` with it, deploy.process's ready barrier ``ready``."""
+    ZenohBus watches ``alive`` with it, deploy.run.process's ready barrier ``ready``."""
 
     def __init__(self, session: zenoh.Session, robot: str, kind: str,
                  on_gone: Callable[[str], None] | None = None) -> None:

@@ -39,7 +39,7 @@ setting on every process; and ``session.info.transports()`` / ``links()`` panic 
 mode (remanip never calls them). On in the mesh profile; off in the shipped JSON5 files
 of the two-host and secured profiles unless ``--lowlatency``.
 
-``deploy/zenoh/peer.json5`` is this default profile written out as a file (the plant's
+``deploy/run/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
 """
 
@@ -59,7 +59,7 @@ LOOPBACK = "127.0.0.1"
 #: the nodes of the default mesh, in port order
 MESH_NODES: tuple[str, ...] = ("plant", "arm", "base", "telemetry")
 
-#: the default profile (the same settings as deploy/zenoh/peer.json5, minus the endpoints)
+#: the default profile (the same settings as deploy/run/zenoh/peer.json5, minus the endpoints)
 LOOPBACK_PEER: dict[str, Any] = {
     "mode": "peer",
     "scouting/multicast/enabled": False,

@@ -1,7 +1,7 @@
 """``remanip simulate``: every node of a scenario in one process, on a virtual clock.
 
 The plant, arm and base nodes are the very classes ``remanip run`` starts as processes
-(:func:`deploy.nodes.make_node`); here they share one :class:`~common.clock.VirtualClock`
+(:func:`deploy.factory.make_node`); here they share one :class:`~common.clock.VirtualClock`
 and an :class:`~common.bus.InMemoryBus`, so a run is deterministic (same scenario and
 seed -> identical telemetry) and much faster than real time. Optional emulated link
 delay, jitter and loss apply to the topics that cross hosts in the two-host profile.
@@ -19,7 +19,7 @@ from common.clock import VirtualClock
 from common.messages import GripperRef
 from common.node import Node, run_virtual
 from common.scenario import Scenario
-from deploy.nodes import CROSS_HOST_TOPICS, KINDS, make_node
+from deploy.factory import CROSS_HOST_TOPICS, KINDS, make_node
 
 #: [s] simulated time kept after the path is done, so the end state settles into the recording
 SETTLE_S = 1.0
@@ -57,7 +57,7 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
     nodes: dict[str, Node] = {k: make_node(k, clock, hub.view(k), scenario) for k in KINDS}
     bridge = None
     if record is not None:
-        from deploy.telemetry import Sink, TelemetryBridge
+        from deploy.telemetry.bridge import Sink, TelemetryBridge
 
         record.mkdir(parents=True, exist_ok=True)
         bridge = TelemetryBridge(clock, hub.view("telemetry"), scenario, Sink(save=record / "telemetry.rrd"))
@@ -87,9 +87,9 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
 
 def finish_recording(run_dir: Path, scenario: Scenario, wall_s: float) -> dict:
     """Read the recording back, write summary.json and the scenario beside it; returns the summary."""
-    from deploy.recording import read_all
-    from deploy.summary import summarise, write_summary
-    from deploy.telemetry import save_run_metadata
+    from deploy.report.summary import summarise, write_summary
+    from deploy.telemetry.bridge import save_run_metadata
+    from deploy.telemetry.recording import read_all
 
     save_run_metadata(run_dir, scenario)
     summary = summarise(read_all(run_dir / "telemetry.rrd"), scenario, wall_s)

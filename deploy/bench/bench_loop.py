@@ -1,6 +1,6 @@
 """Floors of the distributed run: ``python -m deploy.bench.bench_loop [--seconds S] [--lowlatency] [--json FILE]``.
 
-What the platform itself gives, measured with the product's own parts, so the soak (:mod:`deploy.soak`) can
+What the platform itself gives, measured with the product's own parts, so the soak (:mod:`deploy.soak.runner`) can
 report each figure of the system as a ratio to its floor (figures, never assertions: the VM is shared and noisy):
 
 - **loop**: a bare 1 kHz periodic loop in its own process, with the timing code of
@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> None:
     a = ap.parse_args(argv)
     spin = WallClock().spin_s if a.spin_s is None else a.spin_s
     if a.role is not None and a.rt:
-        from deploy.process import RtOptions
+        from deploy.run.process import RtOptions
         from rt_arm.realtime import apply_realtime
 
         rto = RtOptions()

@@ -28,7 +28,7 @@ from common.zenoh_bus import ZenohBus, alive_key, key_expr
 from common.zenoh_config import DEFAULT_PORT, LOWLATENCY, MESH_NODES, free_port, mesh_endpoints, tcp, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[2]
-PEER_PROFILE = ROOT / "deploy" / "zenoh" / "peer.json5"
+PEER_PROFILE = ROOT / "deploy" / "run" / "zenoh" / "peer.json5"
 CHILD = Path(__file__).with_name("zenoh_child.py")
 JS = "plant/joint_state"
 KEYS = ["mode", "listen/endpoints", "connect/endpoints", "listen/exit_on_failure", "connect/exit_on_failure",

@@ -155,7 +155,7 @@ class SyntheticRun:
 
 def record_synthetic(run_dir: Path, arm_first: bool = True, t_end: float = T_END, **bridge_kw) -> SyntheticRun:
     """Run the synthetic stream through a TelemetryBridge saving ``run_dir/telemetry.rrd``."""
-    from deploy.telemetry import Sink, TelemetryBridge, save_run_metadata
+    from deploy.telemetry.bridge import Sink, TelemetryBridge, save_run_metadata
 
     sc = synthetic_scenario()
     clock = VirtualClock()

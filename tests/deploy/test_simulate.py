@@ -1,6 +1,6 @@
 """The paper's experiment and the other shipped scenarios, in-process, judged from their recordings.
 
-Every assertion reads the real ``telemetry.rrd`` back with Rerun's own reader (deploy.recording);
+Every assertion reads the real ``telemetry.rrd`` back with Rerun's own reader (deploy.telemetry.recording);
 nothing is taken from the memory of the run.
 """
 
@@ -12,9 +12,9 @@ import json
 import numpy as np
 import pytest
 
-from deploy.recording import read_all
 from deploy.scenarios import resolve
 from deploy.simulate import simulate
+from deploy.telemetry.recording import read_all
 
 pytestmark = pytest.mark.timeout(600)
 

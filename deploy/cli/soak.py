@@ -1,0 +1,87 @@
+"""``remanip soak``: the distributed system on a repeating path, measured against its floors (deploy/soak/runner.py).
+
+Registered on the main typer app by :func:`register` (deploy/cli/__init__.py). Exit status: 0 every check passed,
+1 a check failed (the table says which), 2 a usage error.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callable[[str], object]) -> None:
+    """Add the ``soak`` command to ``app``."""
+
+    @app.command()
+    def soak(
+        duration: float = typer.Option(60.0, "--duration", help="Seconds of the system once every node is alive."),
+        scenario: str = typer.Option("loop", "--scenario", "-s", help="Shipped scenario name or TOML file (one "
+                                     "that repeats: loop)."),
+        json_file: Path | None = typer.Option(None, "--json", help="Write the whole report (series included) here."),
+        rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall for plant, arm and the floors."),
+        lowlatency: bool = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (already the mesh "
+                                        "profile's; this adds it on any profile)."),
+        pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "
+                                               "joint_state or clock."),
+        tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '
+                                        '{"spin_s": 0.0002, "gc_in_slack": true, "zenoh": {"path": value}, '
+                                        '"cpus": {"plant": [1]}}.'),
+        floor_seconds: float | None = typer.Option(None, "--floor-seconds", help="Seconds of each floor, before "
+                                                   "and after the run (default: duration / 6 within [3, 10])."),
+        no_floors: bool = typer.Option(False, "--no-floors", help="Skip the floors (no ratios)."),
+        warmup: float = typer.Option(5.0, "--warmup", help="Seconds after start left out of the statistics."),
+        sample_every: float = typer.Option(1.0, "--sample-every", help="Seconds between CPU / RSS samples."),
+        record: Path | None = typer.Option(None, "--record", help="Also run the telemetry bridge, recording here."),
+        port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
+    ) -> None:
+        """Soak the distributed system (plant, arm, base over Zenoh) on a repeating path and report per task
+        lateness, loop latency, loss per topic, CPU and RSS per process, each against its floor measured in the
+        same run (a bare 1 kHz loop, a bare zenoh ping-pong); pass/fail on checks that hold on a shared machine
+        (docs/performance.md)."""
+        from common.errors import RemanipError
+        from deploy.soak.analysis import table
+        from deploy.soak.runner import SoakOptions
+        from deploy.soak.runner import soak as run_soak
+
+        sc = load_scenario(scenario)
+        if not duration > 0:
+            fail("--duration must be > 0 s")
+        if warmup < 0 or not warmup < duration:
+            fail(f"--warmup must be in [0, duration), got {warmup:g}")
+        if not sample_every > 0:
+            fail("--sample-every must be > 0 s")
+        if floor_seconds is not None and not floor_seconds > 0:
+            fail("--floor-seconds must be > 0 s")
+        if pid_trigger not in (None, "joint_state", "clock"):
+            fail(f"--pid-trigger must be joint_state or clock, got {pid_trigger!r}")
+        if not getattr(sc, "repeat", False):
+            typer.echo(f"soak: note: scenario {scenario} does not repeat: the run ends when its path is done",
+                       err=True)
+        tune_map = None
+        if tune:
+            try:
+                tune_map = json.loads(tune)
+            except ValueError as e:
+                fail(f"--tune is not JSON: {e}")
+            if not isinstance(tune_map, dict) or set(tune_map) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
+                fail(f"--tune must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {tune!r}")
+        opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, pid_trigger=pid_trigger,
+                           tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
+                           sample_s=sample_every, port=port or None, record=record)
+        try:
+            rep = run_soak(opts)
+        except RemanipError as e:
+            fail(str(e))
+        except KeyboardInterrupt:  # during a floor: the system's run itself stops cleanly on Ctrl-C
+            typer.echo("soak: interrupted", err=True)
+            raise typer.Exit(130) from None
+        typer.echo(table(rep))
+        if json_file is not None:
+            json_file.parent.mkdir(parents=True, exist_ok=True)
+            json_file.write_text(json.dumps(rep, indent=1, default=str))
+            typer.echo(f"report: {json_file}")
+        raise typer.Exit(0 if rep["passed"] else 1)

@@ -1,0 +1,1 @@
+"""Fault injection against the real distributed system: registry, catalogue, system, probe, checks."""

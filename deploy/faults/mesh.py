@@ -1,0 +1,331 @@
+"""The fault catalogue of the loopback mesh: bad input, duplicates, stamps, stale odometry, frozen and killed
+processes (registered in :data:`deploy.faults.registry.FAULTS`; see :mod:`deploy.faults.registry` for the
+expected behaviours).
+
+Bad input goes out through the probe (``deploy.faults.probe``); its drops are read back from the health of
+every receiver (:data:`deploy.faults.check.RECEIVERS`) and its warnings from their logs.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+from common.scenario import load
+from deploy.faults.check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
+from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
+from deploy.faults.registry import fault
+
+REPLAYED = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "plant/joint_state", "arm/joint_torque")
+N_BAD, N_REPLAY = 4, 3  #: messages per (topic, kind) of bad input; replays per topic
+WARN_INTERVAL_S = 5.0  #: the bus's rate limit: one warning per (topic, reason) per this many seconds
+#: the storm of bad input is preceded by two oversized payloads per topic: zenoh 1.10 loses the first fragmented
+#: (over 64 KiB) messages on a link (measured: 0 of 4 reached the arm, 2 of 4 the base; every later one arrives)
+WARM_UP = 2
+
+
+# ---------------------------------------------------------------- bad input (mesh)
+
+@fault("bad input", "mesh", "every topic x 8 kinds of bad payload: each receiver counts a drop by topic and reason "
+       "and warns once per 5 s; nothing valid lost, nothing crashes")
+def bad_input(T: Trial) -> None:
+    S = T.sys
+    pr = S.probe_of("plant")
+    topics = [t for t, r in RECEIVERS.items() if set(r) <= set(S.members())]
+    log0 = {n: len(S.procs[n].text()) for n in S.members()}
+    t_warm = now()
+    pr.command("bad", topics=topics, kinds=["oversized"], n=WARM_UP, gap=0.01)
+    time.sleep(0.5)
+    t0 = T.mark()
+    pr.command("bad", topics=topics, kinds=list(BAD_KINDS), n=N_BAD, gap=0.002)
+    t1 = now()
+    T.note(f"{len(topics)} topics x {len(BAD_KINDS)} kinds x {N_BAD} in {t1 - t0:.1f} s, after a warm-up")
+    time.sleep(0.3)
+    T.checkpoint()
+    counted = 0
+    for topic in topics:
+        for node in RECEIVERS[topic]:
+            d = T.deltas(node, tuple(f"{topic}:{r}" for r in DROP_REASONS))
+            counted += sum(d.values())
+            for kind, reason in BAD_KINDS.items():
+                if reason:
+                    T.require(d[f"{topic}:{reason}"] >= N_BAD, f"{node} counted {d[f'{topic}:{reason}']} of "
+                              f"{N_BAD} {kind} payloads on {topic} as {reason}")
+            T.require(sum(d.values()) >= N_BAD * len(BAD_KINDS), f"{node} counted {sum(d.values())} bad payloads "
+                      f"on {topic} of {N_BAD * len(BAD_KINDS)}")
+    T.note(f"{counted} drops counted in health")
+    allowed = 1 + int((now() - t_warm) // WARN_INTERVAL_S)
+    warned = 0
+    for node in S.members():
+        text = S.procs[node].text()[log0[node]:]
+        for topic in (t for t in topics if node in RECEIVERS[t]):
+            for reason in {r for r in BAD_KINDS.values() if r}:
+                k = text.count(f"dropped message on {topic} ({reason})")
+                warned += k
+                T.require(1 <= k <= allowed, f"{node}: {k} warnings for {topic} ({reason}), expected 1..{allowed}")
+    T.note(f"{warned} warnings logged")
+    T.nothing_lost(SLOW_TOPICS)
+    T.unchanged("base", STALE, tolerate=BACKGROUND_STOPS)
+    T.unchanged("arm", ("odom_stale",), tolerate=BACKGROUND_STOPS)
+    gaps = [b["t"] - a["t"] for a, b in zip(T.truth.get("truth", since=t0), T.truth.get("truth", since=t0)[1:])]
+    T.note(f"longest ground-truth gap {max(gaps, default=0):.2f} s")
+    T.require(all(S.procs[n].running() for n in S.members()), "a node died")
+
+
+@fault("duplicated messages", "mesh", "a message received twice is dropped and counted (duplicate or, on 1 kHz "
+       "topics, reordered) by every receiver; the stream goes on")
+def duplicates(T: Trial) -> None:
+    _replay(T, back=0)
+
+
+@fault("reordered messages", "mesh", "an older message arriving late is dropped and counted (reordered) by every "
+       "receiver; the stream goes on")
+def reordered(T: Trial) -> None:
+    _replay(T, back=3)
+
+
+def _replay(T: Trial, back: int) -> None:
+    S = T.sys
+    pr = S.probe_of("plant")
+    T.mark()
+    pr.command("replay", topics=list(REPLAYED), back=back, n=N_REPLAY, fresh=True)
+    T.checkpoint()
+    for topic in REPLAYED:
+        for node in RECEIVERS[topic]:
+            T.rose(node, (f"{topic}:duplicate", f"{topic}:reordered"), N_REPLAY, label=f"{topic} dup/reord")
+    T.nothing_lost(SLOW_TOPICS)
+
+
+@fault("backwards clock stamp", "mesh", "stamps are the sender's clock, freshness is judged on the receiver's: "
+       "messages stamped an hour back (or ahead) are used like any other, no drop, no safety stop")
+def clock_stamp(T: Trial) -> None:
+    S = T.sys
+    pr = S.probe_of("plant")
+    topics = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel")
+    T.mark()
+    for k, offset in enumerate((-3600.0, 3600.0)):
+        pr.command("forge", topics=list(topics), seq=k + 1, sender="clockstep", stamp_offset=offset)
+        time.sleep(0.3)
+    T.note("copies of the latest real messages, sender clockstep, stamps -1 h then +1 h")
+    time.sleep(0.8)
+    T.checkpoint()
+    for topic in topics:
+        for node in RECEIVERS[topic]:
+            T.unchanged(node, tuple(f"{topic}:{r}" for r in (*DROP_REASONS, "duplicate", "reordered")))
+    T.unchanged("base", STALE, tolerate=BACKGROUND_STOPS)
+    T.unchanged("arm", ("odom_stale",), tolerate=BACKGROUND_STOPS)
+
+
+@fault("out-of-range values", "mesh", "valid but absurd values are clamped or refused and counted: torque 1e6 N m "
+       "clipped (tau_clipped), 50 m/s limited (cmd_limited), a scan without angular step refused (zero velocity), "
+       "q = 100 rad answered by saturated torques; no contact, no joint limit hit")
+def out_of_range(T: Trial) -> None:
+    S = T.sys
+    pr = S.probe_of("plant")
+    T.mark()
+    for topic in OUT_OF_RANGE:
+        scan = topic == "plant/scan"
+        pr.command("range", topic=topic, n=100 if scan else 3, gap=0.01)
+    time.sleep(0.3)
+    T.checkpoint()
+    for topic, (_fields, (node, counter)) in OUT_OF_RANGE.items():
+        if topic != "plant/joint_state":  # the PID saturates all the time anyway: judged by the joint limits
+            T.rose(node, counter, 1)
+    T.unchanged("plant", ("limit_hits", "numeric_faults"))
+
+
+# ---------------------------------------------------------------- stale inputs, frozen and killed processes (mesh)
+
+@fault("stale odometry", "mesh", "the odometry stops for 2 s (the plant withholds it, SIGUSR1): arm C = 0 and holds "
+       "its pose within 0.5 s; base zero velocity within 1 s, base at rest; both count odom_stale; resumes")
+def odom_stale(T: Trial) -> None:
+    t0, t1 = _dropout(T, "odom", 2.0)
+    t_c0 = T.c_zero()
+    T.base_zero()
+    T.rest(T.dl.stale + T.dl.settle, until=t1)
+    if t_c0 is not None:
+        T.holds(t_c0 + 0.1, t1)
+    T.checkpoint()
+    T.rose("arm", "odom_stale")
+    T.rose("base", "odom_stale")
+    T.rose("plant", "odom_withheld", 5)
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("stale scan", "mesh", "the laser stops for 2 s (SIGUSR2): base: scan stale -> zero velocity within 1 s, base "
+       "at rest (counted scan_stale); the arm is not affected; resumes")
+def scan_stale(T: Trial) -> None:
+    t0, t1 = _dropout(T, "scan", 2.0)
+    T.base_zero()
+    T.rest(T.dl.stale + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("base", "scan_stale")
+    T.rose("plant", "scan_withheld", 10)
+    T.unchanged("arm", ("odom_stale", "joint_state_lost"))
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("frozen odometry", "mesh", "the plant re-sends one odometry sample, freshly stamped, for 3 s (SIGRTMIN): fresh "
+       "but implausible (the pose stands still while the base moves): base zero velocity within odom_frozen_s + an "
+       "odometry and a base period, at rest; the arm holds (C = 0); both count odom_frozen; resumes")
+def odom_frozen(T: Trial) -> None:
+    from sim_plant.node import FREEZE_ODOM_SIGNAL
+
+    prm = load(T.sys.scenario).params
+    limit = prm.safety.odom_frozen_s
+    t0, t1 = _signalled(T, "plant", FREEZE_ODOM_SIGNAL, 3.0)
+    T.base_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.base_hz)
+    T.c_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.cart_hz)
+    T.rest(limit + T.dl.stale + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("base", "odom_frozen")
+    T.rose("arm", "odom_frozen")
+    T.rose("plant", "odom_frozen_sent", 10)
+    T.unchanged("arm", ("odom_stale", "joint_state_lost"))
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+def _signalled(T: Trial, name: str, on: int, seconds: float, off: int | None = None) -> tuple[float, float]:
+    """Signal ``on`` to ``name`` (the injection), wait ``seconds``, then ``off`` (default: ``on`` again, a toggle);
+    returns the two times."""
+    t0 = T.mark(T.sys.signal(name, on))
+    time.sleep(seconds)
+    return t0, T.sys.signal(name, on if off is None else off)
+
+
+def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
+    from sim_plant.node import DROPOUT_SIGNALS
+
+    return _signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
+
+
+def _freeze(T: Trial, name: str, seconds: float) -> tuple[float, float]:
+    return _signalled(T, name, signal.SIGSTOP, seconds, signal.SIGCONT)
+
+
+def _down(T: Trial, name: str, seconds: float) -> tuple[float, float]:
+    t0 = T.mark(T.sys.kill(name))
+    time.sleep(seconds)
+    return t0, T.sys.restart(name)
+
+
+@fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (on-time ticks); base: reference stale -> "
+       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs) and "
+       "answers none of the joint states queued during the stall (joint_state_late)")
+def freeze_arm(T: Trial) -> None:
+    t0, t1 = _freeze(T, "arm", 2.0)
+    _arm_gone(T, t1)
+    T.unchanged("arm", ("joint_state_lost",))  # its own 2 s stall is not taken for silent inputs
+    T.rose("arm", "joint_state_late")  # the backlog queued during the stall is not answered
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+def _arm_gone(T: Trial, t1: float) -> None:
+    T.brakes()
+    T.base_zero()
+    T.rest(T.dl.stale + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("base", "ref_stale")
+
+
+@fault("SIGSTOP plant 1 s", "mesh", "frozen robot: arm holds then asks for brakes (joint state lost); base: odometry "
+       "stale -> zero velocity; after SIGCONT the plant catches up in fixed steps and control resumes")
+def freeze_plant(T: Trial) -> None:
+    t0, t1 = _freeze(T, "plant", 1.0)
+    T.base_zero()
+    T.checkpoint()
+    T.rose("arm", "joint_state_lost")
+    T.rose("base", STALE, label="stale inputs")
+    trips = T.deltas("plant", ("watchdog_trips",))["watchdog_trips"]  # reported: the arm may lag the catch-up burst
+    T.note(f"plant watchdog trips after its own stall: {trips}")
+    T.recovered(t1, ("released", "tracking", "active"))
+    T.plant_time(t0, t1)
+    T.ground_truth_safe(t0, now())
+
+
+@fault("SIGSTOP base 2.5 s", "mesh", "frozen base: no command for 3 base periods (1.5 s) -> the plant decelerates the "
+       "base to rest (base_cmd_timeouts); after SIGCONT base commands resume")
+def freeze_base(T: Trial) -> None:
+    t0, t1 = _freeze(T, "base", 2.5)
+    _base_gone(T, t1)
+    T.recovered(t1, ("commanded", "active", "released"))
+    T.ground_truth_safe(t0, now())
+
+
+def _base_gone(T: Trial, t1: float) -> None:
+    T.rest(T.dl.base_timeout + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("plant", "base_cmd_timeouts")
+
+
+@fault("kill -9 telemetry", "mesh", "control does not depend on telemetry: no safety stop, the reference keeps "
+       "moving; the restarted bridge records again (a new .rrd)")
+def kill_telemetry(T: Trial) -> None:
+    t0, t1 = _down(T, "telemetry", 3.0)
+    refs = T.sys.probe_of("arm").timeline.get("ref", since=t0, until=t1, snd="arm")
+    T.require(len(refs) > 10 and refs[-1]["s"] > refs[0]["s"], "the reference stopped while telemetry was down")
+    T.note(f"s advanced {refs[-1]['s'] - refs[0]['s']:.3f} while it was down" if refs else "no reference")
+    T.checkpoint()
+    T.unchanged("base", STALE, tolerate=BACKGROUND_STOPS)
+    T.unchanged("arm", ("odom_stale", "joint_state_lost"), tolerate=BACKGROUND_STOPS)
+    T.recovered(t1, ("alive",))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("kill -9 base", "mesh", "base process gone: the plant decelerates the base to rest after 3 base periods; "
+       "restarted, it rejoins and commands again")
+def kill_base(T: Trial) -> None:
+    t0, t1 = _down(T, "base", 2.5)
+    _base_gone(T, t1)
+    T.recovered(t1, ("alive", "commanded", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
+       "velocity; restarted (at the scenario's start pose), control resumes")
+def kill_plant(T: Trial) -> None:
+    t0, t1 = _down(T, "plant", 2.0)
+    T.base_zero()
+    T.checkpoint()
+    T.rose("arm", "joint_state_lost")
+    T.rose("base", STALE, label="stale inputs")
+    T.recovered(t1, ("alive", "released", "tracking", "active"))
+    T.ground_truth_safe(t0, now())
+
+
+@fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms; base: reference stale -> zero velocity, "
+       "at rest; restarted, it rejoins, releases the brakes and publishes again, taking the path up where its "
+       "held gripper stands (s near the path point it had reached, not 0)")
+def kill_arm(T: Trial) -> None:
+    tl = T.sys.probe_of("arm").timeline
+    before = tl.last("ref", snd="arm")
+    t0, t1 = _down(T, "arm", 2.0)
+    _arm_gone(T, t1)
+    T.recovered(t1, ("alive", "released", "ref", "commanded"))
+    after = tl.get("ref", since=t1, snd="arm")
+    if before and after:
+        from rt_arm.node import RESUME_TOL
+
+        L = load(T.sys.scenario).path.arc_length
+        ds = (after[0]["s"] - before["s"]) * L
+        T.note(f"s taken up {ds * 100:+.1f} cm along the path from where it was")
+        T.require(abs(ds) <= RESUME_TOL + 0.05, f"the restarted arm took the path up {ds:+.3f} m from where it was")
+    T.ground_truth_safe(t0, now())
+
+
+@fault("path completed after the faults", "mesh", "after every fault above, the system still completes the path "
+       "(s = 1) with no contact on the way", long=True)
+def completes(T: Trial) -> None:
+    t0 = T.mark()
+    tl = T.sys.probe_of("arm").timeline
+    end = t0 + 240.0
+    while now() < end and not any(r["done"] for r in tl.get("ref", since=now() - 1.0, snd="arm")):
+        time.sleep(0.5)
+    ref = tl.last("ref", snd="arm")
+    if T.require(bool(ref and ref["done"]), f"path not completed within 240 s (s = {ref and ref['s']})"):
+        T.note(f"path completed {now() - t0:.0f} s after the last fault")
+    T.ground_truth_safe(t0, now())

@@ -1,0 +1,390 @@
+"""The real distributed system under fault: processes, probes, and (two hosts) namespaces and relay.
+
+:class:`System` starts the same processes ``remanip run`` starts (``remanip plant|arm|base|telemetry|router``,
+each in its own session and process group, ``--parent-pid`` so none outlives the tool) in one of three
+layouts, on random ports:
+
+- ``mesh``: the default loopback mesh of peers (DESIGN.md, "Zenoh deployment"); one probe.
+- ``tcp``: the two-host profile (``deploy/run/zenoh/two_host/``) with each host a network namespace
+  (``deploy.netsim.netns``): rt = router_rt, plant, arm; linux = router_linux, base, telemetry. router_linux
+  reaches router_rt through the TCP relay (``deploy.netsim.relay``) on the linux host; one probe per host.
+- ``udp``: the same, the routers linked by a UDP Zenoh endpoint through the relay (datagram loss).
+
+Unlike the launcher, the system does not stop when a process dies: the fault tool kills, freezes
+(SIGSTOP), thaws (SIGCONT) and restarts processes by name, sets the link down (a partition) and
+shapes the relay. :meth:`System.close` stops everything in stages (controllers, plant, telemetry,
+routers; SIGTERM then SIGKILL), then the relay, the probes and the namespaces; it runs on exit from
+``with`` whatever happened, and at interpreter exit.
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from common.zenoh_config import free_port, tcp
+from deploy.faults.check import RECEIVERS
+from deploy.faults.timeline import Probe
+from deploy.netsim.netns import RT_ADDR, TwoHosts
+from deploy.netsim.relay import RelayProcess
+from deploy.run.topology import CLI, RT_PRIORITY, child_env
+
+KINDS = ("mesh", "tcp", "udp")
+NODES = ("plant", "arm", "base")
+HOST_OF = {"plant": "rt", "arm": "rt", "router_rt": "rt", "base": "linux", "telemetry": "linux",
+           "router_linux": "linux"}
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "router_linux": 3}
+STOP_TIMEOUT_S = 5.0
+#: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)
+RELAY_PRIORITY = 45
+#: SCHED_FIFO priority of the probes (observers): below every node, above ordinary processes
+PROBE_PRIORITY = 30
+#: [s] how long a probe may go without data from a running node at start-up before it is started again
+LINK_WAIT_S = 8.0
+#: the probes' reach test at start-up: a replayed copy of each, whose receivers (RECEIVERS) cover every node
+REACH = ("plant/odom", "base/cmd_vel")
+REACH_WAIT_S = 6.0  #: [s] for the copies to show in every receiver's health (1 Hz)
+LINK_ATTEMPTS = 3  #: probe starts at the most before the system counts as not started
+
+@dataclass
+class Proc:
+    """One process of the system: name, host, argv (with its namespace prefix), log file."""
+
+    name: str
+    host: str
+    argv: list[str]
+    log: Path
+    popen: subprocess.Popen | None = None
+    starts: int = 0
+    all_popens: list[subprocess.Popen] = field(default_factory=list)
+
+    def start(self) -> None:
+        with open(self.log, "ab") as out:
+            out.write(f"---- start {self.starts + 1}: {' '.join(self.argv)}\n".encode())
+            out.flush()
+            self.popen = subprocess.Popen([*self.argv, "--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
+                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=child_env())
+        self.starts += 1
+        self.all_popens.append(self.popen)
+
+    @property
+    def pid(self) -> int:
+        assert self.popen is not None
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen is not None and self.popen.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.running():
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def text(self) -> str:
+        try:
+            return self.log.read_text(errors="replace")
+        except OSError:
+            return ""
+
+
+class System:
+    """The distributed system of ``kind`` (mesh, tcp, udp) running ``scenario``; a context manager."""
+
+    def __init__(self, kind: str = "mesh", scenario: Path | None = None, workdir: Path | None = None,
+                 telemetry: bool = True, robot: str = "xr4000", rt: bool = True,  # as `remanip run` (--rt)
+                 echo: Callable[[str], None] | None = None) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"system kind must be one of {KINDS}, got {kind!r}")
+        self.kind, self.robot, self.telemetry, self.rt = kind, robot, telemetry, rt
+        self.echo = echo or (lambda s: None)
+        self.workdir = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix=f"remanip-fault-{kind}-"))
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        if scenario is None:
+            from deploy.faults.registry import write_scenario
+
+            scenario = write_scenario(self.workdir)
+        self.scenario = Path(scenario)
+        self.procs: dict[str, Proc] = {}
+        self.probes: dict[str, Probe] = {}
+        self.net: TwoHosts | None = None
+        self.relay: RelayProcess | None = None
+        self.recordings: list[Path] = []
+        self._bus_args: dict[str, list[str]] = {}
+        self._logs: list = []
+        self._closed = False
+
+    # ---------------------------------------------------------------- layout
+    def host(self, name: str) -> str:
+        return "local" if self.kind == "mesh" else HOST_OF[name]
+
+    def _prefix(self, host: str) -> list[str]:
+        return [] if self.net is None else self.net.argv(host, [])
+
+    def _add(self, name: str, argv: list[str]) -> Proc:
+        host = self.host(name)
+        p = Proc(name, host, self._prefix(host) + argv, self.workdir / f"{name}.log")
+        self.procs[name] = p
+        return p
+
+    def members(self) -> list[str]:
+        return [*NODES, *(["telemetry"] if self.telemetry else [])]
+
+    def _node_argv(self, name: str, wait: bool = True) -> list[str]:
+        common = ["--scenario", str(self.scenario), "--robot", self.robot, *self._bus_args[self.host(name)]]
+        if name == "telemetry":
+            rrd = self.workdir / f"telemetry-{len(self.recordings) + 1}.rrd"
+            self.recordings.append(rrd)
+            return CLI + ["telemetry", *common, "--save", str(rrd)]
+        rt = ["--rt", "--rt-priority", str(RT_PRIORITY[name])] if self.rt and name in RT_PRIORITY else []
+        return CLI + [name, *common, *rt, *(["--wait-for", ",".join(self.members())] if wait else [])]
+
+    def _layout(self) -> None:
+        if self.kind == "mesh":
+            port = free_port(span=4)
+            self.ports = {"mesh": port}
+            self._bus_args = {"local": ["--port", str(port)]}
+            return
+        self.net = TwoHosts().create()
+        p_rt, p_link, p_lx, p_relay = (free_port() for _ in range(4))
+        self.ports = {"rt router": p_rt, "inter-host link": p_link, "linux router": p_lx, "relay": p_relay}
+        proto = "udp" if self.kind == "udp" else "tcp"
+        link = f"{proto}/{RT_ADDR}:{p_link}"
+        relayed = f"{proto}/127.0.0.1:{p_relay}"
+        fwd = [(f"127.0.0.1:{p_relay}", f"{RT_ADDR}:{p_link}")]
+        self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
+                                  prefix=self._prefix("linux"), log=self._log("relay.log"),
+                                  rt_priority=RELAY_PRIORITY if self.rt else 0)
+        self._add("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", tcp("127.0.0.1", p_rt),
+                                      "--listen", link])
+        self._add("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen",
+                                         tcp("127.0.0.1", p_lx), "--connect", relayed])
+        self._bus_args = {h: ["--zenoh", "two_host/node", "--connect", tcp("127.0.0.1", p)]
+                          for h, p in (("rt", p_rt), ("linux", p_lx))}
+
+    # ---------------------------------------------------------------- life cycle
+    def start(self, timeout: float = 90.0) -> System:
+        """Start every process and wait until all are alive and ground truth flows (once; raises on failure)."""
+        if self.procs:
+            raise RuntimeError("this system was started already")
+        atexit.register(self.close)
+        try:
+            self._start(timeout)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _start(self, timeout: float) -> None:
+        self._layout()
+        deadline = time.monotonic() + timeout
+        for r in [p for n, p in self.procs.items() if n.startswith("router")]:
+            r.start()
+            self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
+        for host in self._bus_args:
+            self.probes[host] = self._probe(host)
+        for name in self.members():
+            self._add(name, self._node_argv(name)).start()
+        self._wait(lambda: all(self.alive(n) for n in self.members()), deadline, "every node alive")
+        self._wait(lambda: self.truth_probe.timeline.last("truth") is not None, deadline, "ground truth")
+        self._wait_links(deadline)
+        self.echo(f"{self.kind} system up ({', '.join(f'{k} {v}' for k, v in self.ports.items())}); "
+                  f"logs in {self.workdir}")
+
+    def _wait_links(self, deadline: float) -> None:
+        """Wait until each probe and every node of its view reach each other: the probe receives the node's health
+        (1 Hz), and the node receives the probe's messages (:meth:`_unreached`). Alive tokens and ground truth
+        alone prove neither, and in the mesh a peer forwards no data between two others. A probe that fails either
+        test is started again, then also the nodes it cannot reach, up to ``LINK_ATTEMPTS`` tries in all, before any
+        fault is injected (seen in CI, twice, both times with the arm: a probe
+        that received the arm's health while nothing it sent reached the arm, so every injection towards the arm
+        went nowhere; docs/reliability.md, finding 12)."""
+        for attempt in range(1, LINK_ATTEMPTS + 1):
+            t_try = time.monotonic()
+            end = min(deadline, t_try + LINK_WAIT_S * (1 if attempt <= 2 else 3))  # a restarted node takes longer
+            missing = self._unlinked(t_try)
+            while missing and time.monotonic() < end:
+                time.sleep(0.1)
+                missing = self._unlinked(t_try)
+            if not missing:
+                missing = self._unreached()
+            if not missing:
+                return
+            if attempt < LINK_ATTEMPTS:
+                self.echo(f"probe and {', '.join(missing)} do not reach each other yet: starting the probe(s) "
+                          + ("again" if attempt == 1 else "and those nodes again"))
+                for host in {self.host(n) for n in missing}:
+                    self.probes[host].close()
+                    self.probes[host] = self._probe(host)
+                if attempt > 1:  # a new probe did not help: the node's side of the link is the stuck one
+                    for n in missing:
+                        self.kill(n)
+                        self.restart(n)
+        raise TimeoutError(f"the probe(s) and {', '.join(missing)} do not reach each other: see the logs in "
+                           f"{self.workdir}")
+
+    def _unreached(self) -> list[str]:
+        """Nodes that the probes' own messages do not reach: one replayed copy of the latest odometry and base
+        command (a duplicate, which every receiver drops and counts) must show in each node's health. Seen in CI:
+        a probe that received a node's health while nothing it sent reached that node (nor its later
+        subscriptions), so every injection towards it went nowhere."""
+        t0 = time.monotonic()
+        before = {n: self.health(n) for n in self.members()}
+        for pr in self.probes.values():
+            for topic in REACH:
+                try:
+                    pr.command("replay", topic=topic, back=0, n=1, fresh=True, timeout=10.0)
+                except RuntimeError:
+                    pass  # that host's probe has not seen the topic: its nodes show as unreached below
+        out = []
+        for n in self.members():
+            keys = [f"{t}:{r}" for t in REACH if n in RECEIVERS[t] for r in ("duplicate", "reordered")]
+            got = False
+            while not got and time.monotonic() < t0 + REACH_WAIT_S:
+                rec = self.health(n, after=t0)
+                got = rec is not None and sum(rec["c"].get(k, 0) for k in keys) > sum(
+                    (before[n] or {"c": {}})["c"].get(k, 0) for k in keys)
+                if not got:
+                    time.sleep(0.1)
+            if not got:
+                out.append(n)
+        return out
+
+    def _unlinked(self, since: float) -> list[str]:
+        """Nodes whose health has not reached their probe since ``since`` [s, monotonic]."""
+        return [n for n in self.members() if self.health(n, after=since) is None]
+
+    def _probe(self, host: str) -> Probe:
+        rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
+        return Probe(host, [*self._bus_args[host], "--robot", self.robot, *rt], prefix=self._prefix(host),
+                     log=self._log(f"probe-{host}.log"))
+
+    def _log(self, name: str):
+        f = open(self.workdir / name, "ab")  # closed by close(), after the child it serves
+        self._logs.append(f)
+        return f
+
+    def _wait(self, cond: Callable[[], bool], deadline: float, what: str) -> None:
+        while not cond():
+            dead = [p.name for p in self.procs.values() if p.popen is not None and not p.running()]
+            if dead:
+                raise RuntimeError(f"{', '.join(dead)} died while waiting for {what}: see {self.workdir}")
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"timed out waiting for {what}: see the logs in {self.workdir}")
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        """Stop every process in stages, then the relay, the probes and the namespaces (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for p in self.procs.values():
+            p.signal(signal.SIGCONT)  # a frozen process cannot handle SIGTERM
+        for stage in sorted(set(STAGE.values())):
+            group = [p for n, p in self.procs.items() if STAGE[n] == stage and p.running()]
+            for p in group:
+                p.signal(signal.SIGTERM)
+            end = time.monotonic() + STOP_TIMEOUT_S
+            for p in group:
+                try:
+                    p.popen.wait(max(0.0, end - time.monotonic()))  # type: ignore[union-attr]
+                except subprocess.TimeoutExpired:
+                    p.signal(signal.SIGKILL)
+        for p in self.procs.values():
+            for po in p.all_popens:
+                if po.poll() is None:
+                    try:
+                        os.killpg(po.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+                    po.wait()
+        if self.relay is not None:
+            self.relay.close()
+        for pr in self.probes.values():
+            pr.close()
+        if self.net is not None:
+            self.net.close()
+        for f in self._logs:
+            f.close()
+
+    def __enter__(self) -> System:
+        return self.start()
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- observation
+    def probe_of(self, name: str) -> Probe:
+        return self.probes[self.host(name)]
+
+    @property
+    def truth_probe(self) -> Probe:
+        return self.probe_of("plant")
+
+    def alive(self, node: str) -> bool:
+        """Whether ``node``'s liveliness token is up, as its own host's probe sees it."""
+        rec = self.probe_of(node).timeline.last("alive", node=node)
+        return bool(rec and rec["up"])
+
+    def health(self, node: str, after: float = -1e18) -> dict | None:
+        """The latest health counters of ``node`` received after ``after`` [s, monotonic] (None: none yet)."""
+        rec = self.probe_of(node).timeline.last("health", node=node)
+        return rec if rec is not None and rec["t"] > after else None
+
+    def wait_health(self, node: str, after: float, timeout: float = 5.0) -> dict | None:
+        """Wait for a health message of ``node`` sent after ``after``; returns its record (None on timeout)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            rec = self.health(node, after)
+            if rec is not None:
+                return rec
+            time.sleep(0.05)
+        return None
+
+    def running(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.running()]
+
+    # ---------------------------------------------------------------- faults
+    def signal(self, name: str, sig: int) -> float:
+        """Send ``sig`` to process ``name``; returns the time [s, monotonic] just before."""
+        t = time.monotonic()
+        self.procs[name].signal(sig)
+        return t
+
+    def kill(self, name: str) -> float:
+        t = self.signal(name, signal.SIGKILL)
+        self.procs[name].popen.wait()  # type: ignore[union-attr]
+        return t
+
+    def restart(self, name: str) -> float:
+        """Start ``name`` again (it must have exited); returns the time [s, monotonic] of the start."""
+        p = self.procs[name]
+        if p.running():
+            raise RuntimeError(f"{name} is still running")
+        if name in self.members():  # no waiting for the others; the bridge starts a new recording (the old one stays)
+            p.argv = self._prefix(p.host) + self._node_argv(name, wait=False)
+        t = time.monotonic()
+        p.start()
+        return t
+
+    def link(self, up: bool) -> float:
+        """Set the inter-host link up or down (two-host layouts); returns the time [s, monotonic]."""
+        if self.net is None:
+            raise RuntimeError("a partition needs the two-host layout (tcp or udp)")
+        t = time.monotonic()
+        self.net.link(up)
+        return t
+
+    def shape(self, **cmd: float) -> dict:
+        """Relay command (delay=, jitter=, loss=, stall= [s]); returns its reply."""
+        if self.relay is None:
+            raise RuntimeError("link shaping needs the two-host layout (tcp or udp)")
+        return self.relay.command(**cmd)

@@ -1,0 +1,1 @@
+"""Running the distributed system: one node as one process, the launcher, topologies, the Zenoh profiles, security."""

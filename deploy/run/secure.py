@@ -1,0 +1,194 @@
+"""The secured Zenoh profile: a local test CA, per-node certificates and concrete profiles.
+
+``python -m deploy.run.secure DIR [--port P]`` (docs/security.md) creates, with ``openssl``:
+
+- ``DIR/ca.pem``, ``DIR/ca.key``: a self-signed test CA (EC P-256);
+- ``DIR/<name>.pem``, ``DIR/<name>.key`` for ``router`` and each node of :data:`NODES`: EC P-256
+  certificates signed by that CA, common name ``<name>``, ``subjectAltName=DNS:localhost,IP:127.0.0.1``
+  (plus any ``--host``), ``extendedKeyUsage=serverAuth,clientAuth``;
+- ``DIR/router.json5`` and ``DIR/<node>.json5``: the templates of ``deploy/run/zenoh/secure/`` with
+  ``@CERTS@`` replaced by DIR, ``@NODE@`` by the node and the TLS endpoint by ``--host`` / ``--port``.
+
+Private keys are written mode 0600 and live only in DIR, a directory chosen at run time: none is
+ever committed (the tests make theirs in a temporary directory). This is a *test* CA: for real use,
+issue the certificates from your own CA with the same common names and extensions.
+
+:data:`ACCESS` is what the router's access control grants each subject (DESIGN.md's topic table);
+``tests/deploy/run/test_secure.py`` checks the template grants exactly that, and that it holds on the wire.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+
+from common.errors import BusError
+
+TEMPLATES = Path(__file__).parent / "zenoh" / "secure"
+NODES = ("plant", "arm", "base", "telemetry")  #: subjects of the access control (certificate common names)
+LAUNCHER = "launcher"  #: the observer of ``remanip run --secure``: reads everything, publishes nothing
+ROUTER = "router"
+DEFAULT_PORT = 7446  #: [-] the router's TLS port in the templates
+HOSTS = ("localhost", "127.0.0.1")
+DAYS = 30  #: [days] validity of the test certificates
+
+#: subject -> (topics it publishes, topics it subscribes to); ``*`` is any one chunk
+ACCESS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "plant": (("plant/*",), ("arm/joint_torque", "base/cmd_vel")),
+    "arm": (("arm/*",), ("plant/joint_state", "plant/odom")),
+    "base": (("base/*",), ("plant/odom", "plant/scan", "arm/gripper_ref")),
+    "telemetry": (("telemetry/health",), ("**",)),
+    LAUNCHER: ((), ("**",)),
+}
+
+
+def _openssl(*args: str, cwd: Path) -> None:
+    exe = shutil.which("openssl")
+    if exe is None:
+        raise BusError("openssl is not installed (needed to create the test certificates)")
+    r = subprocess.run([exe, *args], cwd=cwd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise BusError(f"openssl {args[0]} failed: {r.stderr.strip()[-400:]}")
+
+
+def _key(path: Path) -> None:
+    _openssl("genpkey", "-algorithm", "EC", "-pkeyopt", "ec_paramgen_curve:P-256", "-out", path.name,
+             cwd=path.parent)
+    os.chmod(path, 0o600)
+
+
+def make_ca(out: Path, name: str = "ca", cn: str = "remanip test CA", days: int = DAYS) -> tuple[Path, Path]:
+    """A self-signed CA ``out/<name>.pem`` with its key ``out/<name>.key``; returns (certificate, key)."""
+    out.mkdir(parents=True, exist_ok=True)
+    cert, key = out / f"{name}.pem", out / f"{name}.key"
+    _key(key)
+    _openssl("req", "-x509", "-new", "-key", key.name, "-sha256", "-days", str(days), "-subj", f"/CN={cn}",
+             "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign",
+             "-out", cert.name, cwd=out)
+    return cert, key
+
+
+def _is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+        return True
+    except ValueError:
+        return False
+
+
+def make_cert(out: Path, cn: str, ca: tuple[Path, Path], hosts: Iterable[str] = HOSTS,
+              days: int = DAYS) -> tuple[Path, Path]:
+    """``out/<cn>.pem`` (common name ``cn``, signed by ``ca``) and ``out/<cn>.key``; returns (certificate, key)."""
+    out.mkdir(parents=True, exist_ok=True)
+    cert, key, csr, ext = out / f"{cn}.pem", out / f"{cn}.key", out / f"{cn}.csr", out / f"{cn}.ext"
+    sans = ",".join(f"IP:{h}" if _is_ip(h) else f"DNS:{h}" for h in hosts)
+    ext.write_text(f"subjectAltName={sans}\nextendedKeyUsage=serverAuth,clientAuth\nbasicConstraints=CA:FALSE\n"
+                   "keyUsage=critical,digitalSignature,keyEncipherment\n")
+    _key(key)
+    try:
+        _openssl("req", "-new", "-key", key.name, "-subj", f"/CN={cn}", "-out", csr.name, cwd=out)
+        _openssl("x509", "-req", "-in", csr.name, "-CA", str(ca[0].resolve()), "-CAkey", str(ca[1].resolve()),
+                 "-set_serial", str(int.from_bytes(os.urandom(8), "big")), "-days", str(days), "-sha256",
+                 "-extfile", ext.name, "-out", cert.name, cwd=out)
+    finally:
+        csr.unlink(missing_ok=True)
+        ext.unlink(missing_ok=True)
+    return cert, key
+
+
+def make_certs(out: Path, names: Iterable[str] = (ROUTER, *NODES, LAUNCHER), hosts: Iterable[str] = HOSTS,
+               days: int = DAYS) -> dict[str, tuple[Path, Path]]:
+    """The test CA and a certificate per name in ``out``; returns ``{name: (certificate, key)}`` (``"ca"`` too)."""
+    hosts = tuple(hosts)
+    ca = make_ca(out, days=days)
+    return {"ca": ca, **{n: make_cert(out, n, ca, hosts, days) for n in names}}
+
+
+def render(template: str | Path, certs: Path, node: str = "", endpoint: str | None = None) -> str:
+    """The text of a secure ``template`` (a file, or a name in deploy/run/zenoh/secure/) for ``node``.
+
+    ``@CERTS@`` becomes the absolute path of ``certs``, ``@NODE@`` becomes ``node``; ``endpoint``
+    (``tls/HOST:PORT``) replaces the template's ``tls/127.0.0.1:7446``.
+    """
+    path = Path(template) if Path(template).is_file() else TEMPLATES / f"{template}.json5"
+    text = path.read_text()
+    if "@NODE@" in text and not node:
+        raise BusError(f"{path.name} is a node template: say which node")
+    text = text.replace("@CERTS@", json.dumps(str(Path(certs).resolve()))[1:-1]).replace("@NODE@", node)
+    if endpoint is not None:
+        text = text.replace(f"tls/127.0.0.1:{DEFAULT_PORT}", endpoint)
+    return text
+
+
+def write_profiles(out: Path, endpoint: str | None = None,
+                   nodes: Iterable[str] = (*NODES, LAUNCHER)) -> dict[str, Path]:
+    """``out/router.json5`` and ``out/<node>.json5`` for the certificates in ``out``; returns ``{name: path}``."""
+    files = {ROUTER: out / "router.json5"}
+    files[ROUTER].write_text(render("router", out, endpoint=endpoint))
+    for n in nodes:
+        files[n] = out / f"{n}.json5"
+        files[n].write_text(render("node", out, n, endpoint))
+    return files
+
+
+def ensure(out: Path, port: int, host: str = "127.0.0.1") -> dict[str, Path]:
+    """Profiles in ``out`` for a router on ``tls/<host>:<port>``, keeping the CA and certificates already there
+    (a missing certificate is issued by that CA; a directory without a CA gets a new one): ``remanip run
+    --secure DIR``, run after run on a fresh port."""
+    out.mkdir(parents=True, exist_ok=True)
+    hosts = dict.fromkeys((*HOSTS, host))
+    if not (out / "ca.key").exists():
+        make_certs(out, hosts=hosts)
+    else:
+        ca = (out / "ca.pem", out / "ca.key")
+        for n in (ROUTER, *NODES, LAUNCHER):
+            if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists():
+                make_cert(out, n, ca, hosts)
+    return write_profiles(out, f"tls/{host}:{port}")
+
+
+def setup(out: Path, port: int = DEFAULT_PORT, host: str = "127.0.0.1", extra_hosts: Iterable[str] = (),
+          days: int = DAYS) -> dict[str, Path]:
+    """Certificates and profiles in ``out`` for a router on ``tls/<host>:<port>``; returns the profiles."""
+    make_certs(out, hosts=dict.fromkeys((*HOSTS, host, *extra_hosts)), days=days)
+    return write_profiles(out, f"tls/{host}:{port}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deploy.run.secure", description="Create a test CA, per-node "
+                                 "certificates and the secured Zenoh profiles in DIR (docs/security.md).")
+    ap.add_argument("dir", type=Path, help="where the keys, certificates and profiles go (not in the repository)")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"router TLS port (default {DEFAULT_PORT})")
+    ap.add_argument("--host", default="127.0.0.1", help="router address the nodes connect to (default 127.0.0.1)")
+    ap.add_argument("--san", action="append", default=[], help="extra subjectAltName host or IP (repeatable)")
+    ap.add_argument("--days", type=int, default=DAYS, help=f"certificate validity (default {DAYS} days)")
+    ap.add_argument("--force", action="store_true", help="overwrite an existing CA in DIR")
+    a = ap.parse_args(argv)
+    if (a.dir / "ca.key").exists() and not a.force:
+        print(f"error: {a.dir} already holds a CA (ca.key); --force replaces it", file=sys.stderr)
+        return 2
+    try:
+        files = setup(a.dir, a.port, a.host, a.san, a.days)
+    except BusError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    ep = f"tls/{a.host}:{a.port}"
+    print(f"test CA, certificates ({', '.join([ROUTER, *NODES, LAUNCHER])}) and profiles in {a.dir.resolve()}:")
+    print(f"  remanip router --profile {files[ROUTER]}")
+    for n in NODES:
+        cmd = "telemetry --save run.rrd" if n == "telemetry" else f"{n} --scenario paper"
+        print(f"  remanip {cmd} --zenoh {files[n]}")
+    print(f"(router on {ep}; private keys are mode 0600: keep DIR out of version control; or all in one: "
+          f"remanip run --secure {a.dir})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

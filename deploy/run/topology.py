@@ -1,0 +1,249 @@
+"""Which processes a ``remanip run`` starts (:class:`Spec`), with which Zenoh endpoints (DESIGN.md, "Zenoh
+deployment"), and one started process (:class:`Child`: its own session and process group, output to a log).
+
+Three topologies, all on this machine:
+
+- **loopback mesh** (default): every node a Zenoh peer on 127.0.0.1, node k listening on
+  ``port + k`` (plant, arm, base, telemetry) and connecting to the others
+  (:mod:`common.zenoh_config`). ``port`` is a random free run of four ports unless given, so
+  two runs or parallel tests never collide. The launcher itself listens on nothing and connects
+  to every node.
+- **secured** (``--secure DIR``): one router on a TLS port with the access control of
+  ``deploy/run/zenoh/secure/``, every node (and the launcher, subject ``launcher``: reads, never publishes) a client
+  with its own certificate from DIR; a test CA and certificates are made there when DIR has none
+  (docs/security.md).
+- **two hosts on loopback** (``--two-host``): the profile of ``deploy/run/zenoh/two_host/`` with its
+  addresses replaced by loopback ports: a router for the "rt" host (plant, arm) and one for the
+  "linux" host (base, telemetry, the launcher), each node a client of its host's router, the
+  routers linked on one port standing for the inter-host link. On two real machines the same
+  profile files run with their own addresses (docs/operations.md, "Two hosts").
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from common.zenoh_config import free_port, tcp
+from deploy.run.process import BusOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from deploy.run.launcher import RunOptions
+
+NODES = ("plant", "arm", "base")
+RT_HOST, LINUX_HOST = ("plant", "arm"), ("base", "telemetry")
+#: how a child runs the remanip command line (the console script may not be on PATH)
+CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
+#: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
+ROUTER_STAGE = 3
+#: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
+#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
+#: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
+#: seconds later, and recorded a 0.1 m "error" the arm never had)
+RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
+TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One child process: ``name``, full argv (without ``--parent-pid``), role and stop stage."""
+
+    name: str
+    argv: list[str]
+    role: str  #: node | telemetry | router
+    stage: int
+    ready_port: int | None = None  #: a router is ready when this loopback TCP port accepts a connection
+
+
+@dataclass
+class Topology:
+    """The children of a run and the launcher's own bus options."""
+
+    specs: list[Spec]
+    launcher_bus: BusOptions
+    kind: str
+    ports: dict[str, int] = field(default_factory=dict)
+    attach_bus: BusOptions | None = None  #: a second telemetry bridge's bus, where it is not the launcher's
+
+    @classmethod
+    def make(cls, opts: RunOptions) -> Topology:
+        if opts.secure is not None:
+            return _secure(opts)
+        return _two_host(opts) if opts.two_host else _mesh(opts)
+
+    def describe(self) -> str:
+        ports = ", ".join(f"{k} {v}" for k, v in self.ports.items())
+        return f"{self.kind} ({ports})"
+
+    def attach_hint(self, scenario_arg: str, rerun_port: int) -> str:
+        """The command that attaches a (second) telemetry bridge to this run, serving a viewer."""
+        return (f"remanip telemetry --scenario {scenario_arg} --serve --rerun-port {rerun_port + 1} "
+                + " ".join(self.attach_args()))
+
+    def attach_args(self) -> list[str]:
+        """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
+        b = self.attach_bus or self.launcher_bus
+        if b.profile:
+            return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), [])]
+        return ["--port", str(b.port)]
+
+
+class Child:
+    """One supervised process: its own session and process group, output to ``log``."""
+
+    def __init__(self, spec: Spec, log_dir: Path) -> None:
+        self.spec = spec
+        self.log = log_dir / f"{spec.name}.log"
+        self.proc: subprocess.Popen | None = None
+        self.restarts = 0
+        self.killed = False
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def start(self) -> None:
+        with open(self.log, "ab") as out:
+            self.proc = subprocess.Popen(self.spec.argv + ["--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
+                                         stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                                         env=child_env())
+
+    def poll(self) -> int | None:
+        return None if self.proc is None else self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.proc is None:
+            return
+        try:
+            os.killpg(self.proc.pid, sig)
+        except ProcessLookupError:
+            pass
+
+    def tail(self, n: int = TAIL_LINES) -> list[str]:
+        try:
+            return self.log.read_text(errors="replace").splitlines()[-n:]
+        except OSError:
+            return []
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a child process: this one's, with unbuffered Python output (its log is read live)."""
+    env = dict(os.environ)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def describe_exit(code: int | None) -> str:
+    """A Popen return code in words."""
+    if code is None:
+        return "running"
+    if code < 0:
+        return f"killed by {signal.Signals(-code).name}"
+    return f"exited with status {code}"
+
+
+def accepts(port: int | None) -> bool:
+    """Whether a loopback TCP port accepts a connection (None: nothing to wait for)."""
+    if port is None:
+        return True
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+    except OSError:
+        return False
+    return True
+
+
+def group_alive(pgid: int) -> bool:
+    """Whether any process of process group ``pgid`` is left."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # pragma: no cover - exists, not ours
+        return True
+    return True
+
+
+def _telemetry(opts: RunOptions) -> list[str] | None:
+    """Arguments of the telemetry child, or None when nothing asks for telemetry."""
+    args: list[str] = []
+    if opts.record is not None:
+        args += ["--save", str(Path(opts.record).resolve() / "telemetry.rrd")]
+    if opts.viewer == "spawn":
+        args.append("--spawn")
+    elif opts.viewer == "serve":
+        args.append("--serve")
+    if not args:
+        return None
+    return args + ["--rerun-port", str(opts.rerun_port)]
+
+
+def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
+    tele = _telemetry(opts)
+    members = [*NODES, *(["telemetry"] if tele is not None else [])]
+    specs = []
+    if tele is not None:
+        rt = ["--rt", "--rt-priority", str(RT_PRIORITY["telemetry"])] if opts.rt else []
+        specs.append(Spec("telemetry", CLI + ["telemetry", "--scenario", opts.scenario_arg,
+                                              *bus_of["telemetry"].argv(), *tele, *rt], "telemetry",
+                          STAGE["telemetry"]))
+    for kind in NODES:
+        argv = CLI + [kind, "--scenario", opts.scenario_arg, *bus_of[kind].argv(), "--wait-for", ",".join(members)]
+        if opts.rt:
+            argv += ["--rt", "--rt-priority", str(RT_PRIORITY[kind])]
+        specs.append(Spec(kind, argv, "node", STAGE[kind]))
+    return specs
+
+
+def _mesh(opts: RunOptions) -> Topology:
+    port = opts.port if opts.port else free_port(span=4)
+    bus = BusOptions(robot=opts.robot, port=port, lowlatency=opts.lowlatency)
+    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")})
+    return Topology(specs, bus, "loopback mesh", {"plant": port, "arm": port + 1, "base": port + 2,
+                                                   "telemetry": port + 3})
+
+
+def _two_host(opts: RunOptions) -> Topology:
+    port = opts.port if opts.port else free_port(span=3)
+    rt_local, link, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 1), tcp("127.0.0.1", port + 2)
+
+    def client(ep: str) -> BusOptions:
+        return BusOptions(robot=opts.robot, profile="two_host/node", connect=(ep,), lowlatency=opts.lowlatency)
+
+    bus_of = {n: client(rt_local) for n in RT_HOST} | {n: client(linux_local) for n in LINUX_HOST}
+    low = ["--lowlatency"] if opts.lowlatency else []
+    routers = [
+        Spec("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", rt_local, "--listen", link,
+                                 *low], "router", ROUTER_STAGE, ready_port=port),
+        Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
+                                    "--connect", link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
+    ]
+    return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
+                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
+
+
+def _secure(opts: RunOptions) -> Topology:
+    """The secured profile (docs/security.md): one router on ``tls/127.0.0.1:<port>`` with the access control,
+    every node and the launcher a client presenting its own certificate from ``opts.secure``."""
+    from deploy.run import secure
+
+    assert opts.secure is not None
+    port = opts.port if opts.port else free_port()
+    files = secure.ensure(Path(opts.secure).resolve(), port)
+
+    def client(name: str) -> BusOptions:
+        return BusOptions(robot=opts.robot, profile=str(files[name]), lowlatency=opts.lowlatency)
+
+    router = Spec("router", CLI + ["router", "--profile", str(files[secure.ROUTER]),
+                                   *(["--lowlatency"] if opts.lowlatency else [])], "router", ROUTER_STAGE,
+                  ready_port=port)
+    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
+                    client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
+                    attach_bus=client("telemetry"))

@@ -1,0 +1,1 @@
+"""The soak: the distributed system on a repeating path, measured against the machine's floors."""

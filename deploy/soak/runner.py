@@ -1,0 +1,280 @@
+"""``remanip soak``: the distributed system on a repeating path, measured against the platform's floors (issue 8).
+
+One soak, in this order, all in one invocation on one machine:
+
+1. the floors (:mod:`deploy.bench.bench_loop`): a bare 1 kHz loop with the product's timing code, and a bare
+   zenoh-python ping-pong between two processes with the product's Zenoh configuration, ``floor_s`` each;
+2. the system, started and stopped by the launcher of ``remanip run`` (:class:`deploy.run.launcher.Launcher`:
+   the real ``remanip plant|arm|base`` processes over Zenoh) on a scenario that repeats (``loop``: a circle)
+   for ``duration`` seconds. Meanwhile this process joins the bus as the non-member ``soak`` and keeps every
+   node's health (1 Hz), and samples CPU and RSS of every process every ``sample_s`` (psutil);
+3. the floors again. Both floor runs are merged: the machine's load drifts, so a floor on each side.
+
+Figures (:func:`analyse`) come from the *steady window*, from ``warmup_s`` after every node is alive to the
+end: health carries cumulative histogram bins, so the window's histogram is the last health's bins minus
+those of the first health after warm-up. Percentiles are bin upper edges (bins 1.26x wide,
+:mod:`common.stats`). Loss per topic: seq numbers each receiver never saw (``<topic>:missed``) over what the
+sender published (``<topic>:sent``), both from health.
+
+Checks (pass/fail, :data:`CHECKS`) are only what holds on a shared, noisy machine: every process alive to
+the end with exit status 0, health and statistics from every node and task, loss below :data:`LOSS_MAX`, RSS
+growth after warm-up below :data:`RSS_GROWTH_MAX_MB`. Targets (:data:`TARGETS`, reported, never a failure)
+compare the system with its floors: absolute figures move from run to run, ratios measured side by side hold.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import threading
+import time
+import tomllib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from common.stats import EDGES, Histogram
+
+LOSS_MAX = 1e-3  #: [-] a check: messages missed by a receiver / messages sent, per topic and receiver
+RSS_GROWTH_MAX_MB = 20.0  #: [MB] a check: RSS at the end minus RSS at the end of warm-up, per process
+HEALTH_GAP_MAX_S = 3.0  #: [s] a check: the last health of every node is at most this old at the end
+CHECKS = {"processes": "every process alive to the end, exit status 0, none restarted or killed",
+          "health": f"health from every node, the last at most {HEALTH_GAP_MAX_S:g} s before the end",
+          "statistics": "lateness and execution statistics for every task, a loop-latency histogram",
+          "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 80 % of the rate sent",
+          "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB"}
+TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p99",
+           "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",
+           "cpu": "plant + arm + base (+ telemetry): mean CPU < 1 core in total",
+           "real_time": "plant time / wall time >= 0.99 over the window"}
+#: who receives each topic (DESIGN.md, "Bus"); the telemetry bridge, when recording, receives all but torques
+RECEIVERS = {"plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base"),
+             "plant/scan": ("base",), "arm/gripper_ref": ("base",), "base/cmd_vel": ("plant",), "plant/truth": ()}
+
+
+@dataclass
+class SoakOptions:
+    """What ``remanip soak`` was asked for."""
+
+    scenario: str = "loop"  #: shipped name or TOML file; should repeat (``repeat = true``)
+    duration: float = 60.0  #: [s] of the system, once every node is alive
+    rt: bool = False  #: SCHED_FIFO, mlockall for plant and arm (and the floors)
+    lowlatency: bool = False  #: Zenoh low-latency transport (system and ping-pong)
+    pid_trigger: str | None = None  #: override ArmParams.pid_trigger ("joint_state" | "clock")
+    tune: dict | None = None  #: REMANIP_TUNING for the children (deploy.run.process.tuning)
+    floors: bool = True
+    floor_s: float | None = None  #: [s] per floor per side; None: duration / 6 within [3, 10]
+    warmup_s: float = 5.0  #: [s] after every node is alive, left out of the window
+    sample_s: float = 1.0  #: [s] between CPU / RSS samples
+    port: int | None = None
+    record: Path | None = None  #: also run the telemetry bridge and record there
+
+    def floor_seconds(self) -> float:
+        return self.floor_s if self.floor_s is not None else min(10.0, max(3.0, self.duration / 6.0))
+
+
+# ---------------------------------------------------------------- scenario with overrides
+
+def _toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {v!r} as a TOML value")
+
+
+def toml_dumps(d: dict) -> str:
+    """The TOML text of a scenario-shaped map (top-level keys, tables, arrays of tables)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or
+             (isinstance(v, list) and not (v and isinstance(v[0], dict)))]
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())]
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                lines += ["", f"[[{k}]]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in item.items())]
+    return "\n".join(lines) + "\n"
+
+
+def scenario_file(name_or_file: str, overrides: dict[str, dict], out_dir: Path) -> Path:
+    """The scenario as a TOML file in ``out_dir`` with ``overrides`` ({table: {key: value}}) applied."""
+    from deploy.scenarios import DIR
+
+    src = Path(name_or_file) if Path(name_or_file).suffix == ".toml" else DIR / f"{name_or_file}.toml"
+    d = tomllib.loads(src.read_text())
+    for table, kv in overrides.items():
+        d.setdefault(table, {}).update(kv)
+    out = out_dir / src.name
+    out.write_text(toml_dumps(d))
+    return out
+
+
+# ---------------------------------------------------------------- watching the run
+
+class Watcher:
+    """Health of every node (first after warm-up, last, a compact series) and CPU / RSS of every process."""
+
+    def __init__(self, bus, nodes: list[str], warmup_s: float, sample_s: float) -> None:
+        self.bus, self.nodes, self.warmup_s, self.sample_s = bus, nodes, warmup_s, sample_s
+        self.lock = threading.Lock()
+        self.t_alive: float | None = None  #: [s, monotonic] every node's first health seen
+        self.seen: dict[str, float] = {}
+        self.first: dict[str, dict] = {}  #: node -> health (as a dict) first seen after warm-up
+        self.last: dict[str, dict] = {}
+        self.series: dict[str, list] = {n: [] for n in nodes}  #: node -> [t, {task: [n, late_p99, overruns]}]
+        self.procs: dict[str, list] = {}  #: process -> [[t, cpu %, rss MB]]
+        self.cpu_window: dict[str, tuple[float, float, float, float]] = {}  #: name -> t0, cpu0, t1, cpu1 [s]
+        self.rss_warm: dict[str, float] = {}
+        self._stop = threading.Event()
+        for n in nodes:
+            bus.subscribe(f"{n}/health", self._on_health)
+
+    def t(self) -> float:
+        return time.monotonic() - self.t_alive if self.t_alive is not None else -1.0
+
+    def _on_health(self, m) -> None:
+        now = time.monotonic()
+        with self.lock:
+            self.seen.setdefault(m.node, now)
+            if self.t_alive is None and set(self.nodes) <= set(self.seen):
+                self.t_alive = now
+            h = {"node": m.node, "stamp": m.stamp, "t": self.t(), "tasks": m.tasks, "counters": m.counters}
+            self.last[m.node] = h
+            if self.t_alive is not None and now - self.t_alive >= self.warmup_s and m.node not in self.first:
+                self.first[m.node] = h
+            self.series[m.node].append([round(h["t"], 3), {k: [v.get("n", 0), v.get("late_p99", v.get("p99", 0.0)),
+                                                                   v.get("overruns", 0)] for k, v in m.tasks.items()
+                                                               if isinstance(v, dict)}])
+
+    def sample(self, procs: dict[str, int]) -> None:
+        """One CPU / RSS sample of ``procs`` (name -> pid)."""
+        import psutil
+
+        now = time.monotonic()
+        for name, pid in procs.items():
+            try:
+                p = psutil.Process(pid)
+                ct, rss = p.cpu_times(), p.memory_info().rss / 1e6
+            except psutil.Error:
+                continue
+            cpu = ct.user + ct.system
+            rows = self.procs.setdefault(name, [])
+            prev = rows[-1] if rows else None
+            pct = 100.0 * (cpu - prev[3]) / (now - prev[4]) if prev and now > prev[4] else 0.0
+            rows.append([round(self.t(), 3), round(pct, 1), round(rss, 2), cpu, now])
+            if self.t_alive is not None and now - self.t_alive >= self.warmup_s:
+                if name not in self.cpu_window:
+                    self.rss_warm[name] = rss
+                    self.cpu_window[name] = (now, cpu, now, cpu)
+                t0, c0, _, _ = self.cpu_window[name]
+                self.cpu_window[name] = (t0, c0, now, cpu)
+
+    def run_sampler(self, procs: Callable[[], dict[str, int]]) -> threading.Thread:
+        def loop() -> None:
+            while not self._stop.wait(self.sample_s):
+                self.sample(procs())
+
+        th = threading.Thread(target=loop, name="soak-sampler", daemon=True)
+        th.start()
+        return th
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+# ---------------------------------------------------------------- the run
+
+def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
+    """Floors, the system, floors; returns the report (:func:`analyse`), with ``report["passed"]``."""
+    from deploy.bench import bench_loop
+    from deploy.run.launcher import Launcher, RunOptions
+    from deploy.run.process import TUNING_ENV
+    from deploy.scenarios import resolve
+
+    echo = echo or (lambda s: print(s, flush=True))
+    tmp = Path(tempfile.mkdtemp(prefix="remanip-soak-"))
+    arg = opts.scenario
+    if opts.pid_trigger is not None:
+        arg = str(scenario_file(opts.scenario, {"arm": {"pid_trigger": opts.pid_trigger}}, tmp))
+    elif Path(arg).suffix == ".toml" or Path(arg).exists():
+        arg = str(Path(arg).resolve())
+    sc = resolve(arg)
+    spin = (opts.tune or {}).get("spin_s")
+    load0 = os.getloadavg()
+    floors: dict[str, list] = {"loop": [], "pingpong": []}
+    fs = opts.floor_seconds()
+
+    def run_floors(side: str) -> None:
+        if not opts.floors:
+            return
+        echo(f"soak: floors {side} the run ({fs:g} s bare 1 kHz loop, {fs:g} s zenoh ping-pong)")
+        floors["loop"].append(bench_loop.run_loop(fs, spin, opts.rt))
+        floors["pingpong"].append(bench_loop.run_pingpong(fs, opts.lowlatency, spin_s=spin, rt=opts.rt,
+                                                          overrides=(opts.tune or {}).get("zenoh")))
+
+    run_floors("before")
+    old_env = os.environ.get(TUNING_ENV)
+    if opts.tune:
+        os.environ[TUNING_ENV] = json.dumps(opts.tune)
+    ropts = RunOptions(scenario_arg=arg, duration=opts.duration, record=opts.record, rt=opts.rt, port=opts.port,
+                       lowlatency=opts.lowlatency, status_every=max(10.0, opts.duration / 6))
+    try:
+        launcher = Launcher(sc, ropts, echo)
+        nodes = [c.name for c in launcher.children if c.spec.role != "router"]
+        bus = launcher.topo.launcher_bus.open(_wall(), "soak")
+        watcher = Watcher(bus, nodes, opts.warmup_s, opts.sample_s)
+
+        def procs() -> dict[str, int]:
+            out = {c.name: c.proc.pid for c in launcher.children if c.proc is not None and c.proc.poll() is None}
+            out["soak"] = os.getpid()
+            return out
+
+        watcher.run_sampler(procs)
+        outcome = launcher.run()
+        watcher.stop()
+        # the end of the run: launcher.run() returns after the staged stop (and, recording, the summary: seconds)
+        t_end = min(watcher.t(), outcome.wall_s) if outcome.wall_s > 0 else watcher.t()
+        missed_health = bus.link_counts()
+        bus.close()
+    finally:
+        if opts.tune:
+            if old_env is None:
+                os.environ.pop(TUNING_ENV, None)
+            else:
+                os.environ[TUNING_ENV] = old_env
+    children = {c.name: {"returncode": c.poll(), "restarts": c.restarts, "killed": c.killed}
+                for c in launcher.children}
+    run_floors("after")
+    from deploy.soak.analysis import analyse
+
+    report = analyse(opts, sc, watcher, outcome, children, floors, t_end, missed_health)
+    report["environment"] = {"load_before": load0, "load_after": os.getloadavg(), "cpus": os.cpu_count(),
+                             "python": sys.version.split()[0], "platform": sys.platform}
+    report["options"] = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items()}
+    report["options"]["floor_s"] = fs
+    return report
+
+
+def _wall():
+    from common.clock import WallClock
+
+    return WallClock()
+
+
+def window_hist(last: dict, first: dict | None, key: str, max_key: str) -> Histogram:
+    """The histogram of the steady window: ``last``'s bins minus ``first``'s (None: from the start)."""
+    h = Histogram()
+    b1 = last.get(key) or [0] * len(h.counts)
+    b0 = (first.get(key) if first else None) or [0] * len(b1)
+    h.counts = [max(0, a - b) for a, b in zip(b1, b0)]
+    h.n = sum(h.counts)
+    top = max((i for i, c in enumerate(h.counts) if c), default=None)
+    whole_max = float(last.get(max_key, 0.0))
+    h.max = whole_max if top is None or top >= len(EDGES) else min(whole_max, EDGES[top])
+    return h

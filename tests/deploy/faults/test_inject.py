@@ -1,0 +1,152 @@
+"""What the fault tool injects (deploy/faults/inject.py) and how it reads what it observes (deploy/faults/probe.py,
+deploy/faults/check.py, deploy/faults/registry.py): no processes, the real codec and the real matrix."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from common.errors import MessageError
+from common.messages import MAX_PAYLOAD, TOPICS, Odom, decode, encode, message_type
+from common.scenario import load
+from deploy.faults.check import Deadlines, Row
+from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE, SENDER, bad_payload, forged, out_of_range, template
+from deploy.faults.registry import FAULTS, LAYOUTS, SCENARIO_TOML, matrix, select, write_scenario
+from deploy.faults.timeline import Timeline
+
+ALL_TOPICS = [*TOPICS, "plant/health", "telemetry/health"]
+
+
+def _reason(topic: str, data: bytes) -> str | None:
+    try:
+        decode(message_type(topic), data)
+    except MessageError as e:
+        return e.reason
+    return None
+
+
+@pytest.mark.parametrize("topic", ALL_TOPICS)
+@pytest.mark.parametrize("kind", list(BAD_KINDS))
+def test_every_bad_payload_is_refused_for_the_reason_it_promises(topic, kind):
+    rng = random.Random(f"{topic}/{kind}")
+    for _ in range(20):
+        data = bad_payload(topic, kind, rng)
+        got = _reason(topic, data)
+        assert got is not None, f"{kind} on {topic} decoded as a valid message"
+        if BAD_KINDS[kind] is not None:
+            assert got == BAD_KINDS[kind], f"{kind} on {topic}: refused as {got}, promised {BAD_KINDS[kind]}"
+    if kind == "oversized":
+        assert len(data) == MAX_PAYLOAD + 1
+
+
+@pytest.mark.parametrize("topic", ALL_TOPICS)
+def test_templates_are_valid_messages_of_their_topic(topic):
+    msg = template(message_type(topic))
+    again = decode(message_type(topic), encode(msg))
+    assert type(again) is message_type(topic) and again.sender == SENDER
+
+
+@pytest.mark.parametrize("topic", list(OUT_OF_RANGE))
+def test_out_of_range_values_are_valid_messages_carrying_the_absurd_values(topic):
+    msg = decode(message_type(topic), out_of_range(topic, seq=7))
+    assert msg.seq == 7 and msg.sender == SENDER
+    for field, value in OUT_OF_RANGE[topic][0].items():
+        got = getattr(msg, field)
+        assert (got.tolist() if hasattr(got, "tolist") else got) == value
+
+
+@settings(max_examples=60, deadline=None)
+@given(seq=st.integers(0, 1 << 40), stamp=st.floats(-1e6, 1e6), x=st.floats(-100, 100),
+       sender=st.text(min_size=1, max_size=10))
+def test_a_forged_message_changes_exactly_what_was_asked(seq, stamp, x, sender):
+    base = Odom(1.0, 2.0, 0.5, 0.1, 0.0, 0.0)
+    base.seq, base.stamp, base.sender = 3, 9.0, "plant"
+    m = decode(Odom, forged(base, seq=seq, stamp=stamp, sender=sender, fields={"x": x}))
+    assert (m.seq, m.stamp, m.sender, m.x) == (seq, stamp, sender, x)
+    assert (m.y, m.theta, m.vx) == (2.0, 0.5, 0.1)
+    same = decode(Odom, forged(base))
+    assert (same.seq, same.stamp, same.sender, same.x) == (3, 9.0, "plant", 1.0)
+
+
+def test_nonfinite_payloads_really_carry_nan_or_inf():
+    rng = random.Random(1)
+    for topic in ("plant/odom", "plant/joint_state", "arm/health"):
+        d = msgpack.unpackb(bad_payload(topic, "nonfinite", rng), raw=False)
+        numbers = [v for v in _flatten(d) if isinstance(v, float)]
+        assert any(not math.isfinite(v) for v in numbers), topic
+
+
+def _flatten(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _flatten(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _flatten(v)
+    else:
+        yield obj
+
+
+def test_event_time_takes_the_senders_clock_offset_per_incarnation():
+    """A record received late (a busy observer) is placed at its send time; a restarted sender (a new clock) gets
+    its own offset."""
+    tl = Timeline()
+    for k in range(50):  # sender clock = probe clock - 100 s; latency 1 ms, one record received 0.4 s late
+        late = 0.4 if k == 20 else 0.0
+        tl.add({"k": "truth", "t": 100.0 + 0.1 * k + 0.001 + late, "st": 0.1 * k, "snd": "plant"})
+    for k in range(30):  # the same sender restarted at probe time 106: its clock starts at 0 again
+        tl.add({"k": "truth", "t": 106.0 + 0.1 * k + 0.002, "st": 0.1 * k, "snd": "plant"})
+    late = tl.get("truth", since=102.3, until=102.5)[0]
+    assert late["t"] == pytest.approx(102.401)
+    assert tl.event_time(late) == pytest.approx(102.001)
+    restarted = tl.get("truth", since=107.0)[0]  # on time: its own incarnation's offset (106.002), not 100.001
+    assert tl.event_time(restarted) == pytest.approx(restarted["t"])
+
+
+def test_timeline_selects_by_time_and_fields():
+    tl = Timeline()
+    for k in range(10):
+        tl.add({"k": "cmd", "t": float(k), "snd": "base" if k % 2 else "fault"})
+    assert [r["t"] for r in tl.get("cmd", since=3, until=7, snd="base")] == [3.0, 5.0, 7.0]
+    assert tl.last("cmd", snd="fault")["t"] == 8.0
+    assert tl.last("truth") is None and tl.get("truth") == []
+
+
+def test_deadlines_are_designs_from_the_scenario(tmp_path):
+    dl = Deadlines.of(load(write_scenario(tmp_path)))
+    assert dl.brake == pytest.approx(0.05)  # plant: 50 ms without torque
+    assert dl.base_timeout == pytest.approx(1.5)  # three base periods at 2 Hz
+    assert dl.stale == pytest.approx(1.0)  # 0.5 s threshold, seen at the next 2 Hz step
+    assert dl.hold == pytest.approx(0.5 + 1 / 65)
+    assert 0 < dl.settle < 1.0
+
+
+def test_the_fault_scenario_keeps_a_margin_between_the_field_and_contact(tmp_path):
+    sc = load(write_scenario(tmp_path))
+    assert sc.params.paper.R_L > sc.params.plant.base_radius + 0.05  # contact is a fault, not a near miss
+    assert len(sc.obstacles) == 3 and "R_L = 0.4" in SCENARIO_TOML
+
+
+def test_the_catalogue_covers_every_layout_and_selection_names_the_unknown():
+    assert {f.layout for f in FAULTS.values()} == set(LAYOUTS)
+    assert all(f.expected and f.name for f in FAULTS.values())
+    default = select()
+    assert default and not any(f.long for f in default)
+    assert any(f.long for f in select(long=True))
+    assert [f.name for f in select(["stall 2.5 s", "bad input"])] == ["bad input", "stall 2.5 s"]  # catalogue order
+    with pytest.raises(KeyError, match="no such fault"):
+        select(["no such fault"])
+
+
+def test_the_matrix_is_one_markdown_row_per_fault_with_failures_spelled_out():
+    rows = [Row("a | b", "x", "seen", "brake 0.06 s", "yes, 1.0 s"),
+            Row("c", "y", "seen", ok=False, problems=["late", "no rest"])]
+    lines = matrix(rows).splitlines()
+    assert lines[0].startswith("| fault | expected | observed | time to safe state | recovered | holds |")
+    assert len(lines) == 4 and "a \\| b" in lines[2] and lines[2].endswith("| yes |")
+    assert "**NO**: late; no rest" in lines[3]

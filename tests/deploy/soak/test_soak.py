@@ -1,0 +1,218 @@
+"""The soak tool (deploy/soak/runner.py, deploy/soak/analysis.py, ``remanip soak``) and the figures it relies on.
+
+Claims:
+- the steady-window histogram is the difference of two cumulative health histograms, and its percentiles
+  are those of the ticks in the window only;
+- the plant's loop latency (joint_state published -> the torque answering it received) is exactly the
+  emulated round trip of the link, and with a clock-triggered PID it adds the wait for the next PID tick;
+- scenario overrides are written as TOML the loader reads back, with the override applied;
+- the analysis fails a check when a receiver misses too much, or a process's RSS grows too much;
+- a short real soak (integration: real processes over Zenoh): every process alive to the end with exit
+  status 0, statistics for every task and the loop, bounded loss, bounded RSS growth, the table printed
+  and the JSON written. No absolute latency is asserted anywhere: the machine is shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import tomllib
+from types import SimpleNamespace
+
+import pytest
+
+from common.bus import InMemoryBus, Link
+from common.clock import VirtualClock
+from common.node import run_virtual
+from common.scenario import load
+from common.stats import EDGES, Histogram
+from deploy.factory import make_node
+from deploy.run.topology import CLI
+from deploy.scenarios import resolve
+from deploy.soak.analysis import analyse, table
+from deploy.soak.runner import RSS_GROWTH_MAX_MB, SoakOptions, scenario_file, toml_dumps, window_hist
+
+#: tasks every soak must report on (node/task); loop_latency is the plant's arm-plant histogram
+TASKS = ("plant/step", "plant/odom", "plant/scan", "plant/truth", "plant/joint_torque", "arm/cart", "arm/pid",
+         "base/step", "plant/loop_latency")
+
+
+# ---------------------------------------------------------------- window arithmetic
+
+def test_window_histogram_is_the_difference_of_cumulative_bins():
+    early, late = Histogram(), Histogram()
+    for x in [1e-5] * 900:  # warm-up: fast ticks
+        early.add(x)
+        late.add(x)
+    for x in [3e-3] * 100:  # the window: slow ticks only
+        late.add(x)
+    first = {"late_hist": list(early.counts), "late_max": early.max}
+    last = {"late_hist": list(late.counts), "late_max": late.max}
+    h = window_hist(last, first, "late_hist", "late_max")
+    assert h.n == 100
+    assert h.quantile(0.5) == h.quantile(0.01) == pytest.approx(3e-3, rel=0.26)  # only the window's ticks
+    whole = window_hist(last, None, "late_hist", "late_max")
+    assert whole.n == 1000 and whole.quantile(0.5) < 1e-4
+
+
+def test_window_max_is_the_top_bin_of_the_window_not_the_whole_run():
+    early, late = Histogram(), Histogram()
+    early.add(0.5)  # a stall during warm-up
+    late.add(0.5)
+    for _ in range(10):
+        late.add(2e-4)
+    h = window_hist({"hist": late.counts, "max": late.max}, {"hist": early.counts, "max": early.max}, "hist", "max")
+    assert h.n == 10 and h.max <= 2e-4 * 10 ** 0.1 and h.max in EDGES
+
+
+# ---------------------------------------------------------------- loop latency is what the plant says it is
+
+def _plant_arm(trigger: str, d_js: float, d_tau: float, t_end: float = 1.0):
+    sc = resolve("loop")
+    sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, pid_trigger=trigger))
+    clock = VirtualClock()
+    links = {"plant/joint_state": Link(delay=d_js), "arm/joint_torque": Link(delay=d_tau)}
+    hub = InMemoryBus(clock, links=links)
+    plant, arm = make_node("plant", clock, hub.view("plant"), sc), make_node("arm", clock, hub.view("arm"), sc)
+    run_virtual(clock, [plant, arm], t_end)
+    return plant.loop_latency
+
+
+@pytest.mark.parametrize("d_js, d_tau", [(0.0011, 0.0007), (0.0004, 0.0025)])
+def test_loop_latency_is_the_emulated_round_trip(d_js, d_tau):
+    h = _plant_arm("joint_state", d_js, d_tau)
+    assert h.n > 900  # nearly every joint state of the second is answered
+    assert h.total / h.n == pytest.approx(d_js + d_tau, abs=1e-9) and h.max == pytest.approx(d_js + d_tau, abs=1e-9)
+
+
+def test_a_clock_triggered_pid_adds_the_wait_for_its_next_tick():
+    d_js, d_tau = 0.0025, 0.0004
+    h = _plant_arm("clock", d_js, d_tau)
+    # published at k ms, received at k + 2.5 ms, answered by the PID tick at k + 3 ms, back 0.4 ms later
+    assert h.n > 900 and h.total / h.n == pytest.approx(0.003 + d_tau, abs=1e-6)
+
+
+# ---------------------------------------------------------------- scenario overrides
+
+def test_scenario_override_round_trips_through_toml(tmp_path):
+    f = scenario_file("paper", {"arm": {"pid_trigger": "clock"}, "rates": {"cart_hz": 50.0}}, tmp_path)
+    sc, ref = load(f), resolve("paper")
+    assert sc.params.arm.pid_trigger == "clock" and sc.params.rates.cart_hz == 50.0
+    assert sc.params.arm.odometry_compensation == ref.params.arm.odometry_compensation  # the rest kept
+    assert sc.obstacles == ref.obstacles and sc.path.p(0.37).tolist() == ref.path.p(0.37).tolist()
+    d = {"a": 1, "b": [1.5, 2.0], "t": {"x": True, "s": "q\"uote"}, "arr": [{"k": 1}, {"k": 2}]}
+    assert tomllib.loads(toml_dumps(d)) == d
+
+
+# ---------------------------------------------------------------- checks of the analysis
+
+def _health(node: str, t: float, stamp: float, counters: dict, n: int) -> dict:
+    h = Histogram()
+    for _ in range(n):
+        h.add(1e-4)
+    task = {"period": 1e-3, "n": n, "late_p50": 1e-4, "late_p99": 1e-4, "late_p999": 1e-4, "late_max": 1e-4,
+            "exec_p50": 2e-5, "exec_p99": 3e-5, "exec_max": 4e-5, "overruns": 0, "skipped": 0,
+            "late_hist": list(h.counts)}
+    tasks = {"step": task}
+    if node == "plant":
+        tasks["loop_latency"] = {"n": n, "p50": 3e-4, "p99": 4e-4, "p999": 5e-4, "max": 6e-4, "mean": 3e-4,
+                                 "hist": list(h.counts)}
+    return {"node": node, "stamp": stamp, "t": t, "tasks": tasks, "counters": counters}
+
+
+def _watcher(missed: int, rss_end: float, js_received: int = 10000):
+    nodes = ["plant", "arm"]
+    w = SimpleNamespace(nodes=nodes, warmup_s=1.0, series={n: [] for n in nodes}, rss_warm={}, cpu_window={},
+                        procs={})
+    c_plant = {"plant/joint_state:sent": 10000, "plant/odom:sent": 50, "plant/health:sent": 10,
+               "arm/joint_torque:missed": missed}
+    c_arm = {"arm/joint_torque:sent": 10000, "arm/gripper_ref:sent": 650, "arm/health:sent": 10,
+             "plant/joint_state:received": js_received}
+    c_plant["arm/joint_torque:received"] = 10000 - missed
+    first = {"plant/joint_state:sent": 1000, "arm/joint_torque:sent": 1000, "plant/joint_state:received": 1000,
+             "arm/joint_torque:received": 1000}
+    w.first = {"plant": _health("plant", 1.0, 1.0, first, 1000), "arm": _health("arm", 1.0, 1.0, first, 1000)}
+    w.last = {"plant": _health("plant", 10.0, 10.0, c_plant, 10000), "arm": _health("arm", 10.0, 10.0, c_arm, 10000)}
+    for n in nodes:
+        w.procs[n] = [[0.5, 10.0, 100.0], [1.5, 20.0, 100.0], [10.0, 20.0, rss_end]]
+        w.rss_warm[n] = 100.0
+        w.cpu_window[n] = (1.5, 1.0, 10.0, 2.7)
+    return w
+
+
+def _analyse(w):
+    outcome = SimpleNamespace(code=0, reason="ran the duration", wall_s=10.0)
+    children = {n: {"returncode": 0, "restarts": 0, "killed": False} for n in w.nodes}
+    floors = {"loop": [], "pingpong": []}
+    rep = analyse(SoakOptions(duration=10.0, warmup_s=1.0), resolve("loop"), w, outcome, children, floors, 10.5, {})
+    rep["options"], rep["environment"] = {"warmup_s": 1.0}, {"load_before": [1.0], "load_after": [1.0]}
+    return rep
+
+
+def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
+    rep = _analyse(_watcher(missed=0, rss_end=101.0))
+    assert rep["passed"], rep["checks"]
+    assert rep["tasks"]["plant/step"]["n"] == 9000  # the window only
+    assert rep["real_time_ratio"] == pytest.approx(9000 * 1e-3 / 9.0)
+    assert rep["processes"]["plant"]["cpu_mean"] == pytest.approx(100 * 1.7 / 8.5)
+    assert "soak PASSED" in table(rep)
+    bad = _analyse(_watcher(missed=50, rss_end=100.0 + RSS_GROWTH_MAX_MB + 1))
+    assert not bad["passed"] and not bad["checks"]["loss"]["passed"] and not bad["checks"]["rss"]["passed"]
+    assert bad["checks"]["processes"]["passed"] and bad["checks"]["statistics"]["passed"]
+    assert "arm/joint_torque -> plant: 50 of 10000 missed" in bad["checks"]["loss"]["detail"]
+
+
+def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
+    ok = _analyse(_watcher(missed=0, rss_end=100.0))
+    row = next(r for r in ok["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
+    assert row["delivered"] == pytest.approx(1.0) and row["dropped"] == {} and row["received"] == 10000
+    stalled = _analyse(_watcher(missed=0, rss_end=100.0, js_received=1200))  # the arm stopped hearing joint states
+    row = next(r for r in stalled["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
+    assert row["missed"] == 0 and row["delivered"] == pytest.approx(200 / 9000)
+    assert not stalled["checks"]["loss"]["passed"] and "received at 2 %" in stalled["checks"]["loss"]["detail"]
+
+
+# ---------------------------------------------------------------- a short real soak
+
+LOSS_BOUND = 0.05  #: [-] loss bound of the CI soak: zenoh drops under CPU starvation (docs/performance.md)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_loss_and_memory(tmp_path):
+    out = tmp_path / "soak.json"
+    p = subprocess.run(CLI + ["soak", "--duration", "20", "--floor-seconds", "2", "--warmup", "5",
+                              "--json", str(out)], capture_output=True, text=True, timeout=220,
+                       stdin=subprocess.DEVNULL)
+    assert p.returncode in (0, 1), p.stderr[-3000:]  # 1: a check failed; which one is asserted below
+    for section in ("task lateness", "histograms", "loss: topic -> receiver", "process", "checks", "targets"):
+        assert section in p.stdout
+    rep = json.loads(out.read_text())
+    assert rep["checks"]["processes"]["passed"], rep["checks"]["processes"]
+    assert all(c["returncode"] == 0 for c in rep["children"].values())
+    assert {"plant", "arm", "base"} <= set(rep["counters"])  # health heard from every node (how fresh: load-bound)
+    assert rep["checks"]["statistics"]["passed"], rep["checks"]
+    for k in TASKS:
+        assert rep["tasks"][k]["n"] > 0, k
+        if rep["tasks"][k]["kind"] == "periodic":
+            assert rep["tasks"][k]["late_p99"] >= rep["tasks"][k]["late_p50"] >= 0.0
+    sent = {r["topic"]: r["sent"] for r in rep["loss"]}
+    for r in rep["loss"]:
+        assert r["sent"] and r["missed"] <= LOSS_BOUND * r["sent"] + 2, r
+    ll = rep["tasks"]["plant/loop_latency"]
+    assert ll["n"] >= 0.5 * (1 - 5 / 20) * sent["plant/joint_state"]  # most joint states were answered
+    for n in ("plant", "arm", "base"):
+        assert rep["processes"][n]["rss_growth_mb"] < RSS_GROWTH_MAX_MB, rep["processes"][n]
+        assert len(rep["processes"][n]["series"]) >= 10  # sampled over time
+    assert rep["floors"]["loop"]["n"] > 0 and rep["floors"]["pingpong"]["n"] > 0
+    assert set(rep["targets"]) >= {"loop_latency", "cpu", "real_time"}
+
+
+def test_soak_refuses_bad_options():
+    for args, msg in ((["--duration", "0"], "--duration"), (["--pid-trigger", "never"], "--pid-trigger"),
+                      (["--tune", "{nope"], "--tune"), (["--tune", '{"spin": 1}'], "--tune"),
+                      (["--warmup", "30", "--duration", "10"], "--warmup")):
+        p = subprocess.run(CLI + ["soak", *args], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+        assert p.returncode == 2 and msg in p.stderr, (args, p.stderr)
+
