@@ -35,7 +35,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
     @group.command("list")
     def list_faults(long: bool = typer.Option(False, "--long", help="Include the long variants.")) -> None:
         """The faults, their layout (mesh, tcp, udp) and the safe behaviour expected of each."""
-        from deploy.faults.registry import select
+        from deploy.faults.runner import select
 
         for f in select(long=long):
             typer.echo(f"{f.name:30s} {f.layout:4s} {'(long) ' if f.long else ''}{f.expected}")
@@ -55,7 +55,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         """Start the system, inject the faults one after the other, judge each from ground truth, print the
         matrix (fault, expected, observed, time to safe state, recovered). Two-host faults need root (network
         namespaces); where that is not available they are reported as skipped."""
-        from deploy.faults.registry import LAYOUTS, matrix, run_faults, select
+        from deploy.faults.runner import LAYOUTS, matrix, run_faults, select
 
         if layout is not None and layout not in LAYOUTS:
             fail(f"--layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")

@@ -34,6 +34,7 @@ from pathlib import Path
 
 from common.clock import WallClock
 from common.scenario import Scenario
+from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
 from deploy.run.topology import NODES, Child, Topology, accepts, describe_exit, group_alive
 
@@ -45,28 +46,6 @@ EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly"
               EXIT_FORCED: "a second Ctrl-C: children killed without a clean stop"}
 RESTART = ("never", "on-failure", "always")
 SETTLE_S = 1.0  #: [s] kept running after the path is done (as deploy.simulate.SETTLE_S)
-
-
-@dataclass
-class RunOptions:
-    """Everything ``remanip run`` was asked for."""
-
-    scenario_arg: str  #: shipped name or file, as given to the children
-    duration: float | None = None  #: [s] wall time after every node is alive; None: the scenario's
-    record: Path | None = None
-    viewer: str = "none"  #: spawn | serve | none
-    rerun_port: int = 9876
-    rt: bool = False
-    port: int | None = None  #: first mesh port; None: a random free run of ports
-    robot: str = "xr4000"
-    two_host: bool = False  #: the two-host profile on loopback: one router per "host"
-    secure: Path | None = None  #: the secured profile (mutual TLS, access control) with its certificates here
-    lowlatency: bool = False
-    restart: str = "never"
-    max_restarts: int = 3
-    startup_timeout: float = 60.0  #: [s] for every node to be alive
-    stop_timeout: float = 10.0  #: [s] per stop stage before SIGKILL
-    status_every: float | None = None  #: [s] between status lines; None: 0.5 on a terminal, else 5
 
 
 @dataclass

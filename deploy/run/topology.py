@@ -28,13 +28,10 @@ import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from common.zenoh_config import free_port, tcp
+from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
-
-if TYPE_CHECKING:  # pragma: no cover
-    from deploy.run.launcher import RunOptions
 
 NODES = ("plant", "arm", "base")
 RT_HOST, LINUX_HOST = ("plant", "arm"), ("base", "telemetry")

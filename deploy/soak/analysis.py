@@ -9,16 +9,9 @@ the floors, the checks (pass/fail) and the targets (ratios to the floors). :func
 
 from __future__ import annotations
 
+from common.stats import EDGES, Histogram
 from deploy.bench.bench_loop import merge
-from deploy.soak.runner import (
-    CHECKS,
-    HEALTH_GAP_MAX_S,
-    LOSS_MAX,
-    RECEIVERS,
-    RSS_GROWTH_MAX_MB,
-    TARGETS,
-    window_hist,
-)
+from deploy.soak.checks import CHECKS, HEALTH_GAP_MAX_S, LOSS_MAX, RECEIVERS, RSS_GROWTH_MAX_MB, TARGETS
 
 #: what the telemetry bridge receives (deploy/telemetry/bridge.py), when the soak records
 TELEMETRY_RECEIVES = ("plant/truth", "plant/scan", "plant/odom", "base/cmd_vel", "arm/gripper_ref")
@@ -27,6 +20,19 @@ KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
 #: near 0 %; health arriving late under load blurs the rates by some per cent)
 DELIVERY_SLACK = 0.2
 DELIVERY_MIN_MSGS = 100  #: [-] streams with fewer messages in the window are not rate-checked (quantisation)
+
+
+def window_hist(last: dict, first: dict | None, key: str, max_key: str) -> Histogram:
+    """The histogram of the steady window: ``last``'s bins minus ``first``'s (None: from the start)."""
+    h = Histogram()
+    b1 = last.get(key) or [0] * len(h.counts)
+    b0 = (first.get(key) if first else None) or [0] * len(b1)
+    h.counts = [max(0, a - b) for a, b in zip(b1, b0)]
+    h.n = sum(h.counts)
+    top = max((i for i, c in enumerate(h.counts) if c), default=None)
+    whole_max = float(last.get(max_key, 0.0))
+    h.max = whole_max if top is None or top >= len(EDGES) else min(whole_max, EDGES[top])
+    return h
 
 
 def _pcts(h) -> dict:

@@ -16,10 +16,11 @@ those of the first health after warm-up. Percentiles are bin upper edges (bins 1
 :mod:`common.stats`). Loss per topic: seq numbers each receiver never saw (``<topic>:missed``) over what the
 sender published (``<topic>:sent``), both from health.
 
-Checks (pass/fail, :data:`CHECKS`) are only what holds on a shared, noisy machine: every process alive to
-the end with exit status 0, health and statistics from every node and task, loss below :data:`LOSS_MAX`, RSS
-growth after warm-up below :data:`RSS_GROWTH_MAX_MB`. Targets (:data:`TARGETS`, reported, never a failure)
-compare the system with its floors: absolute figures move from run to run, ratios measured side by side hold.
+Checks (pass/fail, :data:`deploy.soak.checks.CHECKS`) are only what holds on a shared, noisy machine: every
+process alive to the end with exit status 0, health and statistics from every node and task, loss below
+``LOSS_MAX``, RSS growth after warm-up below ``RSS_GROWTH_MAX_MB``. Targets (:data:`deploy.soak.checks.TARGETS`,
+reported, never a failure) compare the system with its floors: absolute figures move from run to run, ratios
+measured side by side hold.
 """
 
 from __future__ import annotations
@@ -35,23 +36,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from common.stats import EDGES, Histogram
-
-LOSS_MAX = 1e-3  #: [-] a check: messages missed by a receiver / messages sent, per topic and receiver
-RSS_GROWTH_MAX_MB = 20.0  #: [MB] a check: RSS at the end minus RSS at the end of warm-up, per process
-HEALTH_GAP_MAX_S = 3.0  #: [s] a check: the last health of every node is at most this old at the end
-CHECKS = {"processes": "every process alive to the end, exit status 0, none restarted or killed",
-          "health": f"health from every node, the last at most {HEALTH_GAP_MAX_S:g} s before the end",
-          "statistics": "lateness and execution statistics for every task, a loop-latency histogram",
-          "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 80 % of the rate sent",
-          "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB"}
-TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p99",
-           "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",
-           "cpu": "plant + arm + base (+ telemetry): mean CPU < 1 core in total",
-           "real_time": "plant time / wall time >= 0.99 over the window"}
-#: who receives each topic (DESIGN.md, "Bus"); the telemetry bridge, when recording, receives all but torques
-RECEIVERS = {"plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base"),
-             "plant/scan": ("base",), "arm/gripper_ref": ("base",), "base/cmd_vel": ("plant",), "plant/truth": ()}
+from deploy.soak.analysis import analyse
 
 
 @dataclass
@@ -251,8 +236,6 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     children = {c.name: {"returncode": c.poll(), "restarts": c.restarts, "killed": c.killed}
                 for c in launcher.children}
     run_floors("after")
-    from deploy.soak.analysis import analyse
-
     report = analyse(opts, sc, watcher, outcome, children, floors, t_end, missed_health)
     report["environment"] = {"load_before": load0, "load_after": os.getloadavg(), "cpus": os.cpu_count(),
                              "python": sys.version.split()[0], "platform": sys.platform}
@@ -265,16 +248,3 @@ def _wall():
     from common.clock import WallClock
 
     return WallClock()
-
-
-def window_hist(last: dict, first: dict | None, key: str, max_key: str) -> Histogram:
-    """The histogram of the steady window: ``last``'s bins minus ``first``'s (None: from the start)."""
-    h = Histogram()
-    b1 = last.get(key) or [0] * len(h.counts)
-    b0 = (first.get(key) if first else None) or [0] * len(b1)
-    h.counts = [max(0, a - b) for a, b in zip(b1, b0)]
-    h.n = sum(h.counts)
-    top = max((i for i, c in enumerate(h.counts) if c), default=None)
-    whole_max = float(last.get(max_key, 0.0))
-    h.max = whole_max if top is None or top >= len(EDGES) else min(whole_max, EDGES[top])
-    return h

@@ -20,7 +20,7 @@ import pytest
 
 from common.scenario import load
 from deploy.faults.check import Deadlines, Row
-from deploy.faults.registry import FAULTS, matrix, recording_row, run_one
+from deploy.faults.runner import FAULTS, matrix, recording_row, run_one
 from deploy.faults.system import System
 from deploy.netsim import netns
 

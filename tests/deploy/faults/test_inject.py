@@ -16,7 +16,8 @@ from common.messages import MAX_PAYLOAD, TOPICS, Odom, decode, encode, message_t
 from common.scenario import load
 from deploy.faults.check import Deadlines, Row
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE, SENDER, bad_payload, forged, out_of_range, template
-from deploy.faults.registry import FAULTS, LAYOUTS, SCENARIO_TOML, matrix, select, write_scenario
+from deploy.faults.registry import SCENARIO_TOML, write_scenario
+from deploy.faults.runner import FAULTS, LAYOUTS, matrix, select
 from deploy.faults.timeline import Timeline
 
 ALL_TOPICS = [*TOPICS, "plant/health", "telemetry/health"]

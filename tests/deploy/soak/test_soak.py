@@ -30,8 +30,9 @@ from common.stats import EDGES, Histogram
 from deploy.factory import make_node
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
-from deploy.soak.analysis import analyse, table
-from deploy.soak.runner import RSS_GROWTH_MAX_MB, SoakOptions, scenario_file, toml_dumps, window_hist
+from deploy.soak.analysis import analyse, table, window_hist
+from deploy.soak.checks import RSS_GROWTH_MAX_MB
+from deploy.soak.runner import SoakOptions, scenario_file, toml_dumps
 
 #: tasks every soak must report on (node/task); loop_latency is the plant's arm-plant histogram
 TASKS = ("plant/step", "plant/odom", "plant/scan", "plant/truth", "plant/joint_torque", "arm/cart", "arm/pid",

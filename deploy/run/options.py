@@ -1,0 +1,29 @@
+"""What ``remanip run`` was asked for (:class:`RunOptions`): read by the topology (:mod:`deploy.run.topology`)
+and the launcher (:mod:`deploy.run.launcher`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass
+class RunOptions:
+    """Everything ``remanip run`` was asked for."""
+
+    scenario_arg: str  #: shipped name or file, as given to the children
+    duration: float | None = None  #: [s] wall time after every node is alive; None: the scenario's
+    record: Path | None = None
+    viewer: str = "none"  #: spawn | serve | none
+    rerun_port: int = 9876
+    rt: bool = False
+    port: int | None = None  #: first mesh port; None: a random free run of ports
+    robot: str = "xr4000"
+    two_host: bool = False  #: the two-host profile on loopback: one router per "host"
+    secure: Path | None = None  #: the secured profile (mutual TLS, access control) with its certificates here
+    lowlatency: bool = False
+    restart: str = "never"
+    max_restarts: int = 3
+    startup_timeout: float = 60.0  #: [s] for every node to be alive
+    stop_timeout: float = 10.0  #: [s] per stop stage before SIGKILL
+    status_every: float | None = None  #: [s] between status lines; None: 0.5 on a terminal, else 5
