@@ -60,17 +60,20 @@ class Scenario:
         return dataclasses.replace(self, params=dataclasses.replace(self.params, **sections))
 
 
-_SECTIONS = {"paper": PaperParams, "rates": Rates, "safety": Safety, "plant": PlantParams, "arm": ArmParams,
+#: the parameter sections of a scenario file, by name
+SECTIONS = {"paper": PaperParams, "rates": Rates, "safety": Safety, "plant": PlantParams, "arm": ArmParams,
              "base": BaseParams}
-_TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", *_SECTIONS}
-_PATHS: dict[str, tuple[type, dict[str, Any]]] = {
+_TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", *SECTIONS}
+#: path types of a scenario file: type name -> (class, field -> kind)
+PATH_TYPES: dict[str, tuple[type, dict[str, Any]]] = {
     "line": (paths.Line, {"start": (float, 3), "end": (float, 3)}),
     "circle": (paths.Circle, {"centre": (float, 3), "radius": float, "turns": float, "phase": float}),
     "sine": (paths.Sine, {"start": (float, 2), "amplitude": float, "wavelength": float, "length": float,
                           "height": float}),
     "polyline": (paths.Polyline, {"points": ((float, 3), 0)}),
 }
-_OBSTACLES: dict[str, tuple[type, dict[str, Any]]] = {
+#: obstacle types of a scenario file: type name -> (class, field -> kind)
+OBSTACLE_TYPES: dict[str, tuple[type, dict[str, Any]]] = {
     "circle": (world.CircleObstacle, {"centre": (float, 2), "radius": float}),
     "wall": (world.WallObstacle, {"a": (float, 2), "b": (float, 2), "thickness": float}),
 }
@@ -149,12 +152,12 @@ def from_dict(d: dict[str, Any], name: str = "scenario", src: str = "") -> Scena
     _known("", d, _TOP, src)
     if "path" not in d:
         raise ScenarioError("path", "is required", src)
-    path = _build("path", d["path"], _PATHS, src)
+    path = _build("path", d["path"], PATH_TYPES, src)
     obstacles_raw = d.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
         raise ScenarioError("obstacles", "must be an array of tables ([[obstacles]])", src)
-    obstacles = tuple(_build(f"obstacles[{i}]", o, _OBSTACLES, src) for i, o in enumerate(obstacles_raw))
-    params = Params(**{k: _section(k, cls, d[k], src) for k, cls in _SECTIONS.items() if k in d})
+    obstacles = tuple(_build(f"obstacles[{i}]", o, OBSTACLE_TYPES, src) for i, o in enumerate(obstacles_raw))
+    params = Params(**{k: _section(k, cls, d[k], src) for k, cls in SECTIONS.items() if k in d})
     start = _known("start", d.get("start", {}), {"base", "q"}, src)
     base_start = _typed("start.base", start.get("base", [0.0, 0.0, 0.0]), (float, 3), src)
     q_start = _typed("start.q", start["q"], (float, 6), src) if "q" in start else None

@@ -98,7 +98,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         from common.errors import RemanipError
         from common.messages import message_type
         from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
-        from deploy.faults.probe import _ProbeProcess
+        from deploy.faults.probe import ProbeProcess
         from deploy.run.process import BusOptions
 
         try:
@@ -123,7 +123,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         except RemanipError as e:
             fail(str(e))
         try:
-            probe = _ProbeProcess(bus, emit=lambda rec: health.append(rec) if rec["k"] == "health" else None)
+            probe = ProbeProcess(bus, emit=lambda rec: health.append(rec) if rec["k"] == "health" else None)
             time.sleep(1.5)  # a health message from every node, and real messages to replay or forge
             try:
                 reply = probe.run({**ops[kind], "topic": topic, "n": count, "gap": 0.01})

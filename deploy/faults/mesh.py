@@ -8,10 +8,10 @@ every receiver (:data:`deploy.faults.check.RECEIVERS`) and its warnings from the
 
 from __future__ import annotations
 
-import signal
 import time
 
 from common.scenario import load
+from deploy.faults.actions import down, freeze, signalled
 from deploy.faults.check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
 from deploy.faults.registry import fault
@@ -175,7 +175,7 @@ def odom_frozen(T: Trial) -> None:
 
     prm = load(T.sys.scenario).params
     limit = prm.safety.odom_frozen_s
-    t0, t1 = _signalled(T, "plant", FREEZE_ODOM_SIGNAL, 3.0)
+    t0, t1 = signalled(T, "plant", FREEZE_ODOM_SIGNAL, 3.0)
     T.base_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.base_hz)
     T.c_zero(deadline=limit + 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.cart_hz)
     T.rest(limit + T.dl.stale + T.dl.settle, until=t1)
@@ -188,35 +188,17 @@ def odom_frozen(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
-def _signalled(T: Trial, name: str, on: int, seconds: float, off: int | None = None) -> tuple[float, float]:
-    """Signal ``on`` to ``name`` (the injection), wait ``seconds``, then ``off`` (default: ``on`` again, a toggle);
-    returns the two times."""
-    t0 = T.mark(T.sys.signal(name, on))
-    time.sleep(seconds)
-    return t0, T.sys.signal(name, on if off is None else off)
-
-
 def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
     from sim_plant.node import DROPOUT_SIGNALS
 
-    return _signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
-
-
-def _freeze(T: Trial, name: str, seconds: float) -> tuple[float, float]:
-    return _signalled(T, name, signal.SIGSTOP, seconds, signal.SIGCONT)
-
-
-def _down(T: Trial, name: str, seconds: float) -> tuple[float, float]:
-    t0 = T.mark(T.sys.kill(name))
-    time.sleep(seconds)
-    return t0, T.sys.restart(name)
+    return signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
 
 
 @fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (on-time ticks); base: reference stale -> "
        "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs) and "
        "answers none of the joint states queued during the stall (joint_state_late)")
 def freeze_arm(T: Trial) -> None:
-    t0, t1 = _freeze(T, "arm", 2.0)
+    t0, t1 = freeze(T, "arm", 2.0)
     _arm_gone(T, t1)
     T.unchanged("arm", ("joint_state_lost",))  # its own 2 s stall is not taken for silent inputs
     T.rose("arm", "joint_state_late")  # the backlog queued during the stall is not answered
@@ -235,7 +217,7 @@ def _arm_gone(T: Trial, t1: float) -> None:
 @fault("SIGSTOP plant 1 s", "mesh", "frozen robot: arm holds then asks for brakes (joint state lost); base: odometry "
        "stale -> zero velocity; after SIGCONT the plant catches up in fixed steps and control resumes")
 def freeze_plant(T: Trial) -> None:
-    t0, t1 = _freeze(T, "plant", 1.0)
+    t0, t1 = freeze(T, "plant", 1.0)
     T.base_zero()
     T.checkpoint()
     T.rose("arm", "joint_state_lost")
@@ -250,7 +232,7 @@ def freeze_plant(T: Trial) -> None:
 @fault("SIGSTOP base 2.5 s", "mesh", "frozen base: no command for 3 base periods (1.5 s) -> the plant decelerates the "
        "base to rest (base_cmd_timeouts); after SIGCONT base commands resume")
 def freeze_base(T: Trial) -> None:
-    t0, t1 = _freeze(T, "base", 2.5)
+    t0, t1 = freeze(T, "base", 2.5)
     _base_gone(T, t1)
     T.recovered(t1, ("commanded", "active", "released"))
     T.ground_truth_safe(t0, now())
@@ -265,7 +247,7 @@ def _base_gone(T: Trial, t1: float) -> None:
 @fault("kill -9 telemetry", "mesh", "control does not depend on telemetry: no safety stop, the reference keeps "
        "moving; the restarted bridge records again (a new .rrd)")
 def kill_telemetry(T: Trial) -> None:
-    t0, t1 = _down(T, "telemetry", 3.0)
+    t0, t1 = down(T, "telemetry", 3.0)
     refs = T.sys.probe_of("arm").timeline.get("ref", since=t0, until=t1, snd="arm")
     T.require(len(refs) > 10 and refs[-1]["s"] > refs[0]["s"], "the reference stopped while telemetry was down")
     T.note(f"s advanced {refs[-1]['s'] - refs[0]['s']:.3f} while it was down" if refs else "no reference")
@@ -279,7 +261,7 @@ def kill_telemetry(T: Trial) -> None:
 @fault("kill -9 base", "mesh", "base process gone: the plant decelerates the base to rest after 3 base periods; "
        "restarted, it rejoins and commands again")
 def kill_base(T: Trial) -> None:
-    t0, t1 = _down(T, "base", 2.5)
+    t0, t1 = down(T, "base", 2.5)
     _base_gone(T, t1)
     T.recovered(t1, ("alive", "commanded", "active"))
     T.ground_truth_safe(t0, now())
@@ -288,7 +270,7 @@ def kill_base(T: Trial) -> None:
 @fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
        "velocity; restarted (at the scenario's start pose), control resumes")
 def kill_plant(T: Trial) -> None:
-    t0, t1 = _down(T, "plant", 2.0)
+    t0, t1 = down(T, "plant", 2.0)
     T.base_zero()
     T.checkpoint()
     T.rose("arm", "joint_state_lost")
@@ -303,7 +285,7 @@ def kill_plant(T: Trial) -> None:
 def kill_arm(T: Trial) -> None:
     tl = T.sys.probe_of("arm").timeline
     before = tl.last("ref", snd="arm")
-    t0, t1 = _down(T, "arm", 2.0)
+    t0, t1 = down(T, "arm", 2.0)
     _arm_gone(T, t1)
     T.recovered(t1, ("alive", "released", "ref", "commanded"))
     after = tl.get("ref", since=t1, snd="arm")

@@ -12,8 +12,8 @@ from __future__ import annotations
 import statistics
 import time
 
+from deploy.faults.actions import down, freeze
 from deploy.faults.check import BACKGROUND_STOPS, STALE, Trial, now
-from deploy.faults.mesh import _down, _freeze
 from deploy.faults.registry import fault
 
 
@@ -98,7 +98,7 @@ def stall(T: Trial) -> None:
 @fault("kill -9 router_rt", "tcp", "plant and arm lose each other (their router): the plant's watchdog brakes and its "
        "base times out to rest; every client reconnects to the restarted router")
 def kill_router_rt(T: Trial) -> None:
-    t0, t1 = _down(T, "router_rt", 2.0)
+    t0, t1 = down(T, "router_rt", 2.0)
     T.note("ground truth unobservable during the outage (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("alive", "released", "ref", "commanded"))
     T.checkpoint()
@@ -111,7 +111,7 @@ def kill_router_rt(T: Trial) -> None:
        "plant and arm lose each other, the plant's watchdog brakes and its base times out to rest; after SIGCONT "
        "the queued traffic flows and control resumes")
 def freeze_router_rt(T: Trial) -> None:
-    t0, t1 = _freeze(T, "router_rt", 2.0)
+    t0, t1 = freeze(T, "router_rt", 2.0)
     T.note("ground truth unobservable while it is frozen (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("released", "ref", "commanded", "tracking"))
     T.checkpoint()
@@ -125,7 +125,7 @@ def freeze_router_rt(T: Trial) -> None:
        long=True)  # long variant: once in a loaded CI-like run the rest of the base was never seen by the probe
 
 def kill_router_linux(T: Trial) -> None:
-    t0, t1 = _down(T, "router_linux", 2.0)
+    t0, t1 = down(T, "router_linux", 2.0)
     _cut(T, t0, t1)
     T.recovered(t1, ("alive", "commanded", "tracking", "active"))
     T.ground_truth_safe(t0, now())

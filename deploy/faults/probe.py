@@ -69,7 +69,7 @@ def _record(topic: str, m: Any, t: float) -> dict | None:
     return None
 
 
-class _ProbeProcess:
+class ProbeProcess:
     """The probe's work on an open :class:`~common.zenoh_bus.ZenohBus`; ``emit(record)`` (default: a JSON line
     on stdout) receives every observation."""
 
@@ -223,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = BusOptions(robot=args.robot, profile=args.zenoh, port=args.port,
                       connect=tuple(args.connect) if args.connect else None)
     bus = opts.open(WallClock(), f"probe-{os.getpid()}")
-    probe = _ProbeProcess(bus)
+    probe = ProbeProcess(bus)
     stop = threading.Event()
     threading.Thread(target=probe.watch_alive, args=(stop,), daemon=True).start()
     probe.emit({"k": "ready", "t": time.monotonic(), "pid": os.getpid()})

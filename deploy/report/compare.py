@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from common.scenario import Scenario
-from deploy.report.figures import _figure
+from deploy.report.figures import figure
 from deploy.report.summary import spectrum
 from deploy.simulate import simulate
 from deploy.telemetry.recording import read_all
@@ -56,7 +56,7 @@ def compare(scenario: Scenario, out: Path, duration: float | None = None) -> dic
 
 def plot(data: dict, sc: Scenario, file: Path) -> Path:
     """Error spectra (log scale) and base paths of both runs."""
-    fig, (ax1, ax2) = _figure(9.0, 7.5, rows=2)
+    fig, (ax1, ax2) = figure(9.0, 7.5, rows=2)
     styles = {"off": ("tab:red", "paper (no compensation)"), "on": ("tab:blue", "odometry compensation")}
     for label, d in data.items():
         colour, name = styles[label]

@@ -32,7 +32,7 @@ NEEDED = ("state/base", "state/gripper", "state/ref", "metrics/ref_base_cyl", "m
           "metrics/gripper_error")
 
 
-def _figure(w: float, h: float, rows: int = 1):
+def figure(w: float, h: float, rows: int = 1):
     os.environ.setdefault("MPLCONFIGDIR", str(Path(tempfile.gettempdir()) / "remanip-matplotlib"))
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -59,7 +59,7 @@ def _at(t_from: np.ndarray, v_from: np.ndarray, t: np.ndarray) -> np.ndarray:
 def plot_paths(data: Data, sc: Scenario, out: Path, join_every_s: float = 1.0) -> Path:
     """Figure 5: base and gripper paths with obstacle circles and joining lines."""
     P = sc.params.paper
-    fig, (ax,) = _figure(9.0, 5.0)
+    fig, (ax,) = figure(9.0, 5.0)
     ref = sc.path.sample(400)
     ax.plot(ref[:, 0], ref[:, 1], color="0.6", lw=1, ls="--", label="reference path p(s)")
     for i, o in enumerate(sc.obstacles):
@@ -89,7 +89,7 @@ def plot_paths(data: Data, sc: Scenario, out: Path, join_every_s: float = 1.0) -
 def plot_distance(data: Data, sc: Scenario, out: Path) -> Path:
     """Figure 6: reference-base distance against the reference's x, with the dead zone."""
     P = sc.params.paper
-    fig, (ax,) = _figure(9.0, 4.0)
+    fig, (ax,) = figure(9.0, 4.0)
     tr, r_dg = data["state/ref"]
     for name, colour, ls, label in (("metrics/ref_base_cyl", "tab:blue", "-", "cylindrical ||r~_dgb||"),
                                     ("metrics/ref_base_sph", "tab:green", "--", "spherical ||r_dgb||")):
@@ -107,7 +107,7 @@ def plot_distance(data: Data, sc: Scenario, out: Path) -> Path:
 
 def plot_error(data: Data, sc: Scenario, out: Path) -> Path:
     """Figure 7: gripper error over time and its amplitude spectrum (odometry rate marked)."""
-    fig, (ax, ax_f) = _figure(9.0, 6.0, rows=2)
+    fig, (ax, ax_f) = figure(9.0, 6.0, rows=2)
     t, e = data["metrics/gripper_error"]
     ax.plot(t, 1e3 * e[:, 0], color="tab:red", lw=0.8, label="true ||r_dg - r_g||")
     if "metrics/gripper_error_est" in data:

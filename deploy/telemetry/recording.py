@@ -119,12 +119,12 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
 
     d: dict[str, Any] = {"name": sc.name, "description": sc.description, "seed": sc.seed,
                          "duration": sc.duration, "repeat": sc.repeat,
-                         "path": typed(sc.path, scenario_mod._PATHS),
-                         "obstacles": [typed(o, scenario_mod._OBSTACLES) for o in sc.obstacles],
+                         "path": typed(sc.path, scenario_mod.PATH_TYPES),
+                         "obstacles": [typed(o, scenario_mod.OBSTACLE_TYPES) for o in sc.obstacles],
                          "start": {"base": list(sc.base_start)}}
     if sc.q_start is not None:
         d["start"]["q"] = list(sc.q_start)
-    for section in scenario_mod._SECTIONS:
+    for section in scenario_mod.SECTIONS:
         obj = getattr(sc.params, section)
         d[section] = {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     return d

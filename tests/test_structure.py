@@ -1,0 +1,161 @@
+"""The import graph of the five packages, read from the source (ast; nothing is imported): no cycle, and no
+private name taken across modules (STYLE.md: "No import cycles, no private names imported across modules").
+
+Every import counts, wherever it stands (module level, inside a function, under ``TYPE_CHECKING``): a deferred
+import hides a cycle from the interpreter, not from the reader.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("common", "rt_arm", "base_host", "sim_plant", "deploy")
+
+
+def modules(root: Path = ROOT) -> dict[str, Path]:
+    """Dotted module name -> source file, for every module of :data:`PACKAGES` (a package is its __init__)."""
+    out: dict[str, Path] = {}
+    for pkg in PACKAGES:
+        for f in sorted((root / pkg).rglob("*.py")):
+            parts = list(f.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = f
+    return out
+
+
+def _absolute(mod: str, is_pkg: bool, node: ast.ImportFrom) -> str:
+    """The absolute module a ``from ... import`` names (resolving a relative import against ``mod``)."""
+    if not node.level:
+        return node.module or ""
+    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+    base = base[:len(base) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+@functools.cache
+def _parse(f: Path) -> ast.Module:
+    return ast.parse(f.read_text(encoding="utf-8"), filename=str(f))
+
+
+def imports(mods: dict[str, Path]) -> tuple[dict[str, set[str]], list[str], dict[tuple[str, str], int]]:
+    """(edges: module -> the project modules it imports; private: "where: from X import _y" lines;
+    line of each edge's first import)."""
+    edges: dict[str, set[str]] = {m: set() for m in mods}
+    private: list[str] = []
+    where: dict[tuple[str, str], int] = {}
+
+    def add(src: str, dst: str, line: int) -> None:
+        if dst in mods and dst != src:
+            edges[src].add(dst)
+            where.setdefault((src, dst), line)
+
+    for m, f in mods.items():
+        is_pkg = f.name == "__init__.py"
+        tree = _parse(f)
+        aliases: dict[str, str] = {}  # local name -> project module it is bound to
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    add(m, a.name, node.lineno)
+                    if a.name in mods:
+                        aliases[a.asname or a.name] = a.name
+            elif isinstance(node, ast.ImportFrom):
+                src = _absolute(m, is_pkg, node)
+                if src.split(".")[0] not in PACKAGES:
+                    continue
+                for a in node.names:
+                    sub = f"{src}.{a.name}"
+                    if sub in mods:  # from package import module
+                        add(m, sub, node.lineno)
+                        aliases[a.asname or a.name] = sub
+                    else:
+                        add(m, src, node.lineno)
+                        if a.name.startswith("_") and not a.name.startswith("__") and src != m:
+                            private.append(f"{f.relative_to(ROOT)}:{node.lineno}: from {src} import {a.name}")
+        for node in ast.walk(tree):  # module._name through an imported module
+            if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id in aliases
+                    and node.attr.startswith("_") and not node.attr.startswith("__")):
+                private.append(f"{f.relative_to(ROOT)}:{node.lineno}: {aliases[node.value.id]}.{node.attr}")
+    return edges, private, where
+
+
+def cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(edges):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_walk_sees_the_packages():
+    """The graph is not vacuous: every package is found, and known edges are there."""
+    mods = modules()
+    assert {m.split(".")[0] for m in mods} == set(PACKAGES)
+    assert len(mods) > 60
+    edges, _, _ = imports(mods)
+    assert "common.messages" in edges["rt_arm.node"]
+    assert "deploy.faults.check" in edges["deploy.faults.mesh"]
+
+
+def test_the_checks_catch_a_cycle_and_a_private_import(tmp_path):
+    """The detectors themselves: a two-module cycle and a private import are found."""
+    pkg = tmp_path / "common"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("def f():\n    from common.b import _g\n")
+    (pkg / "b.py").write_text("from common import a\n")
+    mods = {"common": pkg / "__init__.py", "common.a": pkg / "a.py", "common.b": pkg / "b.py"}
+    global ROOT
+    root, ROOT = ROOT, tmp_path
+    try:
+        edges, private, _ = imports(mods)
+    finally:
+        ROOT = root
+    assert cycles(edges) == [["common.a", "common.b"]]
+    assert private == ["common/a.py:2: from common.b import _g"]
+
+
+def test_no_import_cycles():
+    edges, _, where = imports(modules())
+    found = cycles(edges)
+    detail = []
+    for comp in found:
+        detail.append(" <-> ".join(comp) + ": " + ", ".join(
+            f"{a} -> {b} (line {where[a, b]})" for a in comp for b in sorted(edges[a]) if b in comp))
+    assert not found, "import cycles:\n" + "\n".join(detail)
+
+
+def test_no_private_names_across_modules():
+    _, private, _ = imports(modules())
+    assert not private, "private names taken across modules:\n" + "\n".join(private)
