@@ -77,8 +77,14 @@ class Row:
     observed: str = ""
     t_safe: str = "n/a"
     recovered: str = "n/a"
-    ok: bool = True
+    ok: bool = True  #: the row holds (a skipped row does not)
     problems: list[str] = field(default_factory=list)
+    skipped: str = ""  #: why the fault was not run (then the row neither holds nor fails)
+
+    @property
+    def status(self) -> str:
+        """``"skipped"``, ``"holds"`` or ``"fails"``."""
+        return "skipped" if self.skipped else "holds" if self.ok else "fails"
 
 
 def now() -> float:

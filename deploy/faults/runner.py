@@ -21,7 +21,8 @@ from deploy.faults.registry import FAULTS, LAYOUTS, Fault
 from deploy.faults.system import System
 from deploy.netsim import netns
 
-__all__ = ["FAULTS", "LAYOUTS", "Fault", "heal", "matrix", "recording_row", "run_faults", "run_one", "select"]
+__all__ = ["FAULTS", "LAYOUTS", "Fault", "heal", "matrix", "recording_row", "run_faults", "run_one", "select",
+           "summary"]
 
 
 def select(names: Iterable[str] | None = None, long: bool = False, layout: str | None = None) -> list[Fault]:
@@ -108,7 +109,7 @@ def run_faults(faults: list[Fault], workdir: Path | None = None, scenario: Path 
             continue
         why = netns.unavailable() if layout != "mesh" else None
         if why:
-            rows += [Row(f.name, f.expected, f"skipped: {why}", ok=True) for f in group]
+            rows += [Row(f.name, f.expected, f"skipped: {why}", ok=False, skipped=why) for f in group]
             continue
         wd = Path(workdir) / layout if workdir else None
         S = System(layout, scenario=scenario, workdir=wd, echo=echo)
@@ -122,13 +123,23 @@ def run_faults(faults: list[Fault], workdir: Path | None = None, scenario: Path 
 
 
 def matrix(rows: list[Row]) -> str:
-    """The fault matrix as a Markdown table (fault, expected, observed, time to safe state, recovered, holds)."""
+    """The fault matrix as a Markdown table (fault, expected, observed, time to safe state, recovered, holds:
+    yes, skipped, or **NO** with the problems)."""
     def cell(s: str) -> str:
         return s.replace("|", "\\|").replace("\n", " ")
 
     out = ["| fault | expected | observed | time to safe state | recovered | holds |", "|---|---|---|---|---|---|"]
     for r in rows:
-        holds = "yes" if r.ok else "**NO**: " + "; ".join(r.problems)
+        holds = {"skipped": "skipped", "holds": "yes"}.get(r.status) or "**NO**: " + "; ".join(r.problems)
         out.append(f"| {cell(r.fault)} | {cell(r.expected)} | {cell(r.observed)} | {cell(r.t_safe)} | "
                    f"{cell(r.recovered)} | {cell(holds)} |")
     return "\n".join(out)
+
+
+def summary(rows: list[Row]) -> str:
+    """``"H hold, F fail, S skipped"``, then the rows that fail (a known defect says so)."""
+    n = {k: sum(r.status == k for r in rows) for k in ("holds", "fails", "skipped")}
+    bad = [r.fault + (" (known defect)" if any(p.startswith("known defect") for p in r.problems) else "")
+           for r in rows if r.status == "fails"]
+    return (f"{n['holds']} hold, {n['fails']} fail, {n['skipped']} skipped"
+            + (f"; NOT holding: {', '.join(bad)}" if bad else ""))

@@ -151,3 +151,34 @@ def test_the_matrix_is_one_markdown_row_per_fault_with_failures_spelled_out():
     assert lines[0].startswith("| fault | expected | observed | time to safe state | recovered | holds |")
     assert len(lines) == 4 and "a \\| b" in lines[2] and lines[2].endswith("| yes |")
     assert "**NO**: late; no rest" in lines[3]
+
+
+def test_a_skipped_layout_is_reported_as_skipped_never_as_holding(monkeypatch, tmp_path):
+    """``remanip fault run`` where the layout cannot run (no network namespaces): every row says skipped, with
+    the reason, in the matrix and in the summary "H hold, F fail, S skipped"; none is counted as holding."""
+    from typer.testing import CliRunner
+
+    from deploy.cli import app
+    from deploy.netsim import netns
+
+    monkeypatch.setattr(netns, "unavailable", lambda: "no network namespaces (test)")
+    n = len(select(layout="udp"))
+    res = CliRunner().invoke(app, ["fault", "run", "--layout", "udp", "--workdir", str(tmp_path),
+                                   "--markdown", str(tmp_path / "m.md")])
+    assert res.exit_code == 0, res.output
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and "| fault |" not in ln]
+    assert len(rows) == n > 0
+    assert all(ln.endswith("| skipped |") and "no network namespaces (test)" in ln for ln in rows), rows
+    assert f"0 hold, 0 fail, {n} skipped" in res.stdout
+    assert "rows hold" not in res.stdout
+    assert f"0 hold, 0 fail, {n} skipped" in (tmp_path / "m.md").read_text()
+
+
+def test_the_summary_counts_holding_failing_and_skipped_rows_apart():
+    from deploy.faults.runner import summary
+
+    rows = [Row("a", "x"), Row("b", "y", ok=False, problems=["late"]),
+            Row("c", "z", ok=False, problems=["known defect: d"]), Row("d", "w", ok=False, skipped="no root")]
+    assert [r.status for r in rows] == ["holds", "fails", "fails", "skipped"]
+    assert summary(rows) == "1 hold, 2 fail, 1 skipped; NOT holding: b, c (known defect)"
+    assert matrix(rows).splitlines()[-1].endswith("| skipped |")
