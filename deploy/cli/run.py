@@ -185,6 +185,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         by the user, 1 not completed, 2 usage error, 3 a process died (docs/operations.md)."""
         from deploy.run.launcher import RESTART, RunOptions
         from deploy.run.launcher import run as launch
+        from deploy.scenarios import is_file_arg
         from deploy.telemetry.bridge import have_display
 
         sc = load_scenario(scenario)
@@ -201,7 +202,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail("--secure and --two-host are two different profiles: choose one")
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
-        arg = str(Path(scenario).resolve()) if Path(scenario).suffix == ".toml" or Path(scenario).exists() else scenario
+        arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,

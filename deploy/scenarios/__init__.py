@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from common.errors import ScenarioError
@@ -15,13 +16,23 @@ def names() -> list[str]:
     return sorted(p.stem for p in DIR.glob("*.toml"))
 
 
+def is_file_arg(arg: str) -> bool:
+    """Whether a ``--scenario`` argument names a file rather than a shipped scenario.
+
+    An argument that looks like a path (a slash, or ending ``.toml``) is a file; otherwise a shipped name wins
+    (a directory or file ``paper`` in the working directory does not shadow ``paper``), and any other name is a
+    file if one of that name exists."""
+    if arg.endswith(".toml") or "/" in arg or (os.altsep is not None and os.altsep in arg):
+        return True
+    return not (DIR / f"{arg}.toml").is_file() and Path(arg).is_file()
+
+
 def resolve(name_or_file: str) -> Scenario:
-    """Load a shipped scenario by name (``paper``) or any scenario file by path."""
-    p = Path(name_or_file)
-    if p.suffix == ".toml" or p.exists():
-        return load(p)
+    """Load a shipped scenario by name (``paper``) or any scenario file by path (:func:`is_file_arg`)."""
+    if is_file_arg(name_or_file):
+        return load(Path(name_or_file))
     shipped = DIR / f"{name_or_file}.toml"
-    if shipped.exists():
+    if shipped.is_file():
         return load(shipped)
     raise ScenarioError("scenario", f"no shipped scenario {name_or_file!r} and no such file "
                         f"(shipped: {', '.join(names())})")

@@ -180,14 +180,14 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     from deploy.bench import bench_loop
     from deploy.run.launcher import Launcher, RunOptions
     from deploy.run.process import TUNING_ENV
-    from deploy.scenarios import resolve
+    from deploy.scenarios import is_file_arg, resolve
 
     echo = echo or (lambda s: print(s, flush=True))
     tmp = Path(tempfile.mkdtemp(prefix="remanip-soak-"))
     arg = opts.scenario
     if opts.pid_trigger is not None:
         arg = str(scenario_file(opts.scenario, {"arm": {"pid_trigger": opts.pid_trigger}}, tmp))
-    elif Path(arg).suffix == ".toml" or Path(arg).exists():
+    elif is_file_arg(arg):
         arg = str(Path(arg).resolve())
     sc = resolve(arg)
     spin = (opts.tune or {}).get("spin_s")
