@@ -6,12 +6,11 @@ running; the runner heals what a failed one left). The two-host layouts run in n
 skipped, with the reason, where those cannot be made (not root, no ip, a kernel without veth). The matrix of
 every row run is printed at the end of the module (docs/reliability.md keeps one).
 
-Long variants (a 15 s partition, ...) run with REMANIP_LONG=1 (or --runslow where a conftest defines it).
+Long variants (a 15 s partition, ...) run with --runslow or REMANIP_LONG=1 (the root conftest.py).
 """
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import time
@@ -29,11 +28,7 @@ ROWS: list[Row] = []
 
 
 def _long(config: pytest.Config) -> bool:
-    try:
-        slow = bool(config.getoption("--runslow"))
-    except ValueError:  # no conftest defines the option
-        slow = False
-    return os.environ.get("REMANIP_LONG") == "1" or slow
+    return bool(config.getoption("--runslow"))  # or REMANIP_LONG=1: the root conftest.py
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -98,7 +93,7 @@ def _params(layout: str) -> list:
 def _check(S: System, name: str, config: pytest.Config) -> None:
     f = FAULTS[name]
     if f.long and not _long(config):
-        pytest.skip("long variant: REMANIP_LONG=1")
+        pytest.skip("long variant: run with --runslow or REMANIP_LONG=1")
     row = run_one(S, f, Deadlines.of(load(S.scenario)))
     ROWS.append(row)
     assert all(p.running() for p in S.procs.values()), "the runner did not leave the system running"
