@@ -144,9 +144,36 @@ def zenoh_config(profile: str | Path | None = None, listen: Iterable[str] | None
     if lowlatency:
         for key, value in LOWLATENCY.items():
             _insert(cfg, key, value, source)
+    if overrides:
+        check_overrides(overrides, secured=is_secured(cfg), source=source)
     for key, value in (overrides or {}).items():
         _insert(cfg, key, value, source)
     return cfg
+
+
+#: config paths a tuning override may set on a secured session: timings and buffers only. Everything else
+#: (mode, listen/connect endpoints, TLS, access control, authentication, scouting, routing, plugins, shared
+#: memory) could open a way round the router's access control and is refused (docs/security.md)
+SECURED_TUNABLE = ("transport/link/tx/", "transport/link/rx/", "transport/unicast/open_timeout",
+                   "transport/unicast/accept_timeout", "transport/unicast/accept_pending",
+                   "transport/unicast/lowlatency", "transport/unicast/qos/", "queries_default_timeout")
+
+
+def is_secured(cfg: zenoh.Config) -> bool:
+    """True when ``cfg`` authenticates its links (TLS with a CA) or enforces access control."""
+    tls = json.loads(cfg.get_json("transport/link/tls") or "{}") or {}
+    acl = json.loads(cfg.get_json("access_control/enabled") or "false")
+    return bool(tls.get("root_ca_certificate")) or bool(acl)
+
+
+def check_overrides(overrides: Mapping[str, Any], secured: bool, source: str = "zenoh config") -> None:
+    """Refuse, on a ``secured`` session, any override outside :data:`SECURED_TUNABLE`; raises BusError."""
+    if not secured:
+        return
+    bad = sorted(k for k in overrides if not any(k.strip("/").startswith(p) for p in SECURED_TUNABLE))
+    if bad:
+        raise BusError(f"{source}: secured session: tuning may not set {', '.join(bad)} (only timings and "
+                       f"buffers: {', '.join(SECURED_TUNABLE)})")
 
 
 #: ports free_port() picks from: below the kernel's ephemeral range (32768-60999 here), which any outgoing
