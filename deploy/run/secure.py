@@ -2,14 +2,16 @@
 
 ``python -m deploy.run.secure DIR [--port P]`` (docs/security.md) creates, with ``openssl``:
 
-- ``DIR/ca.pem``, ``DIR/ca.key``: a self-signed test CA (EC P-256);
+- ``DIR/ca.pem``: a self-signed test CA's certificate (EC P-256); its private key ``ca.key`` goes to a
+  directory of its own, ``DIR-ca/`` beside DIR unless ``--ca-dir`` says otherwise (:func:`ca_dir`): DIR is
+  what a host needs, and a host never gets the CA key;
 - ``DIR/<name>.pem``, ``DIR/<name>.key`` for ``router`` and each node of :data:`NODES`: EC P-256
   certificates signed by that CA, common name ``<name>``, ``subjectAltName=DNS:localhost,IP:127.0.0.1``
   (plus any ``--host``), ``extendedKeyUsage=serverAuth,clientAuth``;
 - ``DIR/router.json5`` and ``DIR/<node>.json5``: the templates of ``deploy/run/zenoh/secure/`` with
   ``@CERTS@`` replaced by DIR, ``@NODE@`` by the node and the TLS endpoint by ``--host`` / ``--port``.
 
-Private keys are written mode 0600 and live only in DIR, a directory chosen at run time: none is
+Private keys are written mode 0600 and live only in DIR and the CA directory, chosen at run time: none is
 ever committed (the tests make theirs in a temporary directory). This is a *test* CA: for real use,
 issue the certificates from your own CA with the same common names and extensions.
 
@@ -64,12 +66,24 @@ def _key(path: Path) -> None:
     os.chmod(path, 0o600)
 
 
-def make_ca(out: Path, name: str = "ca", cn: str = "remanip test CA", days: int = DAYS) -> tuple[Path, Path]:
-    """A self-signed CA ``out/<name>.pem`` with its key ``out/<name>.key``; returns (certificate, key)."""
+def ca_dir(out: Path) -> Path:
+    """Where the CA key of the certificates in ``out`` lives by default: ``<out>-ca`` beside ``out``."""
+    out = Path(out).resolve()
+    return out.with_name(out.name + "-ca")
+
+
+def make_ca(out: Path, name: str = "ca", cn: str = "remanip test CA", days: int = DAYS,
+            key_dir: Path | None = None) -> tuple[Path, Path]:
+    """A self-signed CA ``out/<name>.pem`` with its key ``key_dir/<name>.key`` (default ``out``, mode 0700 when
+    apart); returns (certificate, key)."""
     out.mkdir(parents=True, exist_ok=True)
-    cert, key = out / f"{name}.pem", out / f"{name}.key"
+    key_dir = Path(key_dir) if key_dir is not None else out
+    key_dir.mkdir(parents=True, exist_ok=True)
+    if key_dir.resolve() != out.resolve():
+        os.chmod(key_dir, 0o700)
+    cert, key = out / f"{name}.pem", key_dir / f"{name}.key"
     _key(key)
-    _openssl("req", "-x509", "-new", "-key", key.name, "-sha256", "-days", str(days), "-subj", f"/CN={cn}",
+    _openssl("req", "-x509", "-new", "-key", str(key.resolve()), "-sha256", "-days", str(days), "-subj", f"/CN={cn}",
              "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign",
              "-out", cert.name, cwd=out)
     return cert, key
@@ -104,10 +118,11 @@ def make_cert(out: Path, cn: str, ca: tuple[Path, Path], hosts: Iterable[str] = 
 
 
 def make_certs(out: Path, names: Iterable[str] = (ROUTER, *NODES, LAUNCHER), hosts: Iterable[str] = HOSTS,
-               days: int = DAYS) -> dict[str, tuple[Path, Path]]:
-    """The test CA and a certificate per name in ``out``; returns ``{name: (certificate, key)}`` (``"ca"`` too)."""
+               days: int = DAYS, key_dir: Path | None = None) -> dict[str, tuple[Path, Path]]:
+    """The test CA (its key in ``key_dir``, default :func:`ca_dir`) and a certificate per name in ``out``;
+    returns ``{name: (certificate, key)}`` (``"ca"`` too)."""
     hosts = tuple(hosts)
-    ca = make_ca(out, days=days)
+    ca = make_ca(out, days=days, key_dir=ca_dir(out) if key_dir is None else key_dir)
     return {"ca": ca, **{n: make_cert(out, n, ca, hosts, days) for n in names}}
 
 
@@ -138,26 +153,40 @@ def write_profiles(out: Path, endpoint: str | None = None,
     return files
 
 
-def ensure(out: Path, port: int, host: str = "127.0.0.1") -> dict[str, Path]:
+def ensure(out: Path, port: int, host: str = "127.0.0.1", key_dir: Path | None = None) -> dict[str, Path]:
     """Profiles in ``out`` for a router on ``tls/<host>:<port>``, keeping the CA and certificates already there
     (a missing certificate is issued by that CA; a directory without a CA gets a new one): ``remanip run
-    --secure DIR``, run after run on a fresh port."""
+    --secure DIR``, run after run on a fresh port. The CA key lives in ``key_dir`` (default :func:`ca_dir`);
+    a ``ca.key`` found in ``out`` (the layout before the split) is moved there, never left beside the node keys.
+    Raises BusError when ``out`` has a CA certificate but its key is nowhere."""
     out.mkdir(parents=True, exist_ok=True)
+    key_dir = ca_dir(out) if key_dir is None else Path(key_dir)
     hosts = dict.fromkeys((*HOSTS, host))
-    if not (out / "ca.key").exists():
-        make_certs(out, hosts=hosts)
+    if (out / "ca.key").exists() and key_dir.resolve() != out.resolve():
+        key_dir.mkdir(parents=True, exist_ok=True)
+        os.chmod(key_dir, 0o700)
+        shutil.move(str(out / "ca.key"), str(key_dir / "ca.key"))
+        print(f"secure: moved the CA key out of {out} to {key_dir} (a host never needs it)", file=sys.stderr)
+    if not (out / "ca.pem").exists():
+        make_certs(out, hosts=hosts, key_dir=key_dir)
     else:
-        ca = (out / "ca.pem", out / "ca.key")
-        for n in (ROUTER, *NODES, LAUNCHER):
-            if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists():
+        missing = [n for n in (ROUTER, *NODES, LAUNCHER)
+                   if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists()]
+        if missing:
+            if not (key_dir / "ca.key").exists():
+                raise BusError(f"{out} lacks the certificates of {', '.join(missing)} and the CA key to issue them "
+                               f"is not in {key_dir}")
+            ca = (out / "ca.pem", key_dir / "ca.key")
+            for n in missing:
                 make_cert(out, n, ca, hosts)
     return write_profiles(out, f"tls/{host}:{port}")
 
 
 def setup(out: Path, port: int = DEFAULT_PORT, host: str = "127.0.0.1", extra_hosts: Iterable[str] = (),
-          days: int = DAYS) -> dict[str, Path]:
-    """Certificates and profiles in ``out`` for a router on ``tls/<host>:<port>``; returns the profiles."""
-    make_certs(out, hosts=dict.fromkeys((*HOSTS, host, *extra_hosts)), days=days)
+          days: int = DAYS, key_dir: Path | None = None) -> dict[str, Path]:
+    """Certificates and profiles in ``out`` for a router on ``tls/<host>:<port>`` (the CA key in ``key_dir``,
+    default :func:`ca_dir`); returns the profiles."""
+    make_certs(out, hosts=dict.fromkeys((*HOSTS, host, *extra_hosts)), days=days, key_dir=key_dir)
     return write_profiles(out, f"tls/{host}:{port}")
 
 
@@ -169,18 +198,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--host", default="127.0.0.1", help="router address the nodes connect to (default 127.0.0.1)")
     ap.add_argument("--san", action="append", default=[], help="extra subjectAltName host or IP (repeatable)")
     ap.add_argument("--days", type=int, default=DAYS, help=f"certificate validity (default {DAYS} days)")
+    ap.add_argument("--ca-dir", type=Path, default=None,
+                    help="where the CA's private key goes (default: DIR-ca beside DIR; never inside DIR)")
     ap.add_argument("--force", action="store_true", help="overwrite an existing CA in DIR")
     a = ap.parse_args(argv)
-    if (a.dir / "ca.key").exists() and not a.force:
-        print(f"error: {a.dir} already holds a CA (ca.key); --force replaces it", file=sys.stderr)
+    key_dir = a.ca_dir if a.ca_dir is not None else ca_dir(a.dir)
+    if a.dir.exists() and key_dir.resolve() == a.dir.resolve():
+        print(f"error: --ca-dir must not be DIR itself ({a.dir}): a host gets DIR, never the CA key", file=sys.stderr)
+        return 2
+    if ((a.dir / "ca.pem").exists() or (key_dir / "ca.key").exists()) and not a.force:
+        print(f"error: {a.dir} already holds a CA (ca.pem, key in {key_dir}); --force replaces it", file=sys.stderr)
         return 2
     try:
-        files = setup(a.dir, a.port, a.host, a.san, a.days)
+        files = setup(a.dir, a.port, a.host, a.san, a.days, key_dir=key_dir)
     except BusError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     ep = f"tls/{a.host}:{a.port}"
-    print(f"test CA, certificates ({', '.join([ROUTER, *NODES, LAUNCHER])}) and profiles in {a.dir.resolve()}:")
+    print(f"test CA, certificates ({', '.join([ROUTER, *NODES, LAUNCHER])}) and profiles in {a.dir.resolve()}; "
+          f"the CA key in {key_dir.resolve()} (keep it off the robots):")
     print(f"  remanip router --profile {files[ROUTER]}")
     for n in NODES:
         cmd = "telemetry --save run.rrd" if n == "telemetry" else f"{n} --scenario paper"

@@ -408,6 +408,51 @@ def test_ensure_keeps_the_ca_and_issues_only_what_is_missing(tmp_path):
     assert "tls/127.0.0.1:20002" in second["arm"].read_text() and set(first) == set(second)
 
 
+def test_the_ca_key_is_kept_apart_from_what_a_host_gets(tmp_path):
+    """DIR holds ca.pem and the node and router certificates and keys; the CA key lives in DIR-ca (issue 18)."""
+    from deploy.run.secure import NODES, ROUTER, ca_dir, ensure
+
+    certs = tmp_path / "certs"
+    ensure(certs, 20001)
+    assert ca_dir(certs) == tmp_path / "certs-ca"
+    assert (certs / "ca.pem").exists() and not (certs / "ca.key").exists()
+    assert (tmp_path / "certs-ca" / "ca.key").exists()
+    assert stat.S_IMODE((tmp_path / "certs-ca").stat().st_mode) == 0o700
+    assert all((certs / f"{n}.pem").exists() and (certs / f"{n}.key").exists() for n in (ROUTER, *NODES))
+
+
+def test_an_old_directory_with_its_ca_key_inside_has_the_key_moved_out(tmp_path):
+    from deploy.run.secure import ca_dir, ensure, make_ca
+
+    certs = tmp_path / "certs"
+    make_ca(certs)  # the layout before the split: ca.key beside the node keys
+    key = (certs / "ca.key").read_bytes()
+    ensure(certs, 20001)
+    assert not (certs / "ca.key").exists() and (ca_dir(certs) / "ca.key").read_bytes() == key
+
+
+def test_a_missing_certificate_without_the_ca_key_is_a_clear_error(tmp_path):
+    from common.errors import BusError
+    from deploy.run.secure import ca_dir, ensure
+
+    certs = tmp_path / "certs"
+    ensure(certs, 20001)
+    (ca_dir(certs) / "ca.key").unlink()  # a host's copy: certificates and ca.pem, no CA key
+    ensure(certs, 20002)  # nothing to issue: fine without the key
+    (certs / "arm.pem").unlink()
+    with pytest.raises(BusError, match="arm.*CA key"):
+        ensure(certs, 20003)
+
+
+def test_secure_tool_refuses_to_put_the_ca_key_in_dir(tmp_path, capsys):
+    from deploy.run.secure import main
+
+    assert main([str(tmp_path), "--ca-dir", str(tmp_path)]) == 2
+    assert "never the CA key" in capsys.readouterr().err
+    assert main([str(tmp_path / "c"), "--ca-dir", str(tmp_path / "keys")]) == 0
+    assert (tmp_path / "keys" / "ca.key").exists() and not (tmp_path / "c" / "ca.key").exists()
+
+
 def test_run_refuses_two_profiles_at_once(tmp_path):
     from typer.testing import CliRunner
 
@@ -430,7 +475,8 @@ def test_remanip_run_secure_runs_the_system_through_the_access_control(tmp_path)
     out = res.stdout + res.stderr
     assert res.returncode == 1, out  # 1: not completed within the 12 s asked for (the path takes longer)
     assert "secured: mutual TLS and access control" in out and "all alive" in out
-    assert (certs / "ca.key").exists() and stat.S_IMODE((certs / "launcher.key").stat().st_mode) == 0o600
+    assert not (certs / "ca.key").exists() and (certs.with_name("certs-ca") / "ca.key").exists()
+    assert stat.S_IMODE((certs / "launcher.key").stat().st_mode) == 0o600
     t, s_ = read_scalars(rec / "telemetry.rrd", "metrics/s")
     assert len(t) > 100 and s_[-1, 0] > s_[0, 0] + 0.05, "the path did not advance on the secured profile"
     summary = json.loads((rec / "summary.json").read_text())
