@@ -13,12 +13,13 @@ from common.bus import Bus
 from common.clock import Clock
 from common.node import Node
 from common.scenario import Scenario
+from common.topics import cross_host_inputs
 
 KINDS = ("plant", "arm", "base")
 
-#: topics that cross between the two hosts of the two-host profile (rt: plant + arm; linux: base + telemetry);
-#: emulated link faults of the in-process simulation apply to these
-CROSS_HOST_TOPICS = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel")
+#: topics a node receives from the other host of the two-host profile (common.topics; rt: plant + arm; linux: base +
+#: telemetry); emulated link faults of the in-process simulation apply to these
+CROSS_HOST_TOPICS = cross_host_inputs()
 
 
 def initial_q(scenario: Scenario) -> np.ndarray:

@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 from common.scenario import Scenario
+from common.topics import HEALTH, TABLE
 
 SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
 REST_SPEED = 0.005  #: [m/s] the base is at rest below this
@@ -33,18 +34,15 @@ STALE = ("odom_stale", "ref_stale", "scan_stale", "no_odom")  #: the base node's
 #: base safety steps tolerated in a window where none is expected: on this machine, under other work, the base
 #: (not real-time) misses its odometry for 0.5 s about once a minute without any fault (measured, 40 s runs)
 BACKGROUND_STOPS = 1
-#: who receives each topic (DESIGN.md's table; the telemetry bridge takes all it draws)
-RECEIVERS: dict[str, tuple[str, ...]] = {
-    "plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base", "telemetry"),
-    "plant/scan": ("base", "telemetry"), "arm/gripper_ref": ("base", "telemetry"),
-    "base/cmd_vel": ("plant", "telemetry"), "plant/truth": ("telemetry",), "plant/health": ("telemetry",),
-    "arm/health": ("telemetry",), "base/health": ("telemetry",), "telemetry/health": (),
-}
+#: who receives each topic, the telemetry bridge included, health too (common.topics)
+RECEIVERS: dict[str, tuple[str, ...]] = {t.key: t.all_receivers for t in (*TABLE, *HEALTH)}
+#: the links that carry a 1 kHz stream (the joint states and torques between plant and arm)
+_KHZ_LINKS = [{t.publisher, *t.receivers} for t in TABLE if t.nominal_hz >= 1000.0]
 #: the slow topics and receivers whose loss is judged: links that carry no 1 kHz stream. The plant -> arm link also
 #: carries the joint states, and zenoh drops a message there now and then under load, without any fault (its
 #: congestion control drops rather than blocks): the arm's missed odometry is reported, not judged
-SLOW_TOPICS = {"plant/odom": ("base",), "plant/scan": ("base",), "arm/gripper_ref": ("base",),
-               "base/cmd_vel": ("plant",)}
+SLOW_TOPICS = {t.key: rs for t in TABLE if t.nominal_hz < 1000.0
+               if (rs := tuple(r for r in t.receivers if {t.publisher, r} not in _KHZ_LINKS))}
 
 
 @dataclass(frozen=True)

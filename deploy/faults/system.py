@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.topics import HOST
 from common.zenoh_config import free_port, tcp
 from deploy.faults.check import RECEIVERS
 from deploy.faults.timeline import Probe
@@ -38,8 +39,7 @@ from deploy.run.topology import CLI, RT_PRIORITY, child_env
 
 KINDS = ("mesh", "tcp", "udp")
 NODES = ("plant", "arm", "base")
-HOST_OF = {"plant": "rt", "arm": "rt", "router_rt": "rt", "base": "linux", "telemetry": "linux",
-           "router_linux": "linux"}
+HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux"}  #: the two-host profile (common.topics.HOST)
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "router_linux": 3}
 STOP_TIMEOUT_S = 5.0
 #: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)

@@ -32,6 +32,8 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from common.errors import BusError
+from common.topics import NODES as TOPIC_NODES
+from common.topics import TELEMETRY, subscriptions
 
 TEMPLATES = Path(__file__).parent / "zenoh" / "secure"
 NODES = ("plant", "arm", "base", "telemetry")  #: subjects of the access control (certificate common names)
@@ -41,12 +43,12 @@ DEFAULT_PORT = 7446  #: [-] the router's TLS port in the templates
 HOSTS = ("localhost", "127.0.0.1")
 DAYS = 30  #: [days] validity of the test certificates
 
-#: subject -> (topics it publishes, topics it subscribes to); ``*`` is any one chunk
+#: subject -> (topics it publishes, topics it subscribes to); ``*`` is any one chunk. From the topic table
+#: (common.topics): a node publishes its own topics (``<node>/*``) and subscribes to what it receives; the telemetry
+#: bridge publishes its health and reads everything; the launcher only reads
 ACCESS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "plant": (("plant/*",), ("arm/joint_torque", "base/cmd_vel")),
-    "arm": (("arm/*",), ("plant/joint_state", "plant/odom")),
-    "base": (("base/*",), ("plant/odom", "plant/scan", "arm/gripper_ref")),
-    "telemetry": (("telemetry/health",), ("**",)),
+    **{n: ((f"{n}/*",), subscriptions(n)) for n in TOPIC_NODES},
+    TELEMETRY: ((f"{TELEMETRY}/health",), ("**",)),
     LAUNCHER: ((), ("**",)),
 }
 

@@ -29,12 +29,13 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from common.topics import hosted
 from common.zenoh_config import free_port, tcp
 from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
 
 NODES = ("plant", "arm", "base")
-RT_HOST, LINUX_HOST = ("plant", "arm"), ("base", "telemetry")
+RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (common.topics.HOST)
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers

@@ -11,10 +11,16 @@ from __future__ import annotations
 
 from common.stats import EDGES, Histogram
 from deploy.bench.bench_loop import merge
-from deploy.soak.checks import CHECKS, HEALTH_GAP_MAX_S, LOSS_MAX, RECEIVERS, RSS_GROWTH_MAX_MB, TARGETS
+from deploy.soak.checks import (
+    CHECKS,
+    HEALTH_GAP_MAX_S,
+    LOSS_MAX,
+    RECEIVERS,
+    RSS_GROWTH_MAX_MB,
+    TARGETS,
+    TELEMETRY_RECEIVES,
+)
 
-#: what the telemetry bridge receives (deploy/telemetry/bridge.py), when the soak records
-TELEMETRY_RECEIVES = ("plant/truth", "plant/scan", "plant/odom", "base/cmd_vel", "arm/gripper_ref")
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
 #: [-] a check: each receiver accepts at least 80 % of the rate its sender publishes (a stream that stops shows
 #: near 0 %; health arriving late under load blurs the rates by some per cent)

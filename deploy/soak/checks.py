@@ -3,6 +3,8 @@ as data: read by :mod:`deploy.soak.analysis`, printed by ``remanip soak``."""
 
 from __future__ import annotations
 
+from common.topics import TABLE, TELEMETRY, subscriptions
+
 LOSS_MAX = 1e-3  #: [-] a check: messages missed by a receiver / messages sent, per topic and receiver
 RSS_GROWTH_MAX_MB = 20.0  #: [MB] a check: RSS at the end minus RSS at the end of warm-up, per process
 HEALTH_GAP_MAX_S = 3.0  #: [s] a check: the last health of every node is at most this old at the end
@@ -15,6 +17,7 @@ TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p
            "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",
            "cpu": "plant + arm + base (+ telemetry): mean CPU < 1 core in total",
            "real_time": "plant time / wall time >= 0.99 over the window"}
-#: who receives each topic (DESIGN.md, "Bus"); the telemetry bridge, when recording, receives all but torques
-RECEIVERS = {"plant/joint_state": ("arm",), "arm/joint_torque": ("plant",), "plant/odom": ("arm", "base"),
-             "plant/scan": ("base",), "arm/gripper_ref": ("base",), "base/cmd_vel": ("plant",), "plant/truth": ()}
+#: which control nodes receive each topic (common.topics); the telemetry bridge, when recording, is checked apart
+RECEIVERS = {t.key: t.receivers for t in TABLE}
+#: what the telemetry bridge receives (deploy/telemetry/bridge.py), when the soak records
+TELEMETRY_RECEIVES = subscriptions(TELEMETRY)
