@@ -50,6 +50,7 @@ from base_host.behaviours import arm_coordination, obstacle_avoidance
 from base_host.perception import perceive
 from common.bus import Bus
 from common.clock import Clock
+from common.frames import base_position
 from common.messages import CmdVel, GripperRef, Odom, Scan
 from common.node import Node
 from common.plausibility import V_MOVING, FrozenPose
@@ -69,13 +70,6 @@ class BaseStep(NamedTuple):
     v_ba: np.ndarray | None = None  #: (2,) [m/s]
     v_bo: np.ndarray | None = None  #: (2,) [m/s]
     d_obstacle: float = math.inf  #: [m] nearest obstacle point from the base centre
-
-
-def base_position(odom: Odom, mount_xy: tuple[float, float]) -> np.ndarray:
-    """r_b [m] = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0): the joint-1 axis at shoulder height."""
-    c, s = math.cos(odom.theta), math.sin(odom.theta)
-    mx, my = mount_xy
-    return np.array([odom.x + c * mx - s * my, odom.y + s * mx + c * my, 0.0])
 
 
 class BaseNode(Node):
@@ -128,7 +122,7 @@ class BaseNode(Node):
         seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
         if seen.fault:
             return BaseStep(now, ZERO2, f"scan_{seen.fault}")
-        r_dgb = np.asarray(ref.r_dg, dtype=float) - base_position(odom, self.mount_xy)
+        r_dgb = np.asarray(ref.r_dg, dtype=float) - base_position((odom.x, odom.y, odom.theta), self.mount_xy)
         v_ba = arm_coordination(r_dgb, self.P)
         v_bo = obstacle_avoidance(ZERO2, seen.r_ob, self.P)  # base centre at the origin, obstacle at r_ob
         arb = arbitrate(v_ba, v_bo, self.P, self.B, self.side)

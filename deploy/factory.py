@@ -11,6 +11,7 @@ import numpy as np
 
 from common.bus import Bus
 from common.clock import Clock
+from common.frames import world_to_base
 from common.node import Node
 from common.scenario import Scenario
 from common.topics import cross_host_inputs
@@ -27,7 +28,6 @@ def initial_q(scenario: Scenario) -> np.ndarray:
     if scenario.q_start is not None:
         return np.array(scenario.q_start, dtype=float)
     from rt_arm import ik
-    from rt_arm.gripper import world_to_base
 
     pp = scenario.params.plant
     p_shoulder = world_to_base(scenario.path.p(0.0), scenario.base_start, pp.mount_xy, pp.mount_yaw)

@@ -3,14 +3,7 @@
 Pure functions, no I/O and no clock: the node (``rt_arm.node``) hands them the latest odometry,
 the path and ``dt``. Names are the paper's.
 
-Frames (PAPER.md, "Frames"): the world frame has its origin at shoulder height, z up. The base pose
-from odometry is (x, y, theta). The base position r_b is the point on the arm's joint-1 axis at
-shoulder height::
-
-    r_b = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0)
-
-and the arm's shoulder frame (the frame of ``common.puma560`` and ``rt_arm.ik``) sits at r_b, rotated
-by psi = theta + mount_yaw about z. A world point r maps to the shoulder frame as Rz(psi)^T (r - r_b).
+Frames (world, base, the shoulder frame on its mount): :mod:`common.frames`.
 
 The arm is position-controlled: the node keeps the commanded gripper r_gb (= the commanded wrist
 centre) in the shoulder frame, so a new odometry sample changes what the arm *believes*, not what it
@@ -33,42 +26,6 @@ from rt_arm import ik
 
 #: [m per unit s] below this ||p'(s)|| the virtual vehicle treats the path as stationary (no division by ~0)
 MIN_PATH_SPEED = 1e-9
-
-
-# ---------------------------------------------------------------- frames
-
-def base_position(base_pose: tuple[float, float, float] | np.ndarray, mount_xy: tuple[float, float]) -> np.ndarray:
-    """r_b [m] (world): r_b = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0), for base_pose = (x, y, theta) [m, m, rad]."""
-    x, y, th = float(base_pose[0]), float(base_pose[1]), float(base_pose[2])
-    c, s = math.cos(th), math.sin(th)
-    mx, my = mount_xy
-    return np.array([x + c * mx - s * my, y + s * mx + c * my, 0.0])
-
-
-def world_to_base(r_world: np.ndarray, base_pose: tuple[float, float, float] | np.ndarray,
-                  mount_xy: tuple[float, float] = (0.0, 0.0), mount_yaw: float = 0.0) -> np.ndarray:
-    """A world point r [m] in the shoulder frame [m]: Rz(psi)^T (r - r_b), psi = theta + mount_yaw [rad]."""
-    d = np.asarray(r_world, dtype=float) - base_position(base_pose, mount_xy)
-    psi = float(base_pose[2]) + mount_yaw
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
-
-
-def base_to_world(r_base: np.ndarray, base_pose: tuple[float, float, float] | np.ndarray,
-                  mount_xy: tuple[float, float] = (0.0, 0.0), mount_yaw: float = 0.0) -> np.ndarray:
-    """A shoulder-frame point p [m] in the world [m]: r_b + Rz(psi) p (the inverse of :func:`world_to_base`)."""
-    p = np.asarray(r_base, dtype=float)
-    psi = float(base_pose[2]) + mount_yaw
-    c, s = math.cos(psi), math.sin(psi)
-    r_b = base_position(base_pose, mount_xy)
-    return np.array([r_b[0] + c * p[0] - s * p[1], r_b[1] + s * p[0] + c * p[1], p[2]])
-
-
-def rotate_to_base(v_world: np.ndarray, theta: float, mount_yaw: float = 0.0) -> np.ndarray:
-    """A world *vector* (e.g. r_dgb) [m] in shoulder-frame axes: Rz(theta + mount_yaw)^T v."""
-    psi = theta + mount_yaw
-    c, s = math.cos(psi), math.sin(psi)
-    return np.array([c * v_world[0] + s * v_world[1], -s * v_world[0] + c * v_world[1], v_world[2]])
 
 
 # ---------------------------------------------------------------- the paper's laws

@@ -71,6 +71,7 @@ import numpy as np
 
 from common.bus import Bus
 from common.clock import Clock
+from common.frames import base_position, base_to_world, rotate_to_base
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
 from common.plausibility import V_MOVING, FrozenPose
@@ -81,12 +82,9 @@ from rt_arm.freshness import Freshness, OwnStalls, Transit
 from rt_arm.gripper import (
     CLAMPED,
     OK,
-    base_position,
-    base_to_world,
     coordination_factor,
     gripper_update,
     joint_setpoints,
-    rotate_to_base,
     virtual_vehicle,
 )
 from rt_arm.pid import JointPID

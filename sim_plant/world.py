@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common import puma560
+from common.frames import base_position, base_to_world
 from common.scenario import Scenario
 from sim_plant.arm import Arm
 from sim_plant.base import Base, BaseDynamics
@@ -150,21 +151,13 @@ class PlantWorld:
         p = (x, y)
         return min((o.distance(p) for o in self.obstacles), default=NO_OBSTACLE_CLEARANCE)
 
-    def r_b(self, x: float, y: float, theta: float) -> np.ndarray:
-        """Base position r_b [m]: the joint-1 axis at shoulder height, world frame."""
-        c, s = math.cos(theta), math.sin(theta)
-        mx, my = self.mount_xy
-        return np.array([x + c * mx - s * my, y + s * mx + c * my, 0.0])
-
     def truth(self) -> TruthSample:
         """Ground truth at the current plant time."""
         t = self.t
         x, y, th = self.base.pose_at(t)
-        rb = self.r_b(x, y, th)
-        wc = puma560.wrist_centre(self.arm.q)
-        psi = th + self.mount_yaw
-        c, s = math.cos(psi), math.sin(psi)
-        rg = rb + np.array([c * wc[0] - s * wc[1], s * wc[0] + c * wc[1], wc[2]])
+        pose = (x, y, th)
+        rb = base_position(pose, self.mount_xy)
+        rg = base_to_world(puma560.wrist_centre(self.arm.q), pose, self.mount_xy, self.mount_yaw)
         clr = self.clearance(x, y)
         return TruthSample(t, (x, y, th), (self.base.vx, self.base.vy), rb, rg, clr,
                            clr < self.params.base_radius)

@@ -24,12 +24,12 @@ import numpy as np
 
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
+from common.frames import world_to_base
 from common.messages import JointState, Odom
 from common.params import ArmParams, PlantParams
 from common.paths import Circle
 from common.scenario import Scenario
 from rt_arm import ik
-from rt_arm.gripper import world_to_base
 from rt_arm.node import ArmNode
 from rt_arm.pid import JointPID
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.frames import base_positions
 from common.scenario import Scenario
 from deploy.report.summary import F_MIN, spectral_line, spectral_peak, spectrum
 from deploy.telemetry import scene
@@ -71,7 +72,7 @@ def plot_paths(data: Data, sc: Scenario, out: Path, join_every_s: float = 1.0) -
                     label=f"{name} = {m:g} m from the surface" if i == 0 else None)
     tb, base = data["state/base"]
     tg, grip = data["state/gripper"]
-    rb = scene.r_b(base, sc.params.plant.mount_xy)
+    rb = base_positions(base, sc.params.plant.mount_xy)
     ax.plot(rb[:, 0], rb[:, 1], color="tab:blue", lw=1.5, label="base r_b")
     ax.plot(grip[:, 0], grip[:, 1], color="tab:green", lw=1.2, label="gripper r_g")
     tj = np.arange(max(tb[0], tg[0]), min(tb[-1], tg[-1]) + 1e-9, join_every_s)

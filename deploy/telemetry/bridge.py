@@ -44,6 +44,7 @@ import rerun as rr
 
 from common.bus import Bus
 from common.clock import Clock
+from common.frames import base_positions
 from common.messages import CmdVel, GripperRef, Health, Odom, Scan, Truth
 from common.node import Node
 from common.scenario import Scenario
@@ -290,7 +291,7 @@ class TelemetryBridge(Node):
         if not len(p):
             return
         tp, r_dg = p[:, _T], p[:, _RDG:_S]
-        cyl, sph = scene.ref_base_distances(r_dg, scene.r_b(p[:, _BASE:_VB], sc.params.plant.mount_xy))
+        cyl, sph = scene.ref_base_distances(r_dg, base_positions(p[:, _BASE:_VB], sc.params.plant.mount_xy))
         _scalars(rec, "metrics/gripper_error", tp, np.linalg.norm(r_dg - p[:, _RG:_CLR], axis=1))
         _scalars(rec, "metrics/gripper_error_est", tp, np.linalg.norm(r_dg - p[:, _RGE:_DONE], axis=1))
         _scalars(rec, "metrics/ref_base_cyl", tp, cyl)

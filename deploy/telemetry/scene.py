@@ -1,13 +1,10 @@
 """Geometry of the telemetry scene and of the derived metrics: pure, vectorised over samples.
 
-Frames (PAPER.md, "Frames"): world z = 0 is shoulder height. The base pose is (x, y, theta)
-[m, m, rad]; the arm's joint-1 axis sits at ``mount_xy`` [m] in the base frame, so
-
-.. math:: r_b = (x, y, 0) + R_z(\\theta)\\,(m_x, m_y, 0)
-
-and the reference-base distances are :math:`\\|\\tilde r_{dgb}\\|` (cylindrical, xy only) and
-:math:`\\|r_{dgb}\\|` (spherical) with :math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is
-one pedestal height (0.672 m, PUMA560.md) below the shoulder; obstacles, their field circles,
+Frames (:mod:`common.frames`): world z = 0 is shoulder height; r_b, the arm's joint-1 axis at shoulder height,
+is :func:`common.frames.base_positions` of the base poses, and the reference-base distances are
+:math:`\\|\\tilde r_{dgb}\\|` (cylindrical, xy only) and :math:`\\|r_{dgb}\\|` (spherical) with
+:math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is one pedestal height (0.672 m, PUMA560.md) below the
+shoulder; obstacles, their field circles,
 the base footprint and the laser points are drawn on the floor.
 """
 
@@ -18,18 +15,11 @@ import math
 import numpy as np
 
 from common import puma560
+from common.frames import base_positions
 from common.world import CircleObstacle, Obstacle, WallObstacle
 
 PEDESTAL = 0.672  #: [m] shoulder height above the floor (PUMA560.md, joint 1 "0.672 pedestal")
 FLOOR_Z = -PEDESTAL  #: [m] world z of the floor
-
-
-def r_b(base: np.ndarray, mount_xy: tuple[float, float]) -> np.ndarray:
-    """Base position r_b [m] (n, 3): joint-1 axis at shoulder height, from poses ``base`` (n, 3) [m, m, rad]."""
-    base = np.atleast_2d(base)
-    c, s = np.cos(base[:, 2]), np.sin(base[:, 2])
-    mx, my = mount_xy
-    return np.column_stack([base[:, 0] + c * mx - s * my, base[:, 1] + s * mx + c * my, np.zeros(len(base))])
 
 
 def ref_base_distances(r_dg: np.ndarray, rb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -52,7 +42,7 @@ def arm_points(base: np.ndarray, q: np.ndarray, mount_xy: tuple[float, float], m
     c, s = np.cos(yaw), np.sin(yaw)
     T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
     T[:, 2, 2] = T[:, 3, 3] = 1.0
-    T[:, :3, 3] = r_b(base, mount_xy)
+    T[:, :3, 3] = base_positions(base, mount_xy)
     out = np.empty((n, 8, 3))
     out[:, 0] = T[:, :3, 3] + np.array([0.0, 0.0, FLOOR_Z])
     out[:, 1] = T[:, :3, 3]

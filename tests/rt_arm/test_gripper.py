@@ -8,14 +8,10 @@ from hypothesis import strategies as st
 from common.params import PaperParams
 from common.paths import Circle, Line, Sine
 from rt_arm.gripper import (
-    base_position,
-    base_to_world,
     coordination_factor,
     gripper_update,
-    rotate_to_base,
     tracking_bound,
     virtual_vehicle,
-    world_to_base,
 )
 
 P = PaperParams()
@@ -28,29 +24,6 @@ ramps = st.sampled_from([0.0, 0.01, 0.03])
 
 def _dists(r):
     return math.hypot(r[0], r[1]), float(np.linalg.norm(r))
-
-
-# ---------------------------------------------------------------- frames
-
-@given(r=vec3, base=pose, m=mount, yaw=st.floats(-math.pi, math.pi))
-def test_world_to_base_and_back_round_trip(r, base, m, yaw):
-    p = world_to_base(r, base, m, yaw)
-    np.testing.assert_allclose(base_to_world(p, base, m, yaw), r, atol=1e-12)
-    # distances from r_b are frame-independent (C and the base behaviours only use distances)
-    assert np.linalg.norm(p) == pytest.approx(np.linalg.norm(r - base_position(base, m)), abs=1e-12)
-    np.testing.assert_allclose(rotate_to_base(r - base_position(base, m), base[2], yaw), p, atol=1e-12)
-
-
-def test_frames_by_hand():
-    # base at (1, 2) facing +y, arm mounted 0.1 m ahead of the base centre
-    base = (1.0, 2.0, math.pi / 2)
-    np.testing.assert_allclose(base_position(base, (0.1, 0.0)), [1.0, 2.1, 0.0], atol=1e-12)
-    # a point 0.5 m further ahead of the base (world +y) is on the shoulder's x axis
-    np.testing.assert_allclose(world_to_base(np.array([1.0, 2.6, 0.2]), base, (0.1, 0.0)), [0.5, 0.0, 0.2],
-                               atol=1e-12)
-    # with the arm yawed by -90 degrees on the base, the same point is on the shoulder's +y axis
-    np.testing.assert_allclose(world_to_base(np.array([1.0, 2.6, 0.2]), base, (0.1, 0.0), -math.pi / 2),
-                               [0.0, 0.5, 0.2], atol=1e-12)
 
 
 # ---------------------------------------------------------------- coordination factor

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.frames import base_positions
 from deploy.report.summary import spectral_line, spectral_peak, spectrum, summarise, write_summary
 from deploy.telemetry import scene
 from deploy.telemetry.recording import read_all
@@ -21,7 +22,7 @@ def _published(run) -> dict:
     """The entities the summary uses, computed here from what the fake nodes published."""
     tr, ref = run.truth, run.ref
     t = tr[:, 0]
-    rb = scene.r_b(tr[:, 1:4], run.mount_xy)
+    rb = base_positions(tr[:, 1:4], run.mount_xy)
     cyl, sph = scene.ref_base_distances(ref[:, 1:4], rb)
     col = lambda v: np.asarray(v, dtype=float).reshape(len(t), -1)  # noqa: E731
     return {"metrics/clearance": (t, col(tr[:, 9])), "metrics/base_speed": (t, col(np.hypot(tr[:, 4], tr[:, 5]))),

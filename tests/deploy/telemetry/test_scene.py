@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.frames import base_positions
 from common.world import CircleObstacle, WallObstacle
 from deploy.telemetry import scene
 
@@ -49,7 +50,7 @@ def test_a_laser_return_is_where_its_ray_ends(x, y, theta, k, rng):
 @settings(max_examples=50, deadline=None)
 @given(theta=st.floats(-3.2, 3.2), mx=st.floats(-0.3, 0.3), my=st.floats(-0.3, 0.3))
 def test_the_joint1_axis_turns_with_the_base(theta, mx, my):
-    rb = scene.r_b(np.array([[1.0, 2.0, theta]]), (mx, my))[0]
+    rb = base_positions(np.array([[1.0, 2.0, theta]]), (mx, my))[0]
     assert math.hypot(rb[0] - 1.0, rb[1] - 2.0) == pytest.approx(math.hypot(mx, my), abs=1e-12)
     assert rb[2] == 0.0
     if math.hypot(mx, my) > 1e-6:

@@ -17,6 +17,7 @@ from rerun.chunk import RrdReader
 from common.bus import InMemoryBus
 from common.clock import VirtualClock, WallClock
 from common.errors import BusError
+from common.frames import base_positions
 from common.messages import Truth
 from common.node import run_wall
 from deploy.telemetry import scene
@@ -190,7 +191,7 @@ def test_arm_stick_figure_ends_at_the_wrist_centre():
     q = rng.uniform(-1.5, 1.5, size=(20, 6))
     base = np.column_stack([rng.uniform(-2, 2, 20), rng.uniform(-2, 2, 20), rng.uniform(-3, 3, 20)])
     pts = scene.arm_points(base, q, (0.05, -0.02), 0.3)
-    rb = scene.r_b(base, (0.05, -0.02))
+    rb = base_positions(base, (0.05, -0.02))
     for k in range(20):
         a = base[k, 2] + 0.3
         R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
