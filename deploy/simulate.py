@@ -58,8 +58,9 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
     bridge = None
     if record is not None:
         from deploy.telemetry.bridge import Sink, TelemetryBridge
+        from deploy.telemetry.recording import make_run_dir
 
-        record.mkdir(parents=True, exist_ok=True)
+        make_run_dir(record)
         bridge = TelemetryBridge(clock, hub.view("telemetry"), scenario, Sink(save=record / "telemetry.rrd"))
         nodes["telemetry"] = bridge
     ref = hub.view("monitor").latest("arm/gripper_ref")

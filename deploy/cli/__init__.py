@@ -87,6 +87,13 @@ def simulate(
         link = Link(link_delay / 1e3, link_jitter / 1e3, link_loss, seed=sc.seed)
     except RemanipError as e:
         fail(str(e))
+    if record is not None:
+        from deploy.telemetry.recording import RecordingError, make_run_dir
+
+        try:
+            make_run_dir(record)
+        except RecordingError as e:
+            fail(f"--record {e}")
     progress = None if quiet or not sys.stderr.isatty() else _progress_bar()
     try:
         res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,

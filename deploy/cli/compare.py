@@ -18,9 +18,14 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         """Run a scenario in-process with and without odometry compensation (same seed) and compare them:
         RMS and max gripper error, the 5 Hz peak, the base paths. Writes OUT/comparison.json and .png."""
         from deploy.report.compare import compare as run_compare
+        from deploy.telemetry.recording import RecordingError, make_run_dir
 
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
+        try:
+            make_run_dir(out)
+        except RecordingError as e:
+            fail(f"--out {e}")
         cmp = run_compare(load_scenario(scenario), out, duration)
         typer.echo(json.dumps(cmp, indent=2))
         typer.echo(f"comparison: {out / 'comparison.json'}  figure: {out / 'comparison.png'}")

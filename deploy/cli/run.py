@@ -196,6 +196,13 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                  f"`rerun --connect rerun+http://HOST:{rerun_port}/proxy`, or --record DIR and open DIR/telemetry.rrd")
         if restart not in RESTART:
             fail(f"--restart must be one of {', '.join(RESTART)}, got {restart!r}")
+        if record is not None:
+            from deploy.telemetry.recording import RecordingError, make_run_dir
+
+            try:
+                make_run_dir(record)
+            except RecordingError as e:
+                fail(f"--record {e}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
         if secure is not None and two_host:

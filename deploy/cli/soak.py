@@ -61,6 +61,13 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if not getattr(sc, "repeat", False):
             typer.echo(f"soak: note: scenario {scenario} does not repeat: the run ends when its path is done",
                        err=True)
+        if record is not None:
+            from deploy.telemetry.recording import RecordingError, make_run_dir
+
+            try:
+                make_run_dir(record)
+            except RecordingError as e:
+                fail(f"--record {e}")
         tune_map = None
         if tune:
             try:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -128,6 +129,20 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
         obj = getattr(sc.params, section)
         d[section] = {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     return d
+
+
+def make_run_dir(run_dir: str | Path) -> Path:
+    """Create the directory of a run's files (parents too) and check that a file can be written in it; a
+    :class:`RecordingError` says why not (a file in the way, no permission, a read-only file system)."""
+    p = Path(run_dir)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=p, prefix=".remanip-write-test-").close()
+    except FileExistsError:
+        raise RecordingError(f"{p}: not a directory (a file of that name is in the way)") from None
+    except OSError as e:
+        raise RecordingError(f"{p}: cannot write there: {e.strerror or e}") from None
+    return p
 
 
 def save_run_metadata(run_dir: str | Path, scenario: Scenario) -> Path:
