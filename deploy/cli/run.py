@@ -59,7 +59,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO, CPU affinity, mlockall where permitted "
                                     "(a notice for each one that is not)."),
             rt_priority: int = typer.Option(50, "--rt-priority", help="SCHED_FIFO priority with --rt (1..99)."),
-            cpus: str = typer.Option("", "--cpus", help="With --rt: pin to these CPUs, e.g. 1 or 0,1."),
+            cpus: str = typer.Option("", "--cpus", help="Pin the process (every thread) to these CPUs, e.g. 1 or "
+                                     "0,1, with or without --rt (default: any CPU)."),
             parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
         ) -> None:
             from deploy.run.process import RtOptions, serve_kind, setup_logging
@@ -72,7 +73,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             try:
                 code = serve_kind(kind, sc, _bus(robot, zenoh, port, listen, connect, lowlatency),
                                   duration=duration, wait_for=[w for w in wait_for.split(",") if w], rt=rto,
-                                  parent_pid=parent_pid)
+                                  cpus=_cpus(cpus), parent_pid=parent_pid)
             except RemanipError as e:
                 fail(str(e))
             raise typer.Exit(code)

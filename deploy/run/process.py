@@ -192,16 +192,35 @@ def apply_rt(name: str, rt: RtOptions) -> None:
         say(name, f"real-time set-up: {current_state()}")
 
 
+def _other_threads() -> list[int]:
+    """Native ids of this process's threads but the calling one (empty where /proc is not there)."""
+    me = threading.get_native_id()
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task") if int(t) != me]
+    except OSError:  # pragma: no cover - not Linux
+        return []
+
+
+def pin(name: str, cpus: Iterable[int]) -> None:
+    """``--cpus`` without ``--rt`` (and ``REMANIP_TUNING`` ``cpus``): pin this process to ``cpus``, the calling thread
+    and every other thread that exists (the transport's; threads made later inherit it); one line says how."""
+    from rt_arm.realtime import set_affinity
+
+    want = sorted(set(cpus))
+    notice = set_affinity(want)
+    if notice is None:
+        for tid in _other_threads():
+            try:
+                os.sched_setaffinity(tid, want)
+            except OSError:  # a thread that ended meanwhile
+                continue
+    say(name, f"affinity {want}: {notice or 'granted'}")
+
+
 def _all_threads(rt: RtOptions) -> int:
     """Give every other thread of this process the main thread's SCHED_FIFO priority (and CPUs); returns how many."""
-    me, n = threading.get_native_id(), 0
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:  # pragma: no cover - not Linux
-        return 0
-    for tid in tids:
-        if tid == me:
-            continue
+    n = 0
+    for tid in _other_threads():
         try:
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(rt.priority))
             if rt.cpus is not None:
@@ -215,8 +234,10 @@ def _all_threads(rt: RtOptions) -> int:
 def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: BusOptions,
                duration: float | None = None, wait_for: Iterable[str] = (), rt: RtOptions | None = None,
                gc_in_slack: bool = True, parent_pid: int | None = None, alias: str | None = None,
-               stopped_note: str = "final safe command sent") -> int:
+               stopped_note: str = "final safe command sent", cpus: tuple[int, ...] | None = None) -> int:
     """Run the node ``build(clock, bus)`` as this process until a signal or ``duration`` [s]; returns 0.
+
+    ``rt``: the real-time set-up (:func:`apply_rt`, with its CPUs); else ``cpus``: only pin to them (:func:`pin`).
 
     ``alias``: in the default mesh, when ``name``'s port is taken (that member runs already), join as
     ``alias``, a non-member that connects to every member (a second telemetry bridge attaching).
@@ -240,10 +261,10 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
         node = build(clock, bus)
         if rt is not None:
             apply_rt(name, rt)
+        elif cpus is not None:
+            pin(name, cpus)
         if name in tune.get("cpus", {}):
-            from rt_arm.realtime import set_affinity
-
-            say(name, f"affinity {tune['cpus'][name]}: {set_affinity(tune['cpus'][name]) or 'granted'}")
+            pin(name, tune["cpus"][name])
         peers = sorted(set(wait_for) - {name})
         barrier = ReadyBarrier(bus, bus_opts.robot, bus.node)
         say(name, f"alive as remanip/{bus_opts.robot}/alive/{name} (pid {os.getpid()})"
