@@ -201,10 +201,17 @@ class TelemetryBridge(Node):
         """The newest reference computed from a joint state no later than the truth stamp ``stamp`` (plant clock).
 
         A reference stamped more than ``REF_RESTART_S`` after the truth comes from before a plant restart (its
-        clock started again at 0): it is dropped."""
-        q = self._refs
-        while q and (q[0].t_plant <= stamp or q[0].t_plant > stamp + REF_RESTART_S):
-            self._ref = q.popleft()
+        clock started again at 0): a queued one is dropped (counted, ``gripper_ref:before_restart``), and so is the
+        reference held since, so that the new plant's truth waits for a reference of its own."""
+        q, ahead = self._refs, stamp + REF_RESTART_S
+        while q and (q[0].t_plant <= stamp or q[0].t_plant > ahead):
+            r = q.popleft()
+            if r.t_plant > ahead:
+                self.count("gripper_ref:before_restart")
+            else:
+                self._ref = r
+        if self._ref is not None and self._ref.t_plant > ahead:
+            self._ref = None
         return self._ref
 
     def plant_time(self, stamp: float) -> float:

@@ -277,3 +277,58 @@ def test_references_pair_with_truth_by_plant_time_not_by_arrival(tmp_path, synth
     t, ref = read_scalars(tmp_path / "t.rrd", "state/ref")
     np.testing.assert_allclose(t, 0.05 + 0.1 * np.arange(10), atol=1e-9)
     np.testing.assert_array_equal(ref[:, 0], np.arange(10.0))  # truth k with reference k, not with the last one
+
+
+class _Shifted:
+    """A restarted process's clock: the hub's virtual time minus ``offset`` [s] (its own clock starts again)."""
+
+    virtual = True
+
+    def __init__(self, clock: VirtualClock, offset: float) -> None:
+        self.clock, self.offset = clock, offset
+
+    def now(self) -> float:
+        return self.clock.now() - self.offset
+
+
+def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tmp_path, synthetic_sc):
+    """The plant runs at plant time 100 .. 102 s with references x = 1 (the arm queued some ahead of the truth,
+    up to 102.4 s), falls silent for 6 s (a restart), and comes back with its clock at 0; the arm's first new
+    reference (x = 2) is for plant time 0.5 s. Truth of the new plant before 0.5 s has no reference (neither the
+    last one held nor those queued from before); from 0.5 s on, only new references."""
+    from common.messages import GripperRef
+
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    bridge = TelemetryBridge(clock, hub.view("telemetry"), synthetic_sc, Sink(save=tmp_path / "t.rrd"))
+    arm = hub.view("arm").publisher("arm/gripper_ref")
+    old_plant, new_plant = hub.view("plant"), hub.view("plant")
+    old_plant.clock, new_plant.clock = _Shifted(clock, -100.0), _Shifted(clock, 8.0)
+    z3 = np.zeros(3)
+
+    def ref(x: float, t_plant: float) -> None:
+        arm.put(GripperRef(r_dg=np.array([x, 0.0, 0.0]), s=0.1, C=1.0, r_g=z3, r_b=z3, t_plant=t_plant))
+
+    pubs = {id(v): v.publisher("plant/truth") for v in (old_plant, new_plant)}
+
+    def truth(view) -> None:
+        pubs[id(view)].put(Truth(t=view.clock.now(), base=z3, v_b=np.zeros(2), r_g=z3, q=np.zeros(6), clearance=1.0))
+
+    for k in range(25):  # references every 0.1 s of plant time 100.0 .. 102.4, sent ahead of their truth
+        clock.call_at(0.1 * k - 0.45 if k >= 5 else 0.0, lambda k=k: ref(1.0, 100.0 + 0.1 * k))
+    for k in range(20):  # old truth at 100.05 .. 101.95 s
+        clock.call_at(0.05 + 0.1 * k, lambda: truth(old_plant))
+    for k in range(20):  # new truth at 0.05 .. 1.95 s (hub time 8.05 ..)
+        clock.call_at(8.05 + 0.1 * k, lambda: truth(new_plant))
+    for k in range(5, 20):  # new references from plant time 0.5 s
+        clock.call_at(8.0 + 0.1 * k - 0.01, lambda k=k: ref(2.0, 0.1 * k))
+    clock.run_until(10.5)
+    bridge.stop()
+    t, r_dg = read_scalars(tmp_path / "t.rrd", "state/ref")
+    t_truth, _ = read_scalars(tmp_path / "t.rrd", "metrics/clearance")
+    assert np.sum(t_truth < 50) == 20 and np.sum(t_truth > 50) == 20, "every truth sample recorded"
+    old, new = t > 50, t < 50
+    assert np.all(r_dg[old, 0] == 1.0) and old.sum() == 20
+    assert np.all(r_dg[new, 0] == 2.0), f"new truth paired with references from before the restart: {r_dg[new, 0]}"
+    np.testing.assert_allclose(t[new], 0.55 + 0.1 * np.arange(15), atol=1e-9)  # none before the first new one
+    assert bridge.counters["gripper_ref:before_restart"] == 5  # 102.0 .. 102.4: queued, dropped, counted
