@@ -181,18 +181,22 @@ def test_joint_stop_holds_the_limit_and_counts_hits():
     assert a.limit_hits == 2
 
 
-@given(st.lists(st.floats(-1, 1), min_size=6, max_size=6), st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
+@given(st.lists(st.sampled_from([-1.0, 1.0]), min_size=6, max_size=6),
+       st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
 @settings(max_examples=25, deadline=None)
-def test_any_bounded_torque_keeps_the_state_finite_and_inside_the_limits(frac, qfrac):
+def test_full_torque_into_the_limits_ends_on_the_stops_at_rest(sign, qfrac):
+    """Full torque (tau_max, above gravity and Coulomb friction on every joint) towards a limit, from anywhere:
+    every joint reaches the stop it is driven to, enters it once (no bounce) and stays there at rest."""
     lo, hi = puma560.Q_LIMITS[:, 0], puma560.Q_LIMITS[:, 1]
     q0 = 0.5 * (lo + hi) + 0.45 * np.array(qfrac) * (hi - lo)
     a = arm(q0)
     a.release_brakes()
-    a.set_torque(np.array(frac) * np.array(PlantParams().tau_max))
-    for _ in range(300):
+    a.set_torque(np.array(sign) * np.array(PlantParams().tau_max))
+    for _ in range(2000):
         a.step()
-    assert np.all(np.isfinite(a.q)) and np.all(np.isfinite(a.dq))
-    assert np.all(a.q >= lo) and np.all(a.q <= hi)
+    np.testing.assert_array_equal(a.q, np.where(np.array(sign) > 0, hi, lo))
+    np.testing.assert_array_equal(a.dq, np.zeros(6))  # an inelastic stop, held by the torque
+    assert a.limit_hits == 6 and a.numeric_faults == 0 and not a.braked
 
 
 def test_bad_start_is_refused():
