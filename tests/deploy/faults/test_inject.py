@@ -7,6 +7,7 @@ import math
 import random
 
 import msgpack
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -16,9 +17,10 @@ from common.messages import MAX_PAYLOAD, TOPICS, Odom, decode, encode, message_t
 from common.scenario import load
 from deploy.faults.check import Deadlines, Row
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE, SENDER, bad_payload, forged, out_of_range, template
-from deploy.faults.registry import SCENARIO_TOML, write_scenario
+from deploy.faults.registry import write_scenario
 from deploy.faults.runner import FAULTS, LAYOUTS, matrix, select
 from deploy.faults.timeline import Timeline
+from deploy.scenarios import resolve
 
 ALL_TOPICS = [*TOPICS, "plant/health", "telemetry/health"]
 
@@ -128,9 +130,16 @@ def test_deadlines_are_designs_from_the_scenario(tmp_path):
 
 
 def test_the_fault_scenario_keeps_a_margin_between_the_field_and_contact(tmp_path):
-    sc = load(write_scenario(tmp_path))
-    assert sc.params.paper.R_L > sc.params.plant.base_radius + 0.05  # contact is a fault, not a near miss
-    assert len(sc.obstacles) == 3 and "R_L = 0.4" in SCENARIO_TOML
+    sc, paper = load(write_scenario(tmp_path)), resolve("paper").params.paper
+    P = sc.params.paper
+    assert P.R_L > sc.params.plant.base_radius + 0.05  # contact is a fault, not a near miss
+    assert P.R_L > paper.R_L and P.R_U > paper.R_U  # widened from the paper's, as the file says
+    # and the field acts: each of the three obstacles comes within R_U of the base's track (the start's offset from
+    # the path, carried along it), so a fault can hit while the base is being pushed off an obstacle
+    y_track = sc.base_start[1]
+    assert len(sc.obstacles) == 3
+    for o in sc.obstacles:
+        assert o.distance(np.array([o.centre[0], y_track])) < P.R_U, o
 
 
 def test_the_catalogue_covers_every_layout_and_selection_names_the_unknown():
