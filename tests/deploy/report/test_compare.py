@@ -18,8 +18,14 @@ def test_compensation_removes_the_5_hz_jerk_and_keeps_the_paper_properties(tmp_p
     assert json.loads((tmp_path / "comparison.json").read_text()) == json.loads(json.dumps(cmp))
     assert (tmp_path / "comparison.png").stat().st_size > 10_000
     off, on = cmp["off"], cmp["on"]
-    # the paper's flaw is there without compensation, and compensation cuts it at least 5x
-    assert off["error_odom_peak_hz"] == pytest.approx(sc.params.rates.odom_hz, abs=0.5)
+    # the paper's flaw is there without compensation: the largest peak of the whole spectrum (0.5 Hz up to Nyquist,
+    # not a window round 5 Hz) is at the odometry rate, and it is a line standing out of its surroundings; and
+    # compensation cuts it at least 5x
+    whole = json.loads((tmp_path / "off" / "summary.json").read_text())
+    odom = sc.params.rates.odom_hz
+    assert whole["error_peak_hz"] == pytest.approx(odom, abs=0.1), whole["error_peak_hz"]
+    assert whole["error_line_hz"] == pytest.approx(odom, abs=0.1), whole["error_line_hz"]
+    assert off["error_odom_peak_hz"] == pytest.approx(whole["error_peak_hz"])  # the window found that peak
     assert cmp["odom_peak_cut"] >= 5.0, f"5 Hz amplitude only cut {cmp['odom_peak_cut']:.1f}x"
     # the largest error is lower; the RMS is not made worse by more than the measured few percent (see
     # docs/performance.md, "Odometry compensation": the stale estimate partly offsets the gripper law's own lag)
