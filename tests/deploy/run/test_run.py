@@ -38,6 +38,9 @@ pytestmark = pytest.mark.integration
 #: end state of a distributed run against the in-process run of the same scenario (docs/operations.md): the two
 #: differ by the real machine's timing (stalls, message latency), so the base can settle a little elsewhere
 END_TOLERANCE = {"base_xy_m": 0.10, "s": 1e-6, "t_completed_s": 10.0}
+#: the true gripper error (metrics/gripper_error) of the distributed run against the in-process run's, relative
+#: (docs/operations.md): RMS within 25 %, max within 15 % (ERROR_BOUND allows the in-process max + 16 %)
+ERROR_TOLERANCE = {"rms": 0.25, "max": 0.15}
 ERROR_BOUND = 0.06  #: [m] the in-process paper test's bound on the true gripper error
 RERUN = Path(sys.executable).parent / "rerun"
 
@@ -120,7 +123,7 @@ def series(data, entity):
 def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp_path):
     """The full paper run; meanwhile a second telemetry bridge attaches to it for a few seconds and records."""
     sc = resolve("paper")
-    ref = simulate(sc)  # the in-process run of the same scenario: the same node classes on a virtual clock
+    ref = simulate(sc, record=tmp_path / "in-process")  # the same node classes on a virtual clock
     assert ref.completed
     ref_base = np.array(ref.nodes["plant"].world.truth().base[:2])
     ref_s = ref.nodes["arm"].s
@@ -176,6 +179,11 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     assert abs(summary["s_final"] - ref_s) < END_TOLERANCE["s"]
     t_ref = ref.t_end - 1.0  # simulate stops SETTLE_S after the path is done
     assert abs(summary["t_completed"] - t_ref) < END_TOLERANCE["t_completed_s"], (summary["t_completed"], t_ref)
+    # and the error figures: the gripper tracks the same way, not only ends in the same place
+    for k in ("rms", "max"):
+        got, want = summary[f"gripper_error_{k}"], ref.summary[f"gripper_error_{k}"]
+        print(f"gripper_error_{k}: distributed {got:.5f} m, in-process {want:.5f} m, ratio {got / want:.3f}")
+        assert abs(got / want - 1.0) <= ERROR_TOLERANCE[k], f"gripper error {k}: {got:.4f} m against {want:.4f} m"
     # and the report works on it as on an in-process recording
     from deploy.report.figures import make_report
 
