@@ -176,33 +176,53 @@ def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
 
 # ---------------------------------------------------------------- a short real soak
 
-LOSS_BOUND = 0.05  #: [-] loss bound of the CI soak: zenoh drops under CPU starvation (docs/performance.md)
+#: [-] plant time / wall time below which the plant was starved of CPU (the soak's real_time target)
+REAL_TIME_MIN = 0.99
 
 
 @pytest.mark.integration
 @pytest.mark.timeout(240)
 def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_loss_and_memory(tmp_path):
+    """A 20 s soak must pass what the product promises (deploy/soak/runner.CHECKS): every process to the end with
+    status 0, statistics for every task and the loop, loss at most LOSS_MAX (0.1 %) per topic and receiver and every
+    stream accepted at >= 80 % of its rate, RSS growth bounded; and the arm answers every joint state it receives
+    with a torque, but those that arrive later than its torque timeout (rt_arm/node.py: ``joint_state_late``, the
+    backlog of a stall, not answered by design): torques sent + late >= joint states received, within 0.5 %.
+
+    What a loaded 2-core VM can break without a defect, and is therefore asserted only while the plant keeps real
+    time (REAL_TIME_MIN): the health check's freshness (the last health at most 3 s before the end). At load 13
+    (other engineers' test suites) the plant got an eighth of a core against the 0.3 it needs, ran at 0.56 of real time,
+    caught its 1 kHz steps up in bursts and sent its last health 5.4 s before the end; loss and delivery still held
+    (the low-latency transport: docs/performance.md, "Loss figures"). Such a run may exit 1 for the health check
+    alone, and no other. How many joint states come late is load-bound too (measured at load 25: 12 % of those
+    received, the plant at 0.91 of real time; in another, with real time kept, the loop-latency histogram held
+    75 % of the window's joint states) and is printed, not asserted."""
     out = tmp_path / "soak.json"
     p = subprocess.run(CLI + ["soak", "--duration", "20", "--floor-seconds", "2", "--warmup", "5",
                               "--json", str(out)], capture_output=True, text=True, timeout=220,
                        stdin=subprocess.DEVNULL)
-    assert p.returncode in (0, 1), p.stderr[-3000:]  # 1: a check failed; which one is asserted below
     for section in ("task lateness", "histograms", "loss: topic -> receiver", "process", "checks", "targets"):
-        assert section in p.stdout
+        assert section in p.stdout, p.stderr[-3000:]
     rep = json.loads(out.read_text())
-    assert rep["checks"]["processes"]["passed"], rep["checks"]["processes"]
-    assert all(c["returncode"] == 0 for c in rep["children"].values())
-    assert {"plant", "arm", "base"} <= set(rep["counters"])  # health heard from every node (how fresh: load-bound)
-    assert rep["checks"]["statistics"]["passed"], rep["checks"]
+    failed = {k for k, c in rep["checks"].items() if not c["passed"]}
+    rtr = rep["real_time_ratio"]
+    starved = rtr is None or rtr < REAL_TIME_MIN
+    print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}")
+    assert failed <= ({"health"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
+    assert p.returncode == (1 if failed else 0), p.stderr[-3000:]
+    if "health" in failed:  # late, never missing
+        assert {"plant", "arm", "base"} <= set(rep["counters"]), rep["checks"]["health"]
+    assert all(c["returncode"] == 0 and not c["restarts"] for c in rep["children"].values()), rep["children"]
     for k in TASKS:
         assert rep["tasks"][k]["n"] > 0, k
         if rep["tasks"][k]["kind"] == "periodic":
             assert rep["tasks"][k]["late_p99"] >= rep["tasks"][k]["late_p50"] >= 0.0
-    sent = {r["topic"]: r["sent"] for r in rep["loss"]}
-    for r in rep["loss"]:
-        assert r["sent"] and r["missed"] <= LOSS_BOUND * r["sent"] + 2, r
-    ll = rep["tasks"]["plant/loop_latency"]
-    assert ll["n"] >= 0.5 * (1 - 5 / 20) * sent["plant/joint_state"]  # most joint states were answered
+    assert all(r["sent"] for r in rep["loss"]), rep["loss"]
+    arm = rep["counters"]["arm"]  # one health message: the counts agree up to what is in flight
+    received, late = arm["plant/joint_state:received"], arm.get("joint_state_late", 0)
+    sent = arm["arm/joint_torque:sent"]  # the answers, and the brake requests of a joint-state silence, if any
+    print(f"soak: the arm received {received} joint states, sent {sent} torques, {late} joint states late")
+    assert sent + late + arm.get("joint_state_nonfinite", 0) >= 0.995 * received - 2, arm  # none left unanswered
     for n in ("plant", "arm", "base"):
         assert rep["processes"][n]["rss_growth_mb"] < RSS_GROWTH_MAX_MB, rep["processes"][n]
         assert len(rep["processes"][n]["series"]) >= 10  # sampled over time
