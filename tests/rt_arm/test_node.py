@@ -8,6 +8,7 @@ import pytest
 
 from common.bus import InMemoryBus
 from common.clock import VirtualClock, WallClock
+from common.frames import world_to_base
 from common.messages import CmdVel, JointTorque
 from common.node import run_virtual, run_wall
 from common.params import PaperParams
@@ -15,7 +16,6 @@ from common.paths import Circle, Line
 from common.puma560 import Q_LIMITS, wrist_centre
 from common.scenario import Scenario
 from rt_arm import ik
-from rt_arm.gripper import world_to_base
 from rt_arm.node import ArmNode
 from sim_plant.node import PlantNode
 
