@@ -137,7 +137,6 @@ class PlantParams:
     friction: bool = True  #: viscous and Coulomb joint friction on/off
     coulomb_smoothing: float = 0.01  #: [rad/s] tanh smoothing width of Coulomb friction near zero velocity
     tau_max: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)  #: [N m] joint torque limits
-    brake_gain: float = 2000.0  #: [N m s/rad] brake damping (brakes hold by clamping joint velocity)
     base_sim_hz: float = 100.0  #: [Hz] base kinematics and odometry integration rate (a divisor of plant_hz)
     base_speed_max: float = 1.0  #: [m/s] commands above this translational speed are scaled down (counted)
     base_omega_max: float = 1.0  #: [rad/s] commands above this turn rate are clipped (counted)
@@ -146,7 +145,7 @@ class PlantParams:
 
     def __post_init__(self) -> None:
         _positive(self, "base_radius", "base_lag_s", "base_accel_max", "base_alpha_max", "laser_rays",
-                  "laser_range_max", "tau_max", "brake_gain", "coulomb_smoothing", "base_sim_hz",
+                  "laser_range_max", "tau_max", "coulomb_smoothing", "base_sim_hz",
                   "base_speed_max", "base_omega_max", "torque_silence_max_s")
         _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise")
         _length(self, 6, "tau_max")

@@ -10,6 +10,10 @@ flange (its origin is the wrist centre, where the joint 4, 5 and 6 axes meet). I
 rotates about its own z; joint i+1 sits at the fixed transform :math:`T_z(d_i) T_x(a_i) R_x(\\alpha_i)`
 after joint i, which is also where DH frame i (and link i's inertial, given in DH frame i) sits.
 
+Pinocchio is imported where the model is built or used (:func:`build_model`, :func:`gravity`): the constants,
+limits, reach and closed-form kinematics need only numpy, so a process that reads them alone (the base, the
+launcher, a scenario check) does without it (about 50 MB of RSS and a second of start-up).
+
 Drive constants are joint side: armature :math:`J_m G^2` [kg m^2], viscous friction :math:`B G^2`
 [N m s/rad], Coulomb friction :math:`\\tau_C |G|` [N m] with separate positive and negative levels.
 """
@@ -18,9 +22,12 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pinocchio as pin
 
 # --- DH table (standard convention) -------------------------------------------------------------
 a2: float = 0.4318  #: [m] upper-arm length
@@ -82,6 +89,8 @@ FRAME_6 = FRAME_NAMES[5]
 
 def dh_link(i: int) -> pin.SE3:
     """Fixed part of DH link i (0-based): :math:`T_z(d_i) T_x(a_i) R_x(\\alpha_i)`."""
+    import pinocchio as pin
+
     ca, sa = math.cos(DH_ALPHA[i]), math.sin(DH_ALPHA[i])
     R = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
     return pin.SE3(R, np.array([DH_A[i], 0.0, DH_D[i]]))
@@ -89,6 +98,8 @@ def dh_link(i: int) -> pin.SE3:
 
 @lru_cache(maxsize=1)
 def _model() -> pin.Model:
+    import pinocchio as pin
+
     model = pin.Model()
     model.name = "puma560"
     parent, placement = 0, pin.SE3.Identity()
@@ -114,6 +125,8 @@ def build_model() -> pin.Model:
     armature :math:`J_m G^2`, position limits :data:`Q_LIMITS`, ``damping`` = :data:`VISCOUS`
     (Pinocchio's dynamics ignore it: the plant applies friction itself), gravity -9.81 z.
     """
+    import pinocchio as pin
+
     return pin.Model(_model())
 
 
@@ -125,6 +138,8 @@ def _model_data() -> tuple[pin.Model, pin.Data]:
 
 def gravity(q: np.ndarray) -> np.ndarray:
     """Generalized gravity :math:`g(q)` [N m]: the joint torques that hold the arm still at q [rad]."""
+    import pinocchio as pin
+
     model, data = _model_data()
     return pin.computeGeneralizedGravity(model, data, np.asarray(q, dtype=float)).copy()
 
@@ -181,12 +196,6 @@ def _forward_flat(q1: float, q2: float, q3: float, q4: float, q5: float, q6: flo
             0.0, 0.0, 0.0, 1.0]
 
 
-def forward_list(q) -> list[list[float]]:
-    """:func:`forward` as nested Python lists (rows), for callers working on floats."""
-    f = _forward_flat(*(q.tolist() if isinstance(q, np.ndarray) else q))
-    return [f[0:4], f[4:8], f[8:12], f[12:16]]
-
-
 def forward(q) -> np.ndarray:
     """Pose of DH frame 6 in the shoulder frame, a (4, 4) homogeneous transform [m].
 
@@ -196,15 +205,3 @@ def forward(q) -> np.ndarray:
     Closed form on floats (a few microseconds), q [rad] of length 6.
     """
     return np.array(_forward_flat(*(q.tolist() if isinstance(q, np.ndarray) else q))).reshape(4, 4)
-
-
-def dh_chain(q) -> list[np.ndarray]:
-    """Poses of DH frames 1..6 in the shoulder frame (generic DH products; slower, for drawing)."""
-    T = np.eye(4)
-    out = []
-    for i in range(6):
-        ct, st = math.cos(q[i]), math.sin(q[i])
-        Rz = np.array([[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-        T = T @ Rz @ dh_link(i).homogeneous
-        out.append(T)
-    return out

@@ -32,11 +32,9 @@ import numpy as np
 
 from common import paths, world
 from common.errors import ParamError, ScenarioError
+from common.frames import base_position
 from common.params import ArmParams, BaseParams, PaperParams, Params, PlantParams, Rates, Safety
-
-#: wrist-centre reach [m] from the shoulder and the least cylindrical distance (PUMA560.md)
-REACH = 0.877
-MIN_CYL = 0.15005
+from common.puma560 import REACH_MAX, REACH_MIN_CYL
 
 
 @dataclass(frozen=True)
@@ -121,7 +119,13 @@ def _field_kind(tp: Any) -> Any:
     raise TypeError(f"unsupported parameter type {tp!r}")  # pragma: no cover - programming error
 
 
+#: keys that older files (a run directory's saved scenario) may hold and that no longer exist: accepted, ignored
+RETIRED: dict[str, tuple[str, ...]] = {"plant": ("brake_gain",)}
+
+
 def _section(name: str, cls: type, table: Any, src: str) -> Any:
+    if isinstance(table, dict) and name in RETIRED:
+        table = {k: v for k, v in table.items() if k not in RETIRED[name]}
     hints = typing.get_type_hints(cls)
     flds = {f.name: _field_kind(hints[f.name]) for f in dataclasses.fields(cls)}
     _known(name, table, flds, src)
@@ -197,11 +201,12 @@ def validate(sc: Scenario) -> None:
     for i, o in enumerate(sc.obstacles):
         if o.distance(rb) < sc.params.plant.base_radius:
             raise ScenarioError("start.base", f"the base footprint overlaps obstacles[{i}]", src)
-    r_dgb = sc.path.p(0.0) - rb
+    r_dgb = sc.path.p(0.0) - base_position(sc.base_start, sc.params.plant.mount_xy)
     d_sph, d_cyl = float(np.linalg.norm(r_dgb)), float(np.hypot(r_dgb[0], r_dgb[1]))
-    if d_sph > REACH or d_cyl < MIN_CYL:
-        raise ScenarioError("start", f"path start is out of the arm's reach from the base start "
-                            f"(spherical {d_sph:.3f} m, max {REACH}; cylindrical {d_cyl:.3f} m, min {MIN_CYL})", src)
+    if d_sph > REACH_MAX or d_cyl < REACH_MIN_CYL:
+        raise ScenarioError("start", f"path start is out of the arm's reach from the base start (spherical "
+                            f"{d_sph:.3f} m, max {REACH_MAX:.3f}; cylindrical {d_cyl:.3f} m, min {REACH_MIN_CYL})",
+                            src)
     if not (d_cyl > P.R_min and d_sph < P.R_max):
         raise ScenarioError("start", f"path start must lie inside the bounds: cylindrical {d_cyl:.3f} m > R_min = "
                             f"{P.R_min} and spherical {d_sph:.3f} m < R_max = {P.R_max}", src)

@@ -124,6 +124,8 @@ class ArmNode(Node):
         self.r_g_cmd: np.ndarray | None = None  #: [m] commanded wrist centre r_g,cmd, world frame
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
+        if self.arm.gravity_ff:
+            gravity(np.zeros(6))  # loads Pinocchio and builds the model here, not in the first Cartesian step
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
         #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom | brake
         self.mode = "wait"

@@ -24,21 +24,11 @@ import ctypes
 import ctypes.util
 import logging
 import os
-from dataclasses import dataclass
 
 log = logging.getLogger("remanip.rt_arm")
 
 MCL_CURRENT = 1
 MCL_FUTURE = 2
-
-
-@dataclass(frozen=True)
-class RealtimeConfig:
-    """What to ask for: ``priority`` (1..99, None: stay SCHED_OTHER), ``cpus`` (None: any), ``lock_memory``."""
-
-    priority: int | None = None
-    cpus: tuple[int, ...] | None = None
-    lock_memory: bool = True
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -91,13 +81,6 @@ def lock_memory() -> str | None:
     return None
 
 
-def unlock_memory() -> None:
-    """munlockall(): undo :func:`lock_memory` (best effort)."""
-    libc = _libc()
-    if libc is not None and hasattr(libc, "munlockall"):
-        libc.munlockall()
-
-
 def apply_realtime(priority: int | None = None, cpus: tuple[int, ...] | list[int] | None = None,
                    lock_memory: bool = True, warn: bool = True) -> list[str]:
     """Apply affinity, SCHED_FIFO and mlockall as requested; returns the notices (empty: all granted).
@@ -125,11 +108,6 @@ def apply_realtime(priority: int | None = None, cpus: tuple[int, ...] | list[int
 
 
 _lock = lock_memory  # the parameter of apply_realtime shadows the function's name
-
-
-def apply_config(cfg: RealtimeConfig) -> list[str]:
-    """:func:`apply_realtime` from a :class:`RealtimeConfig`."""
-    return apply_realtime(cfg.priority, cfg.cpus, cfg.lock_memory)
 
 
 def current_state() -> dict[str, object]:

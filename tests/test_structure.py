@@ -159,3 +159,16 @@ def test_no_import_cycles():
 def test_no_private_names_across_modules():
     _, private, _ = imports(modules())
     assert not private, "private names taken across modules:\n" + "\n".join(private)
+
+
+def test_the_base_the_launcher_and_a_scenario_check_do_without_pinocchio():
+    """common.puma560 loads Pinocchio only where its model is used (about 50 MB of RSS): the reach constants a
+    scenario check reads, the base node, the launcher and the telemetry bridge do not pull it in."""
+    import subprocess
+    import sys
+
+    code = ("import sys, base_host.node, deploy.run.launcher, deploy.telemetry.bridge, deploy.scenarios\n"
+            "deploy.scenarios.resolve('paper')\nprint('pinocchio' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

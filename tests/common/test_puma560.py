@@ -78,9 +78,7 @@ def test_forward_matches_dh_products_at_named_poses():
 def test_forward_matches_dh_products(q):
     T = dh_frames(q)[6]
     assert np.allclose(P.forward(q), T, atol=1e-12)
-    assert np.allclose(P.forward_list(list(q)), T, atol=1e-12)
     assert np.allclose(P.wrist_centre(q), dh_frames(q)[4][:3, 3], atol=1e-12)
-    assert np.allclose(P.dh_chain(q)[3], dh_frames(q)[4], atol=1e-12)
 
 
 def test_zero_pose_geometry():

@@ -31,6 +31,23 @@ def test_defaults_come_from_params():
     assert sc.params.paper.V_max == 0.3 and sc.params.arm.gravity_ff
 
 
+def test_a_retired_key_of_an_older_run_directory_is_accepted_and_ignored():
+    """PlantParams.brake_gain was never read and is gone; a run directory saved before keeps loading."""
+    old = from_dict({"path": LINE, "plant": {"brake_gain": 2000.0, "base_radius": 0.25}})
+    assert old == from_dict({"path": LINE, "plant": {"base_radius": 0.25}})
+    with pytest.raises(ScenarioError, match="unknown key"):
+        from_dict({"path": LINE, "arm": {"brake_gain": 2000.0}})
+
+
+def test_the_reach_check_takes_the_arm_mount_into_account():
+    """The start's reach is measured from r_b (the joint-1 axis), not the base centre: an arm mounted 0.4 m
+    ahead of the base reaches a path start 1.15 m ahead, which a centred arm cannot."""
+    far = {"path": {"type": "line", "start": [1.15, 0.0, 0.0], "end": [2.0, 0.0, 0.0]}}
+    with pytest.raises(ScenarioError, match="out of the arm's reach"):
+        from_dict(far)
+    assert from_dict({**far, "plant": {"mount_xy": [0.4, 0.0]}}).params.plant.mount_xy == (0.4, 0.0)
+
+
 @pytest.mark.parametrize("d, field, rule", [
     ({"path": LINE, "colour": "red"}, "colour", "unknown key"),
     ({"path": {**LINE, "speed": 1}}, "path.speed", "unknown key"),

@@ -35,9 +35,21 @@ def near_singular(q) -> bool:
     return abs(u) < 1e-6 or abs(math.sin(q[2] + PHI)) < 1e-5 or abs(math.sin(q[4])) < 1e-6
 
 
+def dh_chain(q) -> list[np.ndarray]:
+    """Poses of DH frames 1..6 in the shoulder frame: the generic products Rz(q_i) A_i (common.puma560.dh_link)."""
+    T = np.eye(4)
+    out = []
+    for i in range(6):
+        ct, st = math.cos(q[i]), math.sin(q[i])
+        Rz = np.array([[ct, -st, 0, 0], [st, ct, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+        T = T @ Rz @ P.dh_link(i).homogeneous
+        out.append(T)
+    return out
+
+
 def elbow_above_line(q) -> bool:
     """Is the elbow (DH frame 2 origin) above the shoulder-to-wrist line, in the arm plane?"""
-    F = P.dh_chain(q)
+    F = dh_chain(q)
     e = F[1][:3, 3]
     x1, z1 = F[0][:3, 0], F[0][:3, 2]
     w = F[3][:3, 3] - P.d3 * z1  # wrist centre moved into the arm plane (the plane of x1 and z0)
