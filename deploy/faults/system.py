@@ -22,11 +22,9 @@ from __future__ import annotations
 import atexit
 import os
 import signal
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.topics import HOST
@@ -35,7 +33,8 @@ from deploy.faults.check import RECEIVERS
 from deploy.faults.timeline import Probe
 from deploy.netsim.netns import RT_ADDR, TwoHosts
 from deploy.netsim.relay import RelayProcess
-from deploy.run.topology import CLI, RT_PRIORITY, child_env
+from deploy.run.child import Supervised, stop_stage
+from deploy.run.topology import CLI, RT_PRIORITY
 
 KINDS = ("mesh", "tcp", "udp")
 NODES = ("plant", "arm", "base")
@@ -53,47 +52,13 @@ REACH = ("plant/odom", "base/cmd_vel")
 REACH_WAIT_S = 6.0  #: [s] for the copies to show in every receiver's health (1 Hz)
 LINK_ATTEMPTS = 3  #: probe starts at the most before the system counts as not started
 
-@dataclass
-class Proc:
-    """One process of the system: name, host, argv (with its namespace prefix), log file."""
+class Proc(Supervised):
+    """One process of the system (:class:`deploy.run.child.Supervised`): name, host, argv (with its namespace
+    prefix), log file."""
 
-    name: str
-    host: str
-    argv: list[str]
-    log: Path
-    popen: subprocess.Popen | None = None
-    starts: int = 0
-    all_popens: list[subprocess.Popen] = field(default_factory=list)
-
-    def start(self) -> None:
-        with open(self.log, "ab") as out:
-            out.write(f"---- start {self.starts + 1}: {' '.join(self.argv)}\n".encode())
-            out.flush()
-            self.popen = subprocess.Popen([*self.argv, "--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
-                                          stdout=out, stderr=subprocess.STDOUT, start_new_session=True, env=child_env())
-        self.starts += 1
-        self.all_popens.append(self.popen)
-
-    @property
-    def pid(self) -> int:
-        assert self.popen is not None
-        return self.popen.pid
-
-    def running(self) -> bool:
-        return self.popen is not None and self.popen.poll() is None
-
-    def signal(self, sig: int) -> None:
-        if self.running():
-            try:
-                os.kill(self.pid, sig)
-            except ProcessLookupError:
-                pass
-
-    def text(self) -> str:
-        try:
-            return self.log.read_text(errors="replace")
-        except OSError:
-            return ""
+    def __init__(self, name: str, host: str, argv: list[str], log: Path) -> None:
+        super().__init__(name, argv, log)
+        self.host = host
 
 
 class System:
@@ -274,7 +239,7 @@ class System:
 
     def _wait(self, cond: Callable[[], bool], deadline: float, what: str) -> None:
         while not cond():
-            dead = [p.name for p in self.procs.values() if p.popen is not None and not p.running()]
+            dead = [p.name for p in self.procs.values() if p.proc is not None and not p.running()]
             if dead:
                 raise RuntimeError(f"{', '.join(dead)} died while waiting for {what}: see {self.workdir}")
             if time.monotonic() > deadline:
@@ -289,17 +254,9 @@ class System:
         for p in self.procs.values():
             p.signal(signal.SIGCONT)  # a frozen process cannot handle SIGTERM
         for stage in sorted(set(STAGE.values())):
-            group = [p for n, p in self.procs.items() if STAGE[n] == stage and p.running()]
-            for p in group:
-                p.signal(signal.SIGTERM)
-            end = time.monotonic() + STOP_TIMEOUT_S
-            for p in group:
-                try:
-                    p.popen.wait(max(0.0, end - time.monotonic()))  # type: ignore[union-attr]
-                except subprocess.TimeoutExpired:
-                    p.signal(signal.SIGKILL)
+            stop_stage([p for n, p in self.procs.items() if STAGE[n] == stage], STOP_TIMEOUT_S)
         for p in self.procs.values():
-            for po in p.all_popens:
+            for po in p.history:
                 if po.poll() is None:
                     try:
                         os.killpg(po.pid, signal.SIGKILL)
@@ -361,7 +318,7 @@ class System:
 
     def kill(self, name: str) -> float:
         t = self.signal(name, signal.SIGKILL)
-        self.procs[name].popen.wait()  # type: ignore[union-attr]
+        self.procs[name].proc.wait()  # type: ignore[union-attr]
         return t
 
     def restart(self, name: str) -> float:

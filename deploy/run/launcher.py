@@ -23,7 +23,6 @@ import math
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import tempfile
 import threading
@@ -34,9 +33,10 @@ from pathlib import Path
 
 from common.clock import WallClock
 from common.scenario import Scenario
+from deploy.run.child import describe_exit, group_alive, stop_stage
 from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
-from deploy.run.topology import NODES, Child, Topology, accepts, describe_exit, group_alive
+from deploy.run.topology import NODES, Child, Topology, accepts
 
 EXIT_OK, EXIT_NOT_COMPLETED, EXIT_USAGE, EXIT_CHILD, EXIT_FORCED = 0, 1, 2, 3, 130
 EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly",
@@ -107,7 +107,7 @@ class Launcher:
         if self.stop_event.is_set():
             self.echo(f"\nsecond {signal.Signals(signum).name}: killing every process now")
             for c in self.children:
-                c.signal(signal.SIGKILL)
+                c.signal_group(signal.SIGKILL)
             os._exit(EXIT_FORCED)
         self.stop_signal = signal.Signals(signum).name
         self.stop_event.set()
@@ -260,21 +260,14 @@ class Launcher:
             self._stop_stage([c for c in self.children if c.spec.stage == stage])
         for c in self.children:  # anything a child left in its process group
             if c.proc is not None and group_alive(c.proc.pid):
-                c.signal(signal.SIGKILL)
+                c.signal_group(signal.SIGKILL)
 
     def _stop_stage(self, group: list[Child]) -> None:
-        running = [c for c in group if c.poll() is None]
-        for c in running:
-            c.signal(signal.SIGTERM)
-        deadline = time.monotonic() + self.opts.stop_timeout
-        for c in running:
-            try:
-                c.proc.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.echo(f"{c.name} did not stop within {self.opts.stop_timeout:g} s of SIGTERM: SIGKILL")
-                c.killed = True
-                c.signal(signal.SIGKILL)
-                c.proc.wait()
+        def on_kill(c: Child) -> None:
+            self.echo(f"{c.name} did not stop within {self.opts.stop_timeout:g} s of SIGTERM: SIGKILL")
+            c.killed = True
+
+        stop_stage(group, self.opts.stop_timeout, on_kill)
 
 
 def run(scenario: Scenario, opts: RunOptions, echo: Callable[[str], None] | None = None) -> Outcome:

@@ -21,16 +21,14 @@ Three topologies, all on this machine:
 
 from __future__ import annotations
 
-import os
-import signal
 import socket
-import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from common.topics import hosted
 from common.zenoh_config import free_port, tcp
+from deploy.run.child import Supervised
 from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
 
@@ -93,58 +91,18 @@ class Topology:
         return ["--port", str(b.port)]
 
 
-class Child:
-    """One supervised process: its own session and process group, output to ``log``."""
+class Child(Supervised):
+    """One process of a run (:class:`Spec`), supervised (:class:`deploy.run.child.Supervised`), its log in
+    ``log_dir``; ``restarts`` by the launcher's policy, ``killed`` when a stop stage had to SIGKILL it."""
 
     def __init__(self, spec: Spec, log_dir: Path) -> None:
+        super().__init__(spec.name, spec.argv, log_dir / f"{spec.name}.log")
         self.spec = spec
-        self.log = log_dir / f"{spec.name}.log"
-        self.proc: subprocess.Popen | None = None
         self.restarts = 0
         self.killed = False
 
-    @property
-    def name(self) -> str:
-        return self.spec.name
-
-    def start(self) -> None:
-        with open(self.log, "ab") as out:
-            self.proc = subprocess.Popen(self.spec.argv + ["--parent-pid", str(os.getpid())], stdin=subprocess.DEVNULL,
-                                         stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                                         env=child_env())
-
-    def poll(self) -> int | None:
-        return None if self.proc is None else self.proc.poll()
-
-    def signal(self, sig: int) -> None:
-        if self.proc is None:
-            return
-        try:
-            os.killpg(self.proc.pid, sig)
-        except ProcessLookupError:
-            pass
-
     def tail(self, n: int = TAIL_LINES) -> list[str]:
-        try:
-            return self.log.read_text(errors="replace").splitlines()[-n:]
-        except OSError:
-            return []
-
-
-def child_env() -> dict[str, str]:
-    """The environment of a child process: this one's, with unbuffered Python output (its log is read live)."""
-    env = dict(os.environ)
-    env["PYTHONUNBUFFERED"] = "1"
-    return env
-
-
-def describe_exit(code: int | None) -> str:
-    """A Popen return code in words."""
-    if code is None:
-        return "running"
-    if code < 0:
-        return f"killed by {signal.Signals(-code).name}"
-    return f"exited with status {code}"
+        return super().tail(n)
 
 
 def accepts(port: int | None) -> bool:
@@ -155,17 +113,6 @@ def accepts(port: int | None) -> bool:
         socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
     except OSError:
         return False
-    return True
-
-
-def group_alive(pgid: int) -> bool:
-    """Whether any process of process group ``pgid`` is left."""
-    try:
-        os.killpg(pgid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - exists, not ours
-        return True
     return True
 
 

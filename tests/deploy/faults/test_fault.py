@@ -123,7 +123,7 @@ def test_mesh_recording_shows_no_contact(systems):
     mesh = systems.get("mesh")
     tele = mesh.procs["telemetry"]
     tele.signal(signal.SIGTERM)  # it flushes and closes its .rrd
-    tele.popen.wait(60)
+    tele.proc.wait(60)
     try:
         row = recording_row(mesh.recordings, load(mesh.scenario))
         ROWS.append(row)
@@ -155,7 +155,7 @@ def test_closing_a_system_leaves_nothing_behind(systems):
     if S.net is not None:
         S.link(False)
         names = [h.ns for h in S.net.hosts]
-    pids = [po.pid for p in S.procs.values() for po in p.all_popens] + [pr.proc.pid for pr in S.probes.values()]
+    pids = [po.pid for p in S.procs.values() for po in p.history] + [pr.proc.pid for pr in S.probes.values()]
     if S.relay is not None:
         pids.append(S.relay.proc.pid)
     S.close()
