@@ -30,9 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from common import paths, world
+from common import paths
 from common.errors import ParamError, ScenarioError
 from common.frames import base_position
+from common.obstacles import CircleObstacle, Obstacle, WallObstacle, pair_distance
 from common.params import ArmParams, BaseParams, PaperParams, Params, PlantParams, Rates, Safety
 from common.puma560 import REACH_MAX, REACH_MIN_CYL
 
@@ -43,7 +44,7 @@ class Scenario:
 
     name: str
     path: paths.Path
-    obstacles: tuple[world.Obstacle, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()
     params: Params = field(default_factory=Params)
     base_start: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m, m, rad]
     q_start: tuple[float, ...] | None = None  #: [rad]; None: IK of the path start
@@ -72,8 +73,8 @@ PATH_TYPES: dict[str, tuple[type, dict[str, Any]]] = {
 }
 #: obstacle types of a scenario file: type name -> (class, field -> kind)
 OBSTACLE_TYPES: dict[str, tuple[type, dict[str, Any]]] = {
-    "circle": (world.CircleObstacle, {"centre": (float, 2), "radius": float}),
-    "wall": (world.WallObstacle, {"a": (float, 2), "b": (float, 2), "thickness": float}),
+    "circle": (CircleObstacle, {"centre": (float, 2), "radius": float}),
+    "wall": (WallObstacle, {"a": (float, 2), "b": (float, 2), "thickness": float}),
 }
 
 
@@ -191,7 +192,7 @@ def validate(sc: Scenario) -> None:
                             f"sqrt(R_UG^2 - R_LG^2) = {P.z_max:.3f} m", src)
     for i, o1 in enumerate(sc.obstacles):
         for j in range(i + 1, len(sc.obstacles)):
-            gap = world.pair_distance(o1, sc.obstacles[j])
+            gap = pair_distance(o1, sc.obstacles[j])
             if gap < 2 * P.R_U:
                 raise ScenarioError(f"obstacles[{j}]", f"its field overlaps that of obstacles[{i}]: surfaces "
                                     f"{gap:.3f} m apart, need >= 2 R_U = {2 * P.R_U:.3f} m "

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from common.errors import ParamError
-from common.world import CircleObstacle, Obstacle, WallObstacle
+from common.obstacles import CircleObstacle, Obstacle, WallObstacle
 from sim_plant.base import wrap_angle
 
 #: stream indices of :func:`noise_streams`
@@ -118,7 +118,7 @@ def ray_cast(ox: float, oy: float, dirs: np.ndarray, circles: np.ndarray, segmen
 def obstacle_geometry(obstacles: tuple[Obstacle, ...]) -> tuple[np.ndarray, np.ndarray]:
     """The (circles, segments) arrays of :func:`ray_cast` for ``obstacles``.
 
-    A wall is the capsule of :meth:`~common.world.WallObstacle.distance`: its two long sides
+    A wall is the capsule of :meth:`~common.obstacles.WallObstacle.distance`: its two long sides
     (the axis shifted by +- thickness / 2) and a round cap of radius thickness / 2 at each end.
     """
     circles: list[tuple[float, float, float]] = []

@@ -31,9 +31,9 @@ from base_host.perception import perceive
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
 from common.messages import GripperRef, Odom, Scan
+from common.obstacles import CircleObstacle, WallObstacle
 from common.paths import Line
 from common.scenario import Scenario
-from common.world import CircleObstacle, WallObstacle
 from sim_plant.sensors import Laser
 
 TARGET_US = 2000.0

@@ -23,9 +23,9 @@ from common import puma560
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
 from common.messages import JointTorque
+from common.obstacles import CircleObstacle, WallObstacle
 from common.paths import Line
 from common.scenario import Scenario
-from common.world import CircleObstacle, WallObstacle
 from sim_plant.node import PlantNode
 from sim_plant.world import PlantWorld
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from common import puma560
 from common.frames import base_positions
-from common.world import CircleObstacle, Obstacle, WallObstacle
+from common.obstacles import CircleObstacle, Obstacle, WallObstacle
 
 PEDESTAL = 0.672  #: [m] shoulder height above the floor (PUMA560.md, joint 1 "0.672 pedestal")
 FLOOR_Z = -PEDESTAL  #: [m] world z of the floor

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.messages import Scan
-from common.world import CircleObstacle, WallObstacle
+from common.obstacles import CircleObstacle, WallObstacle
 
 
 def _ray_circle(ox, oy, dx, dy, cx, cy, r):

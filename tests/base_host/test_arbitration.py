@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from base_host.arbitration import BOUNDARY, BOUNDED, SUM, arbitrate, bounded_sum, choose_side, deadlock
 from base_host.behaviours import arm_coordination, obstacle_avoidance
+from common.obstacles import CircleObstacle, WallObstacle
 from common.params import BaseParams, PaperParams
-from common.world import CircleObstacle, WallObstacle
 
 P = PaperParams()
 B = BaseParams()

@@ -17,10 +17,10 @@ from common.bus import InMemoryBus
 from common.clock import VirtualClock
 from common.messages import CmdVel, GripperRef, Odom, Scan
 from common.node import Node, run_virtual
+from common.obstacles import CircleObstacle, WallObstacle
 from common.params import BaseParams, PaperParams, Params, PlantParams, Rates
 from common.paths import Line, Path
 from common.scenario import Scenario
-from common.world import CircleObstacle, WallObstacle
 
 P = PaperParams()
 RATES, BASE, PLANT = Rates(), BaseParams(), PlantParams()

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from base_host.perception import perceive, scan_fault
 from common.messages import Scan
+from common.obstacles import CircleObstacle, WallObstacle
 from common.params import BaseParams
-from common.world import CircleObstacle, WallObstacle
 
 B = BaseParams()
 fixture_ok = settings(suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from common.errors import ParamError
-from common.world import CircleObstacle, WallObstacle, pair_distance
+from common.obstacles import CircleObstacle, WallObstacle, pair_distance
 
 
 def test_circle_distance_and_closest_point():

@@ -2,8 +2,9 @@ from pathlib import Path
 
 import pytest
 
-from common import paths, world
+from common import paths
 from common.errors import ScenarioError
+from common.obstacles import CircleObstacle
 from common.scenario import from_dict, load
 
 SCENARIOS = sorted((Path(__file__).parents[2] / "deploy" / "scenarios").glob("*.toml"))
@@ -19,7 +20,7 @@ def test_paper_scenario_matches_the_experiment():
     sc = load(next(p for p in SCENARIOS if p.stem == "paper"))
     assert isinstance(sc.path, paths.Sine)
     assert 2.5 <= sc.path.length <= 3.5
-    assert len(sc.obstacles) == 1 and isinstance(sc.obstacles[0], world.CircleObstacle)
+    assert len(sc.obstacles) == 1 and isinstance(sc.obstacles[0], CircleObstacle)
     P, R = sc.params.paper, sc.params.rates
     assert (P.R_L, P.R_U, R.odom_hz, R.base_hz, R.cart_hz, R.pid_hz) == (0.3, 0.6, 5.0, 2.0, 65.0, 1000.0)
 

@@ -6,10 +6,10 @@ from common.bus import InMemoryBus
 from common.clock import Clock, VirtualClock
 from common.messages import CmdVel, Health, JointState, JointTorque, decode, encode
 from common.node import Node, run_virtual
+from common.obstacles import CircleObstacle
 from common.params import Params
 from common.paths import Line
 from common.scenario import Scenario
-from common.world import CircleObstacle
 from sim_plant.node import PlantNode
 
 Q0 = np.array([0.2, 0.6, -0.4, 0.3, 0.5, -0.2])

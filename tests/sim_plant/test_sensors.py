@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.world import CircleObstacle, WallObstacle
+from common.obstacles import CircleObstacle, WallObstacle
 from sim_plant.base import Base, BaseDynamics
 from sim_plant.sensors import Laser, Odometry, noise_streams
 
@@ -83,7 +83,7 @@ walls = st.tuples(st.floats(-4, 4), st.floats(-4, 4), st.floats(-4, 4), st.float
 @given(st.lists(st.one_of(circles, walls), min_size=1, max_size=4), st.floats(-math.pi, math.pi))
 @settings(max_examples=25, deadline=None)
 def test_every_return_lies_on_the_nearest_surface(obstacles, theta):
-    """Oracle: the obstacles' own distance functions (common.world). A ray's end point lies on a surface,
+    """Oracle: the obstacles' own distance functions (common.obstacles). A ray's end point lies on a surface,
     and the ray is free before it."""
     if any(o.distance((0.0, 0.0)) <= 0.01 for o in obstacles):
         return  # the laser sits inside or on an obstacle: not this property

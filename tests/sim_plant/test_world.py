@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from common import puma560
+from common.obstacles import CircleObstacle, WallObstacle
 from common.params import Params, PlantParams
 from common.paths import Line
 from common.scenario import Scenario
-from common.world import CircleObstacle, WallObstacle
 from sim_plant.world import NO_OBSTACLE_CLEARANCE, PlantWorld
 
 Q0 = np.array([0.2, 0.6, -0.4, 0.3, 0.5, -0.2])

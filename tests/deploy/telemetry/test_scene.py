@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.frames import base_positions
-from common.world import CircleObstacle, WallObstacle
+from common.obstacles import CircleObstacle, WallObstacle
 from deploy.telemetry import scene
 
 coord = st.floats(-5.0, 5.0)
