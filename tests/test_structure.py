@@ -156,6 +156,17 @@ def test_no_import_cycles():
     assert not found, "import cycles:\n" + "\n".join(detail)
 
 
+def test_the_layers():
+    """docs/architecture.md: deploy -> rt_arm, base_host, sim_plant -> common; common imports none of the others,
+    and the three process packages never import each other (what they share is a message on the bus)."""
+    edges, _, where = imports(modules())
+    allowed = {"common": {"common"}, "rt_arm": {"rt_arm", "common"}, "base_host": {"base_host", "common"},
+               "sim_plant": {"sim_plant", "common"}, "deploy": set(PACKAGES)}
+    bad = [f"{a} -> {b} (line {where[a, b]})" for a, bs in edges.items() for b in sorted(bs)
+           if b.split(".")[0] not in allowed[a.split(".")[0]]]
+    assert not bad, "imports across the layers:\n" + "\n".join(bad)
+
+
 def test_no_private_names_across_modules():
     _, private, _ = imports(modules())
     assert not private, "private names taken across modules:\n" + "\n".join(private)
