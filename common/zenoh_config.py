@@ -78,6 +78,8 @@ LOWLATENCY: dict[str, Any] = {
     "transport/unicast/lowlatency": True,
     "transport/unicast/qos/enabled": False,
 }
+#: what an outside session joining the mesh sets: the mesh's transport (docs/messages.md, "Joining from outside")
+JOINER: dict[str, Any] = dict(LOWLATENCY)
 #: Zenoh's own default, the queued transport (batching, QoS priorities): as overrides, for comparisons
 QUEUED: dict[str, Any] = {
     "transport/unicast/lowlatency": False,
