@@ -1,0 +1,236 @@
+"""An outside session that counts each topic of a running system: what ``deploy.bench.bench_join`` and
+``tests/deploy/run/test_join.py`` join with (plain ``zenoh`` + ``msgpack``, nothing of remanip's bus).
+
+``python -m deploy.bench.joiner --kind mesh|two-host|secure --port P --robot R [--secure-dir D] [--joins N]
+[--stagger S] [--window W] [--priority PRIO] [--default-transport]`` runs ``--joins`` joins, one starting every
+``--stagger`` seconds (they overlap when the stagger is shorter than a join), and prints one JSON line per join:
+a list of :class:`TopicResult` fields. It runs as its own process, as any outside tool would, at SCHED_FIFO
+``--priority`` when permitted (default 30, the fault probes' level: above ordinary processes, below every
+node), so that what it measures is the system and not its own starvation on a loaded machine (measured
+without it, at load 18 on the 2 cores: the joiner's callbacks lagged by up to 0.77 s, every stream alike).
+
+What a join counts, per topic (every sender of it together):
+
+- ``first``: [s] from the subscriber's declaration to the topic's first message (must be <= ``SETTLE_S``);
+- then over a window of ``--window`` seconds starting ``SETTLE_S`` after the declaration: ``got`` messages,
+  ``sent`` = seq span (last - first + 1) of what arrived, per sender; ``deliv`` = got / sent: the fraction
+  of what the sender published in the window that this joiner received (seq gaps are losses);
+- ``rate``: [Hz] the sender's own rate in the window, seq span over stamp span (sender clock);
+  a topic is at full rate when ``deliv >= 1 - TOL`` and ``rate`` is within ``TOL`` of nominal.
+
+Why seq and stamps rather than wall counts: the VM stalls 5-40 ms at random, and a 1 kHz stream delayed
+by a stall arrives in a burst; counted over a wall window its rate moves by several % for no loss at all.
+Seq gaps count losses exactly, and the sender's stamps give its rate without the receiver's jitter.
+
+Join configurations (:func:`joiner_config`): mesh: a peer listening on nothing, connecting to the four mesh
+ports, with the mesh's transport (:data:`common.zenoh_config.JOINER`; ``--default-transport``: Zenoh's default
+transport instead, the example of docs/messages.md as it stood before, for the comparison in
+docs/reliability.md); two-host: a client of the linux host's router (``deploy/run/zenoh/two_host/node.json5``);
+secured: a client with the launcher's certificate (``DIR/launcher.json5``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import msgpack
+import zenoh
+
+from common.zenoh_config import JOINER, LOOPBACK, tcp
+
+SETTLE_S = 2.0  #: [s] a joiner must get every topic within this long of its subscription
+TOL = 0.02  #: [-] full rate: at least 98 % delivered, the sender within 2 % of nominal
+SCENARIO = "loop"
+ZENOH_DIR = Path(__file__).resolve().parent.parent / "run" / "zenoh"
+PRIORITY = 30  #: SCHED_FIFO priority of the joiner process (deploy.faults.system.PROBE_PRIORITY's level)
+
+
+def nominal_rates(scenario: str = SCENARIO, telemetry: bool = False) -> dict[str, float]:
+    """[Hz] every topic a run publishes, by topic (docs/messages.md's table, from the scenario's rates)."""
+    from deploy.scenarios import resolve
+
+    r = resolve(scenario).params.rates
+    out = {"plant/joint_state": r.plant_hz, "arm/joint_torque": r.plant_hz, "plant/odom": r.odom_hz,
+           "plant/scan": r.scan_hz, "arm/gripper_ref": r.cart_hz, "base/cmd_vel": r.base_hz,
+           "plant/truth": r.truth_hz}
+    for node in ("plant", "arm", "base", *(["telemetry"] if telemetry else [])):
+        out[f"{node}/health"] = r.health_hz
+    return out
+
+
+@dataclass
+class Stream:
+    """What one joiner saw of one (topic, sender) stream."""
+
+    first_t: float | None = None  #: [s] after the declaration
+    got: int = 0  #: messages received in the window
+    seq: list[int] = field(default_factory=list)  #: [first, last] seq in the window
+    stamp: list[float] = field(default_factory=list)  #: [first, last] sender stamp in the window
+
+
+@dataclass
+class TopicResult:
+    """One topic as one join saw it (module docstring)."""
+
+    topic: str
+    nominal: float
+    first: float | None
+    got: int
+    sent: int
+    rate: float | None
+
+    @property
+    def deliv(self) -> float:
+        return self.got / self.sent if self.sent else 0.0
+
+    @property
+    def fault(self) -> str:
+        """"" at full rate; else what is wrong: ``never`` (nothing arrived), ``late`` (first after SETTLE_S),
+        ``lost`` (under 98 % delivered: the join's fault) or ``sender`` (the sender itself off its nominal
+        rate in the window: a starved or stalled node, not the join)."""
+        if self.first is None:
+            return "never"
+        if self.first > SETTLE_S:
+            return "late"
+        if self.sent == 0 or self.deliv < 1 - TOL:
+            return "lost"
+        if self.rate is None or abs(self.rate / self.nominal - 1) > TOL:
+            return "sender"
+        return ""
+
+    @property
+    def ok(self) -> bool:
+        return not self.fault
+
+
+def joiner_config(kind: str, port: int, secure_dir: Path | None = None, default_transport: bool = False,
+                  ) -> zenoh.Config:
+    """The outside session's configuration for a run of ``kind`` (mesh, two-host, secure) at ``port``."""
+    if kind == "mesh":
+        cfg = zenoh.Config()
+        keys = {"mode": "peer", "scouting/multicast/enabled": False, "listen/endpoints": [],
+                "connect/endpoints": [tcp(LOOPBACK, port + k) for k in range(4)],
+                **({} if default_transport else JOINER)}
+    elif kind == "two-host":
+        cfg = zenoh.Config.from_file(str(ZENOH_DIR / "two_host" / "node.json5"))
+        keys = {"connect/endpoints": [tcp(LOOPBACK, port + 2)]}
+    elif kind == "secure":
+        assert secure_dir is not None
+        cfg = zenoh.Config.from_file(str(secure_dir / "launcher.json5"))
+        keys = {}
+    else:
+        raise ValueError(f"kind must be mesh, two-host or secure, got {kind!r}")
+    for k, v in keys.items():
+        cfg.insert_json5(k, json.dumps(v))
+    return cfg
+
+
+def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], window: float) -> list[TopicResult]:
+    """Join with ``cfg``, subscribe to ``remanip/<robot>/**``, count each topic (module docstring)."""
+    streams: dict[tuple[str, str], Stream] = {}
+    lock = threading.Lock()
+    prefix = f"remanip/{robot}/"
+    t_win = [float("inf"), float("inf")]
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        t = time.monotonic()
+        msg = msgpack.unpackb(sample.payload.to_bytes())
+        topic = str(sample.key_expr)[len(prefix):]
+        with lock:
+            s = streams.setdefault((topic, str(msg.get("sender"))), Stream())
+            if s.first_t is None:
+                s.first_t = t - t0
+            if t_win[0] <= t < t_win[1]:
+                s.got += 1
+                if s.seq:
+                    s.seq[1], s.stamp[1] = msg["seq"], msg["stamp"]
+                else:
+                    s.seq, s.stamp = [msg["seq"]] * 2, [msg["stamp"]] * 2
+
+    with zenoh.open(cfg) as session:
+        t0 = time.monotonic()
+        sub = session.declare_subscriber(f"{prefix}**", on_sample)
+        t_win[:] = [t0 + SETTLE_S, t0 + SETTLE_S + window]
+        time.sleep(SETTLE_S + window + 0.05)
+        sub.undeclare()
+    out = []
+    for topic, hz in nominal.items():
+        ss = [s for (tp, _), s in streams.items() if tp == topic]
+        firsts = [s.first_t for s in ss if s.first_t is not None]
+        got = sum(s.got for s in ss)
+        sent = sum(s.seq[-1] - s.seq[0] + 1 for s in ss if s.seq)
+        spans = [(s.seq[-1] - s.seq[0], s.stamp[-1] - s.stamp[0]) for s in ss if s.seq and s.stamp[-1] > s.stamp[0]]
+        rate = sum(n for n, _ in spans) / sum(d for _, d in spans) if spans else None
+        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate))
+    return out
+
+
+def _child(a: argparse.Namespace) -> int:
+    if a.priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.priority))
+        except (OSError, AttributeError) as e:
+            print(f"joiner: SCHED_FIFO {a.priority} not permitted ({e}); running unprioritised", file=sys.stderr)
+    nominal = nominal_rates(a.scenario, a.telemetry)
+    out: list[str | None] = [None] * a.joins
+    lock = threading.Lock()
+
+    def one(k: int) -> None:
+        cfg = joiner_config(a.kind, a.port, Path(a.secure_dir) if a.secure_dir else None, a.default_transport)
+        res = measure_join(cfg, a.robot, nominal, a.window)
+        with lock:
+            out[k] = json.dumps([asdict(r) for r in res])
+
+    threads = []
+    for k in range(a.joins):
+        threads.append(threading.Thread(target=one, args=(k,)))
+        threads[-1].start()
+        time.sleep(a.stagger)
+    for t in threads:
+        t.join()
+    for line in out:
+        print(line, flush=True)
+    return 0
+
+
+def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None, joins: int = 1,
+                stagger: float = 0.0, window: float = 5.0, priority: int = PRIORITY, default_transport: bool = False,
+                telemetry: bool = False) -> list[list[TopicResult]]:
+    """Run the joiner process against a running system; one list of :class:`TopicResult` per join."""
+    argv = [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
+            "--joins", str(joins), "--stagger", str(stagger), "--window", str(window), "--priority", str(priority),
+            *(["--secure-dir", str(secure_dir)] if secure_dir else []),
+            *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else [])]
+    timeout = joins * stagger + SETTLE_S + window + 60
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
+    if r.returncode != 0:
+        raise RuntimeError(f"joiner failed ({r.returncode}): {r.stderr.strip()[-1500:]}")
+    return [[TopicResult(**d) for d in json.loads(line)] for line in r.stdout.splitlines() if line.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m deploy.bench.joiner", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--kind", choices=("mesh", "two-host", "secure"), required=True, help="the run's profile")
+    ap.add_argument("--port", type=int, required=True, help="the run's first port (remanip run --port)")
+    ap.add_argument("--robot", required=True, help="the run's robot name")
+    ap.add_argument("--secure-dir", help="the secured run's certificate directory (--kind secure)")
+    ap.add_argument("--joins", type=int, default=1, help="joins (default 1)")
+    ap.add_argument("--stagger", type=float, default=0.0, help="[s] between the starts of two joins (default 0)")
+    ap.add_argument("--window", type=float, default=5.0, help="[s] counting window after the 2 s settle (default 5)")
+    ap.add_argument("--priority", type=int, default=PRIORITY, help=f"SCHED_FIFO priority, 0: none (default {PRIORITY})")
+    ap.add_argument("--default-transport", action="store_true", help="mesh: Zenoh's default transport (comparison)")
+    ap.add_argument("--scenario", default=SCENARIO, help=f"the run's scenario, for the nominal rates ({SCENARIO})")
+    ap.add_argument("--telemetry", action="store_true", help="the run has a telemetry bridge (telemetry/health)")
+    return _child(ap.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
