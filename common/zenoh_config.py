@@ -39,6 +39,14 @@ setting on every process; and ``session.info.transports()`` / ``links()`` panic 
 mode (remanip never calls them). On in the mesh profile; off in the shipped JSON5 files
 of the two-host and secured profiles unless ``--lowlatency``.
 
+**An outside session must use the same transport** (:data:`JOINER`: low-latency on, QoS off). One with
+Zenoh's defaults (QoS on) still connects, but its links to the mesh are negotiated down to the universal
+transport *without* QoS, and in zenoh 1.10.2 the sending side of such a link stops for good within 0 to 4 s
+of the first message (silently: the publisher still reports a match): measured, 4 to 7 of 8 late joins
+stalled, with remanip or with a raw zenoh publisher alike (``python -m deploy.bench.bench_join_raw``), while
+low-latency at both ends stalled in 0 of 8, and QoS on at both ends (the two-host and secured profiles'
+default) in 0 of 8. docs/reliability.md, "A late joiner got nothing".
+
 ``deploy/run/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
 """
@@ -78,7 +86,8 @@ LOWLATENCY: dict[str, Any] = {
     "transport/unicast/lowlatency": True,
     "transport/unicast/qos/enabled": False,
 }
-#: what an outside session joining the mesh sets: the mesh's transport (docs/messages.md, "Joining from outside")
+#: what an outside session joining the mesh sets: the mesh's transport (docs/messages.md, "Joining from outside");
+#: without it the session's links are universal without QoS, which stall in zenoh 1.10 (module docstring)
 JOINER: dict[str, Any] = dict(LOWLATENCY)
 #: Zenoh's own default, the queued transport (batching, QoS priorities): as overrides, for comparisons
 QUEUED: dict[str, Any] = {

@@ -86,9 +86,10 @@ class Topology:
     def attach_args(self) -> list[str]:
         """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
         b = self.attach_bus or self.launcher_bus
+        low = ["--lowlatency"] if b.lowlatency else []  # a joiner must use the run's transport (JOINER, zenoh_config)
         if b.profile:
-            return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), [])]
-        return ["--port", str(b.port)]
+            return ["--zenoh", str(b.profile), *sum((["--connect", c] for c in b.connect or ()), []), *low]
+        return ["--port", str(b.port), *low]
 
 
 class Child(Supervised):
