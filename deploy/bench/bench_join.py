@@ -9,7 +9,8 @@ launcher reports every node alive plus ``--join-after`` seconds, then runs the o
 subscribing to ``remanip/<robot>/**``) for ``--joins`` joins, one every ``--stagger`` seconds, and stops the
 system. Each join counts every topic by seq and by the sender's stamps (:mod:`deploy.bench.joiner` says how
 and why); a topic is at full rate when its first message came within 2 s of the subscription, at least 98 %
-of what its sender published in the window arrived, and the sender ran within 2 % of its nominal rate.
+of what its sender published in the window arrived, and the sender published at least 98 % of its nominal
+count in the window (less one for a slow topic).
 A fault is named: ``never`` / ``late`` / ``lost`` are the join's, ``sender`` is a node off its own rate (a
 starved machine), which the summary counts apart. Prints one row per join, a per-topic table (lowest
 delivery, sender rate range, latest first message) and a summary line with ``uptime`` before and after.
@@ -106,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--joiner-default", action="store_true",
                     help="mesh: join with Zenoh's default transport instead of the mesh's (for comparison)")
     a = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the system (with's exit) when terminated
     kind = "two-host" if a.two_host else "secure" if a.secure else "mesh"
     nominal = nominal_rates(telemetry=a.telemetry)
     print(f"late join, {kind}, {'--rt' if a.rt else '--no-rt'}, {a.trials} x {a.joins} joins, window {a.window:g} s"
@@ -129,14 +131,17 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  remanip run exited {run.proc.returncode}; log kept in {workdir}")
         else:
             shutil.rmtree(workdir, ignore_errors=True)
-    print(f"\n{'topic':20s} {'nominal':>8s} {'min deliv':>10s} {'sender min..max [Hz]':>22s} {'max first':>10s}")
+    print(f"\n{'topic':20s} {'nominal':>8s} {'min deliv':>10s} {'min sent/nominal':>17s} "
+          f"{'stamp rate min..max [Hz]':>25s} {'max first':>10s}")
     for k, topic in enumerate(nominal):
         col = [row[k] for row in rows]
         rates = [r.rate for r in col if r.rate is not None]
         firsts = [r.first for r in col if r.first is not None]
         span = f"{min(rates):.1f}..{max(rates):.1f}" if rates else "-"
         first = f"{max(firsts):.2f} s" if len(firsts) == len(col) else "never"
-        print(f"{topic:20s} {nominal[topic]:8g} {100 * min(r.deliv for r in col):9.1f}% {span:>22s} {first:>10s}")
+        sent = min(r.sent / (r.nominal * r.window) for r in col)
+        print(f"{topic:20s} {nominal[topic]:8g} {100 * min(r.deliv for r in col):9.1f}% {100 * sent:16.1f}% "
+              f"{span:>25s} {first:>10s}")
     ok = sum(all(r.ok for r in row) for row in rows)
     join_bad = sum(any(r.fault in ("never", "late", "lost") for r in row) for row in rows)
     print(f"{kind} {'--rt' if a.rt else '--no-rt'}: {ok}/{len(rows)} joins saw every topic at full rate; "

@@ -12,15 +12,26 @@ without it, at load 18 on the 2 cores: the joiner's callbacks lagged by up to 0.
 What a join counts, per topic (every sender of it together):
 
 - ``first``: [s] from the subscriber's declaration to the topic's first message (must be <= ``SETTLE_S``);
-- then over a window of ``--window`` seconds starting ``SETTLE_S`` after the declaration: ``got`` messages,
-  ``sent`` = seq span (last - first + 1) of what arrived, per sender; ``deliv`` = got / sent: the fraction
-  of what the sender published in the window that this joiner received (seq gaps are losses);
-- ``rate``: [Hz] the sender's own rate in the window, seq span over stamp span (sender clock);
-  a topic is at full rate when ``deliv >= 1 - TOL`` and ``rate`` is within ``TOL`` of nominal.
+- then over a window of ``--window`` seconds *of each sender's own clock*, opening at the stamp of its first
+  message to arrive ``SETTLE_S`` or more after the declaration (listening ``GRACE_S`` longer for the window's
+  late arrivals): ``got`` messages, ``sent`` = seq span (last - first + 1) of them, per sender; ``deliv`` =
+  got / sent: the fraction of what the sender published in the window that this joiner received (seq gaps
+  are losses). The sender's clock, not the joiner's, because the joiner's lag behind the senders drifts on
+  a loaded machine (measured, even at SCHED_FIFO 30 at load 29: 4491 joint states arrived in a 5 s wall
+  window, every one in sequence, the plant's stamps at 1000.0 Hz);
+- the sender's rate: ``sent`` against the nominal count ``rate_hz * window``; ``rate`` [Hz], the seq span
+  over the stamps' span (sender clock), is printed, not judged.
 
-Why seq and stamps rather than wall counts: the VM stalls 5-40 ms at random, and a 1 kHz stream delayed
-by a stall arrives in a burst; counted over a wall window its rate moves by several % for no loss at all.
-Seq gaps count losses exactly, and the sender's stamps give its rate without the receiver's jitter.
+A topic is at full rate when ``deliv >= 1 - TOL`` and ``sent >= (1 - TOL) * nominal * window - 1`` (the one
+for where the window falls between two messages of a slow topic: a 1 Hz topic has 4 or 5 in 5 s).
+
+Why seq counts rather than wall counts: the VM stalls 5-40 ms at random, and a 1 kHz stream delayed by a
+stall arrives in a burst; counted by arrival over a wall window its rate moves by several % for no loss at
+all (seen: 6071 joint states in a 5 s window, every one in sequence). Seq gaps count losses exactly, and
+the seq span counts what the sender published. Why not the stamps' rate: over 4 intervals of a 1 Hz topic,
+one health message 70 ms late (a node at SCHED_FIFO 40 behind others' FIFO 50 loops) moves it by 2.3 %
+though not one message was missing; the plant's step catches up after a stall, so its seq span keeps the
+nominal count where its stamps' rate briefly exceeds it.
 
 Join configurations (:func:`joiner_config`): mesh: a peer listening on nothing, connecting to the four mesh
 ports, with the mesh's transport (:data:`common.zenoh_config.JOINER`; ``--default-transport``: Zenoh's default
@@ -50,6 +61,7 @@ SETTLE_S = 2.0  #: [s] a joiner must get every topic within this long of its sub
 TOL = 0.02  #: [-] full rate: at least 98 % delivered, the sender within 2 % of nominal
 SCENARIO = "loop"
 ZENOH_DIR = Path(__file__).resolve().parent.parent / "run" / "zenoh"
+GRACE_S = 2.0  #: [s] kept listening after the window, for messages of the window still on their way
 PRIORITY = 30  #: SCHED_FIFO priority of the joiner process (deploy.faults.system.PROBE_PRIORITY's level)
 
 
@@ -86,6 +98,7 @@ class TopicResult:
     got: int
     sent: int
     rate: float | None
+    window: float = 0.0  #: [s] the counting window
 
     @property
     def deliv(self) -> float:
@@ -94,15 +107,15 @@ class TopicResult:
     @property
     def fault(self) -> str:
         """"" at full rate; else what is wrong: ``never`` (nothing arrived), ``late`` (first after SETTLE_S),
-        ``lost`` (under 98 % delivered: the join's fault) or ``sender`` (the sender itself off its nominal
-        rate in the window: a starved or stalled node, not the join)."""
+        ``lost`` (under 98 % delivered: the join's fault) or ``sender`` (the sender published under 98 % of
+        the nominal count in the window: a starved or stalled node, not the join)."""
         if self.first is None:
             return "never"
         if self.first > SETTLE_S:
             return "late"
         if self.sent == 0 or self.deliv < 1 - TOL:
             return "lost"
-        if self.rate is None or abs(self.rate / self.nominal - 1) > TOL:
+        if self.sent < (1 - TOL) * self.nominal * self.window - 1:
             return "sender"
         return ""
 
@@ -138,28 +151,31 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
     streams: dict[tuple[str, str], Stream] = {}
     lock = threading.Lock()
     prefix = f"remanip/{robot}/"
-    t_win = [float("inf"), float("inf")]
+    t_win = [float("inf")]
 
     def on_sample(sample: zenoh.Sample) -> None:
         t = time.monotonic()
         msg = msgpack.unpackb(sample.payload.to_bytes())
         topic = str(sample.key_expr)[len(prefix):]
+        seq, stamp = msg["seq"], msg["stamp"]
         with lock:
             s = streams.setdefault((topic, str(msg.get("sender"))), Stream())
             if s.first_t is None:
                 s.first_t = t - t0
-            if t_win[0] <= t < t_win[1]:
+            if not s.stamp:
+                if t < t_win[0]:
+                    return
+                s.stamp, s.seq = [stamp, stamp], [seq, seq]  # the window opens on this sender's clock
+            if s.stamp[0] <= stamp < s.stamp[0] + window:
                 s.got += 1
-                if s.seq:
-                    s.seq[1], s.stamp[1] = msg["seq"], msg["stamp"]
-                else:
-                    s.seq, s.stamp = [msg["seq"]] * 2, [msg["stamp"]] * 2
+                s.seq[:] = [min(s.seq[0], seq), max(s.seq[1], seq)]
+                s.stamp[1] = max(s.stamp[1], stamp)
 
     with zenoh.open(cfg) as session:
         t0 = time.monotonic()
         sub = session.declare_subscriber(f"{prefix}**", on_sample)
-        t_win[:] = [t0 + SETTLE_S, t0 + SETTLE_S + window]
-        time.sleep(SETTLE_S + window + 0.05)
+        t_win[0] = t0 + SETTLE_S
+        time.sleep(SETTLE_S + window + GRACE_S)
         sub.undeclare()
     out = []
     for topic, hz in nominal.items():
@@ -169,7 +185,7 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         sent = sum(s.seq[-1] - s.seq[0] + 1 for s in ss if s.seq)
         spans = [(s.seq[-1] - s.seq[0], s.stamp[-1] - s.stamp[0]) for s in ss if s.seq and s.stamp[-1] > s.stamp[0]]
         rate = sum(n for n, _ in spans) / sum(d for _, d in spans) if spans else None
-        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate))
+        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window))
     return out
 
 

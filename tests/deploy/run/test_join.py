@@ -6,15 +6,14 @@ peer built as docs/messages.md "Joining from outside" shows (plain ``zenoh`` + `
 process (:mod:`deploy.bench.joiner`, at SCHED_FIFO 30 where permitted, as the fault probes: so that on a loaded
 machine it measures the system, not its own starvation). Each join
 must, for every topic of the run: get its first message within ``SETTLE_S`` (2 s) of subscribing, then over a
-``WINDOW_S`` window receive at least 98 % of what the sender published in it, with the sender at its nominal
-rate within 2 %.
+``WINDOW_S`` window receive at least 98 % of what the sender published in it (seq gaps), the sender having
+published at least 98 % of the nominal count (less one, for a slow topic's phase).
 
-Counting: by seq, not by wall rate. The VM stalls 5-40 ms at random and a stalled 1 kHz stream arrives in a
-burst, so a wall count over a few seconds moves by a few % with nothing lost (seen: 6071 joint states in a
-5 s window, every one in sequence). Seq gaps count losses exactly; the sender's rate is its seq span over
-its own stamps' span, which a receiver's stall does not move. A 3 s window holds 3000 joint states, so 2 %
-is 60 messages, far above the counting's +-1; the 1 Hz health messages give 2 to 3 intervals, which a
-20 ms lateness of one stamp moves by 1 %, inside the 2 %.
+Counting: by seq, not by wall rate (:mod:`deploy.bench.joiner` gives the measurements behind this). The VM
+stalls 5-40 ms at random and a stalled 1 kHz stream arrives in a burst, so a wall count over a few seconds
+moves by a few % with nothing lost (seen: 6071 joint states in a 5 s window, every one in sequence); seq gaps
+count losses exactly. A 3 s window holds 3000 joint states, so 2 % is 60 messages, far above the counting's
++-1; a 1 Hz topic has 2 or 3 messages in it, hence the "less one".
 
 Repetition: 14 joins. Before the fix a join failed in 4 to 6 of 8 (``--no-rt``) and 1 of 11 (``--rt``); a
 1-in-5 failure escapes 14 joins with probability 0.8^14 = 4.4 %. Two joins overlap at a time, which the system
