@@ -30,14 +30,16 @@ from pathlib import Path
 
 import pytest
 
+from common.zenoh_config import JOINER, LOOPBACK_PEER, free_port
 from deploy.bench.bench_join import Run
 from deploy.bench.joiner import run_joiners
-
-pytestmark = pytest.mark.integration
+from deploy.run.launcher import RunOptions
+from deploy.run.topology import Topology
 
 JOINS, STAGGER_S, WINDOW_S = 14, 2.5, 3.0
 
 
+@pytest.mark.integration
 def test_every_late_joiner_gets_every_topic_at_full_rate():
     with tempfile.TemporaryDirectory(prefix="remanip-join-test-") as d, Run("mesh", True, False, Path(d)) as run:
         run.wait_alive()
@@ -48,3 +50,13 @@ def test_every_late_joiner_gets_every_topic_at_full_rate():
            for k, res in enumerate(results)}
     bad = {k: v for k, v in bad.items() if v}
     assert not bad, f"{len(bad)} of {len(results)} late joins did not get every topic at full rate: {bad}"
+
+
+def test_a_joiner_is_told_the_runs_transport():
+    """JOINER is the mesh profile's transport, and the launcher's attach hint passes --lowlatency when the run uses
+    it (a joiner on another transport gets stalled links: docs/reliability.md)."""
+    assert JOINER and all(LOOPBACK_PEER[k] == v for k, v in JOINER.items())
+    for two_host in (False, True):
+        for low in (False, True):
+            topo = Topology.make(RunOptions("paper", port=free_port(span=4), two_host=two_host, lowlatency=low))
+            assert ("--lowlatency" in topo.attach_args()) == low, (two_host, low, topo.attach_args())
