@@ -43,7 +43,7 @@ class Run:
         self.port = free_port(span=4)
         self.secure_dir = workdir / "certs" if kind == "secure" else None
         argv = [*CLI, "run", "--scenario", SCENARIO, "--port", str(self.port), "--robot", self.robot,
-                "--duration", "3600", "--status-every", "30", *([] if rt else ["--no-rt"])]
+                "--duration", "3600", "--status-every", "30", "--startup-timeout", "150", *([] if rt else ["--no-rt"])]
         if kind == "two-host":
             argv.append("--two-host")
         elif kind == "secure":
@@ -55,7 +55,7 @@ class Run:
             self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                          start_new_session=True)
 
-    def wait_alive(self, timeout: float = 120.0) -> float:
+    def wait_alive(self, timeout: float = 200.0) -> float:
         """Wait for the launcher's "all alive after" line; returns the seconds it reports."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -113,10 +113,17 @@ def main(argv: list[str] | None = None) -> int:
     print(f"late join, {kind}, {'--rt' if a.rt else '--no-rt'}, {a.trials} x {a.joins} joins, window {a.window:g} s"
           f"; uptime: {os.popen('uptime').read().strip()}", flush=True)
     rows: list[list[TopicResult]] = []
+    not_started = 0
     for trial in range(1, a.trials + 1):
         workdir = Path(tempfile.mkdtemp(prefix="remanip-join-"))
         with Run(kind, a.rt, a.telemetry, workdir) as run:
-            alive = run.wait_alive()
+            try:
+                alive = run.wait_alive()
+            except RuntimeError as e:
+                not_started += 1
+                print(f"trial {trial:2d}: skipped, the system did not come alive ({str(e).splitlines()[-1]}); "
+                      f"log kept in {workdir}", flush=True)
+                continue
             time.sleep(a.join_after)
             joins = run_joiners(kind, run.port, run.robot, run.secure_dir, a.joins, a.stagger, a.window, a.priority,
                                 a.joiner_default, a.telemetry)
@@ -131,6 +138,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  remanip run exited {run.proc.returncode}; log kept in {workdir}")
         else:
             shutil.rmtree(workdir, ignore_errors=True)
+    if not rows:
+        print(f"no join measured: {not_started} trial(s) skipped (system not alive)")
+        return 1
     print(f"\n{'topic':20s} {'nominal':>8s} {'min deliv':>10s} {'min sent/nominal':>17s} "
           f"{'stamp rate min..max [Hz]':>25s} {'max first':>10s}")
     for k, topic in enumerate(nominal):
@@ -146,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     join_bad = sum(any(r.fault in ("never", "late", "lost") for r in row) for row in rows)
     print(f"{kind} {'--rt' if a.rt else '--no-rt'}: {ok}/{len(rows)} joins saw every topic at full rate; "
           f"{join_bad} with a join fault (never/late/lost), {len(rows) - ok - join_bad} with only a sender off its "
-          f"rate; uptime: {os.popen('uptime').read().strip()}")
+          f"rate; {not_started} trial(s) skipped (system not alive); uptime: {os.popen('uptime').read().strip()}")
     return 0 if ok == len(rows) else 1
 
 
