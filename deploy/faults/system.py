@@ -171,7 +171,11 @@ class System:
         test is started again, then also the nodes it cannot reach, up to ``LINK_ATTEMPTS`` tries in all, before any
         fault is injected (seen in CI, twice, both times with the arm: a probe
         that received the arm's health while nothing it sent reached the arm, so every injection towards the arm
-        went nowhere; docs/reliability.md, finding 12)."""
+        went nowhere; docs/reliability.md, finding 12). Kept after issue 20 with a measured reason: the stalled
+        links found there (a joiner on Zenoh's default transport) cannot occur here, the probe opening its session
+        with the system's own transport; but at load 20 to 86 on the 2 cores the reach test still failed for the
+        telemetry bridge (unprioritised: its health did not show the probe's replays within REACH_WAIT_S) in 4 of
+        18 starts, and the retry brought 2 of them up (docs/reliability.md, "A late joiner got nothing")."""
         for attempt in range(1, LINK_ATTEMPTS + 1):
             t_try = time.monotonic()
             end = min(deadline, t_try + LINK_WAIT_S * (1 if attempt <= 2 else 3))  # a restarted node takes longer
