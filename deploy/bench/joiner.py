@@ -66,16 +66,13 @@ PRIORITY = 30  #: SCHED_FIFO priority of the joiner process (deploy.faults.syste
 
 
 def nominal_rates(scenario: str = SCENARIO, telemetry: bool = False) -> dict[str, float]:
-    """[Hz] every topic a run publishes, by topic (docs/messages.md's table, from the scenario's rates)."""
+    """[Hz] every topic a run publishes (:mod:`common.topics`' table), at the scenario's rates."""
+    from common.topics import HEALTH, TABLE, TELEMETRY
     from deploy.scenarios import resolve
 
-    r = resolve(scenario).params.rates
-    out = {"plant/joint_state": r.plant_hz, "arm/joint_torque": r.plant_hz, "plant/odom": r.odom_hz,
-           "plant/scan": r.scan_hz, "arm/gripper_ref": r.cart_hz, "base/cmd_vel": r.base_hz,
-           "plant/truth": r.truth_hz}
-    for node in ("plant", "arm", "base", *(["telemetry"] if telemetry else [])):
-        out[f"{node}/health"] = r.health_hz
-    return out
+    rates = resolve(scenario).params.rates
+    rows = [*TABLE, *(h for h in HEALTH if telemetry or h.publisher != TELEMETRY)]
+    return {t.key: getattr(rates, t.rate) for t in rows}
 
 
 @dataclass
