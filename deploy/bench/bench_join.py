@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--telemetry", action="store_true", help="also run the telemetry bridge (--record to a temp dir)")
     ap.add_argument("--joiner-default", action="store_true",
                     help="mesh: join with Zenoh's default transport instead of the mesh's (for comparison)")
+    ap.add_argument("--client", action="store_true", help="mesh: the joiner in client mode instead of a peer")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the system (with's exit) when terminated
     kind = "two-host" if a.two_host else "secure" if a.secure else "mesh"
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             time.sleep(a.join_after)
             joins = run_joiners(kind, run.port, run.robot, run.secure_dir, a.joins, a.stagger, a.window, a.priority,
-                                a.joiner_default, a.telemetry)
+                                a.joiner_default, a.telemetry, a.client)
         for j, res in enumerate(joins, 1):
             rows.append(res)
             fails = [r for r in res if not r.ok]

@@ -34,9 +34,10 @@ though not one message was missing; the plant's step catches up after a stall, s
 nominal count where its stamps' rate briefly exceeds it.
 
 Join configurations (:func:`joiner_config`): mesh: a peer listening on nothing, connecting to the four mesh
-ports, with the mesh's transport (:data:`common.zenoh_config.JOINER`; ``--default-transport``: Zenoh's default
-transport instead, the example of docs/messages.md as it stood before, for the comparison in
-docs/reliability.md); two-host: a client of the linux host's router (``deploy/run/zenoh/two_host/node.json5``);
+ports (``--client``: a client of the first of them it reaches, which routes for it), with the mesh's
+transport (:data:`common.zenoh_config.JOINER`; ``--default-transport``: Zenoh's default transport instead,
+the example of docs/messages.md as it stood before, for the comparison in docs/reliability.md); two-host: a
+client of the linux host's router (``deploy/run/zenoh/two_host/node.json5``);
 secured: a client with the launcher's certificate (``DIR/launcher.json5``).
 """
 
@@ -122,11 +123,11 @@ class TopicResult:
 
 
 def joiner_config(kind: str, port: int, secure_dir: Path | None = None, default_transport: bool = False,
-                  ) -> zenoh.Config:
+                  client: bool = False) -> zenoh.Config:
     """The outside session's configuration for a run of ``kind`` (mesh, two-host, secure) at ``port``."""
     if kind == "mesh":
         cfg = zenoh.Config()
-        keys = {"mode": "peer", "scouting/multicast/enabled": False, "listen/endpoints": [],
+        keys = {"mode": "client" if client else "peer", "scouting/multicast/enabled": False, "listen/endpoints": [],
                 "connect/endpoints": [tcp(LOOPBACK, port + k) for k in range(4)],
                 **({} if default_transport else JOINER)}
     elif kind == "two-host":
@@ -197,7 +198,8 @@ def _child(a: argparse.Namespace) -> int:
     lock = threading.Lock()
 
     def one(k: int) -> None:
-        cfg = joiner_config(a.kind, a.port, Path(a.secure_dir) if a.secure_dir else None, a.default_transport)
+        cfg = joiner_config(a.kind, a.port, Path(a.secure_dir) if a.secure_dir else None, a.default_transport,
+                            a.client)
         res = measure_join(cfg, a.robot, nominal, a.window)
         with lock:
             out[k] = json.dumps([asdict(r) for r in res])
@@ -216,12 +218,13 @@ def _child(a: argparse.Namespace) -> int:
 
 def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None, joins: int = 1,
                 stagger: float = 0.0, window: float = 5.0, priority: int = PRIORITY, default_transport: bool = False,
-                telemetry: bool = False) -> list[list[TopicResult]]:
+                telemetry: bool = False, client: bool = False) -> list[list[TopicResult]]:
     """Run the joiner process against a running system; one list of :class:`TopicResult` per join."""
     argv = [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
             "--joins", str(joins), "--stagger", str(stagger), "--window", str(window), "--priority", str(priority),
             *(["--secure-dir", str(secure_dir)] if secure_dir else []),
-            *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else [])]
+            *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else []),
+            *(["--client"] if client else [])]
     timeout = joins * stagger + SETTLE_S + window + 60
     r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
     if r.returncode != 0:
@@ -240,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", type=float, default=5.0, help="[s] counting window after the 2 s settle (default 5)")
     ap.add_argument("--priority", type=int, default=PRIORITY, help=f"SCHED_FIFO priority, 0: none (default {PRIORITY})")
     ap.add_argument("--default-transport", action="store_true", help="mesh: Zenoh's default transport (comparison)")
+    ap.add_argument("--client", action="store_true", help="mesh: join in client mode (of the first node reached)")
     ap.add_argument("--scenario", default=SCENARIO, help=f"the run's scenario, for the nominal rates ({SCENARIO})")
     ap.add_argument("--telemetry", action="store_true", help="the run has a telemetry bridge (telemetry/health)")
     return _child(ap.parse_args(argv))
