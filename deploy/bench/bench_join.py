@@ -11,7 +11,7 @@ system. Each join counts every topic by seq and by the sender's stamps (:mod:`de
 and why); a topic is at full rate when its first message came within 2 s of the subscription, at least 98 %
 of what its sender published in the window arrived, and the sender published at least 98 % of its nominal
 count in the window (less one for a slow topic).
-A fault is named: ``never`` / ``late`` / ``lost`` are the join's, ``sender`` is a node off its own rate (a
+A fault is named: ``never`` / ``late`` / ``lost`` / ``stalled`` are the join's, ``sender`` is a node off its own rate (a
 starved machine), which the summary counts apart. Prints one row per join, a per-topic table (lowest
 delivery, sender rate range, latest first message) and a summary line with ``uptime`` before and after.
 """
@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from common.zenoh_config import free_port
-from deploy.bench.joiner import PRIORITY, SCENARIO, TopicResult, nominal_rates, run_joiners
+from deploy.bench.joiner import JOIN_FAULTS, PRIORITY, SCENARIO, TopicResult, nominal_rates, run_joiners
 from deploy.run.topology import CLI
 
 
@@ -154,10 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{topic:20s} {nominal[topic]:8g} {100 * min(r.deliv for r in col):9.1f}% {100 * sent:16.1f}% "
               f"{span:>25s} {first:>10s}")
     ok = sum(all(r.ok for r in row) for row in rows)
-    join_bad = sum(any(r.fault in ("never", "late", "lost") for r in row) for row in rows)
+    join_bad = sum(any(r.fault in JOIN_FAULTS for r in row) for row in rows)
     print(f"{kind} {'--rt' if a.rt else '--no-rt'}: {ok}/{len(rows)} joins saw every topic at full rate; "
-          f"{join_bad} with a join fault (never/late/lost), {len(rows) - ok - join_bad} with only a sender off its "
-          f"rate; {not_started} trial(s) skipped (system not alive); uptime: {os.popen('uptime').read().strip()}")
+          f"{join_bad} with a join fault ({'/'.join(JOIN_FAULTS)}), {len(rows) - ok - join_bad} with only a sender "
+          f"off its rate; {not_started} trial(s) skipped (system not alive); "
+          f"uptime: {os.popen('uptime').read().strip()}")
     return 0 if ok == len(rows) else 1
 
 

@@ -63,6 +63,7 @@ TOL = 0.02  #: [-] full rate: at least 98 % delivered, the sender within 2 % of 
 SCENARIO = "loop"
 ZENOH_DIR = Path(__file__).resolve().parent.parent / "run" / "zenoh"
 GRACE_S = 2.0  #: [s] kept listening after the window, for messages of the window still on their way
+JOIN_FAULTS = ("never", "late", "lost", "stalled")  #: TopicResult.fault values that are the join's, not a node's
 PRIORITY = 30  #: SCHED_FIFO priority of the joiner process (deploy.faults.system.PROBE_PRIORITY's level)
 
 
@@ -103,16 +104,26 @@ class TopicResult:
         return self.got / self.sent if self.sent else 0.0
 
     @property
+    def span(self) -> float:
+        """[s] sender-clock time from the first to the last message of the window (0 with fewer than two)."""
+        return (self.sent - 1) / self.rate if self.rate else 0.0
+
+    @property
     def fault(self) -> str:
-        """"" at full rate; else what is wrong: ``never`` (nothing arrived), ``late`` (first after SETTLE_S),
-        ``lost`` (under 98 % delivered: the join's fault) or ``sender`` (the sender published under 98 % of
-        the nominal count in the window: a starved or stalled node, not the join)."""
+        """"" at full rate; else what is wrong. The join's faults: ``never`` (nothing arrived), ``late`` (the
+        first message after SETTLE_S), ``lost`` (under 98 % of the window's messages delivered, or none at all
+        in it), ``stalled`` (the stream stopped arriving within the window: its messages' stamps end more than
+        two periods, and 0.2 s, before the window does; the zenoh stall of docs/reliability.md looks like
+        this, every message up to it delivered). The node's: ``sender`` (it published under 98 % of the
+        nominal count in the window, less one, over the whole window: a starved node, not the join)."""
         if self.first is None:
             return "never"
         if self.first > SETTLE_S:
             return "late"
         if self.sent == 0 or self.deliv < 1 - TOL:
             return "lost"
+        if self.span < self.window - max(2 / self.nominal, 0.2):
+            return "stalled"
         if self.sent < (1 - TOL) * self.nominal * self.window - 1:
             return "sender"
         return ""
