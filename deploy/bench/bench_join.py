@@ -37,13 +37,14 @@ from deploy.run.topology import CLI
 class Run:
     """``remanip run`` as a child process (own process group), until :meth:`close`."""
 
-    def __init__(self, kind: str, rt: bool, telemetry: bool, workdir: Path) -> None:
+    def __init__(self, kind: str, rt: bool, telemetry: bool, workdir: Path, lowlatency: bool = False) -> None:
         self.kind, self.workdir = kind, workdir
         self.robot = f"join{os.getpid()}x{free_port() % 1000}"
         self.port = free_port(span=4)
         self.secure_dir = workdir / "certs" if kind == "secure" else None
         argv = [*CLI, "run", "--scenario", SCENARIO, "--port", str(self.port), "--robot", self.robot,
-                "--duration", "3600", "--status-every", "30", "--startup-timeout", "150", *([] if rt else ["--no-rt"])]
+                "--duration", "3600", "--status-every", "30", "--startup-timeout", "150", *([] if rt else ["--no-rt"]),
+                *(["--lowlatency"] if lowlatency else [])]
         if kind == "two-host":
             argv.append("--two-host")
         elif kind == "secure":
@@ -107,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--joiner-default", action="store_true",
                     help="mesh: join with Zenoh's default transport instead of the mesh's (for comparison)")
     ap.add_argument("--client", action="store_true", help="mesh: the joiner in client mode instead of a peer")
+    ap.add_argument("--lowlatency", action="store_true", help="run the system (and join) with --lowlatency")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the system (with's exit) when terminated
     kind = "two-host" if a.two_host else "secure" if a.secure else "mesh"
@@ -117,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     not_started = 0
     for trial in range(1, a.trials + 1):
         workdir = Path(tempfile.mkdtemp(prefix="remanip-join-"))
-        with Run(kind, a.rt, a.telemetry, workdir) as run:
+        with Run(kind, a.rt, a.telemetry, workdir, a.lowlatency) as run:
             try:
                 alive = run.wait_alive()
             except RuntimeError as e:
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             time.sleep(a.join_after)
             joins = run_joiners(kind, run.port, run.robot, run.secure_dir, a.joins, a.stagger, a.window, a.priority,
-                                a.joiner_default, a.telemetry, a.client)
+                                a.joiner_default, a.telemetry, a.client, a.lowlatency)
         for j, res in enumerate(joins, 1):
             rows.append(res)
             fails = [r for r in res if not r.ok]

@@ -134,8 +134,9 @@ class TopicResult:
 
 
 def joiner_config(kind: str, port: int, secure_dir: Path | None = None, default_transport: bool = False,
-                  client: bool = False) -> zenoh.Config:
-    """The outside session's configuration for a run of ``kind`` (mesh, two-host, secure) at ``port``."""
+                  client: bool = False, lowlatency: bool = False) -> zenoh.Config:
+    """The outside session's configuration for a run of ``kind`` (mesh, two-host, secure) at ``port``
+    (``lowlatency``: the run was started with ``--lowlatency``; the mesh always is)."""
     if kind == "mesh":
         cfg = zenoh.Config()
         keys = {"mode": "client" if client else "peer", "scouting/multicast/enabled": False, "listen/endpoints": [],
@@ -143,11 +144,11 @@ def joiner_config(kind: str, port: int, secure_dir: Path | None = None, default_
                 **({} if default_transport else JOINER)}
     elif kind == "two-host":
         cfg = zenoh.Config.from_file(str(ZENOH_DIR / "two_host" / "node.json5"))
-        keys = {"connect/endpoints": [tcp(LOOPBACK, port + 2)]}
+        keys = {"connect/endpoints": [tcp(LOOPBACK, port + 2)], **(JOINER if lowlatency else {})}
     elif kind == "secure":
         assert secure_dir is not None
         cfg = zenoh.Config.from_file(str(secure_dir / "launcher.json5"))
-        keys = {}
+        keys = dict(JOINER) if lowlatency else {}
     else:
         raise ValueError(f"kind must be mesh, two-host or secure, got {kind!r}")
     for k, v in keys.items():
@@ -210,7 +211,7 @@ def _child(a: argparse.Namespace) -> int:
 
     def one(k: int) -> None:
         cfg = joiner_config(a.kind, a.port, Path(a.secure_dir) if a.secure_dir else None, a.default_transport,
-                            a.client)
+                            a.client, a.lowlatency)
         res = measure_join(cfg, a.robot, nominal, a.window)
         with lock:
             out[k] = json.dumps([asdict(r) for r in res])
@@ -229,13 +230,13 @@ def _child(a: argparse.Namespace) -> int:
 
 def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None, joins: int = 1,
                 stagger: float = 0.0, window: float = 5.0, priority: int = PRIORITY, default_transport: bool = False,
-                telemetry: bool = False, client: bool = False) -> list[list[TopicResult]]:
+                telemetry: bool = False, client: bool = False, lowlatency: bool = False) -> list[list[TopicResult]]:
     """Run the joiner process against a running system; one list of :class:`TopicResult` per join."""
     argv = [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
             "--joins", str(joins), "--stagger", str(stagger), "--window", str(window), "--priority", str(priority),
             *(["--secure-dir", str(secure_dir)] if secure_dir else []),
             *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else []),
-            *(["--client"] if client else [])]
+            *(["--client"] if client else []), *(["--lowlatency"] if lowlatency else [])]
     timeout = joins * stagger + SETTLE_S + window + 60
     r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
     if r.returncode != 0:
@@ -255,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--priority", type=int, default=PRIORITY, help=f"SCHED_FIFO priority, 0: none (default {PRIORITY})")
     ap.add_argument("--default-transport", action="store_true", help="mesh: Zenoh's default transport (comparison)")
     ap.add_argument("--client", action="store_true", help="mesh: join in client mode (of the first node reached)")
+    ap.add_argument("--lowlatency", action="store_true", help="two-host, secure: the run uses --lowlatency")
     ap.add_argument("--scenario", default=SCENARIO, help=f"the run's scenario, for the nominal rates ({SCENARIO})")
     ap.add_argument("--telemetry", action="store_true", help="the run has a telemetry bridge (telemetry/health)")
     return _child(ap.parse_args(argv))
