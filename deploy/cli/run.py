@@ -143,13 +143,15 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                     "(two_host/router_rt, two_host/router_linux)."),
         listen: list[str] | None = _LISTEN, connect: list[str] | None = _CONNECT,
         lowlatency: bool = _LOWLAT, parent_pid: int | None = _PARENT,
+        rt_priority: int | None = typer.Option(None, "--rt-priority", help="SCHED_FIFO priority (1-99) for every "
+                                               "thread of the router, where permitted (default: none)."),
     ) -> None:
         """A Zenoh router (zenoh-python in router mode: no zenohd binary needed) until SIGINT/SIGTERM."""
         from deploy.run.process import serve_router
 
         try:
             code = serve_router(profile, tuple(listen) if listen else None, tuple(connect) if connect else None,
-                                parent_pid=parent_pid, lowlatency=lowlatency)
+                                parent_pid=parent_pid, lowlatency=lowlatency, rt_priority=rt_priority)
         except RemanipError as e:
             fail(str(e))
         raise typer.Exit(code)

@@ -337,8 +337,12 @@ def serve_kind(kind: str, scenario, bus_opts: BusOptions, **kw) -> int:
 
 
 def serve_router(profile: str, listen: tuple[str, ...] | None = None, connect: tuple[str, ...] | None = None,
-                 parent_pid: int | None = None, name: str = "router", lowlatency: bool = False) -> int:
-    """A Zenoh router (zenoh-python in router mode, for hosts without a zenohd binary) until a signal; returns 0."""
+                 parent_pid: int | None = None, name: str = "router", lowlatency: bool = False,
+                 rt_priority: int | None = None) -> int:
+    """A Zenoh router (zenoh-python in router mode, for hosts without a zenohd binary) until a signal; returns 0.
+
+    ``rt_priority``: SCHED_FIFO at that priority before the session opens, so that every Zenoh thread (created
+    by the open) inherits it (a notice where not permitted)."""
     import zenoh
 
     from common.zenoh_config import zenoh_config
@@ -346,6 +350,12 @@ def serve_router(profile: str, listen: tuple[str, ...] | None = None, connect: t
     stopper = Stopper(name).install()
     if parent_pid is not None:
         die_with_parent(parent_pid)
+    if rt_priority is not None:
+        from rt_arm.realtime import set_fifo
+
+        notice = set_fifo(rt_priority)
+        if notice:
+            say(name, notice)
     cfg = zenoh_config(resolve_profile(profile), listen, connect, lowlatency=lowlatency)
     mode = cfg.get_json("mode").strip('"')
     if mode != "router":

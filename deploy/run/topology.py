@@ -44,6 +44,10 @@ ROUTER_STAGE = 3
 #: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
 #: seconds later, and recorded a 0.1 m "error" the arm never had)
 RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
+#: SCHED_FIFO priority of the routers with --rt: they carry the 1 kHz loop in the two-host and secured profiles;
+#: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
+#: answered a fraction of the joint states (docs/reliability.md, "A late joiner got nothing"); below the loops
+ROUTER_PRIORITY = 45
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
 
 
@@ -165,6 +169,7 @@ def _two_host(opts: RunOptions) -> Topology:
 
     bus_of = {n: client(rt_local) for n in RT_HOST} | {n: client(linux_local) for n in LINUX_HOST}
     low = ["--lowlatency"] if opts.lowlatency else []
+    low += ["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else []
     routers = [
         Spec("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", rt_local, "--listen", link,
                                  *low], "router", ROUTER_STAGE, ready_port=port),
@@ -188,8 +193,9 @@ def _secure(opts: RunOptions) -> Topology:
         return BusOptions(robot=opts.robot, profile=str(files[name]), lowlatency=opts.lowlatency)
 
     router = Spec("router", CLI + ["router", "--profile", str(files[secure.ROUTER]),
-                                   *(["--lowlatency"] if opts.lowlatency else [])], "router", ROUTER_STAGE,
-                  ready_port=port)
+                                   *(["--lowlatency"] if opts.lowlatency else []),
+                                   *(["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else [])],
+                  "router", ROUTER_STAGE, ready_port=port)
     return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
                     client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
                     attach_bus=client("telemetry"))
