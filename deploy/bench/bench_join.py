@@ -43,7 +43,7 @@ class Run:
         self.port = free_port(span=4)
         self.secure_dir = workdir / "certs" if kind == "secure" else None
         argv = [*CLI, "run", "--scenario", SCENARIO, "--port", str(self.port), "--robot", self.robot,
-                "--duration", "3600", "--status-every", "30", "--startup-timeout", "150", *([] if rt else ["--no-rt"]),
+                "--duration", "3600", "--status-every", "1", "--startup-timeout", "150", *([] if rt else ["--no-rt"]),
                 *(["--lowlatency"] if lowlatency else [])]
         if kind == "two-host":
             argv.append("--two-host")
@@ -57,11 +57,14 @@ class Run:
                                          start_new_session=True)
 
     def wait_alive(self, timeout: float = 200.0) -> float:
-        """Wait for the launcher's "all alive after" line; returns the seconds it reports."""
+        """Wait for the launcher's "all alive after" line, then for its first status line with ground truth (the
+        plant's loop running: on a machine at load 50 it started seconds after the tokens); returns the seconds
+        the launcher reports for "all alive"."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            m = re.search(r"all alive after ([0-9.]+) s", self.log.read_text(errors="replace"))
-            if m:
+            text = self.log.read_text(errors="replace")
+            m = re.search(r"all alive after ([0-9.]+) s", text)
+            if m and re.search(r"^t +[0-9.]+ s", text[m.end():], re.MULTILINE):
                 return float(m.group(1))
             if self.proc.poll() is not None:
                 break
