@@ -17,6 +17,10 @@ Three topologies, all on this machine:
   "linux" host (base, telemetry, the launcher), each node a client of its host's router, the
   routers linked on one port standing for the inter-host link. On two real machines the same
   profile files run with their own addresses (docs/operations.md, "Two hosts").
+
+With ``--rt`` the routers of both router profiles run at SCHED_FIFO :data:`ROUTER_PRIORITY` (they carry the
+1 kHz loop and whatever a joiner subscribes to). An outside process joins with the run's transport
+(:meth:`Topology.attach_args`; docs/messages.md, "Joining from outside").
 """
 
 from __future__ import annotations
