@@ -113,16 +113,17 @@ class TopicResult:
         """"" at full rate; else what is wrong. The join's faults: ``never`` (nothing arrived), ``late`` (the
         first message after SETTLE_S), ``lost`` (under 98 % of the window's messages delivered, or none at all
         in it), ``stalled`` (the stream stopped arriving within the window: its messages' stamps end more than
-        two periods, and 0.2 s, before the window does; the zenoh stall of docs/reliability.md looks like
-        this, every message up to it delivered). The node's: ``sender`` (it published under 98 % of the
-        nominal count in the window, less one, over the whole window: a starved node, not the join)."""
+        two periods (at the lower of the nominal rate and the one seen) and 0.2 s before the window does; the
+        zenoh stall of docs/reliability.md looks like this, every message up to it delivered). The node's:
+        ``sender`` (it published under 98 % of the nominal count in the window, less one, over the whole
+        window: a starved node, not the join)."""
         if self.first is None:
             return "never"
         if self.first > SETTLE_S:
             return "late"
         if self.sent == 0 or self.deliv < 1 - TOL:
             return "lost"
-        if self.span < self.window - max(2 / self.nominal, 0.2):
+        if self.span < self.window - max(2 / min(self.nominal, self.rate or self.nominal), 0.2):
             return "stalled"
         if self.sent < (1 - TOL) * self.nominal * self.window - 1:
             return "sender"
