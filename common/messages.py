@@ -14,6 +14,7 @@ Keys a receiver does not know are ignored (forward compatibility within a versio
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -21,6 +22,7 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
+from common.compiled_codec import compile_decoder, compile_encoder
 from common.errors import MessageError
 
 SCHEMA_VERSION = 1
@@ -206,21 +208,25 @@ def message_type(topic: str) -> type[Message]:
 # ---------------------------------------------------------------- encoding
 
 def to_wire(msg: Message) -> dict[str, Any]:
-    """The msgpack-ready map of ``msg`` (header included)."""
-    d: dict[str, Any] = {"v": SCHEMA_VERSION, "seq": msg.seq, "stamp": msg.stamp, "sender": msg.sender}  # type: ignore[attr-defined]
-    for name, kind in msg.SPEC.items():
-        val = getattr(msg, name)
-        if isinstance(kind, tuple):
-            val = val.tolist() if isinstance(val, np.ndarray) else [float(x) for x in val]
-        elif kind == F:
-            val = float(val)
-        d[name] = val
-    return d
+    """The msgpack-ready map of ``msg`` (header, then the SPEC fields in order; vectors as lists of floats)."""
+    cls = type(msg)
+    fn = _ENCODERS.get(cls)
+    if fn is None:
+        fn = _ENCODERS[cls] = compile_encoder(cls, cls.SPEC, SCHEMA_VERSION, F)
+    return fn(msg)
+
+
+_ENCODERS: dict[type, Callable[[Message], dict[str, Any]]] = {}
+_packers = threading.local()  #: one reused msgpack.Packer per thread (a Packer is not thread-safe)
 
 
 def encode(msg: Message) -> bytes:
     """Serialise ``msg`` to msgpack bytes."""
-    return msgpack.packb(to_wire(msg), use_bin_type=True)
+    try:
+        pack = _packers.pack
+    except AttributeError:
+        pack = _packers.pack = msgpack.Packer(use_bin_type=True).pack
+    return pack(to_wire(msg))
 
 
 # ---------------------------------------------------------------- decoding
@@ -349,7 +355,24 @@ def _plan(cls: type[Message]) -> tuple[tuple[str, Callable[[str, Any], Any], str
 
 
 def from_wire(cls: type[Message], d: Any) -> Message:
-    """Validate a decoded map ``d`` as a ``cls`` message; raises MessageError."""
+    """Validate a decoded map ``d`` as a ``cls`` message; raises MessageError.
+
+    The compiled fast path (``common.compiled_codec``) accepts what this plan accepts and hands everything
+    else to :func:`validate`, the reference, for the verdict and the reason."""
+    fn = _DECODERS.get(cls, _UNCOMPILED)
+    if fn is _UNCOMPILED:
+        fn = _DECODERS[cls] = compile_decoder(cls, _HEADER, cls.SPEC, SCHEMA_VERSION,
+                                              {"float": F, "uint": I, "bool": B, "str": S}, MAX_STR, validate)
+    return validate(cls, d) if fn is None else fn(d)
+
+
+_DECODERS: dict[type, Callable[[Any], Message] | None] = {}
+_UNCOMPILED = object()
+
+
+def validate(cls: type[Message], d: Any) -> Message:
+    """The reference validator: check a decoded map ``d`` field by field as a ``cls`` message; raises
+    MessageError (the definition of what the wire accepts, docs/messages.md)."""
     if type(d) is not dict:
         raise MessageError("format", "payload is not a msgpack map")
     v = d.get("v")

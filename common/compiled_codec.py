@@ -1,0 +1,97 @@
+"""The fast path of the message codec: one generated function per message type (docs/performance.md).
+
+``common.messages`` defines the wire schema (each type's ``SPEC``) and its reference validator, a plan of
+one checker per field that builds a dict of keyword arguments. That plan is the *definition*; this module
+compiles, once per type, two straight-line functions with the same behaviour and no per-field calls:
+
+- :func:`compile_encoder`: the msgpack-ready map in one dict display (same keys, same order, same values as
+  ``to_wire``, so the bytes are identical);
+- :func:`compile_decoder`: one validation pass over the decoded map that builds the message directly.
+  It only *accepts*: on anything it does not accept at once (a missing key, a wrong type, a sum of a
+  vector that is not finite...) it calls the reference validator, which gives the verdict, the reason
+  and the detail. So every refusal is the reference's own, and an input the fast path accepts is one the
+  reference accepts with the same fields (checked by ``tests/common/test_compiled_codec.py``).
+
+The vector test is ``NUMBERS.issuperset(map(type, val))`` (every element a float or an int, never a bool,
+in one C-level pass) then ``isfinite(sum(val))`` (NaN and inf propagate through a sum; a sum that
+overflows sends the vector to the reference, which looks at the elements one by one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+NUMBERS = frozenset((float, int))  #: element types of a number vector (bool is its own type: refused)
+
+
+def compile_encoder(cls: type, spec: dict[str, Any], version: int, float_kind: str) -> Callable[[Any], dict]:
+    """``to_wire`` of ``cls`` as one dict display: header, then the ``spec`` fields in order."""
+    items = ['"v": _V', '"seq": m.seq', '"stamp": m.stamp', '"sender": m.sender']
+    for name, kind in spec.items():
+        if isinstance(kind, tuple):
+            items.append(f'"{name}": _vec(m.{name})')
+        elif kind == float_kind:
+            items.append(f'"{name}": _float(m.{name})')
+        else:
+            items.append(f'"{name}": m.{name}')
+    src = f"def to_wire_{cls.__name__}(m):\n    return {{{', '.join(items)}}}\n"
+    ns: dict[str, Any] = {"_V": version, "_vec": _vec, "_float": float}
+    exec(compile(src, f"<encoder {cls.__name__}>", "exec"), ns)  # noqa: S102 - source built from SPEC only
+    return ns[f"to_wire_{cls.__name__}"]
+
+
+def _vec(val: Any) -> list:
+    return val.tolist() if type(val) is np.ndarray else [float(x) for x in val]
+
+
+def compile_decoder(cls: type, header: tuple[tuple[str, str], ...], spec: dict[str, Any], version: int,
+                    kinds: dict[str, str], max_str: int,
+                    reference: Callable[[type, Any], Any]) -> Callable[[Any], Any] | None:
+    """One accepting pass over a decoded map, building ``cls``; anything else goes to ``reference(cls, d)``.
+
+    ``kinds`` names the scalar kinds: ``{"float": F, "uint": I, "bool": B, "str": S}``; a type with a
+    field of any other scalar kind (Health's maps) gets no fast path (None).
+    """
+    fields = (*header, *spec.items())
+    lines = [f"def from_wire_{cls.__name__}(d):",
+             "    if type(d) is not dict:",
+             "        return _ref(_cls, d)",
+             "    v = d.get('v')",
+             "    if type(v) is not int or v != _VERSION:",
+             "        return _ref(_cls, d)",
+             "    try:"]
+    lines += [f"        x{i} = d[{name!r}]" for i, (name, _k) in enumerate(fields)]
+    lines += ["    except KeyError:", "        return _ref(_cls, d)"]
+    args = []
+    for i, (name, kind) in enumerate(fields):
+        x = f"x{i}"
+        if isinstance(kind, tuple):
+            k, n = kind
+            length = f"len({x}) != {n}" if k == "v" else f"len({x}) > {n}"
+            lines.append(f"    if type({x}) is not list or {length} or not _NUMBERS.issuperset(map(type, {x}))"
+                         f" or not _isfinite(sum({x})):")
+            args.append(f"{name}=_array({x}, dtype=float)")
+        elif kind == kinds["float"]:
+            lines.append(f"    if (type({x}) is not float and type({x}) is not int) or not _isfinite({x}):")
+            args.append(f"{name}=float({x})")
+        elif kind == kinds["uint"]:
+            lines.append(f"    if type({x}) is not int or {x} < 0:")
+            args.append(f"{name}={x}")
+        elif kind == kinds["bool"]:
+            lines.append(f"    if type({x}) is not bool:")
+            args.append(f"{name}={x}")
+        elif kind == kinds["str"]:
+            lines.append(f"    if type({x}) is not str or len({x}) > {max_str}:")
+            args.append(f"{name}={x}")
+        else:
+            return None
+        lines.append("        return _ref(_cls, d)")
+    lines.append(f"    return _cls({', '.join(args)})")
+    ns: dict[str, Any] = {"_cls": cls, "_ref": reference, "_VERSION": version,
+                          "_NUMBERS": NUMBERS, "_isfinite": math.isfinite, "_array": np.array}
+    exec(compile("\n".join(lines) + "\n", f"<decoder {cls.__name__}>", "exec"), ns)  # noqa: S102 - from SPEC only
+    return ns[f"from_wire_{cls.__name__}"]
