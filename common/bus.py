@@ -79,21 +79,23 @@ class Slot:
 class Publisher:
     """Stamps and numbers messages of one topic, then hands them to the bus."""
 
-    __slots__ = ("topic", "_bus", "_sender", "seq")
+    __slots__ = ("topic", "_bus", "_sender", "seq", "_now", "_send")
 
     def __init__(self, bus: "Bus", topic: str, sender: str) -> None:
         self.topic = topic
         self._bus = bus
         self._sender = sender
         self.seq = 0
+        self._now = bus.clock.now  # bound once: put runs 1000 times a second
+        self._send = bus._send
 
     def put(self, msg: Message) -> Message:
         """Fill the header (seq, stamp = clock now, sender) and publish; returns ``msg``."""
-        self.seq += 1
-        msg.seq = self.seq  # type: ignore[attr-defined]
-        msg.stamp = self._bus.clock.now()  # type: ignore[attr-defined]
+        self.seq = seq = self.seq + 1
+        msg.seq = seq  # type: ignore[attr-defined]
+        msg.stamp = self._now()  # type: ignore[attr-defined]
         msg.sender = self._sender  # type: ignore[attr-defined]
-        self._bus._send(self.topic, msg)
+        self._send(self.topic, msg)
         return msg
 
 
@@ -191,18 +193,19 @@ class Bus:
 
     def _deliver(self, topic: str, msg: Message) -> None:
         key = (topic, msg.sender)  # type: ignore[attr-defined]
-        prev = self._last.get(key)
+        last = self._last
+        prev = last.get(key)
         seq, stamp, now = msg.seq, msg.stamp, self.clock.now()  # type: ignore[attr-defined]
         if prev is not None and seq != prev[0] + 1:  # not the next one: old (dropped), restarted, or after a gap
-            last, last_stamp, last_rx = prev
-            if seq > last:
-                self.missed[topic] += seq - last - 1
-            elif restarted(seq, last, stamp, last_stamp, now - last_rx):
+            last_seq, last_stamp, last_rx = prev
+            if seq > last_seq:
+                self.missed[topic] += seq - last_seq - 1
+            elif restarted(seq, last_seq, stamp, last_stamp, now - last_rx):
                 self.restarts[topic] += 1
             else:
-                self.drop(topic, "duplicate" if seq == last else "reordered", f"seq {seq} after {last}")
+                self.drop(topic, "duplicate" if seq == last_seq else "reordered", f"seq {seq} after {last_seq}")
                 return
-        self._last[key] = (seq, stamp, now)
+        last[key] = (seq, stamp, now)
         self.received[topic] += 1
         slot = self._slots.get(topic)
         if slot is not None:

@@ -12,13 +12,15 @@ compiles, once per type, two straight-line functions with the same behaviour and
   and the detail. So every refusal is the reference's own, and an input the fast path accepts is one the
   reference accepts with the same fields (checked by ``tests/common/test_compiled_codec.py``).
 
-The vector test is ``NUMBERS.issuperset(map(type, val))`` (every element a float or an int, never a bool,
-in one C-level pass) then ``isfinite(sum(val))`` (NaN and inf propagate through a sum; a sum that
-overflows sends the vector to the reference, which looks at the elements one by one).
+The vector test is a type loop (up to 16 elements) or ``NUMBERS.issuperset(map(type, val))`` (longer ones, one
+C-level pass): every element a float or an int, never a bool; then ``isfinite(sum(val))`` (NaN and inf
+propagate through a sum; a sum that overflows sends the vector to the reference, which looks at the elements
+one by one).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import Any
@@ -72,9 +74,14 @@ def compile_decoder(cls: type, header: tuple[tuple[str, str], ...], spec: dict[s
         if isinstance(kind, tuple):
             k, n = kind
             length = f"len({x}) != {n}" if k == "v" else f"len({x}) > {n}"
-            lines.append(f"    if type({x}) is not list or {length} or not _NUMBERS.issuperset(map(type, {x}))"
-                         f" or not _isfinite(sum({x})):")
-            args.append(f"{name}=_array({x}, dtype=float)")
+            if k == "v" and n <= 16:  # short: an inline type loop is cheaper than a set test
+                lines += [f"    if type({x}) is not list or {length}:", "        return _ref(_cls, d)",
+                          f"    for e in {x}:", "        if type(e) is not float and type(e) is not int:",
+                          "            return _ref(_cls, d)", f"    if not _isfinite(sum({x})):"]
+            else:
+                lines.append(f"    if type({x}) is not list or {length} or not _NUMBERS.issuperset(map(type, {x}))"
+                             f" or not _isfinite(sum({x})):")
+            args.append(f"{name}=_array({x}, _F64)")
         elif kind == kinds["float"]:
             lines.append(f"    if (type({x}) is not float and type({x}) is not int) or not _isfinite({x}):")
             args.append(f"{name}=float({x})")
@@ -90,8 +97,13 @@ def compile_decoder(cls: type, header: tuple[tuple[str, str], ...], spec: dict[s
         else:
             return None
         lines.append("        return _ref(_cls, d)")
-    lines.append(f"    return _cls({', '.join(args)})")
+    order = [f.name for f in dataclasses.fields(cls)]  # positional: a third of the keyword call's cost
+    by_name = dict(arg.split("=", 1) for arg in args)
+    if set(order) != set(by_name):
+        return None  # a field outside the header and SPEC (none today): keep to the reference
+    lines.append(f"    return _cls({', '.join(by_name[f] for f in order)})")
     ns: dict[str, Any] = {"_cls": cls, "_ref": reference, "_VERSION": version,
-                          "_NUMBERS": NUMBERS, "_isfinite": math.isfinite, "_array": np.array}
+                          "_NUMBERS": NUMBERS, "_isfinite": math.isfinite, "_array": np.array,
+                          "_F64": np.dtype(np.float64)}
     exec(compile("\n".join(lines) + "\n", f"<decoder {cls.__name__}>", "exec"), ns)  # noqa: S102 - from SPEC only
     return ns[f"from_wire_{cls.__name__}"]
