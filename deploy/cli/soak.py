@@ -22,7 +22,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         scenario: str = typer.Option("loop", "--scenario", "-s", help="Shipped scenario name or TOML file (one "
                                      "that repeats: loop)."),
         json_file: Path | None = typer.Option(None, "--json", help="Write the whole report (series included) here."),
-        rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall for plant, arm and the floors."),
+        rt: bool = typer.Option(True, "--rt/--no-rt", help="SCHED_FIFO and mlockall for plant, arm and the floors "
+                                "(on by default, as for remanip run: the soak measures run's default set-up)."),
         lowlatency: bool = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (already the mesh "
                                         "profile's; this adds it on any profile)."),
         pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "

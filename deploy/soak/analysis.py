@@ -20,6 +20,7 @@ from deploy.soak.checks import (
     TARGETS,
     TELEMETRY_RECEIVES,
 )
+from deploy.soak.figures import TARGETS_15, figures
 
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
 #: [-] a check: each receiver accepts at least 80 % of the rate its sender publishes (a stream that stops shows
@@ -196,7 +197,11 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
     target("loop_latency", ll["p50"] / pp["p50"] if ll and pp and pp["p50"] and ll["n"] else None, 1.5)
     target("cpu", cpu_total / 100.0 if system else None, 1.0)
     target("real_time", rtr, 0.99, below=False)
-    return {"scenario": sc.name, "repeat": sc.repeat, "duration": opts.duration, "window_s": t_end - opts.warmup_s,
+    figs = figures(tasks, procs, fl, rtr)
+    for name, (key, limit, scale, rule) in TARGETS_15.items():
+        target(name, figs[key] * scale if figs[key] is not None else None, limit, what=rule)
+    return {"figures": figs, "scenario": sc.name, "repeat": sc.repeat, "duration": opts.duration,
+            "window_s": t_end - opts.warmup_s,
             "outcome": {"code": outcome.code, "reason": outcome.reason, "wall_s": outcome.wall_s},
             "children": children, "tasks": tasks, "loss": loss, "processes": procs, "cpu_total": cpu_total,
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
@@ -227,7 +232,8 @@ def table(rep: dict) -> str:
     opts = rep["options"]
     L.append(f"soak: scenario {rep['scenario']}, {rep['duration']:g} s, window {rep['window_s']:.0f} s after "
              f"{opts['warmup_s']:g} s warm-up; load average {rep['environment']['load_before'][0]:.2f} before, "
-             f"{rep['environment']['load_after'][0]:.2f} after; {rep['outcome']['reason']}")
+             f"{rep['environment']['load_after'][0]:.2f} after; {rep['outcome']['reason']}; "
+             f"{'--rt' if opts.get('rt') else '--no-rt'}")
     L.append(f"\n{'task lateness [us]':28s}{'p50':>9s}{'p99':>9s}{'p99.9':>9s}{'max':>9s}{'overrun':>9s}"
              f"{'exec p50':>9s}{'exec p99':>9s}{'p99/floor':>10s}")
     for k, r in rep["tasks"].items():

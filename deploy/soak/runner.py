@@ -45,7 +45,7 @@ class SoakOptions:
 
     scenario: str = "loop"  #: shipped name or TOML file; should repeat (``repeat = true``)
     duration: float = 60.0  #: [s] of the system, once every node is alive
-    rt: bool = False  #: SCHED_FIFO, mlockall for plant and arm (and the floors)
+    rt: bool = True  #: SCHED_FIFO, mlockall for plant and arm (and the floors); on, as ``remanip run``'s default
     lowlatency: bool = False  #: Zenoh low-latency transport (system and ping-pong)
     pid_trigger: str | None = None  #: override ArmParams.pid_trigger ("joint_state" | "clock")
     tune: dict | None = None  #: REMANIP_TUNING for the children (deploy.run.process.tuning)
