@@ -3,8 +3,10 @@
 The CPU time (``time.thread_time``: this thread only, so other processes on a shared machine cost it little)
 of each stage of the plant's step and of the arm's answer, measured on the real nodes of the ``loop`` scenario
 (``deploy.factory.make_node``) on real Zenoh sessions (a plant and an arm session in this process, connected over
-loopback TCP, so a put is a real send). Each figure is the best of ``--repeat`` batches of ``--n`` calls, in
-microseconds per call. The whole step and the whole answer are timed in the distributed run (``remanip soak``:
+loopback TCP, so a put is a real send). Two figures per stage, in microseconds per call: back to
+back (the best of ``--repeat`` batches of ``--n`` calls: warm caches) and paced (the median of ``--paced`` calls,
+each after a 0.8 ms sleep, as the 1 kHz loop runs them: what the stage costs when the machine ran other work
+between two calls). The whole step and the whole answer are timed in the distributed run (``remanip soak``:
 exec p50), not here: with both nodes in one process a put wakes the other node's callback thread in this
 process. What a message costs there beyond these stages (the GIL hand-over between Zenoh's callback thread and
 the loop, wake-ups, preemption) is the difference (docs/performance.md, "Cost per message").
@@ -40,6 +42,18 @@ def cost(fn: Callable[[], object], n: int, repeat: int) -> float:
     return best * 1e6
 
 
+def paced(fn: Callable[[], object], n: int, period: float = 1e-3) -> float:
+    """[us] median CPU time of one call of ``fn`` called once per ``period`` [s], as the 1 kHz loop calls it:
+    a sleep before every call, so the call finds the caches as the loop does (other processes ran meanwhile)."""
+    out = []
+    for _ in range(n):
+        time.sleep(period * 0.8)
+        t0 = time.thread_time()
+        fn()
+        out.append(time.thread_time() - t0)
+    return float(np.median(out)) * 1e6
+
+
 def wrapped(fn: Callable[[], None], lock: object, stats: TaskStats, clock: Callable[[], float]) -> Callable[[], None]:
     """``fn`` as the runners call it: under the node lock, timed, recorded (common.node)."""
     def run() -> None:
@@ -54,6 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=2000, help="calls per batch")
     ap.add_argument("--repeat", type=int, default=5, help="batches (the best is kept)")
+    ap.add_argument("--paced", type=int, default=500, help="calls paced at 1 kHz per stage (the median is kept)")
     a = ap.parse_args(argv)
     sc = resolve("loop")
     port = free_port()
@@ -81,35 +96,37 @@ def main(argv: list[str] | None = None) -> None:
         js_live = arm.js.value  # a real one: fresh stamp and receive time, so the arm answers it
         q, dq = js.q.tolist(), js.dq.tolist()
         stats = TaskStats("x", 0.001)
-        rows = [
+        stages = [
             ("plant step, 1 kHz (main thread)", None),
-            ("  physics: one Arm substep (pin.aba, friction, stops)", cost(arm_q._substep, n, r)),
-            ("  JointState built (q, dq copied)", cost(lambda: JointState(arm_q.q.copy(), arm_q.dq.copy()), n, r)),
-            ("  encode (to_wire + msgpack)", cost(lambda: encode(js), n, r)),
-            ("  zenoh put of the bytes", cost(lambda: raw_js.put(js_bytes), n, r)),
+            ("  physics: one Arm substep (pin.aba, friction, stops)", arm_q._substep),
+            ("  JointState built (q, dq copied)", lambda: JointState(arm_q.q.copy(), arm_q.dq.copy())),
+            ("  encode (to_wire + msgpack)", lambda: encode(js)),
+            ("  zenoh put of the bytes", lambda: raw_js.put(js_bytes)),
             ("  the runner's wrapper (node lock, two clock reads, TaskStats.record)",
-             cost(wrapped(_nothing, plant.lock, stats, clock.now), n, r)),
+             wrapped(_nothing, plant.lock, stats, clock.now)),
             ("torque received by the plant (Zenoh's callback thread)", None),
-            ("  decode + validate JointTorque", cost(lambda: decode(JointTorque, jt_bytes), n, r)),
-            ("  _on_torque body (clip, watchdog, latency)", cost(lambda: plant._on_torque(jt), n, r)),
+            ("  decode + validate JointTorque", lambda: decode(JointTorque, jt_bytes)),
+            ("  _on_torque body (clip, watchdog, latency)", lambda: plant._on_torque(jt)),
             ("arm answer to a joint state (Zenoh's callback thread)", None),
-            ("  decode + validate JointState", cost(lambda: decode(JointState, js_bytes), n, r)),
-            ("  PID step (6 joints, floats)", cost(lambda: arm.pid.step(arm.q_set, q, dq, arm.tau_ff), n, r)),
-            ("  JointTorque built", cost(lambda: JointTorque(tau=np.array(q), js_seq=5, brake=False), n, r)),
-            ("  encode", cost(lambda: encode(jt), n, r)),
-            ("  zenoh put of the bytes", cost(lambda: raw_jt.put(jt_bytes), n, r)),
-            ("  the whole answer: ArmNode._pid (PID, JointTorque, encode, put)", cost(lambda: arm._pid(js_live), n, r)),
+            ("  decode + validate JointState", lambda: decode(JointState, js_bytes)),
+            ("  PID step (6 joints, floats)", lambda: arm.pid.step(arm.q_set, q, dq, arm.tau_ff)),
+            ("  JointTorque built", lambda: JointTorque(tau=np.array(q), js_seq=5, brake=False)),
+            ("  encode", lambda: encode(jt)),
+            ("  zenoh put of the bytes", lambda: raw_jt.put(jt_bytes)),
+            ("  the whole answer: ArmNode._pid (PID, JointTorque, encode, put)", lambda: arm._pid(js_live)),
             ("the bus receive path (common.bus, a latest-value slot, no callback)", None),
-            ("  _receive_bytes: decode + validate + seq rule + slot", cost(_receiver(js, n * r), n, r)),
+            ("  _receive_bytes: decode + validate + seq rule + slot", _receiver(js, n * r + a.paced)),
         ]
+        rows = [(label, None if fn is None else (cost(fn, n, r), paced(fn, a.paced))) for label, fn in stages]
     finally:
         pbus.close()
         abus.close()
     load = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    print(f"CPU per message [us, thread time, best of {a.repeat} x {a.n}] (load average {load}, "
-          f"{os.cpu_count()} CPUs)")
+    print(f"CPU per message [us, thread time] (load average {load}, {os.cpu_count()} CPUs): back to back (best "
+          f"of {a.repeat} x {a.n}) and paced at 1 kHz (median of {a.paced}, a sleep before each call)")
+    print(f"  {'':72s}{'b2b':>8s}{'paced':>8s}")
     for label, us in rows:
-        print(f"  {label:72s}" + ("" if us is None else f"{us:8.2f}"))
+        print(f"  {label:72s}" + ("" if us is None else f"{us[0]:8.2f}{us[1]:8.2f}"))
 
 
 def _nothing() -> None:
