@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from common.clock import Clock, VirtualClock
 from common.errors import BusError, MessageError
-from common.messages import Message, decode, encode, message_type
+from common.messages import Message, decoder, encode, message_type
 
 log = logging.getLogger("remanip.bus")
 
@@ -111,6 +111,7 @@ class Bus:
         self._publishers: list[Publisher] = []
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
+        self._decoders: dict[str, Callable[[bytes], Message]] = {}  #: topic -> messages.decoder of its type
         #: (topic, sender) -> (seq, sender's stamp, time accepted on this receiver's clock) of its last accepted message
         self._last: dict[tuple[str, str], tuple[int, float, float]] = {}
         self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted (lower seq)
@@ -184,8 +185,11 @@ class Bus:
 
     def _receive_bytes(self, topic: str, data: bytes) -> None:
         """Decode, validate and deliver wire bytes; invalid input is counted, never raised."""
+        dec = self._decoders.get(topic)
+        if dec is None:
+            dec = self._decoders[topic] = decoder(message_type(topic))
         try:
-            msg = decode(message_type(topic), data)
+            msg = dec(data)
         except MessageError as e:
             self.drop(topic, e.reason, e.detail)
             return

@@ -359,11 +359,17 @@ def from_wire(cls: type[Message], d: Any) -> Message:
 
     The compiled fast path (``common.compiled_codec``) accepts what this plan accepts and hands everything
     else to :func:`validate`, the reference, for the verdict and the reason."""
+    fn = _compiled(cls)
+    return validate(cls, d) if fn is None else fn(d)
+
+
+def _compiled(cls: type[Message]) -> Callable[[Any], Message] | None:
+    """The compiled decoder of ``cls`` (made on first use), None for a type the compiler leaves to the reference."""
     fn = _DECODERS.get(cls, _UNCOMPILED)
     if fn is _UNCOMPILED:
         fn = _DECODERS[cls] = compile_decoder(cls, _HEADER, cls.SPEC, SCHEMA_VERSION,
                                               {"float": F, "uint": I, "bool": B, "str": S}, MAX_STR, validate)
-    return validate(cls, d) if fn is None else fn(d)
+    return fn  # type: ignore[return-value]
 
 
 _DECODERS: dict[type, Callable[[Any], Message] | None] = {}
@@ -389,10 +395,29 @@ def validate(cls: type[Message], d: Any) -> Message:
 
 def decode(cls: type[Message], data: bytes | bytearray | memoryview) -> Message:
     """Parse and validate msgpack ``data`` as a ``cls`` message; raises only MessageError."""
-    if len(data) > MAX_PAYLOAD:
-        raise MessageError("size", f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD}")
-    try:
-        d = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
-    except Exception as e:  # msgpack raises many types (ExtraData, ValueError, TypeError...)
-        raise MessageError("format", f"not valid msgpack: {type(e).__name__}") from None
-    return from_wire(cls, d)
+    dec = _BYTE_DECODERS.get(cls)
+    if dec is None:
+        dec = _BYTE_DECODERS[cls] = decoder(cls)
+    return dec(data)
+
+
+_BYTE_DECODERS: dict[type, Callable[[bytes | bytearray | memoryview], Message]] = {}
+
+
+def decoder(cls: type[Message]) -> Callable[[bytes | bytearray | memoryview], Message]:
+    """``decode(cls, data)`` as one function of ``data`` (a receiver binds it once per topic): the size limit,
+    msgpack's parse, then the compiled validation pass of ``cls`` (the reference where there is none)."""
+    fast = _compiled(cls)
+    check: Callable[[Any], Message] = fast if fast is not None else (lambda d: validate(cls, d))
+    unpackb = msgpack.unpackb
+
+    def decode_bytes(data: bytes | bytearray | memoryview) -> Message:
+        if len(data) > MAX_PAYLOAD:
+            raise MessageError("size", f"payload of {len(data)} bytes exceeds {MAX_PAYLOAD}")
+        try:
+            d = unpackb(data, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+        except Exception as e:  # msgpack raises many types (ExtraData, ValueError, TypeError...)
+            raise MessageError("format", f"not valid msgpack: {type(e).__name__}") from None
+        return check(d)
+
+    return decode_bytes
