@@ -47,7 +47,7 @@ def compile_encoder(cls: type, spec: dict[str, Any], version: int, float_kind: s
 
 
 def _vec(val: Any) -> list:
-    return val.tolist() if type(val) is np.ndarray else [float(x) for x in val]
+    return val.tolist() if isinstance(val, np.ndarray) else [float(x) for x in val]  # as the reference to_wire
 
 
 def compile_decoder(cls: type, header: tuple[tuple[str, str], ...], spec: dict[str, Any], version: int,
