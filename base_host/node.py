@@ -16,7 +16,9 @@ topic                      direction  use
 =========================  =========  ==========================================================
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
-the arm coordination, r_dgb = r_dg - r_b. The obstacle field is evaluated at the base centre (the
+the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
+arm's predictor gives between odometry samples (``common.estimator``), so arm and base act on the same estimate.
+The obstacle field is evaluated at the base centre (the
 laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
 v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
 
@@ -50,6 +52,7 @@ from base_host.behaviours import arm_coordination, obstacle_avoidance
 from base_host.perception import perceive
 from common.bus import Bus
 from common.clock import Clock
+from common.estimator import predict_pose
 from common.frames import base_position
 from common.messages import CmdVel, GripperRef, Odom, Scan
 from common.node import Node
@@ -84,6 +87,7 @@ class BaseNode(Node):
         super().__init__(clock, bus, health_hz=p.rates.health_hz)
         self.P, self.B, self.safety = p.paper, p.base, p.safety
         self.mount_xy = p.plant.mount_xy
+        self.predict = p.arm.odometry_compensation  #: r_b between odometry samples as the arm predicts it
         self._odom = self.latest("plant/odom")
         self._scan = self.latest("plant/scan")
         self._ref = self.latest("arm/gripper_ref")
@@ -122,7 +126,7 @@ class BaseNode(Node):
         seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
         if seen.fault:
             return BaseStep(now, ZERO2, f"scan_{seen.fault}")
-        r_dgb = np.asarray(ref.r_dg, dtype=float) - base_position((odom.x, odom.y, odom.theta), self.mount_xy)
+        r_dgb = np.asarray(ref.r_dg, dtype=float) - self._r_b(odom, now)
         v_ba = arm_coordination(r_dgb, self.P)
         v_bo = obstacle_avoidance(ZERO2, seen.r_ob, self.P)  # base centre at the origin, obstacle at r_ob
         arb = arbitrate(v_ba, v_bo, self.P, self.B, self.side)
@@ -135,6 +139,14 @@ class BaseNode(Node):
                 self.count("boundary_entries")
         self.side = arb.side
         return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d)
+
+    def _r_b(self, odom: Odom, now: float) -> np.ndarray:
+        """r_b [m] for the arm coordination: from the last odometry, or with ``ArmParams.odometry_compensation``
+        from the pose the arm's predictor gives at ``now`` (common.estimator), so both act on the same estimate."""
+        pose = (odom.x, odom.y, odom.theta)
+        if self.predict:
+            pose = predict_pose(pose, (odom.vx, odom.vy, odom.omega), self._odom.age(now), self.safety.odom_stale_s)
+        return base_position(pose, self.mount_xy)
 
     # ---- life cycle
     def stop(self) -> None:

@@ -169,7 +169,12 @@ class ArmParams:
     kd: tuple[float, ...] = (500.0, 610.0, 140.0, 28.0, 26.0, 28.0)  #: [N m s/rad]
     i_max: tuple[float, ...] = (40.0, 75.0, 25.0, 3.0, 3.0, 2.0)  #: [N m] integral term clamp (anti-windup)
     gravity_ff: bool = False  #: add Pinocchio gravity torque as feed-forward (the paper used plain PID)
-    odometry_compensation: bool = True  #: predict the base pose between odometry samples (issue 10; paper.toml: off)
+    odometry_compensation: bool = True  #: predict the base pose between odometry samples, in the arm and the base
+    #: (common.estimator; issue 10; paper.toml: off)
+    feedforward: bool = True  #: reference feed-forward in the gripper law, the command placed where the base will be
+    #: one Cartesian period on (rt_arm.gripper.gripper_update; issue 13; paper.toml: off)
+    joint_ff: bool = True  #: PID set-points ramped at the PID rate between Cartesian steps, their velocity fed
+    #: forward through kd (rt_arm.pid.SetPointRamp; issue 13; paper.toml: off)
     pid_trigger: str = "joint_state"  #: "joint_state": PID on each joint_state (lowest latency); "clock": 1 kHz task
     js_brake_s: float = 0.1  #: [s] joint state silent this long (own on-time ticks) -> request brakes
     max_joint_step: float = 0.3  #: [rad] a set-point moving more than this in one Cartesian step is refused (held)

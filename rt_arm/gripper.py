@@ -76,21 +76,41 @@ def virtual_vehicle(s: float, C: float, e_norm: float, path: Path, P: PaperParam
     return min(max(s_next, 0.0), 1.0)
 
 
-def gripper_update(r_gb: np.ndarray, r_dgb: np.ndarray, gamma: float) -> np.ndarray:
+def gripper_update(r_gb: np.ndarray, r_dgb: np.ndarray, gamma: float,
+                   step: np.ndarray | None = None) -> np.ndarray:
     """The discrete proportional gripper law (65 Hz, position-controlled arm); returns r_gb[k+1] [m].
 
     .. math::  r_{gb}[k+1] = r_{gb}[k] + \\gamma \\, (r_{dgb}[k] - r_{gb}[k]), \\quad \\gamma \\in (0, 1)
 
     Both vectors [m] in the same frame (the node uses the shoulder frame). The world-frame error
-    then obeys e[k+1] = (1 - gamma) e[k] + (r_dg[k+1] - r_dg[k]) (Theorem 4.5, discrete form).
+    then obeys e[k+1] = (1 - gamma) e[k] + (r_dg[k+1] - r_dg[k]) (Theorem 4.5, discrete form): at a constant
+    reference speed v it settles at the lag v T / gamma behind the reference (15.4 mm at v_ref = 0.05 m/s,
+    T = 1/65 s, gamma = 0.05).
+
+    Reference feed-forward (``step`` = the reference's own next step r_dg[k+1] - r_dg[k] [m], world axes;
+    ``ArmParams.feedforward``; None: the paper's law above, bit for bit):
+
+    .. math::  r_{gb}[k+1] = r_{gb}[k] + \\gamma \\, (r_{dgb}[k] - r_{gb}[k]) + (r_{dg}[k+1] - r_{dg}[k])
+
+    Corollary of Theorem 4.5: e[k+1] = (1 - gamma) e[k] + d[k], with d[k] the feed-forward's miss (the true
+    reference step less ``step``), so ||e[k]|| <= (1 - gamma)^k ||e[0]|| + (1 - (1 - gamma)^k) delta / gamma
+    for ||d|| <= delta (:func:`tracking_bound` with step = delta). An exact feed-forward (delta = 0: the
+    virtual vehicle gives s[k+1] before the command is formed) leaves the pure exponential
+    ||e[k]|| = (1 - gamma)^k ||e[0]||: gamma's convergence of the residual is kept and the steady-state lag
+    v T / gamma vanishes.
     """
-    return r_gb + gamma * (np.asarray(r_dgb, dtype=float) - r_gb)
+    r_next = r_gb + gamma * (np.asarray(r_dgb, dtype=float) - r_gb)
+    if step is None:
+        return r_next
+    return r_next + np.asarray(step, dtype=float)
 
 
 def tracking_bound(e0: float, k: int, gamma: float, step: float) -> float:
     """Theorem 4.5, discrete form: ||e[k]|| <= (1-gamma)^k ||e[0]|| + (1 - (1-gamma)^k) step / gamma [m].
 
-    ``step`` [m] bounds the reference motion per Cartesian step (v T); ``e0`` [m] the initial error.
+    ``step`` [m] bounds the reference motion per Cartesian step (v T) for the paper's law, or the miss of
+    the feed-forward for the law with reference feed-forward (:func:`gripper_update`); ``e0`` [m] the
+    initial error.
     """
     a = (1.0 - gamma) ** k
     return a * e0 + (1.0 - a) * step / gamma

@@ -71,13 +71,13 @@ import numpy as np
 
 from common.bus import Bus
 from common.clock import Clock
+from common.estimator import predict_pose
 from common.frames import base_position, base_to_world, rotate_to_base
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
 from common.plausibility import V_MOVING, FrozenPose
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
-from rt_arm.estimator import predict_pose
 from rt_arm.freshness import Freshness, OwnStalls, Transit
 from rt_arm.gripper import (
     CLAMPED,
@@ -87,7 +87,7 @@ from rt_arm.gripper import (
     joint_setpoints,
     virtual_vehicle,
 )
-from rt_arm.pid import JointPID
+from rt_arm.pid import JointPID, SetPointRamp
 
 _ZERO6 = (0.0,) * 6
 RESEED_AFTER_S = 0.2  #: [s] IK refusing the command this long restarts it from the measured pose
@@ -126,6 +126,8 @@ class ArmNode(Node):
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
         if self.arm.gravity_ff:
             gravity(np.zeros(6))  # loads Pinocchio and builds the model here, not in the first Cartesian step
+        #: the PID's set-points between Cartesian steps (``ArmParams.joint_ff``; None: q_set as a 65 Hz staircase)
+        self.ramp = SetPointRamp(self.dt_cart) if self.arm.joint_ff else None
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
         #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom | brake
         self.mode = "wait"
@@ -163,12 +165,22 @@ class ArmNode(Node):
         if self.q_set is None:
             self.q_set = q  # the first command holds the measured pose
             self._update_ff()
-        tau = self.pid.step(self.q_set, q, dq, self.tau_ff, integrate=not msg.braked)
+        if self.ramp is None:
+            tau = self.pid.step(self.q_set, q, dq, self.tau_ff, integrate=not msg.braked)
+        else:
+            q_ref, dq_ref = self.ramp.at(self.clock.now())
+            tau = self.pid.step(q_ref, q, dq, self.tau_ff, integrate=not msg.braked, dq_set=dq_ref)
         self.pub_tau.put(JointTorque(tau=np.array(tau), js_seq=msg.seq, brake=False))
 
-    def _update_ff(self) -> None:
+    def _update_ff(self, t: float | None = None) -> None:
+        """After a new q_set: the gravity feed-forward, and the set-point ramp (from ``t`` [s]; None: no ramp)."""
         if self.arm.gravity_ff and self.q_set is not None:
             self.tau_ff = gravity(np.array(self.q_set)).tolist()
+        if self.ramp is not None and self.q_set is not None:
+            if t is None:
+                self.ramp.hold(self.q_set)
+            else:
+                self.ramp.move(self.q_set, t)
 
     # ---------------------------------------------------------------- 65 Hz: the Cartesian step
     def _own_stall(self, now: float) -> None:
@@ -228,26 +240,33 @@ class ArmNode(Node):
         self.C = coordination_factor(r_dgb, self.P)
         if self.r_g_cmd is None:  # the first command is the measured pose: no jump
             self.r_g_cmd = base_to_world(wrist_centre(self.q_set), pose, pp.mount_xy, pp.mount_yaw)
+        # virtual vehicle on the arm's own error estimate (it needs nothing of this step's command: s[k+1] is
+        # known before the command is formed, which the reference feed-forward uses)
+        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
+        self.e_norm = float(np.linalg.norm(r_dg - r_g))
+        s_used = self.s
+        self.s = virtual_vehicle(self.s, self.C, self.e_norm, self.path, self.P, self.dt_cart)
         # gripper update relative to the latest r_b (see the module docstring) -> shoulder frame -> IK
-        r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma)
-        target = rotate_to_base(r_gb, pose[2], pp.mount_yaw)
+        if self.arm.feedforward:  # r_dg[k+1] - r_dg[k], and the base where it will be when the command is reached
+            r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma, self.path.p(self.s) - r_dg)
+            pose_cmd = self._base_pose(odom, now + self.dt_cart)
+            r_gb = r_gb + r_b - base_position(pose_cmd, pp.mount_xy)
+        else:
+            r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma)
+            pose_cmd = pose
+        target = rotate_to_base(r_gb, pose_cmd[2], pp.mount_yaw)
         sp = joint_setpoints(target, self.q_set, self.arm.max_joint_step, self.arm.ws_margin)
         if sp.status != OK:
             self.count(f"ik_{sp.status}")
         if sp.status in (OK, CLAMPED):
             self._refused = 0
-            self.r_g_cmd = base_to_world(sp.p, pose, pp.mount_xy, pp.mount_yaw)
+            self.r_g_cmd = base_to_world(sp.p, pose_cmd, pp.mount_xy, pp.mount_yaw)
             self.q_set = sp.q
-            self._update_ff()
+            self._update_ff(now)
         else:
             self._refused += 1
             if self._refused * self.dt_cart >= RESEED_AFTER_S:
                 self._reseed(js)  # e.g. the base pose jumped (plant restarted): the old command is out of reach
-        # virtual vehicle on the arm's own error estimate
-        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
-        self.e_norm = float(np.linalg.norm(r_dg - r_g))
-        s_used = self.s
-        self.s = virtual_vehicle(self.s, self.C, self.e_norm, self.path, self.P, self.dt_cart)
         done = s_used >= 1.0
         if self.wrap and self.s >= 1.0:
             self.s -= 1.0

@@ -7,13 +7,13 @@ from hypothesis import strategies as st
 
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
+from common.estimator import predict_pose
 from common.frames import world_to_base
 from common.messages import CmdVel
 from common.node import Node, run_virtual
 from common.paths import Line
 from common.scenario import Scenario
 from rt_arm import ik
-from rt_arm.estimator import predict_pose
 from rt_arm.node import ArmNode
 from sim_plant.node import PlantNode
 

@@ -124,6 +124,58 @@ def test_discrete_tracking_error_obeys_theorem_4_5(e0, gamma, v_step, seed, n):
         assert e <= tracking_bound(float(np.linalg.norm(e0)), k, gamma, v_step) + 1e-9
 
 
+def _straight_run(feedforward, gamma, v, n, e0, direction, base_v=(0.0, 0.0, 0.0)):
+    """The law on a straight path at constant speed v [m/s] (65 Hz), the base moving at base_v [m/s]: errors [m]."""
+    T = 1.0 / 65
+    d = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    r_dg, r_b = np.zeros(3), np.zeros(3)
+    r_g = r_dg - np.asarray(e0, dtype=float)
+    errs = []
+    for _ in range(n):
+        r_next = r_dg + v * T * d
+        step = r_next - r_dg if feedforward else None
+        r_g = gripper_update(r_g - r_b, r_dg - r_b, gamma, step) + r_b
+        r_dg, r_b = r_next, r_b + np.asarray(base_v) * T
+        errs.append(float(np.linalg.norm(r_dg - r_g)))
+    return errs
+
+
+@settings(max_examples=60, deadline=None)
+@given(e0=vec3, gamma=st.floats(0.02, 0.5), v=st.floats(0.001, 0.2), d=vec3, vb=vec3)
+def test_feedforward_leaves_no_steady_state_error_on_a_straight_path(e0, gamma, v, d, vb):
+    """Corollary of Theorem 4.5: with the reference's own step fed forward, e[k] = (1 - gamma)^k e[0] exactly (the
+    pure exponential, whatever the speed and the base's motion), so the steady-state lag v T / gamma is gone."""
+    assume(np.linalg.norm(d) > 1e-3)
+    n = 400
+    errs = _straight_run(True, gamma, v, n, e0, d, vb)
+    e0n = float(np.linalg.norm(e0))
+    for k in (1, 10, 100, n):
+        assert errs[k - 1] == pytest.approx((1 - gamma) ** k * e0n, abs=1e-9)
+        assert errs[k - 1] <= tracking_bound(e0n, k, gamma, 0.0) + 1e-9
+    assert errs[-1] < 1e-6 + (1 - gamma) ** n * e0n
+
+
+@settings(max_examples=60, deadline=None)
+@given(gamma=st.floats(0.02, 0.5), v=st.floats(0.001, 0.2), d=vec3)
+def test_without_feedforward_the_lag_is_the_old_bound(gamma, v, d):
+    """The paper's law on the same path from zero error: the lag rises to v T / gamma (Theorem 4.5's bound) and
+    never beyond it; the feed-forward run of the same path stays at zero."""
+    assume(np.linalg.norm(d) > 1e-3)
+    step = v / 65
+    old = _straight_run(False, gamma, v, 3000, np.zeros(3), d)
+    assert max(old) <= step / gamma * (1 + 1e-9)
+    assert old[-1] == pytest.approx(step / gamma, rel=1e-6)
+    assert max(_straight_run(True, gamma, v, 3000, np.zeros(3), d)) < 1e-9
+
+
+def test_feedforward_off_is_the_paper_law_bit_for_bit():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        assert np.array_equal(gripper_update(a, b, 0.05), a + 0.05 * (b - a))
+        assert np.array_equal(gripper_update(a, b, 0.05, None), gripper_update(a, b, 0.05))
+
+
 def test_tracking_bound_is_reached_by_a_steady_reference():
     # a reference moving exactly v T per step in a straight line: the lag tends to v T / gamma
     gamma, step = P.gamma, P.v_ref / 65

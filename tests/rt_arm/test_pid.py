@@ -159,3 +159,33 @@ def test_all_joints_stepping_at_once_settle_too():
     for j in range(6):
         ts, overshoot = _settling(t, (q[:, j] - q0[j]) / dq[j], band=0.02)
         assert ts <= 0.3 and overshoot < 0.10, f"joint {j + 1}: {ts:.3f} s, {overshoot:.1%}"
+
+
+# ---------------------------------------------------------------- set-point ramp and velocity feed-forward
+
+def test_ramp_reaches_the_new_set_point_in_one_period_at_constant_speed():
+    from rt_arm.pid import SetPointRamp
+
+    r = SetPointRamp(0.02)
+    assert r.at(0.0) == ([], [])
+    r.move([0.0, 1.0], 0.0)  # the first set-point: held, no ramp
+    assert r.at(0.005) == ([0.0, 1.0], [0.0, 0.0])
+    r.move([0.2, 0.8], 1.0)
+    q, dq = r.at(1.005)
+    assert q == pytest.approx([0.05, 0.95]) and dq == pytest.approx([10.0, -10.0])
+    assert r.at(1.02) == ([0.2, 0.8], [0.0, 0.0])
+    r.move([0.4, 0.8], 1.03)
+    r.move([0.0, 0.0], 1.04)  # early: from where the ramp stands (halfway), no jump
+    assert r.at(1.04)[0] == pytest.approx([0.3, 0.8])
+    r.hold([5.0, 5.0])
+    assert r.at(1.041) == ([5.0, 5.0], [0.0, 0.0])
+
+
+def test_velocity_feedforward_cancels_the_derivative_drag_and_none_is_the_paper_pid():
+    pid_a = JointPID([100.0], [0.0], [10.0], [1.0], [1e3], 0.001)
+    pid_b = JointPID([100.0], [0.0], [10.0], [1.0], [1e3], 0.001)
+    # a joint moving with its set-point at 2 rad/s: without dq_set, kd drags it (-20 N m); with it, nothing
+    assert pid_a.step([1.0], [1.0], [2.0]) == pytest.approx([-20.0])
+    assert pid_b.step([1.0], [1.0], [2.0], dq_set=[2.0]) == pytest.approx([0.0])
+    assert JointPID([100.0], [5.0], [10.0], [1.0], [1e3], 0.001).step([0.3], [0.1], [0.7]) == \
+        JointPID([100.0], [5.0], [10.0], [1.0], [1e3], 0.001).step([0.3], [0.1], [0.7], dq_set=None)
