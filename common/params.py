@@ -171,6 +171,8 @@ class ArmParams:
     gravity_ff: bool = False  #: add Pinocchio gravity torque as feed-forward (the paper used plain PID)
     odometry_compensation: bool = True  #: predict the base pose between odometry samples, in the arm and the base
     #: (common.estimator; issue 10; paper.toml: off)
+    odom_blend_s: float = 0.2  #: [s] with odometry_compensation, each new sample's innovation is blended into the
+    #: arm's base estimate over this long (0: at once; common.estimator.PosePredictor; issue 13)
     feedforward: bool = True  #: reference feed-forward in the gripper law, the command placed where the base will be
     #: one Cartesian period on (rt_arm.gripper.gripper_update; issue 13; paper.toml: off)
     joint_ff: bool = True  #: PID set-points ramped at the PID rate between Cartesian steps, their velocity fed
@@ -184,6 +186,7 @@ class ArmParams:
         _non_negative(self, "kp", "ki", "kd", "i_max")
         _length(self, 6, "kp", "ki", "kd", "i_max")
         _positive(self, "js_brake_s", "max_joint_step", "ws_margin")
+        _non_negative(self, "odom_blend_s")
         if self.pid_trigger not in ("joint_state", "clock"):
             raise ParamError(f"ArmParams.pid_trigger must be 'joint_state' or 'clock', got {self.pid_trigger!r}")
         if not self.ws_margin < 0.1:

@@ -71,7 +71,7 @@ import numpy as np
 
 from common.bus import Bus
 from common.clock import Clock
-from common.estimator import predict_pose
+from common.estimator import PosePredictor
 from common.frames import base_position, base_to_world, rotate_to_base
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom
 from common.node import Node
@@ -116,6 +116,9 @@ class ArmNode(Node):
         self._js_fresh, self._odom_fresh = Freshness(self.js, self.stalls), Freshness(self.odom, self.stalls)
         self._js_transit = Transit()
         self._frozen = FrozenPose(self.safety.odom_frozen_s, self.safety.odom_frozen_retry_s)
+        #: the base pose between odometry samples (ArmParams.odometry_compensation and odom_blend_s)
+        self._predictor = PosePredictor(self.safety.odom_stale_s, self.arm.odom_blend_s)
+        self._odom_seen = 0  # slot.count of the last odometry given to the predictor
         self.pub_tau = self.publisher("arm/joint_torque")
         self.pub_ref = self.publisher("arm/gripper_ref")
         # state
@@ -293,7 +296,10 @@ class ArmNode(Node):
         pose = (odom.x, odom.y, odom.theta)
         if not self.arm.odometry_compensation:
             return pose
-        return predict_pose(pose, (odom.vx, odom.vy, odom.omega), self.odom.age(now), self.safety.odom_stale_s)
+        if self.odom.count != self._odom_seen:  # a new sample: taken at this step (the clock's now)
+            self._odom_seen = self.odom.count
+            self._predictor.add(pose, (odom.vx, odom.vy, odom.omega), self.odom.t_rx, self.clock.now())
+        return self._predictor.at(now)
 
     def _publish_ref(self, js: JointState) -> None:
         """gripper_ref while holding (C = 0), from the last odometry if there is one."""

@@ -13,6 +13,7 @@ from pathlib import Path
 import typer
 
 from common.errors import RemanipError
+from deploy.cli import switches
 
 app = typer.Typer(
     name="remanip",
@@ -63,8 +64,10 @@ def simulate(
     link_delay: float = typer.Option(0.0, "--link-delay", help="Emulated inter-host link delay [ms]."),
     link_jitter: float = typer.Option(0.0, "--link-jitter", help="Emulated uniform jitter [ms] on top of the delay."),
     link_loss: float = typer.Option(0.0, "--link-loss", help="Emulated loss probability on inter-host topics [0..1)."),
-    compensation: bool | None = typer.Option(None, "--compensation/--no-compensation",
-                                                help="Predict the base pose between odometry samples."),
+    compensation: bool | None = switches.COMPENSATION,
+    feedforward: bool | None = switches.FEEDFORWARD,
+    joint_ff: bool | None = switches.JOINT_FF,
+    odom_blend: float | None = switches.ODOM_BLEND,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
@@ -79,8 +82,11 @@ def simulate(
         if seed < 0:
             fail("--seed must be >= 0")
         sc = dataclasses.replace(sc, seed=seed)
-    if compensation is not None:
-        sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, odometry_compensation=compensation))
+    try:
+        sc = switches.apply(sc, compensation=compensation, feedforward=feedforward, joint_ff=joint_ff,
+                            odom_blend=odom_blend)
+    except RemanipError as e:
+        fail(str(e))
     if duration is not None and not duration > 0:
         fail("--duration must be > 0 s")
     try:

@@ -16,6 +16,7 @@ import typer
 
 from common.errors import RemanipError
 from common.zenoh_config import DEFAULT_PORT
+from deploy.cli import switches
 
 _SCENARIO = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file.")
 _ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile: a file or a shipped name (e.g. two_host/node). "
@@ -182,6 +183,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         startup_timeout: float = typer.Option(60.0, "--startup-timeout", help="Seconds for every node to be alive."),
         status_every: float | None = typer.Option(None, "--status-every", help="Seconds between status lines "
                                                      "(default 0.5 on a terminal, 5 otherwise)."),
+        compensation: bool | None = switches.COMPENSATION,
+        feedforward: bool | None = switches.FEEDFORWARD,
+        joint_ff: bool | None = switches.JOINT_FF,
+        odom_blend: float | None = switches.ODOM_BLEND,
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -213,6 +218,20 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
+        try:
+            changed = switches.apply(sc, compensation=compensation, feedforward=feedforward, joint_ff=joint_ff,
+                                     odom_blend=odom_blend)
+        except RemanipError as e:
+            fail(str(e))
+        tmp = None
+        if changed is not sc:  # the children load the changed scenario from a file of their own
+            import tempfile
+
+            from deploy.telemetry.recording import scenario_to_dict
+
+            sc, tmp = changed, tempfile.TemporaryDirectory(prefix="remanip-scenario-")
+            arg = str(Path(tmp.name) / f"{sc.name}.json")
+            Path(arg).write_text(json.dumps(scenario_to_dict(sc), indent=2) + "\n", encoding="utf-8")
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
@@ -221,6 +240,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             out = launch(sc, opts)
         except RemanipError as e:
             fail(str(e))
+        finally:
+            if tmp is not None:
+                tmp.cleanup()
         t = f" at t = {out.t_plant:.2f} s" if out.t_plant is not None else ""
         typer.echo(f"{sc.name}: {out.reason}{t} ({out.wall_s:.1f} s wall); exit {out.code}")
         if record is not None and out.summary:

@@ -1,10 +1,15 @@
-"""``remanip compare``: one scenario with and without odometry compensation, same seed, side by side (issue 10).
+"""``remanip compare``: two controllers on the paper's experiment, same seed, side by side (issues 13 and 10).
 
-Both runs are ordinary recorded in-process runs (``DIR/off`` and ``DIR/on``); every figure is read back from
-their recordings. The comparison gives, for each: RMS and max true gripper error, the amplitude of the
-error spectrum at the odometry rate (5 Hz) and that line's prominence, and how far the two base paths
-are apart (the base must not notice the arm's estimator). ``DIR/comparison.json`` and
-``DIR/comparison.png`` keep them.
+The default pair is paper mode (``paper.toml``: the paper's controller bit for bit) against ``tracking``
+(``tracking.toml``: the same path, obstacle, start, rates and constants with the improved controller). The old
+comparison of issue 10, one scenario with odometry compensation off and on, is :func:`compensation_pair`.
+
+Both runs are ordinary recorded in-process runs (``DIR/<label>``); every figure is read back from their
+recordings. For each run: the arm's own error estimate ||r_dg - r_g,est|| (``metrics/gripper_error_est``, what the
+paper's Figure 7 plots) and the true error (``metrics/gripper_error``), RMS and max; the amplitude of both at the
+odometry rate (the 5 Hz line); path completion, clearance, R_L entries and standstill in the dead zone; and how
+far the two base paths are apart. ``DIR/comparison.json`` keeps them, :func:`table` renders the one table and
+``DIR/comparison.png`` is the one figure.
 """
 
 from __future__ import annotations
@@ -17,12 +22,20 @@ import numpy as np
 
 from common.scenario import Scenario
 from deploy.report.figures import figure
-from deploy.report.summary import spectrum
+from deploy.report.summary import spectral_peak, spectrum
 from deploy.simulate import simulate
 from deploy.telemetry.recording import read_all
 
-KEYS = ("completed", "gripper_error_rms", "gripper_error_max", "error_odom_peak_hz", "error_odom_amplitude",
-        "error_line_prominence", "clearance_min", "R_L_entries", "dead_zone_still_s")
+KEYS = ("completed", "t_completed", "gripper_error_est_rms", "gripper_error_est_max", "gripper_error_rms",
+        "gripper_error_max", "error_odom_peak_hz", "error_odom_amplitude", "error_line_prominence",
+        "clearance_min", "R_L_entries", "dead_zone_s", "dead_zone_still_s")
+EST, TRUE = "metrics/gripper_error_est", "metrics/gripper_error"
+
+
+def compensation_pair(sc: Scenario) -> tuple[Scenario, Scenario]:
+    """Issue 10's pair: ``sc`` with odometry compensation off and on (labels ``off``, ``on``)."""
+    off, on = (sc.with_params(arm=dataclasses.replace(sc.params.arm, odometry_compensation=v)) for v in (False, True))
+    return off, on
 
 
 def base_path_gap(a: dict, b: dict) -> float:
@@ -33,43 +46,121 @@ def base_path_gap(a: dict, b: dict) -> float:
     return float(np.max(np.hypot(pa[: len(t), 0] - bx, pa[: len(t), 1] - by)))
 
 
-def compare(scenario: Scenario, out: Path, duration: float | None = None) -> dict:
-    """Run ``scenario`` with compensation off and on; write and return the comparison."""
+def odom_line(data: dict, entity: str, odom_hz: float) -> float | None:
+    """Amplitude [m] of the spectrum of ``entity`` at the odometry rate (its largest peak within +-0.5 Hz)."""
+    t, v = data[entity]
+    return spectral_peak(t, v[:, 0], odom_hz - 0.5, odom_hz + 0.5)[1]
+
+
+def _ratio(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a / max(b, 1e-12)
+
+
+def compare(a: Scenario, b: Scenario, out: Path, duration: float | None = None,
+            labels: tuple[str, str] = ("paper", "tracking")) -> dict:
+    """Run ``a`` and ``b`` (same seed: ``a``'s) in-process, recorded in ``out/<label>``; write and return the
+    comparison. Ratios are ``a`` over ``b`` for the 5 Hz lines (how many times ``b`` cuts them) and ``b`` over
+    ``a`` for the RMS and max errors."""
+    la, lb = labels
+    b = dataclasses.replace(b, seed=a.seed)
     runs, data = {}, {}
-    for label, on in (("off", False), ("on", True)):
-        sc = scenario.with_params(arm=dataclasses.replace(scenario.params.arm, odometry_compensation=on))
+    for label, sc in ((la, a), (lb, b)):
         res = simulate(sc, duration=duration, record=out / label)
-        runs[label] = {k: res.summary.get(k) for k in KEYS}
         data[label] = read_all(out / label / "telemetry.rrd")
-    off, on = runs["off"], runs["on"]
+        runs[label] = {k: res.summary.get(k) for k in KEYS}
+        runs[label]["scenario"] = sc.name
+        runs[label]["est_odom_amplitude"] = odom_line(data[label], EST, sc.params.rates.odom_hz)
+    ra, rb = runs[la], runs[lb]
     cmp = {
-        "scenario": scenario.name, "seed": scenario.seed, "off": off, "on": on,
-        "rms_ratio": on["gripper_error_rms"] / off["gripper_error_rms"],
-        "max_ratio": on["gripper_error_max"] / off["gripper_error_max"],
-        "odom_peak_cut": off["error_odom_amplitude"] / max(on["error_odom_amplitude"], 1e-12),
-        "base_path_gap_m": base_path_gap(data["off"], data["on"]),
+        "scenarios": [a.name, b.name], "labels": [la, lb], "seed": a.seed, la: ra, lb: rb,
+        "est_rms_ratio": _ratio(rb["gripper_error_est_rms"], ra["gripper_error_est_rms"]),
+        "est_max_ratio": _ratio(rb["gripper_error_est_max"], ra["gripper_error_est_max"]),
+        "rms_ratio": _ratio(rb["gripper_error_rms"], ra["gripper_error_rms"]),
+        "max_ratio": _ratio(rb["gripper_error_max"], ra["gripper_error_max"]),
+        "odom_peak_cut": _ratio(ra["error_odom_amplitude"], rb["error_odom_amplitude"]),
+        "est_odom_peak_cut": _ratio(ra["est_odom_amplitude"], rb["est_odom_amplitude"]),
+        "base_path_gap_m": base_path_gap(data[la], data[lb]),
     }
     (out / "comparison.json").write_text(json.dumps(cmp, indent=2) + "\n", encoding="utf-8")
-    plot(data, scenario, out / "comparison.png")
+    plot(data, (la, lb), a, out / "comparison.png")
     return cmp
 
 
-def plot(data: dict, sc: Scenario, file: Path) -> Path:
-    """Error spectra (log scale) and base paths of both runs."""
-    fig, (ax1, ax2) = figure(9.0, 7.5, rows=2)
-    styles = {"off": ("tab:red", "paper (no compensation)"), "on": ("tab:blue", "odometry compensation")}
-    for label, d in data.items():
-        colour, name = styles[label]
-        t, e = d["metrics/gripper_error"]
+def _mm(x: float | None) -> str:
+    return "-" if x is None else f"{1e3 * x:.2f} mm"
+
+
+def _x(x: float | None, fmt: str = "{:.2f}") -> str:
+    return "-" if x is None else fmt.format(x)
+
+
+def table(cmp: dict) -> str:
+    """The comparison as one Markdown table (rows: figures; columns: the two runs and their ratio)."""
+    la, lb = cmp["labels"]
+    a, b = cmp[la], cmp[lb]
+
+    def done(r: dict) -> str:
+        return f"yes, t = {r['t_completed']:.1f} s" if r["completed"] and r["t_completed"] is not None else "no"
+
+    rows = [
+        ("path completed", done(a), done(b), ""),
+        ("arm's error estimate, RMS", _mm(a["gripper_error_est_rms"]), _mm(b["gripper_error_est_rms"]),
+         _x(cmp["est_rms_ratio"], "x {:.3f}")),
+        ("arm's error estimate, max", _mm(a["gripper_error_est_max"]), _mm(b["gripper_error_est_max"]),
+         _x(cmp["est_max_ratio"], "x {:.3f}")),
+        ("5 Hz line of the estimate", _mm(a["est_odom_amplitude"]), _mm(b["est_odom_amplitude"]),
+         _x(cmp["est_odom_peak_cut"], "{:.0f}x less")),
+        ("true gripper error, RMS", _mm(a["gripper_error_rms"]), _mm(b["gripper_error_rms"]),
+         _x(cmp["rms_ratio"], "x {:.3f}")),
+        ("true gripper error, max", _mm(a["gripper_error_max"]), _mm(b["gripper_error_max"]),
+         _x(cmp["max_ratio"], "x {:.3f}")),
+        ("5 Hz line of the true error", _mm(a["error_odom_amplitude"]), _mm(b["error_odom_amplitude"]),
+         _x(cmp["odom_peak_cut"], "{:.0f}x less")),
+        ("least clearance (R_L entries)", f"{_x(a['clearance_min'], '{:.3f}')} m ({a['R_L_entries']})",
+         f"{_x(b['clearance_min'], '{:.3f}')} m ({b['R_L_entries']})", ""),
+        ("in the dead zone / standing still", f"{_x(a['dead_zone_s'], '{:.1f}')} s / "
+         f"{_x(a['dead_zone_still_s'], '{:.1f}')} s", f"{_x(b['dead_zone_s'], '{:.1f}')} s / "
+         f"{_x(b['dead_zone_still_s'], '{:.1f}')} s", ""),
+        ("base paths, largest gap", "", f"{1e3 * cmp['base_path_gap_m']:.0f} mm", ""),
+    ]
+    head = f"| seed {cmp['seed']} | {la} ({a['scenario']}) | {lb} ({b['scenario']}) | {lb} / {la} |"
+    lines = [head, "|---|---|---|---|"] + [f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} |" for r in rows]
+    return "\n".join(lines)
+
+
+def _ref_x(d: dict, t: np.ndarray) -> np.ndarray:
+    """The reference's x [m] at times ``t`` [s] (state/ref)."""
+    tr, r = d["state/ref"]
+    return np.interp(t, tr, r[:, 0])
+
+
+def plot(data: dict, labels: tuple[str, str], sc: Scenario, file: Path) -> Path:
+    """One figure: the arm's error estimate and the true error against the reference's x (as the paper's
+    Figure 7), the spectrum of the estimate (log scale, the odometry rate marked) and both base paths."""
+    fig, (ax1, ax2, ax3, ax4) = figure(10.0, 10.0, rows=4)
+    colours = dict(zip(labels, ("tab:red", "tab:blue")))
+    for label in labels:
+        d, c = data[label], colours[label]
+        t, e = d[EST]
+        ax1.plot(_ref_x(d, t), 1e3 * e[:, 0], color=c, lw=0.7, label=label)
+        tt, et = d[TRUE]
+        ax2.plot(_ref_x(d, tt), 1e3 * et[:, 0], color=c, lw=0.7, label=label)
         f, A = spectrum(t, e[:, 0])
-        ax1.semilogy(f[1:], 1e3 * A[1:], color=colour, lw=0.8, label=name)
+        ax3.semilogy(f[1:], 1e3 * A[1:], color=c, lw=0.7, label=label)
         b = d["state/base"][1]
-        ax2.plot(b[:, 0], b[:, 1], color=colour, lw=1.2, label=f"base, {name}")
-    ax1.axvline(sc.params.rates.odom_hz, color="k", ls="--", lw=0.8, label="odometry rate")
-    ax1.set(xlim=(0, 20), xlabel="frequency [Hz]", ylabel="amplitude [mm]",
-            title=f"{sc.name}: spectrum of the true gripper error")
-    ax1.legend(fontsize=8)
-    ax2.set(xlabel="x [m]", ylabel="y [m]", title="base paths", aspect="equal")
-    ax2.legend(fontsize=8)
+        ax4.plot(b[:, 0], b[:, 1], color=c, lw=1.0, label=f"base, {label}")
+    ax3.axvline(sc.params.rates.odom_hz, color="k", ls="--", lw=0.8, label="odometry rate")
+    for ax, xl, yl, title in (
+            (ax1, "reference x [m]", "[mm]", "the arm's error estimate ||r_dg - r_g,est|| (the paper's Figure 7)"),
+            (ax2, "reference x [m]", "[mm]", "true gripper error ||r_dg - r_g|| (odometry drift included)"),
+            (ax3, "frequency [Hz]", "amplitude [mm]", "spectrum of the arm's error estimate"),
+            (ax4, "x [m]", "y [m]", "base paths")):
+        ax.set_xlabel(xl)
+        ax.set_ylabel(yl)
+        ax.set_title(title)
+        ax.legend(loc="best", fontsize=7)
+        ax.grid(alpha=0.3)
+    ax3.set_xlim(0, 20)
+    ax4.set_aspect("equal")
     fig.savefig(file)
     return file

@@ -47,16 +47,21 @@ def _at(data, entity, t):
     return np.interp(t, te, v)
 
 
-def test_paper_path_is_completed(runs):
-    sc, res, data, summary = runs("paper")
+SCENARIOS = ("paper", "tracking")  #: the paper's controller and the improved one on the same experiment
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_paper_path_is_completed(runs, name):
+    sc, res, data, summary = runs(name)
     t, s = _v(data, "metrics/s")
     assert s.max() >= 1.0 - 1e-9, "s never reached 1: the reference deadlocked"
     assert np.all(np.diff(s) >= -1e-12), "s went backwards"
     assert summary["completed"] and res.completed
 
 
-def test_paper_base_never_reenters_R_L(runs):
-    sc, _, data, _ = runs("paper")
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_paper_base_never_reenters_R_L(runs, name):
+    sc, _, data, _ = runs(name)
     _, clearance = _v(data, "metrics/clearance")
     R_L = sc.params.paper.R_L
     outside = np.flatnonzero(clearance >= R_L)
@@ -77,11 +82,12 @@ def _held(t, cond, settle):
     return held
 
 
-def test_paper_base_stands_still_in_the_dead_zone(runs):
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_paper_base_stands_still_in_the_dead_zone(runs, name):
     """Whenever the reference-base distance, as the base sees it (odometry: the *_est entities), has sat inside
     the dead zone, with the base outside every obstacle field, for longer than the base loop needs to act (two
     2 Hz periods plus five base lags), the true base speed is zero."""
-    sc, _, data, _ = runs("paper")
+    sc, _, data, _ = runs(name)
     P, rates, plant = sc.params.paper, sc.params.rates, sc.params.plant
     t, cyl = _v(data, "metrics/ref_base_cyl_est")
     sph, speed, clearance = (_at(data, e, t) for e in ("metrics/ref_base_sph_est", "metrics/base_speed",

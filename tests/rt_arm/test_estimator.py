@@ -2,12 +2,9 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
-from common.estimator import predict_pose
 from common.frames import world_to_base
 from common.messages import CmdVel
 from common.node import Node, run_virtual
@@ -16,16 +13,6 @@ from common.scenario import Scenario
 from rt_arm import ik
 from rt_arm.node import ArmNode
 from sim_plant.node import PlantNode
-
-num = st.floats(-10, 10)
-
-
-@given(pose=st.tuples(num, num, num), vel=st.tuples(num, num, num), tau=st.floats(-1, 2))
-def test_prediction_is_linear_and_bounded(pose, vel, tau):
-    p = predict_pose(pose, vel, tau, 0.5)
-    t = min(max(tau, 0.0), 0.5)
-    assert p == pytest.approx(tuple(a + b * t for a, b in zip(pose, vel)))
-    assert predict_pose(pose, vel, 0.0, 0.5) == pose
 
 
 class Driver(Node):

@@ -132,10 +132,28 @@ def test_tracks_a_half_metre_line_within_a_centimetre():
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.parametrize("joint_ff", [False, True])
+def test_feedforward_removes_the_lag_of_theorem_4_5(joint_ff):
+    """The same line at v_ref with the reference feed-forward (issue 13): the lag v T / gamma = 15 mm is gone; what
+    is left is the servo's own lag (less with joint_ff) and the odometry noise the arm believes."""
+    sc = _scenario()
+    sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, feedforward=True, joint_ff=joint_ff))
+    rig = Rig(sc)
+    rig.run(8.0)
+    t, s, C, e = rig.arrays(t0=2.0)
+    assert (C == 1.0).all() and s[-1] > 0.6
+    bound = sc.params.paper.v_ref / sc.params.rates.cart_hz / sc.params.paper.gamma
+    assert e.mean() < 0.15 * bound, f"mean error {e.mean() * 1000:.2f} mm vs the old lag {bound * 1000:.1f} mm"
+    assert e.max() < 0.004
+    assert rig.arm.ramp is not None if joint_ff else rig.arm.ramp is None
+    assert all(np.all(np.isfinite(m.tau)) for m in rig.torques)
+
+
+@pytest.mark.timeout(120)
 @pytest.mark.parametrize("trigger", ["joint_state", "clock"])
 def test_paper_speed_lag_stays_within_theorem_4_5(trigger):
-    sc = _scenario()
-    sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, pid_trigger=trigger))
+    sc = _scenario()  # the paper's law: no reference or joint feed-forward
+    sc = sc.with_params(arm=dataclasses.replace(sc.params.arm, pid_trigger=trigger, feedforward=False, joint_ff=False))
     rig = Rig(sc, arm_first=trigger == "clock")
     rig.run(8.0)
     t, s, C, e = rig.arrays(t0=2.0)
