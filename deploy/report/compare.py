@@ -8,7 +8,7 @@ Both runs are ordinary recorded in-process runs (``DIR/<label>``); every figure 
 recordings. For each run: the arm's own error estimate ||r_dg - r_g,est|| (``metrics/gripper_error_est``, what the
 paper's Figure 7 plots) and the true error (``metrics/gripper_error``), RMS and max; the amplitude of both at the
 odometry rate (the 5 Hz line); path completion, clearance, R_L entries and standstill in the dead zone; and how
-far the two base paths are apart. ``DIR/comparison.json`` keeps them, :func:`table` renders the one table and
+far the two base paths are apart (as curves). ``DIR/comparison.json`` keeps them, :func:`table` renders the one table and
 ``DIR/comparison.png`` is the one figure.
 """
 
@@ -38,12 +38,15 @@ def compensation_pair(sc: Scenario) -> tuple[Scenario, Scenario]:
     return off, on
 
 
-def base_path_gap(a: dict, b: dict) -> float:
-    """Largest distance [m] between the two true base paths at equal times (over the shorter run)."""
-    (ta, pa), (tb, pb) = a["state/base"], b["state/base"]
-    t = ta[ta <= tb[-1]]
-    bx, by = np.interp(t, tb, pb[:, 0]), np.interp(t, tb, pb[:, 1])
-    return float(np.max(np.hypot(pa[: len(t), 0] - bx, pa[: len(t), 1] - by)))
+def base_path_gap(a: dict, b: dict, n: int = 1500) -> float:
+    """Largest distance [m] from a point of either true base path to the other path, as curves in the plane (the
+    two runs need not keep the same pace: the tracking controller finishes sooner); each path is taken at ``n``
+    points evenly spaced in time."""
+    pa, pb = a["state/base"][1][:, :2], b["state/base"][1][:, :2]
+    pa = pa[np.linspace(0, len(pa) - 1, min(n, len(pa))).astype(int)]
+    pb = pb[np.linspace(0, len(pb) - 1, min(n, len(pb))).astype(int)]
+    d = np.hypot(pa[:, None, 0] - pb[None, :, 0], pa[:, None, 1] - pb[None, :, 1])
+    return float(max(d.min(axis=1).max(), d.min(axis=0).max()))
 
 
 def odom_line(data: dict, entity: str, odom_hz: float) -> float | None:
