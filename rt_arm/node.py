@@ -58,9 +58,15 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   measured pose (set-points = measured q), counted as ``reseed``.
 - ``stop()``: a final JointTorque with brake = True and zero torque.
 
-``ArmParams.odometry_compensation``: the base pose is extrapolated between odometry samples with the
-velocity they carry (``rt_arm.estimator``); on by default (docs/experiment.md), off in ``paper.toml`` as in the
-paper.
+The tracking controller (issue 13; each an ``[arm]`` switch, on by default, off in ``paper.toml``; docs/experiment.md):
+
+- ``odometry_compensation``: the base pose is predicted between odometry samples (``common.estimator``), each new
+  sample's innovation blended in over ``odom_blend_s``;
+- ``feedforward``: s[k+1] comes first (the virtual vehicle needs only the measured gripper), and the gripper law
+  adds the reference's own step r_dg[k+1] - r_dg[k] (``rt_arm.gripper.gripper_update``); the command goes to the
+  shoulder frame at the base pose predicted for t + 1/cart_hz, when it is reached;
+- ``joint_ff``: the PID follows the set-points as a ramp over each Cartesian period with its velocity fed forward
+  (``rt_arm.pid.SetPointRamp``) instead of a 65 Hz staircase.
 """
 
 from __future__ import annotations
