@@ -218,20 +218,19 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
+        flags = dict(compensation=compensation, feedforward=feedforward, joint_ff=joint_ff, odom_blend=odom_blend)
         try:
-            changed = switches.apply(sc, compensation=compensation, feedforward=feedforward, joint_ff=joint_ff,
-                                     odom_blend=odom_blend)
+            sc = switches.apply(sc, **flags)
         except RemanipError as e:
             fail(str(e))
         tmp = None
-        if changed is not sc:  # the children load the changed scenario from a file of their own
+        if switches.overrides(**flags):  # the children load the changed scenario from a file of their own
             import tempfile
 
-            from deploy.telemetry.recording import scenario_to_dict
+            from deploy.soak.runner import scenario_file
 
-            sc, tmp = changed, tempfile.TemporaryDirectory(prefix="remanip-scenario-")
-            arg = str(Path(tmp.name) / f"{sc.name}.json")
-            Path(arg).write_text(json.dumps(scenario_to_dict(sc), indent=2) + "\n", encoding="utf-8")
+            tmp = tempfile.TemporaryDirectory(prefix="remanip-scenario-")
+            arg = str(scenario_file(arg, switches.overrides(**flags), Path(tmp.name)))
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,

@@ -33,10 +33,17 @@ FIELDS = {"compensation": "odometry_compensation", "feedforward": "feedforward",
           "odom_blend": "odom_blend_s"}
 
 
+def overrides(**flags: bool | float | None) -> dict[str, dict]:
+    """The given flags (None: not given) as scenario overrides ``{"arm": {field: value}}`` (empty: none given);
+    keywords are the keys of :data:`FIELDS`."""
+    arm = {FIELDS[k]: v for k, v in flags.items() if v is not None}
+    return {"arm": arm} if arm else {}
+
+
 def apply(sc: Scenario, **flags: bool | float | None) -> Scenario:
-    """``sc`` with the given flags (None: unchanged) set in ``[arm]``; keywords are the keys of :data:`FIELDS`.
-    A value ``ArmParams`` refuses raises its ParamError."""
-    changes = {FIELDS[k]: v for k, v in flags.items() if v is not None}
+    """``sc`` with the given flags (None: unchanged) set in ``[arm]`` (:func:`overrides`). A value ``ArmParams``
+    refuses raises its ParamError."""
+    changes = overrides(**flags).get("arm")
     if not changes:
         return sc
     return sc.with_params(arm=dataclasses.replace(sc.params.arm, **changes))

@@ -8,8 +8,8 @@ Both runs are ordinary recorded in-process runs (``DIR/<label>``); every figure 
 recordings. For each run: the arm's own error estimate ||r_dg - r_g,est|| (``metrics/gripper_error_est``, what the
 paper's Figure 7 plots) and the true error (``metrics/gripper_error``), RMS and max; the amplitude of both at the
 odometry rate (the 5 Hz line); path completion, clearance, R_L entries and standstill in the dead zone; and how
-far the two base paths are apart (as curves). ``DIR/comparison.json`` keeps them, :func:`table` renders the one table and
-``DIR/comparison.png`` is the one figure.
+far the two base paths are apart (as curves). ``DIR/comparison.json`` keeps them, :func:`table` renders the one
+table and ``DIR/comparison.png`` is the one figure.
 """
 
 from __future__ import annotations

@@ -1,18 +1,12 @@
-"""The scenarios shipped with remanip (TOML files beside this module) and name resolution.
-
-Besides a shipped name or a TOML file, a ``.json`` file in the mapping form of a run's ``scenario.json``
-(``deploy.telemetry.recording.scenario_to_dict``) is a scenario too: ``remanip run`` hands its children one when
-command-line switches changed the scenario (deploy/cli/switches.py).
-"""
+"""The scenarios shipped with remanip (TOML files beside this module) and name resolution."""
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 from common.errors import ScenarioError
-from common.scenario import Scenario, from_dict, load
+from common.scenario import Scenario, load
 
 DIR = Path(__file__).parent
 
@@ -34,10 +28,7 @@ def is_file_arg(arg: str) -> bool:
 
 
 def resolve(name_or_file: str) -> Scenario:
-    """Load a shipped scenario by name (``paper``) or any scenario file by path (:func:`is_file_arg`; a ``.json``
-    file is read by :func:`load_json`)."""
-    if name_or_file.endswith(".json"):
-        return load_json(Path(name_or_file))
+    """Load a shipped scenario by name (``paper``) or any scenario file by path (:func:`is_file_arg`)."""
     if is_file_arg(name_or_file):
         return load(Path(name_or_file))
     shipped = DIR / f"{name_or_file}.toml"
@@ -45,17 +36,3 @@ def resolve(name_or_file: str) -> Scenario:
         return load(shipped)
     raise ScenarioError("scenario", f"no shipped scenario {name_or_file!r} and no such file "
                         f"(shipped: {', '.join(names())})")
-
-
-def load_json(file: str | Path) -> Scenario:
-    """A scenario from a JSON file in the mapping form of ``scenario.json``; every user error is a ScenarioError."""
-    src = str(file)
-    try:
-        d = json.loads(Path(file).read_text(encoding="utf-8"))
-    except OSError as e:
-        raise ScenarioError("file", f"cannot read: {e.strerror or e}", src) from None
-    except json.JSONDecodeError as e:
-        raise ScenarioError("file", f"not valid JSON: {e}", src) from None
-    if not isinstance(d, dict):
-        raise ScenarioError("file", "must hold a JSON object", src)
-    return from_dict(d, name=Path(file).stem, src=src)

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import pytest
 from typer.testing import CliRunner
 
 from common.params import ArmParams
+from common.scenario import load
 from deploy.cli import app, switches
-from deploy.scenarios import load_json, names, resolve
-from deploy.telemetry.recording import scenario_to_dict
+from deploy.scenarios import names, resolve
+from deploy.soak.runner import scenario_file
 
 IMPROVED = ("odometry_compensation", "feedforward", "joint_ff")
 
@@ -34,18 +34,15 @@ def test_apply_sets_only_the_given_flags():
     assert dataclasses.replace(off.params.arm, feedforward=True, odom_blend_s=0.2) == sc.params.arm
 
 
-def test_a_changed_scenario_goes_to_the_children_as_json(tmp_path):
-    """`remanip run` with a switch hands its children the changed scenario in a .json file: the same scenario back."""
-    sc = switches.apply(resolve("tracking"), joint_ff=False, compensation=False)
-    f = tmp_path / "tracking.json"
-    f.write_text(json.dumps(scenario_to_dict(sc)))
-    back = resolve(str(f))
-    assert back == dataclasses.replace(sc, source=str(f))
-    assert load_json(f).params.arm.joint_ff is False
-    bad = tmp_path / "bad.json"
-    bad.write_text("[1, 2]")
-    with pytest.raises(Exception, match="JSON object"):
-        resolve(str(bad))
+def test_a_changed_scenario_goes_to_the_children_as_a_file(tmp_path):
+    """`remanip run` with a switch hands its children the scenario file with the overrides: the same scenario."""
+    flags = dict(joint_ff=False, compensation=False, feedforward=None, odom_blend=0.1)
+    assert switches.overrides(**flags) == {"arm": {"joint_ff": False, "odometry_compensation": False,
+                                                   "odom_blend_s": 0.1}}
+    assert switches.overrides(feedforward=None) == {}
+    want = switches.apply(resolve("tracking"), **flags)
+    f = scenario_file("tracking", switches.overrides(**flags), tmp_path)
+    assert load(f) == dataclasses.replace(want, source=str(f))
 
 
 @pytest.mark.parametrize("command", ["simulate", "run", "compare"])
