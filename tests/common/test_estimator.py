@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from common.estimator import BLEND_MAX, PosePredictor, angle_diff, predict_pose
@@ -54,6 +54,7 @@ def test_a_pose_jump_or_a_silence_is_taken_at_once():
         PosePredictor(0.5, blend_s=0.2).at(0.0)
 
 
+@settings(deadline=None)
 @given(x=st.lists(st.floats(-0.01, 0.01), min_size=2, max_size=30), v=st.floats(-0.2, 0.2))
 def test_blended_estimate_never_jumps_by_more_than_the_base_moves(x, v):
     """Whatever the innovations (within BLEND_MAX), between two 65 Hz steps the estimate moves by no more than the

@@ -55,7 +55,7 @@ def _error_5hz(compensation):
     return float(np.linalg.norm(spec[k])), float(np.sqrt(np.mean(np.sum(e**2, axis=1))))
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)  # ~10 s on a quiet machine; 64 to 120 s seen with the VM at load 30
 def test_compensation_removes_the_5_hz_odometry_error_of_a_moving_base():
     (plain, plain_rms), (comp, comp_rms) = _error_5hz(False), _error_5hz(True)
     assert plain > 0.2e-3  # the paper's 5 Hz peak is there without compensation

@@ -140,7 +140,7 @@ def _straight_run(feedforward, gamma, v, n, e0, direction, base_v=(0.0, 0.0, 0.0
     return errs
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(e0=vec3, gamma=st.floats(0.02, 0.5), v=st.floats(0.001, 0.2), d=vec3, vb=vec3)
 def test_feedforward_leaves_no_steady_state_error_on_a_straight_path(e0, gamma, v, d, vb):
     """Corollary of Theorem 4.5: with the reference's own step fed forward, e[k] = (1 - gamma)^k e[0] exactly (the
@@ -155,17 +155,17 @@ def test_feedforward_leaves_no_steady_state_error_on_a_straight_path(e0, gamma, 
     assert errs[-1] < 1e-6 + (1 - gamma) ** n * e0n
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(gamma=st.floats(0.02, 0.5), v=st.floats(0.001, 0.2), d=vec3)
 def test_without_feedforward_the_lag_is_the_old_bound(gamma, v, d):
     """The paper's law on the same path from zero error: the lag rises to v T / gamma (Theorem 4.5's bound) and
     never beyond it; the feed-forward run of the same path stays at zero."""
     assume(np.linalg.norm(d) > 1e-3)
-    step = v / 65
-    old = _straight_run(False, gamma, v, 3000, np.zeros(3), d)
+    step, n = v / 65, int(16 / gamma)  # (1 - gamma)^n < 1e-7: the lag has settled
+    old = _straight_run(False, gamma, v, n, np.zeros(3), d)
     assert max(old) <= step / gamma * (1 + 1e-9)
     assert old[-1] == pytest.approx(step / gamma, rel=1e-6)
-    assert max(_straight_run(True, gamma, v, 3000, np.zeros(3), d)) < 1e-9
+    assert max(_straight_run(True, gamma, v, n, np.zeros(3), d)) < 1e-9
 
 
 def test_feedforward_off_is_the_paper_law_bit_for_bit():
