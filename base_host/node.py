@@ -13,7 +13,14 @@ topic                      direction  use
 ``plant/scan``             in         obstacles (base frame, from the base centre)
 ``arm/gripper_ref``        in         r_dg (world)
 ``base/cmd_vel``           out        v_b, world frame; omega = 0
+``base/pose_est``          out        with ``[localisation] landmarks``: the laser-corrected pose (5 Hz)
 =========================  =========  ==========================================================
+
+``[localisation] landmarks`` (issue 14): :class:`~base_host.localisation.Localiser` fuses each scan with the
+odometry and publishes ``base/pose_est`` at every odometry sample; the arm coordination's r_b is then the
+corrected pose (``common.pose_correction``; raw odometry while the correction is missing or stale, counted
+``pose_est_raw``; a correction jumping more than the gate is refused, ``pose_est_refused``). The filter's own
+counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark).
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
@@ -49,14 +56,17 @@ import numpy as np
 
 from base_host.arbitration import BOUNDARY, arbitrate
 from base_host.behaviours import arm_coordination, obstacle_avoidance
+from base_host.landmarks import landmark_map
+from base_host.localisation import Localiser
 from base_host.perception import perceive
 from common.bus import Bus
 from common.clock import Clock
 from common.estimator import predict_pose
 from common.frames import base_position
-from common.messages import CmdVel, GripperRef, Odom, Scan
+from common.messages import CmdVel, GripperRef, Health, Odom, Scan
 from common.node import Node
 from common.plausibility import V_MOVING, FrozenPose
+from common.pose_correction import Correction
 from common.scenario import Scenario
 
 ZERO2 = np.zeros(2)
@@ -80,7 +90,7 @@ class BaseNode(Node):
 
     name = "base"
     INPUTS = ("plant/odom", "plant/scan", "arm/gripper_ref")
-    OUTPUTS = ("base/cmd_vel",)
+    OUTPUTS = ("base/cmd_vel", "base/pose_est")
 
     def __init__(self, clock: Clock, bus: Bus, scenario: Scenario) -> None:
         p = scenario.params
@@ -98,6 +108,28 @@ class BaseNode(Node):
         self.side = 0  #: boundary-following side handed from one arbitration to the next (0: none)
         self.last: BaseStep | None = None
         self.every(p.rates.base_hz, self.step, name="step")
+        L = p.localisation
+        self.loc: Localiser | None = None  #: the laser localisation (``[localisation] landmarks``)
+        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad)
+        if L.landmarks:
+            self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s)
+            self._pose_pub = self.publisher("base/pose_est")
+            self.on_message("plant/scan", self._on_scan, name="loc_scan")
+            self.on_message("plant/odom", self._on_odom, name="loc_odom")
+
+    # ---- the laser localisation
+    def _on_scan(self, scan: Scan) -> None:
+        assert self.loc is not None
+        self.loc.scan(scan, scan.stamp)
+
+    def _on_odom(self, odom: Odom) -> None:
+        assert self.loc is not None
+        est = self.loc.odometry((odom.x, odom.y, odom.theta), odom.stamp)
+        if est is None:
+            return
+        if not self.correction.offer(est, self.clock.now()):
+            self.count("pose_est_refused")
+        self._pose_pub.put(est)
 
     # ---- the periodic task
     def step(self) -> None:
@@ -146,9 +178,19 @@ class BaseNode(Node):
         pose = (odom.x, odom.y, odom.theta)
         if self.predict:
             pose = predict_pose(pose, (odom.vx, odom.vy, odom.omega), self._odom.age(now), self.safety.odom_stale_s)
+        if self.loc is not None:
+            if self.correction.raw(now):
+                self.count("pose_est_raw")
+            pose = self.correction.apply(pose, now)
         return base_position(pose, self.mount_xy)
 
     # ---- life cycle
+    def health(self) -> Health:
+        h = super().health()
+        if self.loc is not None:
+            h.counters.update({f"loc_{k}": v for k, v in self.loc.counts.items()})
+        return h
+
     def stop(self) -> None:
         """Final safe command: zero velocity."""
         self._cmd.put(CmdVel(vx=0.0, vy=0.0, omega=0.0))

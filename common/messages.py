@@ -149,6 +149,30 @@ class CmdVel(Message):
 
 
 @dataclass(slots=True)
+class PoseEst(Message):
+    """base -> arm, at each odometry sample (5 Hz) with ``[localisation] landmarks``: the base pose x, y [m],
+    theta [rad] (world) the laser localisation estimates at the instant of the odometry pose odom_x, odom_y
+    [m], odom_theta [rad] it belongs to; std_x, std_y [m], std_theta [rad]: the filter's standard deviations;
+    landmarks: landmark measurements fused since the previous estimate (0: the filter coasted on odometry)."""
+
+    x: float
+    y: float
+    theta: float
+    odom_x: float
+    odom_y: float
+    odom_theta: float
+    std_x: float = 0.0
+    std_y: float = 0.0
+    std_theta: float = 0.0
+    landmarks: int = 0
+    seq: int = 0
+    stamp: float = 0.0
+    sender: str = ""
+    SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "odom_x": F, "odom_y": F, "odom_theta": F,
+                                      "std_x": F, "std_y": F, "std_theta": F, "landmarks": I}
+
+
+@dataclass(slots=True)
 class Truth(Message):
     """plant -> telemetry, 65 Hz: ground truth. base = (x, y, theta) [m, rad]; v_b [m/s]; r_g [m] world;
     q [rad]; clearance [m] from the base centre to the nearest obstacle surface; contact; limit_hits (count);
@@ -192,6 +216,7 @@ TOPICS: dict[str, type[Message]] = {
     "plant/scan": Scan,
     "arm/gripper_ref": GripperRef,
     "base/cmd_vel": CmdVel,
+    "base/pose_est": PoseEst,
     "plant/truth": Truth,
 }
 

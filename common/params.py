@@ -214,6 +214,28 @@ class BaseParams:
 
 
 @dataclass(frozen=True, slots=True)
+class LocalisationParams:
+    """Laser landmark localisation on the base (base_host.localisation; issue 14; paper.toml: off)."""
+
+    landmarks: bool = False  #: correct the odometry from the laser against the scenario's known obstacles
+    range_noise: float = 0.005  #: [m] laser range noise std the fits assume (their residual std is floored at it)
+    segment_gap: float = 0.05  #: [m] consecutive returns farther apart start a new segment
+    min_points: int = 5  #: [-] fewer returns in a segment: not fitted
+    rms_max: float = 0.015  #: [m] a fit with a larger residual RMS is not a landmark (an outlier, two run together)
+    gate: float = 13.8  #: [-] chi-square gate on an innovation's Mahalanobis distance d^2 (2 dof, 99.9 %)
+    r_inflate: float = 2.0  #: [-] factor on a fit's covariance (model error: caps, the scan's own noise)
+    stale_s: float = 1.0  #: [s] arm, base: a correction older than this -> raw odometry (counted)
+    jump_m: float = 0.05  #: [m] arm, base: a correction moving the pose more than this at once is refused
+    jump_rad: float = 0.05  #: [rad] the same for the heading
+
+    def __post_init__(self) -> None:
+        _positive(self, "range_noise", "segment_gap", "min_points", "rms_max", "gate", "r_inflate", "stale_s",
+                  "jump_m", "jump_rad")
+        if int(self.min_points) != self.min_points or self.min_points < 3:
+            raise ParamError(f"LocalisationParams.min_points must be an integer >= 3, got {self.min_points}")
+
+
+@dataclass(frozen=True, slots=True)
 class Params:
     """Everything configurable, one section per concern; TOML tables have the same names."""
 
@@ -223,3 +245,4 @@ class Params:
     plant: PlantParams = field(default_factory=PlantParams)
     arm: ArmParams = field(default_factory=ArmParams)
     base: BaseParams = field(default_factory=BaseParams)
+    localisation: LocalisationParams = field(default_factory=LocalisationParams)

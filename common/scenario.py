@@ -11,7 +11,7 @@ Layout of a file (every table optional except ``path``; defaults are the paper's
     [path]                    # type = "line" | "circle" | "sine" | "polyline" and that path's fields
     [[obstacles]]             # type = "circle" (centre, radius) | "wall" (a, b, thickness)
     [start]                   # base = [x, y, theta]; q = [6 joint angles] (optional: IK of the path start)
-    [paper] [rates] [safety] [plant] [arm] [base]    # fields of common.params, same names
+    [paper] [rates] [safety] [plant] [arm] [base] [localisation]   # fields of common.params, same names
 
 A bad file raises one :class:`~common.errors.ScenarioError` naming the field and the rule:
 unknown key, wrong type or length, overlapping obstacle fields (R_U), path above the height
@@ -34,7 +34,16 @@ from common import paths
 from common.errors import ParamError, ScenarioError
 from common.frames import base_position
 from common.obstacles import CircleObstacle, Obstacle, WallObstacle, pair_distance
-from common.params import ArmParams, BaseParams, PaperParams, Params, PlantParams, Rates, Safety
+from common.params import (
+    ArmParams,
+    BaseParams,
+    LocalisationParams,
+    PaperParams,
+    Params,
+    PlantParams,
+    Rates,
+    Safety,
+)
 from common.puma560 import REACH_MAX, REACH_MIN_CYL
 
 
@@ -61,7 +70,7 @@ class Scenario:
 
 #: the parameter sections of a scenario file, by name
 SECTIONS = {"paper": PaperParams, "rates": Rates, "safety": Safety, "plant": PlantParams, "arm": ArmParams,
-             "base": BaseParams}
+             "base": BaseParams, "localisation": LocalisationParams}
 _TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", *SECTIONS}
 #: path types of a scenario file: type name -> (class, field -> kind)
 PATH_TYPES: dict[str, tuple[type, dict[str, Any]]] = {

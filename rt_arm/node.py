@@ -7,6 +7,7 @@ topic                  direction   use
 =====================  ==========  ============================================================
 plant/joint_state      in          q, dq for the PID (1 kHz) and the gripper estimate r_g
 plant/odom             in          base pose (x, y, theta) -> r_b and the shoulder frame (5 Hz)
+base/pose_est          in          with ``[localisation] landmarks``: the laser correction of the odometry (5 Hz)
 arm/joint_torque       out         tau [N m], js_seq answered, brake request (1 kHz)
 arm/gripper_ref        out         r_dg, s, C, r_g and r_b estimates, done (65 Hz)
 arm/health             out         task lateness / execution statistics, counters (1 Hz)
@@ -67,6 +68,11 @@ The tracking controller (issue 13; each an ``[arm]`` switch, on by default, off 
   shoulder frame at the base pose predicted for t + 1/cart_hz, when it is reached;
 - ``joint_ff``: the PID follows the set-points as a ramp over each Cartesian period with its velocity fed forward
   (``rt_arm.pid.SetPointRamp``) instead of a 65 Hz staircase.
+
+``[localisation] landmarks`` (issue 14): the base pose is the odometry (predicted as above) corrected by the
+base's laser localisation (``base/pose_est``, ``common.pose_correction``): gripper law, C and the gripper
+estimate all use it. Missing or stale corrections: the raw odometry, counted per Cartesian step
+``pose_est_raw``; a correction jumping more than the gate: refused, ``pose_est_refused``.
 """
 
 from __future__ import annotations
@@ -79,9 +85,10 @@ from common.bus import Bus
 from common.clock import Clock
 from common.estimator import PosePredictor
 from common.frames import base_position, base_to_world, rotate_to_base
-from common.messages import GripperRef, Health, JointState, JointTorque, Odom
+from common.messages import GripperRef, Health, JointState, JointTorque, Odom, PoseEst
 from common.node import Node
 from common.plausibility import V_MOVING, FrozenPose
+from common.pose_correction import Correction
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
 from rt_arm.freshness import Freshness, OwnStalls, Transit
@@ -150,6 +157,16 @@ class ArmNode(Node):
         else:
             self.on_message("plant/joint_state", self.on_joint_state, name="pid")
         self.every(prm.rates.cart_hz, self.cart_step, name="cart")
+        L = prm.localisation
+        #: the laser correction of the odometry (``[localisation] landmarks``; None: raw odometry)
+        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad) if L.landmarks else None
+        if self.correction is not None:
+            self.on_message("base/pose_est", self._on_pose_est, name="pose_est")
+
+    def _on_pose_est(self, msg: PoseEst) -> None:
+        assert self.correction is not None
+        if not self.correction.offer(msg, self.clock.now()):
+            self.count("pose_est_refused")
 
     # ---------------------------------------------------------------- 1 kHz: the joint PID
     def on_joint_state(self, msg: JointState) -> None:
@@ -235,6 +252,8 @@ class ArmNode(Node):
         if self.mode == "brake":
             self._reseed(js)  # resuming after the brakes: from where the arm is, not where it was told to be
         self._enter("run", "")
+        if self.correction is not None and self.correction.raw(now):
+            self.count("pose_est_raw")
         pose = self._base_pose(odom, now)
         pp = self.plant_p
         if not self._taken_up:  # the first step with a pose: where on the path the gripper stands (restart)
@@ -298,14 +317,15 @@ class ArmNode(Node):
                 self.count(reason)
 
     def _base_pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
-        """(x, y, theta) of the base: the last odometry, extrapolated when ``odometry_compensation``."""
+        """(x, y, theta) of the base: the last odometry, extrapolated when ``odometry_compensation``, corrected
+        by the laser localisation when ``[localisation] landmarks``."""
         pose = (odom.x, odom.y, odom.theta)
-        if not self.arm.odometry_compensation:
-            return pose
-        if self.odom.count != self._odom_seen:  # a new sample: taken at this step (the clock's now)
-            self._odom_seen = self.odom.count
-            self._predictor.add(pose, (odom.vx, odom.vy, odom.omega), self.odom.t_rx, self.clock.now())
-        return self._predictor.at(now)
+        if self.arm.odometry_compensation:
+            if self.odom.count != self._odom_seen:  # a new sample: taken at this step (the clock's now)
+                self._odom_seen = self.odom.count
+                self._predictor.add(pose, (odom.vx, odom.vy, odom.omega), self.odom.t_rx, self.clock.now())
+            pose = self._predictor.at(now)
+        return pose if self.correction is None else self.correction.apply(pose, now)
 
     def _publish_ref(self, js: JointState) -> None:
         """gripper_ref while holding (C = 0), from the last odometry if there is one."""

@@ -11,6 +11,7 @@ arm/gripper_ref     GripperRef  r_dg [m], s, C, r_g [m] (the arm's estimate), do
 plant/scan          Scan        angle_min, angle_step [rad] (base frame), ranges [m], range_max [m]
 plant/odom          Odom        x, y [m], theta [rad]
 base/cmd_vel        CmdVel      vx, vy [m/s], omega [rad/s]
+base/pose_est       PoseEst     x, y [m], theta [rad]: the laser-corrected pose (``state/base_est``)
 <node>/health       Health      node, tasks {task: late_p99, exec_p99 [s], overruns, skipped}, counters
 ==================  ==========  ========================================================================
 
@@ -28,10 +29,11 @@ Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`
 its static ``footprint``), ``world/arm`` (stick figure through the DH frame origins), ``world/gripper``,
 ``world/ref`` (scene_hz), ``world/laser`` (scan_hz, in the world), static ``world/path`` and
 ``world/obstacles/<i>`` (outline, R_L, R_U), ``world/trails/{base,gripper}/<k>``; ``state/odom``,
-``state/cmd_vel``; ``bounds/{distance,clearance,speed}`` (R_min R_LG R_UG R_max; R_L R_U; V_max) for
-the plots; ``events`` (TextLog: the reference waits / moves again, path completed); and
-``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram pseudo-tasks such as
-the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from its first non-zero value on.
+``state/cmd_vel``, ``state/base_est`` (with ``[localisation] landmarks``); ``bounds/{distance,clearance,speed}``
+(R_min R_LG R_UG R_max; R_L R_U; V_max) for the plots; ``events`` (TextLog: the reference waits / moves again,
+path completed); and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
+pseudo-tasks such as the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from its first
+non-zero value on.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ import rerun as rr
 from common.bus import Bus
 from common.clock import Clock
 from common.frames import base_positions
-from common.messages import CmdVel, GripperRef, Health, Odom, Scan, Truth
+from common.messages import CmdVel, GripperRef, Health, Odom, PoseEst, Scan, Truth
 from common.node import Node
 from common.scenario import Scenario
 from deploy.telemetry import scene
@@ -135,7 +137,7 @@ class TelemetryBridge(Node):
         self.scene_dt, self.scan_dt, self.trail_window = 1.0 / scene_hz, 1.0 / scan_hz, trail_window_s
         self._truth = _Rows(_W)
         self._scene = _Rows(1 + 3 + 3 + 6 + 3 + 1)  # t, base, r_g, q, r_dg, has_ref
-        self._odom, self._cmd = _Rows(4), _Rows(4)
+        self._odom, self._cmd, self._est = _Rows(4), _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
         self._health_keys: dict[str, tuple[str, ...]] = {}  # task series -> the keys of its columns
@@ -155,6 +157,7 @@ class TelemetryBridge(Node):
         self._listen("plant/scan", self._on_scan)
         self._listen("plant/odom", self._on_odom)
         self._listen("base/cmd_vel", self._on_cmd)
+        self._listen("base/pose_est", self._on_pose_est, name="pose_est")
         for n in health_nodes:
             self._listen(f"{n}/health", self._on_health, name=f"{n}_health")
         self.every(1.0 / self.flush_s, self.flush, name="flush", phase=self.flush_s)
@@ -231,6 +234,10 @@ class TelemetryBridge(Node):
         row = self._odom.row()
         row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.x, m.y, m.theta
 
+    def _on_pose_est(self, m: PoseEst) -> None:  # type: ignore[override]
+        row = self._est.row()
+        row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.x, m.y, m.theta
+
     def _on_cmd(self, m: CmdVel) -> None:  # type: ignore[override]
         row = self._cmd.row()
         row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.vx, m.vy, m.omega
@@ -260,6 +267,9 @@ class TelemetryBridge(Node):
         self._send_scene(self._scene.take(), final)
         o = self._odom.take()
         _scalars(self.rec, "state/odom", o[:, 0], o[:, 1:])
+        e = self._est.take()
+        if len(e):
+            _scalars(self.rec, "state/base_est", e[:, 0], e[:, 1:])
         c = self._cmd.take()
         _scalars(self.rec, "state/cmd_vel", c[:, 0], c[:, 1:])
         if self._scans:

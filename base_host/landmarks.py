@@ -1,0 +1,267 @@
+"""Landmarks in a laser scan: segmentation, circle and line fits, matching to the scenario's map (issue 14).
+
+Pure functions, base frame (angle 0 along the base's x axis, counter-clockwise positive, origin at the base
+centre, where the laser is). The map is the scenario's obstacles (``common.obstacles``): a circle is a point
+landmark (its centre), a wall a line landmark (the face the base sees).
+
+1. Points: the returns with ``range_min <= r < range_max``, p_i = r_i (cos a_i, sin a_i).
+2. Segments: consecutive returns (ray order, wrapping round a full turn) closer than ``gap`` [m]; a range jump
+   (an obstacle in front of another) starts a new segment, so a partly hidden landmark keeps its own arc.
+3. Circle of known radius R: the centre c minimises sum_i (|p_i - c| - R)^2, solved by Gauss-Newton from the
+   algebraic (Kasa) fit |p|^2 + D x + E y + F = 0, c0 = -(D, E) / 2 (or, for a short arc, from the
+   arc's mid point pushed back by R). Jacobian rows J_i = -(p_i - c)^T / |p_i - c|; cov(c) = sigma^2 (J^T J)^-1
+   with sigma^2 the residual variance (floored at the range noise).
+4. Line: total least squares. With the centroid m and the scatter matrix S = sum (p_i - m)(p_i - m)^T the
+   normal n is the eigenvector of the least eigenvalue; rho = n . m >= 0 (n turned to point away from the
+   laser), alpha = atan2(n_y, n_x). Residuals d_i = n . p_i - rho; var(rho) = sigma^2 / k,
+   var(alpha) = sigma^2 / lambda_max (lambda_max: the scatter along the line).
+5. Matching: a segment is tried against every landmark the map predicts in view; it is taken for the one of
+   least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from the filter) below
+   ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. A
+   segment of another shape (a wall's points against a circle, two landmarks run together) fails the residual
+   test: an outlier is dropped, never fused.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from common.messages import Scan
+from common.obstacles import CircleObstacle, Obstacle, WallObstacle
+
+TWO_PI = 2.0 * math.pi
+
+
+class CircleFit(NamedTuple):
+    """A fitted circle of known radius: centre (x, y) [m] base frame, its covariance [m^2], residual RMS [m]."""
+
+    centre: np.ndarray
+    cov: np.ndarray
+    rms: float
+    n: int
+
+
+class LineFit(NamedTuple):
+    """A fitted line n . p = rho, n = (cos alpha, sin alpha) pointing away from the laser; rho [m] >= 0,
+    alpha [rad]; cov of (rho, alpha); residual RMS [m]; the extent (t0, t1) [m] of the points along the line
+    (t measured along (-sin alpha, cos alpha) from the foot of the normal)."""
+
+    rho: float
+    alpha: float
+    cov: np.ndarray
+    rms: float
+    n: int
+    extent: tuple[float, float]
+
+
+class WallFace(NamedTuple):
+    """A wall's axis in the world: unit normal angle phi [rad], offset d [m] (n . q = d on the axis), half
+    thickness h [m], end points a, b."""
+
+    phi: float
+    d: float
+    h: float
+    a: np.ndarray
+    b: np.ndarray
+
+
+class Map(NamedTuple):
+    """The landmarks of a scenario: circles (m, 3) rows (cx, cy, R) [m]; walls."""
+
+    circles: np.ndarray
+    walls: tuple[WallFace, ...]
+
+    @property
+    def empty(self) -> bool:
+        return self.circles.shape[0] == 0 and not self.walls
+
+
+def landmark_map(obstacles: tuple[Obstacle, ...]) -> Map:
+    """The landmark map of a scenario's obstacles (circles by centre and radius, walls by their axis)."""
+    circles = [(o.centre[0], o.centre[1], o.radius) for o in obstacles if isinstance(o, CircleObstacle)]
+    walls = []
+    for o in obstacles:
+        if isinstance(o, WallObstacle):
+            a, b = np.asarray(o.a, dtype=float), np.asarray(o.b, dtype=float)
+            e = (b - a) / np.linalg.norm(b - a)
+            n = np.array([-e[1], e[0]])
+            walls.append(WallFace(math.atan2(n[1], n[0]), float(n @ a), 0.5 * o.thickness, a, b))
+    return Map(np.array(circles, dtype=float).reshape(-1, 3), tuple(walls))
+
+
+def scan_points(scan: Scan, range_min: float) -> np.ndarray:
+    """(k, 2) base-frame points [m] of the returns of a well-formed scan, in ray order."""
+    r = np.asarray(scan.ranges, dtype=float)
+    i = np.flatnonzero((r >= range_min) & (r < float(scan.range_max)))
+    a = float(scan.angle_min) + float(scan.angle_step) * i
+    return np.column_stack((r[i] * np.cos(a), r[i] * np.sin(a)))
+
+
+def segments(points: np.ndarray, gap: float, min_points: int, full_turn: bool = True) -> list[np.ndarray]:
+    """Index arrays of the segments of ``points`` (ray order): neighbours closer than ``gap`` [m] belong
+    together; with ``full_turn`` the last and first segments merge across the wrap. Segments of fewer than
+    ``min_points`` are dropped."""
+    k = points.shape[0]
+    if k == 0:
+        return []
+    breaks = np.flatnonzero(np.hypot(*np.diff(points, axis=0).T) > gap) + 1
+    parts = np.split(np.arange(k), breaks)
+    if full_turn and len(parts) > 1 and math.hypot(*(points[-1] - points[0])) <= gap:
+        parts = [np.concatenate((parts[-1], parts[0]))] + parts[1:-1]
+    return [p for p in parts if p.size >= min_points]
+
+
+def fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -> CircleFit | None:
+    """Centre of the circle of ``radius`` [m] through the points ``p`` (k, 2) [m] (module docstring, 3);
+    None for fewer than 3 points or a degenerate fit. ``sigma_min`` [m]: floor of the residual std."""
+    k = p.shape[0]
+    if k < 3:
+        return None
+    m = p.mean(axis=0)
+    # start: the arc's mid point pushed away from the laser by R (robust for short arcs)
+    u = m / max(float(np.linalg.norm(m)), 1e-9)
+    c = m + radius * u
+    for _ in range(iters):
+        d = p - c
+        rr = np.hypot(d[:, 0], d[:, 1])
+        if np.any(rr < 1e-9):
+            return None
+        res = rr - radius
+        J = -d / rr[:, None]
+        JtJ = J.T @ J
+        if np.linalg.cond(JtJ) > 1e8:
+            return None
+        step = np.linalg.solve(JtJ, -J.T @ res)
+        c = c + step
+        if float(np.hypot(*step)) < 1e-7:
+            break
+    d = p - c
+    rr = np.hypot(d[:, 0], d[:, 1])
+    res = rr - radius
+    J = -d / np.maximum(rr, 1e-9)[:, None]
+    rms = float(np.sqrt(np.mean(res**2)))
+    s2 = max(float(res @ res) / max(k - 2, 1), sigma_min**2)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return None
+    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(cov))):
+        return None
+    return CircleFit(c, cov, rms, k)
+
+
+def fit_line(p: np.ndarray, sigma_min: float) -> LineFit | None:
+    """Total-least-squares line through ``p`` (k, 2) [m] (module docstring, 4); None below 3 points."""
+    k = p.shape[0]
+    if k < 3:
+        return None
+    m = p.mean(axis=0)
+    q = p - m
+    w, v = np.linalg.eigh(q.T @ q)  # ascending
+    n = v[:, 0]
+    rho = float(n @ m)
+    if rho < 0:
+        n, rho = -n, -rho
+    res = p @ n - rho
+    rms = float(np.sqrt(np.mean(res**2)))
+    s2 = max(float(res @ res) / max(k - 2, 1), sigma_min**2)
+    lam = max(float(w[1]), 1e-12)
+    cov = np.diag([s2 / k, s2 / lam])
+    t = p @ np.array([-n[1], n[0]])
+    return LineFit(rho, math.atan2(n[1], n[0]), cov, rms, k, (float(t.min()), float(t.max())))
+
+
+def wrap(a: float) -> float:
+    """Angle ``a`` [rad] wrapped to [-pi, pi)."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+def predict_circle(pose: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """h(x) = R(-theta) (c - p) [m] and its Jacobian H (2, 3) w.r.t. (x, y, theta)."""
+    x, y, th = pose
+    cs, sn = math.cos(th), math.sin(th)
+    dx, dy = c[0] - x, c[1] - y
+    h = np.array([cs * dx + sn * dy, -sn * dx + cs * dy])
+    H = np.array([[-cs, -sn, -sn * dx + cs * dy],
+                  [sn, -cs, -cs * dx - sn * dy]])
+    return h, H
+
+
+def predict_wall(pose: np.ndarray, w: WallFace) -> tuple[np.ndarray, np.ndarray, float]:
+    """h(x) = (rho, alpha) of the face of wall ``w`` the base sees and H (2, 3); also sign (+-1) of the normal
+    used. With n = (cos phi, sin phi) turned so that the base lies behind it, d_n = n . a:
+    rho = d_n - h - n . p, alpha = phi_n - theta."""
+    x, y, th = pose
+    sgn = 1.0 if w.d - (math.cos(w.phi) * x + math.sin(w.phi) * y) >= 0 else -1.0
+    phi = w.phi if sgn > 0 else w.phi + math.pi
+    nx, ny = math.cos(phi), math.sin(phi)
+    rho = sgn * w.d - w.h - (nx * x + ny * y)
+    h = np.array([rho, wrap(phi - th)])
+    H = np.array([[-nx, -ny, 0.0], [0.0, 0.0, -1.0]])
+    return h, H, sgn
+
+
+class Match(NamedTuple):
+    """A measurement matched to a landmark: kind ("circle" | "wall"), landmark index, z, h(x), H, R, d^2."""
+
+    kind: str
+    index: int
+    z: np.ndarray
+    h: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+    d2: float
+
+
+def _innovation(z: np.ndarray, h: np.ndarray, kind: str) -> np.ndarray:
+    nu = z - h
+    if kind == "wall":
+        nu[1] = wrap(float(nu[1]))
+    return nu
+
+
+def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: np.ndarray, lmap: Map,
+               sigma: float, gate: float, rms_max: float, range_max: float,
+               min_wall_len: float = 0.2) -> list[Match]:
+    """The landmarks seen in a scan's segments from the predicted ``pose`` (x, y, theta) with covariance ``P``
+    (3x3, the pose block) (module docstring, 5). ``sigma`` [m]: range noise; ``gate``: chi-square bound on
+    d^2 (2 degrees of freedom); ``rms_max`` [m]: largest fit residual RMS."""
+    taken: set[tuple[str, int]] = set()
+    out: list[Match] = []
+    cands = []
+    for seg in segs:
+        p = points[seg]
+        best: Match | None = None
+        for j, (cx, cy, R) in enumerate(lmap.circles):
+            h, H = predict_circle(pose, np.array([cx, cy]))
+            if float(np.hypot(*h)) > range_max:
+                continue
+            fit = fit_circle(p, float(R), sigma)
+            if fit is None or fit.rms > rms_max:
+                continue
+            nu = _innovation(fit.centre, h, "circle")
+            S = H @ P @ H.T + fit.cov
+            d2 = float(nu @ np.linalg.solve(S, nu))
+            if d2 <= gate and (best is None or d2 < best.d2):
+                best = Match("circle", j, fit.centre, h, H, fit.cov, d2)
+        if lmap.walls:
+            fit = fit_line(p, sigma)
+            if fit is not None and fit.rms <= rms_max and fit.extent[1] - fit.extent[0] >= min_wall_len:
+                for j, w in enumerate(lmap.walls):
+                    h, H, _ = predict_wall(pose, w)
+                    z = np.array([fit.rho, fit.alpha])
+                    nu = _innovation(z, h, "wall")
+                    S = H @ P @ H.T + fit.cov
+                    d2 = float(nu @ np.linalg.solve(S, nu))
+                    if d2 <= gate and (best is None or d2 < best.d2):
+                        best = Match("wall", j, z, h, H, fit.cov, d2)
+        if best is not None:
+            cands.append(best)
+    for m in sorted(cands, key=lambda m: m.d2):  # each landmark once: the best-fitting segment wins
+        if (m.kind, m.index) not in taken:
+            taken.add((m.kind, m.index))
+            out.append(m)
+    return out
