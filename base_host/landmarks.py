@@ -33,6 +33,7 @@ from common.messages import Scan
 from common.obstacles import CircleObstacle, Obstacle, WallObstacle
 
 TWO_PI = 2.0 * math.pi
+TRIM_ROUNDS = 4  #: [-] refits at most, each without the points beyond 3 robust standard deviations
 
 
 class CircleFit(NamedTuple):
@@ -114,9 +115,31 @@ def segments(points: np.ndarray, gap: float, min_points: int, full_turn: bool = 
     return [p for p in parts if p.size >= min_points]
 
 
-def fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -> CircleFit | None:
-    """Centre of the circle of ``radius`` [m] through the points ``p`` (k, 2) [m] (module docstring, 3);
-    None for fewer than 3 points or a degenerate fit. ``sigma_min`` [m]: floor of the residual std."""
+def _inliers(res: np.ndarray, sigma_min: float) -> np.ndarray:
+    """Points whose residual is within 3 robust standard deviations (1.4826 MAD, floored at ``sigma_min``)."""
+    s = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), sigma_min)
+    return np.abs(res) <= 3.0 * s
+
+
+def fit_circle(p: np.ndarray, radius: float, sigma_min: float) -> CircleFit | None:
+    """Centre of the circle of ``radius`` [m] through the points ``p`` (k, 2) [m] (module docstring, 3), refitted
+    without the points beyond 3 robust standard deviations until they settle (outliers: stray returns, a foreign object
+    touching the arc); None for fewer than 3 points or a degenerate fit. ``sigma_min`` [m]: floor of the
+    residual std."""
+    fit = _fit_circle(p, radius, sigma_min)
+    keep = np.ones(p.shape[0], dtype=bool)
+    for _ in range(TRIM_ROUNDS):
+        if fit is None:
+            return None
+        k2 = _inliers(np.hypot(*(p - fit.centre).T) - radius, sigma_min)
+        if np.array_equal(k2, keep) or k2.sum() < 3:
+            break
+        keep = k2
+        fit = _fit_circle(p[keep], radius, sigma_min)
+    return fit
+
+
+def _fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -> CircleFit | None:
     k = p.shape[0]
     if k < 3:
         return None
@@ -132,8 +155,8 @@ def fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -
         res = rr - radius
         J = -d / rr[:, None]
         JtJ = J.T @ J
-        if np.linalg.cond(JtJ) > 1e8:
-            return None
+        if np.linalg.det(JtJ) <= 1e-9 * float(np.trace(JtJ)) ** 2:
+            return None  # all points on one line through c: the centre is not determined
         step = np.linalg.solve(JtJ, -J.T @ res)
         c = c + step
         if float(np.hypot(*step)) < 1e-7:
@@ -154,7 +177,22 @@ def fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -
 
 
 def fit_line(p: np.ndarray, sigma_min: float) -> LineFit | None:
-    """Total-least-squares line through ``p`` (k, 2) [m] (module docstring, 4); None below 3 points."""
+    """Total-least-squares line through ``p`` (k, 2) [m] (module docstring, 4), refitted without the points
+    beyond 3 robust standard deviations until they settle; None below 3 points."""
+    fit = _fit_line(p, sigma_min)
+    keep = np.ones(p.shape[0], dtype=bool)
+    for _ in range(TRIM_ROUNDS):
+        if fit is None:
+            return None
+        k2 = _inliers(p @ np.array([math.cos(fit.alpha), math.sin(fit.alpha)]) - fit.rho, sigma_min)
+        if np.array_equal(k2, keep) or k2.sum() < 3:
+            break
+        keep = k2
+        fit = _fit_line(p[keep], sigma_min)
+    return fit
+
+
+def _fit_line(p: np.ndarray, sigma_min: float) -> LineFit | None:
     k = p.shape[0]
     if k < 3:
         return None

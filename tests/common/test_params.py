@@ -63,4 +63,5 @@ def test_other_sections_validate():
 
 def test_aggregate_has_every_section():
     p = Params()
-    assert {f.name for f in dataclasses.fields(p)} == {"paper", "rates", "safety", "plant", "arm", "base"}
+    assert {f.name for f in dataclasses.fields(p)} == {"paper", "rates", "safety", "plant", "arm", "base",
+                                                       "localisation"}

@@ -1,0 +1,242 @@
+"""Laser landmark localisation (issue 14): the fits, the matching and the filter on synthetic scans with range
+noise and outliers, the coasting cases, and a closed loop where the base's coordination runs on the corrected
+pose while its odometry drifts."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from base_host.ekf import PoseEkf, increment
+from base_host.landmarks import fit_circle, fit_line, landmark_map, match_scan, scan_points, segments
+from base_host.localisation import Localiser
+from common.messages import Scan
+from common.params import LocalisationParams
+from common.world import CircleObstacle, WallObstacle
+
+L = LocalisationParams(landmarks=True)
+fixture_ok = settings(suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
+
+
+def arc(centre, radius, a0, a1, n, noise, rng):
+    a = np.linspace(a0, a1, n)
+    r = radius + noise * rng.standard_normal(n)
+    return np.column_stack((centre[0] + r * np.cos(a), centre[1] + r * np.sin(a)))
+
+
+# ---------------------------------------------------------------- fits
+
+@given(st.floats(0.4, 3.0), st.floats(-math.pi, math.pi), st.floats(0.05, 0.3), st.integers(0, 2**31))
+@settings(deadline=None, max_examples=60)
+def test_circle_fit_finds_the_centre_within_millimetres_with_noise(dist, bearing, radius, seed):
+    """The visible half-arc (facing the laser) of a disc with 5 mm range noise: the centre within 4 sigma of
+    its own covariance and within 1.5 cm; the covariance is honest (not orders of magnitude too small)."""
+    rng = np.random.default_rng(seed)
+    c = np.array([dist * math.cos(bearing), dist * math.sin(bearing)])
+    half = math.asin(min(1.0, radius / dist)) if dist > radius else math.pi / 2
+    n = max(5, int(2 * half / math.radians(0.5)))
+    facing = bearing + math.pi
+    pts = arc(c, radius, facing - 0.8 * math.pi / 2, facing + 0.8 * math.pi / 2, n, 0.005, rng)
+    fit = fit_circle(pts, radius, 0.005)
+    assert fit is not None
+    err = fit.centre - c
+    assert float(np.hypot(*err)) < 0.015
+    assert float(err @ np.linalg.solve(fit.cov, err)) < 4.0**2
+
+
+def test_circle_fit_ignores_outliers():
+    """Six stray returns 10 cm inside a 40-point arc move the centre by under 3 mm; without the refit they would
+    move it by about a centimetre."""
+    rng = np.random.default_rng(3)
+    c = np.array([1.5, 0.2])
+    pts = arc(c, 0.1, math.pi - 1.2, math.pi + 1.2, 40, 0.003, rng)
+    pts[5:11] = pts[5:11] + np.array([0.1, 0.0])
+    fit = fit_circle(pts, 0.1, 0.005)
+    assert fit is not None and float(np.hypot(*(fit.centre - c))) < 0.003
+
+
+def test_line_fit_with_noise_and_outliers():
+    """A wall face 1.2 m away at 30 degrees, 5 mm noise, 5 % of the points 20 cm off: rho within 3 mm,
+    alpha within 5 mrad, the normal pointing away from the laser."""
+    rng = np.random.default_rng(5)
+    alpha, rho = math.radians(30), 1.2
+    n, t = np.array([math.cos(alpha), math.sin(alpha)]), np.array([-math.sin(alpha), math.cos(alpha)])
+    s = np.linspace(-1.0, 1.0, 200)
+    pts = rho * n + s[:, None] * t + 0.005 * rng.standard_normal((200, 1)) * n
+    pts[::20] -= 0.2 * n
+    fit = fit_line(pts, 0.005)
+    assert fit is not None
+    assert abs(fit.rho - rho) < 0.003 and abs(fit.alpha - alpha) < 0.005
+    assert fit.extent[1] - fit.extent[0] > 1.9
+
+
+def test_fits_refuse_too_few_points():
+    assert fit_circle(np.zeros((2, 2)), 0.1, 0.005) is None
+    assert fit_line(np.zeros((2, 2)), 0.005) is None
+
+
+# ---------------------------------------------------------------- matching
+
+CIRCLE = CircleObstacle((1.5, 0.0), 0.1)
+WALL = WallObstacle((-1.0, -1.2), (10.0, -1.2), thickness=0.1)
+
+
+def matches(cast, pose, obstacles, mapped, noise=0.005, seed=0, P=None, guess=None):
+    sc = cast(pose, obstacles, noise=noise, rng=np.random.default_rng(seed))
+    pts = scan_points(sc, 0.05)
+    segs = segments(pts, L.segment_gap, L.min_points)
+    P = np.diag([0.01, 0.01, 0.005]) ** 2 if P is None else P
+    g = np.array(pose if guess is None else guess, dtype=float)
+    return match_scan(pts, segs, g, P, landmark_map(tuple(mapped)), L.range_noise, L.gate, L.rms_max, 8.0)
+
+
+def test_circle_and_wall_are_matched_and_an_unknown_object_is_not(cast):
+    """The map's circle and wall are both found from a pose guess 1 cm, 3 mrad off; a disc that is not in the
+    map (0.25 m radius, out of any gate) is left alone."""
+    stranger = CircleObstacle((0.0, 1.5), 0.25)
+    ms = matches(cast, (0.0, 0.0, 0.1), [CIRCLE, WALL, stranger], [CIRCLE, WALL], guess=(0.01, -0.005, 0.103))
+    assert sorted(m.kind for m in ms) == ["circle", "wall"]
+
+
+def test_a_landmark_hidden_by_another_is_not_matched(cast):
+    """A map circle right behind another (seen from the laser) is hidden: only the front one is matched, never
+    the back one from the front one's arc."""
+    front, back = CircleObstacle((1.0, 0.0), 0.1), CircleObstacle((2.0, 0.0), 0.1)
+    ms = matches(cast, (0.0, 0.0, 0.0), [front, back], [front, back])
+    assert [(m.kind, m.index) for m in ms] == [("circle", 0)]
+
+
+def test_a_partly_hidden_landmark_gives_its_centre_from_the_visible_arc(cast):
+    """A circle half hidden behind a nearer one: its arc is a segment of its own and its centre comes out within
+    1 cm (or it is not used at all); never a fused wrong centre."""
+    front, back = CircleObstacle((0.8, 0.05), 0.05), CircleObstacle((2.0, 0.0), 0.15)
+    ms = matches(cast, (0.0, 0.0, 0.0), [front, back], [front, back], noise=0.003)
+    assert ("circle", 0) in [(m.kind, m.index) for m in ms]
+    for m in ms:
+        c = np.array([front.centre, back.centre][m.index])
+        assert float(np.hypot(*(m.z - c))) < 0.01
+
+
+# ---------------------------------------------------------------- the filter
+
+def drifting_odometry(truth: np.ndarray, scale=0.01, drift=0.002) -> np.ndarray:
+    """The odometry of ``truth`` (n, 3) poses: each true body increment scaled by (1 + scale), heading drifting
+    ``drift`` [rad] per metre travelled (sim_plant.sensors.Odometry's model)."""
+    out = [truth[0].copy()]
+    for a, b in zip(truth[:-1], truth[1:], strict=True):
+        dx, dy, dth = increment(tuple(a), tuple(b))
+        d = math.hypot(dx, dy)
+        o = out[-1]
+        th = o[2]
+        c, s = math.cos(th), math.sin(th)
+        k = 1.0 + scale
+        out.append(np.array([o[0] + k * (c * dx - s * dy), o[1] + k * (s * dx + c * dy), th + dth + drift * d]))
+    return np.array(out)
+
+
+def run_filter(cast, obstacles, truth, odom, noise=0.005, outliers=0.0, mapped=None, t_scan=None):
+    """Feed 5 Hz odometry and 10 Hz scans (from the truth) to a Localiser; returns it and the estimates."""
+    loc = Localiser(landmark_map(tuple(obstacles if mapped is None else mapped)), L, 0.05, 0.5)
+    rng = np.random.default_rng(11)
+    ests = []
+    for k in range(len(truth)):
+        t = 0.1 * k
+        if k % 2 == 0:
+            e = loc.odometry(tuple(odom[k]), t)
+            ests.append((k, e))
+        if t_scan is None or t_scan(t):
+            sc = cast(tuple(truth[k]), obstacles, noise=noise, rng=rng)
+            if outliers:
+                r = sc.ranges.copy()
+                bad = rng.random(r.size) < outliers
+                r[bad] = rng.uniform(0.1, 3.0, bad.sum())
+                sc = Scan(sc.angle_min, sc.angle_step, r, sc.range_max)
+            loc.scan(sc, t)
+    return loc, ests
+
+
+def straight_past(n=200, v=0.04):
+    """A base driving 0.4 m/s along x for 20 s (10 Hz samples), 0.8 m from a landmark at x = 4."""
+    x = v * np.arange(n)
+    return np.column_stack((x, -0.8 + 0.0 * x, 0.0 * x))
+
+
+@pytest.mark.parametrize("outliers", [0.0, 0.02])
+def test_the_filter_removes_the_drift_of_a_circle_landmark_with_noise_and_outliers(cast, outliers):
+    """8 m past a disc: the odometry ends > 8 cm off; the estimate stays within 1 cm all along and ends within
+    5 mm, with 5 mm range noise and, in the second case, 2 % of the rays random outliers."""
+    truth = straight_past()
+    odom = drifting_odometry(truth)
+    loc, ests = run_filter(cast, [CircleObstacle((4.0, 0.0), 0.1)], truth, odom, outliers=outliers)
+    errs = np.array([math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]) for k, e in ests])
+    odom_end = math.hypot(*(odom[-2, :2] - truth[-2, :2]))
+    assert odom_end > 0.08
+    assert errs.max() < 0.01 and errs[-1] < 0.005, (errs.max(), errs[-1])
+    assert loc.counts["matched"] > 150
+    assert all(math.isfinite(v) for _, e in ests for v in (e.x, e.y, e.theta, e.std_x, e.std_theta))
+
+
+def test_a_wall_corrects_the_heading_and_the_distance_to_it(cast):
+    """Alongside a wall the heading drift and the drift across the wall are removed (along it nothing can be)."""
+    truth = straight_past()
+    odom = drifting_odometry(truth, drift=0.005)
+    loc, ests = run_filter(cast, [WALL], truth, odom)
+    k, e = ests[-1]
+    assert e.landmarks > 0
+    assert abs(e.theta - truth[k, 2]) < 0.002 < abs(odom[k, 2] - truth[k, 2])
+    assert abs(e.y - truth[k, 1]) < 0.005 < abs(odom[k, 1] - truth[k, 1])
+
+
+@pytest.mark.parametrize("case", ["no_obstacles", "out_of_range", "hidden", "nan_scan", "silent_laser"])
+def test_without_a_landmark_the_filter_coasts_on_odometry_and_says_so(cast, case):
+    """No landmark (none in the scenario, none in range, the only one hidden by an unmapped wall, a malformed
+    scan, no scans at all): the estimate is the odometry, landmarks = 0 in every estimate, coasting counted,
+    nothing non-finite."""
+    truth = straight_past(100)
+    odom = drifting_odometry(truth)
+    obstacles = {"no_obstacles": [], "out_of_range": [CircleObstacle((30.0, 30.0), 0.1)],
+                 "hidden": [CircleObstacle((1.0, 1.5), 0.1), WallObstacle((-5.0, 0.0), (5.0, 0.0))],
+                 "nan_scan": [CIRCLE], "silent_laser": [CIRCLE]}[case]
+    mapped = obstacles[:1]
+    if case == "nan_scan":
+        def cast_nan(pose, obs, **kw):
+            sc = cast(pose, obs, **kw)
+            return Scan(sc.angle_min, sc.angle_step, np.full(sc.ranges.size, np.nan), sc.range_max)
+        loc, ests = run_filter(cast_nan, obstacles, truth, odom, mapped=mapped)
+        assert loc.counts["scan_fault"] > 0
+    else:
+        loc, ests = run_filter(cast, obstacles, truth, odom, mapped=mapped,
+                               t_scan=(lambda t: False) if case == "silent_laser" else None)
+    assert all(e.landmarks == 0 for _, e in ests)
+    assert loc.counts["matched"] == 0
+    if case != "silent_laser":
+        assert loc.counts["coast"] == loc.counts["scans"] > 0
+    k, e = ests[-1]
+    assert (e.x, e.y, e.theta) == pytest.approx(tuple(odom[k]), abs=1e-9)
+    assert all(math.isfinite(v) for _, e in ests for v in (e.x, e.y, e.theta, e.std_x, e.std_y, e.std_theta))
+
+
+def test_the_filter_refuses_a_nonfinite_update_and_keeps_its_state():
+    f = PoseEkf((0.0, 0.0, 0.0))
+    x0 = f.x.copy()
+    assert not f.update(np.array([np.nan, 0.0]), np.eye(2, 3), np.eye(2) * 1e-6)
+    assert np.array_equal(f.x, x0)
+    f.predict((np.inf, 0.0, 0.0))
+    assert np.array_equal(f.x, x0)
+
+
+def test_scans_wait_for_the_odometry_after_them_and_late_ones_are_dropped(cast):
+    """A scan between two odometry samples is fused at the interpolated pose once the later sample is in; a scan
+    older than the last odometry is counted late; without odometry at most MAX_HELD scans wait."""
+    loc = Localiser(landmark_map((CIRCLE,)), L, 0.05, 0.5)
+    sc = cast((0.0, 0.0, 0.0), [CIRCLE], noise=0.0)
+    for i in range(6):
+        loc.scan(sc, 0.1 * i)
+    assert loc.counts["scan_unpaired"] == 2
+    loc.odometry((0.0, 0.0, 0.0), 0.0)  # the start: the scan stamped 0.0 is kept, later ones wait
+    loc.odometry((0.0, 0.0, 0.0), 0.2)
+    assert loc.counts["scans"] == 1  # the one stamped 0.2; 0.3 .. 0.5 wait for the next sample
+    loc.scan(sc, 0.1)
+    assert loc.counts["scan_late"] == 1
