@@ -52,7 +52,7 @@ class EkfNoise:
     w_th: float = 0.0002  #: [rad/m/sqrt(m)] random walk of b_theta per metre
     p0_pos: float = 0.002  #: [m] initial pose std
     p0_th: float = 0.002  #: [rad] initial heading std
-    p0_s: float = 0.02  #: [-] initial std of b_s
+    p0_s: float = 0.01  #: [-] initial std of b_s
     p0_bth: float = 0.005  #: [rad/m] initial std of b_theta
 
 
