@@ -57,6 +57,7 @@ TABLE: tuple[Topic, ...] = (
     Topic("plant/scan", "plant", ("base",), "scan_hz"),
     Topic("arm/gripper_ref", "arm", ("base",), "cart_hz"),
     Topic("base/cmd_vel", "base", ("plant",), "base_hz"),
+    Topic("base/pose_est", "base", ("arm",), "odom_hz"),  # only with [localisation] landmarks (issue 14)
     Topic("plant/truth", "plant", (), "truth_hz"),
 )
 TOPICS: dict[str, Topic] = {t.key: t for t in TABLE}

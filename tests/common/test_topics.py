@@ -21,7 +21,7 @@ def run():
     from deploy.scenarios import resolve
     from deploy.telemetry.bridge import Sink, TelemetryBridge
 
-    sc = resolve("paper")
+    sc = resolve("tracking")  # every topic on: base/pose_est needs [localisation] landmarks
     clock = VirtualClock()
     hub = InMemoryBus(clock)
     nodes = {k: make_node(k, clock, hub.view(k), sc) for k in T.NODES}
@@ -56,13 +56,13 @@ def test_every_topic_is_published_by_its_node_at_its_rate(run):
         assert abs(sent - hz * RUN_S) <= 0.05 * hz * RUN_S + 1, (t.key, sent / RUN_S, hz)
     assert {t.key: t.nominal_hz for t in T.TABLE} == {
         "plant/joint_state": 1000.0, "arm/joint_torque": 1000.0, "plant/odom": 5.0, "plant/scan": 10.0,
-        "arm/gripper_ref": 65.0, "base/cmd_vel": 2.0, "plant/truth": 65.0}  # DESIGN.md's table
+        "arm/gripper_ref": 65.0, "base/cmd_vel": 2.0, "base/pose_est": 5.0, "plant/truth": 65.0}  # DESIGN.md's table
 
 
 def test_what_crosses_the_inter_host_link():
     assert [t.key for t in T.TABLE if t.crosses_hosts] == [
-        "plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "plant/truth"]
-    assert T.cross_host_inputs() == ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel")
+        "plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "base/pose_est", "plant/truth"]
+    assert T.cross_host_inputs() == ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "base/pose_est")
     assert T.hosted("rt") == ("plant", "arm") and T.hosted("linux") == ("base", "telemetry")
 
 
@@ -82,7 +82,7 @@ def test_the_copies_derive_from_the_table():
     assert set(TELEMETRY_RECEIVES) == {t.key for t in T.TABLE if t.telemetry}
     # the loss judged by the fault checks: the slow links (no 1 kHz stream between plant and arm)
     assert SLOW_TOPICS == {"plant/odom": ("base",), "plant/scan": ("base",), "arm/gripper_ref": ("base",),
-                           "base/cmd_vel": ("plant",)}
+                           "base/cmd_vel": ("plant",), "base/pose_est": ("arm",)}
     for n in T.NODES:  # a node publishes its own topics and subscribes to what it receives
         pubs, subs = ACCESS[n]
         assert pubs == (f"{n}/*",) and set(subs) == {t.key for t in T.TABLE if n in t.receivers}
