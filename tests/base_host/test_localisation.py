@@ -13,8 +13,8 @@ from base_host.ekf import PoseEkf, increment
 from base_host.landmarks import fit_circle, fit_line, landmark_map, match_scan, scan_points, segments
 from base_host.localisation import Localiser
 from common.messages import Scan
+from common.obstacles import CircleObstacle, WallObstacle
 from common.params import LocalisationParams
-from common.world import CircleObstacle, WallObstacle
 
 L = LocalisationParams(landmarks=True)
 fixture_ok = settings(suppress_health_check=[HealthCheck.function_scoped_fixture], deadline=None)
