@@ -16,10 +16,11 @@ from pathlib import Path
 
 from common.bus import InMemoryBus, Link
 from common.clock import VirtualClock
-from common.messages import GripperRef
+from common.messages import GripperRef, Truth
 from common.node import Node, run_virtual
 from common.scenario import Scenario
 from deploy.factory import CROSS_HOST_TOPICS, KINDS, make_node
+from deploy.soak.progress import Progress
 
 #: [s] simulated time kept after the path is done, so the end state settles into the recording
 SETTLE_S = 1.0
@@ -36,6 +37,7 @@ class SimResult:
     completed: bool
     run_dir: Path | None = None
     summary: dict = field(default_factory=dict)
+    progress: Progress | None = None  #: s and the true gripper error over the run (deploy.soak.progress)
 
     @property
     def realtime_factor(self) -> float:
@@ -63,8 +65,18 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
         make_run_dir(record)
         bridge = TelemetryBridge(clock, hub.view("telemetry"), scenario, Sink(save=record / "telemetry.rrd"))
         nodes["telemetry"] = bridge
-    ref = hub.view("monitor").latest("arm/gripper_ref")
+    monitor = hub.view("monitor")
+    ref, truth = monitor.latest("arm/gripper_ref"), monitor.latest("plant/truth")
     done_at: list[float] = []
+    prog = Progress(scenario.path.arc_length, repeat=scenario.repeat)
+
+    def poll(t: float) -> None:
+        r, tr = ref.value, truth.value
+        if isinstance(r, GripperRef):
+            e = float(((r.r_dg - tr.r_g) ** 2).sum()) ** 0.5 if isinstance(tr, Truth) else None
+            prog.add(t, r.s, e)
+        if on_progress is not None:
+            on_progress(t, t_max)
 
     def stop() -> bool:
         msg = ref.value
@@ -75,12 +87,11 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
         return False
 
     wall0 = time.perf_counter()
-    t_end = run_virtual(clock, list(nodes.values()), t_max, stop=stop, poll_every=0.05,
-                        on_progress=(lambda t: on_progress(t, t_max)) if on_progress else None)
+    t_end = run_virtual(clock, list(nodes.values()), t_max, stop=stop, poll_every=0.05, on_progress=poll)
     for node in nodes.values():
         node.stop()
     wall = time.perf_counter() - wall0
-    result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record)
+    result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record, progress=prog)
     if record is not None:
         result.summary = finish_recording(record, scenario, wall)
     return result

@@ -111,6 +111,9 @@ def simulate(
             progress.close()
     typer.echo(f"{sc.name}: {'path completed' if res.completed else 'path NOT completed'} at t = {res.t_end:.2f} s "
                f"({res.realtime_factor:.1f}x real time)")
+    if res.progress is not None:
+        passed, detail = res.progress.verdict()
+        typer.echo(f"progress: {({True: 'PASS', False: 'FAIL', None: 'not checked'})[passed]}: {detail}")
     if record is not None:
         typer.echo(json.dumps(res.summary, indent=2))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
