@@ -3,16 +3,17 @@
 One task at ``Rates.base_hz`` (2 Hz) reads the latest odometry, laser scan and gripper reference,
 runs :func:`~base_host.behaviours.arm_coordination`, :func:`~base_host.behaviours.obstacle_avoidance`
 on the nearest obstacle of :func:`~base_host.perception.perceive`, and
-:func:`~base_host.arbitration.arbitrate`, and publishes ``base/cmd_vel``: world-frame (vx, vy) [m/s],
-omega = 0 (the paper commands translation only).
+:func:`~base_host.arbitration.arbitrate`, and publishes ``base/cmd_vel``: world-frame (vx, vy) [m/s] and
+the turn rate omega [rad/s] of :func:`~base_host.heading.heading_rate` (``BaseParams.heading_control``;
+off, omega = 0: the paper commands translation only).
 
 =========================  =========  ==========================================================
 topic                      direction  use
 =========================  =========  ==========================================================
 ``plant/odom``             in         base pose (x, y, theta): r_b and the scan's heading
 ``plant/scan``             in         obstacles (base frame, from the base centre)
-``arm/gripper_ref``        in         r_dg (world)
-``base/cmd_vel``           out        v_b, world frame; omega = 0
+``arm/gripper_ref``        in         r_dg and the arm's gripper estimate r_g (world)
+``base/cmd_vel``           out        v_b, world frame; omega (0 without heading control)
 ``base/pose_est``          out        with ``[localisation] landmarks``: the laser-corrected pose (5 Hz)
 =========================  =========  ==========================================================
 
@@ -44,7 +45,7 @@ zero and the base rests; obstacle avoidance stays active meanwhile.
 A safety stop keeps the boundary-following side (``self.side``): the hold ends by itself once the
 obstacle no longer blocks the arm coordination. stop() publishes a zero CmdVel. Counters
 ``boundary`` (steps under the anti-deadlock rule) and ``boundary_entries`` (times it was entered)
-show the rule at work in health.
+show the rule at work in health; ``heading`` counts the steps the heading behaviour turned the base.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ import numpy as np
 
 from base_host.arbitration import BOUNDARY, arbitrate
 from base_host.behaviours import arm_coordination, obstacle_avoidance
+from base_host.heading import heading_rate, reference_joint1
 from base_host.landmarks import landmark_map
 from base_host.localisation import Localiser
 from base_host.perception import perceive
@@ -83,6 +85,8 @@ class BaseStep(NamedTuple):
     v_ba: np.ndarray | None = None  #: (2,) [m/s]
     v_bo: np.ndarray | None = None  #: (2,) [m/s]
     d_obstacle: float = math.inf  #: [m] nearest obstacle point from the base centre
+    omega: float = 0.0  #: [rad/s] turn rate published (heading behaviour)
+    q1_ref: float | None = None  #: [rad] joint-1 angle the reference needs (base_host.heading.reference_joint1)
 
 
 class BaseNode(Node):
@@ -96,7 +100,7 @@ class BaseNode(Node):
         p = scenario.params
         super().__init__(clock, bus, health_hz=p.rates.health_hz)
         self.P, self.B, self.safety = p.paper, p.base, p.safety
-        self.mount_xy = p.plant.mount_xy
+        self.mount_xy, self.mount_yaw = p.plant.mount_xy, p.plant.mount_yaw
         self.predict = p.arm.odometry_compensation  #: r_b between odometry samples as the arm predicts it
         self._odom = self.latest("plant/odom")
         self._scan = self.latest("plant/scan")
@@ -139,7 +143,7 @@ class BaseNode(Node):
             self.count(st.reason)
         self.last = st
         self._v_cmd = math.hypot(float(st.v_b[0]), float(st.v_b[1]))
-        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=0.0))
+        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=st.omega))
 
     def compute(self, now: float) -> BaseStep:
         """The command at time ``now`` [s] from the latest inputs (updates the boundary side)."""
@@ -158,11 +162,19 @@ class BaseNode(Node):
         seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
         if seen.fault:
             return BaseStep(now, ZERO2, f"scan_{seen.fault}")
-        r_dgb = np.asarray(ref.r_dg, dtype=float) - self._r_b(odom, now)
+        pose = self._pose(odom, now)
+        r_b = base_position(pose, self.mount_xy)
+        r_dgb = np.asarray(ref.r_dg, dtype=float) - r_b
         v_ba = arm_coordination(r_dgb, self.P)
         v_bo = obstacle_avoidance(ZERO2, seen.r_ob, self.P)  # base centre at the origin, obstacle at r_ob
         arb = arbitrate(v_ba, v_bo, self.P, self.B, self.side)
-        if not np.all(np.isfinite(arb.v_b)):
+        q1_ref, omega = None, 0.0
+        if self.B.heading_control:
+            q1_ref = reference_joint1(r_dgb, np.asarray(ref.r_g, dtype=float) - r_b, pose[2], self.mount_yaw)
+            omega = heading_rate(q1_ref, self.B)
+            if omega != 0.0:
+                self.count("heading")
+        if not np.all(np.isfinite(arb.v_b)) or not math.isfinite(omega):
             self.side = 0
             return BaseStep(now, ZERO2, "nonfinite", arb.rule, r_dgb, v_ba, v_bo, seen.d)
         if arb.rule == BOUNDARY:
@@ -170,11 +182,12 @@ class BaseNode(Node):
             if self.side == 0:
                 self.count("boundary_entries")
         self.side = arb.side
-        return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d)
+        return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d, omega, q1_ref)
 
-    def _r_b(self, odom: Odom, now: float) -> np.ndarray:
-        """r_b [m] for the arm coordination: from the last odometry, or with ``ArmParams.odometry_compensation``
-        from the pose the arm's predictor gives at ``now`` (common.estimator), so both act on the same estimate."""
+    def _pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
+        """The base pose (x, y, theta) [m, m, rad] for the arm coordination and the heading law: the last odometry,
+        or with ``ArmParams.odometry_compensation`` the pose the arm's predictor gives at ``now``
+        (common.estimator), so both act on the same estimate; with the laser correction applied on top."""
         pose = (odom.x, odom.y, odom.theta)
         if self.predict:
             pose = predict_pose(pose, (odom.vx, odom.vy, odom.omega), self._odom.age(now), self.safety.odom_stale_s)
@@ -182,7 +195,7 @@ class BaseNode(Node):
             if self.correction.raw(now):
                 self.count("pose_est_raw")
             pose = self.correction.apply(pose, now)
-        return base_position(pose, self.mount_xy)
+        return pose
 
     # ---- life cycle
     def health(self) -> Health:

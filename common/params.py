@@ -205,9 +205,15 @@ class BaseParams:
     boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise (when geometry ties)
     side_lean_tol: float = 0.005  #: [m/s] tangential lean of v_ba below which the side is boundary_side
     boundary_hold: bool = True  #: keep following the boundary while the obstacle blocks v_ba (False: paper's band only)
+    #: turn the base to keep the reference inside joint 1's sector (base_host.heading; issue 19; paper.toml: off)
+    heading_control: bool = True
+    omega_max: float = 0.3  #: [rad/s] bound of the heading behaviour's turn rate
+    heading_margin: float = 0.5  #: [rad] (~29 deg) from joint 1's limit to the full turn rate
+    heading_band: float = 0.7  #: [rad] (~40 deg) ramp from the dead band's edge to the full turn rate
 
     def __post_init__(self) -> None:
-        _positive(self, "cluster_gap", "min_cluster_points", "deadlock_tol")
+        _positive(self, "cluster_gap", "min_cluster_points", "deadlock_tol", "omega_max", "heading_band")
+        _non_negative(self, "heading_margin")
         _non_negative(self, "range_min", "side_lean_tol", "closest_band")
         if self.boundary_side not in (1, -1):
             raise ParamError(f"BaseParams.boundary_side must be +1 or -1, got {self.boundary_side}")

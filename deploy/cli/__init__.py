@@ -68,6 +68,7 @@ def simulate(
     feedforward: bool | None = switches.FEEDFORWARD,
     joint_ff: bool | None = switches.JOINT_FF,
     odom_blend: float | None = switches.ODOM_BLEND,
+    heading: bool | None = switches.HEADING,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
@@ -84,7 +85,8 @@ def simulate(
         sc = dataclasses.replace(sc, seed=seed)
     try:
         sc = switches.apply(sc, compensation=compensation, feedforward=feedforward, joint_ff=joint_ff,
-                            odom_blend=odom_blend)
+                            odom_blend=odom_blend,
+                            heading=heading)
     except RemanipError as e:
         fail(str(e))
     if duration is not None and not duration > 0:

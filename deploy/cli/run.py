@@ -187,6 +187,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         feedforward: bool | None = switches.FEEDFORWARD,
         joint_ff: bool | None = switches.JOINT_FF,
         odom_blend: float | None = switches.ODOM_BLEND,
+        heading: bool | None = switches.HEADING,
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -218,7 +219,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
-        flags = dict(compensation=compensation, feedforward=feedforward, joint_ff=joint_ff, odom_blend=odom_blend)
+        flags = dict(compensation=compensation, feedforward=feedforward, joint_ff=joint_ff, odom_blend=odom_blend,
+                     heading=heading)
         try:
             sc = switches.apply(sc, **flags)
         except RemanipError as e:

@@ -1,7 +1,8 @@
-"""The arm controller's switches as command-line flags (``simulate``, ``run``, ``compare``; issue 13).
+"""The controllers' switches as command-line flags (``simulate``, ``run``, ``compare``; issues 13 and 19).
 
-Each flag overrides one ``[arm]`` field of the scenario (``common.params.ArmParams``); not given, the scenario's
-value stands (on in every shipped scenario except ``paper.toml``, which keeps the paper's controller bit for bit).
+Each flag overrides one field of a scenario section (``[arm]``: ``common.params.ArmParams``; ``[base]``:
+``BaseParams``); not given, the scenario's value stands (on in every shipped scenario except ``paper.toml``,
+which keeps the paper's controller bit for bit).
 The options are module-level typer options so the three commands share one definition.
 """
 
@@ -28,22 +29,31 @@ ODOM_BLEND = typer.Option(None, "--odom-blend",
                           "base estimate over this long \\[s] (0: at once; with --compensation; default: the "
                           "scenario's, 0.2).")
 
-#: flag name (the keyword of the command function) -> ArmParams field
-FIELDS = {"compensation": "odometry_compensation", "feedforward": "feedforward", "joint_ff": "joint_ff",
-          "odom_blend": "odom_blend_s"}
+HEADING = typer.Option(None, "--heading/--no-heading",
+                       help="\\[base] heading_control: turn the base (at most \\[base] omega_max, 0.3 rad/s) to keep "
+                       "the reference inside joint 1's sector (default: the scenario's; paper: off).")
+
+#: flag name (the keyword of the command function) -> (scenario section, field)
+FIELDS = {"compensation": ("arm", "odometry_compensation"), "feedforward": ("arm", "feedforward"),
+          "joint_ff": ("arm", "joint_ff"), "odom_blend": ("arm", "odom_blend_s"),
+          "heading": ("base", "heading_control")}
 
 
 def overrides(**flags: bool | float | None) -> dict[str, dict]:
-    """The given flags (None: not given) as scenario overrides ``{"arm": {field: value}}`` (empty: none given);
+    """The given flags (None: not given) as scenario overrides ``{section: {field: value}}`` (empty: none given);
     keywords are the keys of :data:`FIELDS`."""
-    arm = {FIELDS[k]: v for k, v in flags.items() if v is not None}
-    return {"arm": arm} if arm else {}
+    out: dict[str, dict] = {}
+    for k, v in flags.items():
+        if v is not None:
+            section, field = FIELDS[k]
+            out.setdefault(section, {})[field] = v
+    return out
 
 
 def apply(sc: Scenario, **flags: bool | float | None) -> Scenario:
-    """``sc`` with the given flags (None: unchanged) set in ``[arm]`` (:func:`overrides`). A value ``ArmParams``
-    refuses raises its ParamError."""
-    changes = overrides(**flags).get("arm")
+    """``sc`` with the given flags (None: unchanged) set in their sections (:func:`overrides`). A value the
+    parameter class refuses raises its ParamError."""
+    changes = overrides(**flags)
     if not changes:
         return sc
-    return sc.with_params(arm=dataclasses.replace(sc.params.arm, **changes))
+    return sc.with_params(**{s: dataclasses.replace(getattr(sc.params, s), **f) for s, f in changes.items()})
