@@ -54,9 +54,11 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
   base that has moved on (seen: the reference then fell behind the base, where joint 1's limits keep the arm
   from reaching, and the IK failed at 65 Hz for good);
-- resuming to track after the brakes, and after the IK has refused the command for ``RESEED_AFTER_S``
+- resuming to track after the brakes, and once after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
-  measured pose (set-points = measured q), counted as ``reseed``.
+  measured pose (set-points = measured q), counted as ``reseed``; refused for ``BLOCKED_AFTER_S``, the arm is
+  blocked: C = 0 until the IK answers again, counted ``ik_blocked`` (episodes) and ``ik_blocked_steps``
+  (``rt_arm.ik_block``).
 - ``stop()``: a final JointTorque with brake = True and zero torque.
 
 The tracking controller (issue 13; each an ``[arm]`` switch, on by default, off in ``paper.toml``; docs/experiment.md):
@@ -100,10 +102,10 @@ from rt_arm.gripper import (
     joint_setpoints,
     virtual_vehicle,
 )
+from rt_arm.ik_block import BLOCKED_AFTER_S, RESEED_AFTER_S, IkBlock
 from rt_arm.pid import JointPID, SetPointRamp
 
 _ZERO6 = (0.0,) * 6
-RESEED_AFTER_S = 0.2  #: [s] IK refusing the command this long restarts it from the measured pose
 #: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
 #: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
 RESUME_TOL = 0.25
@@ -150,7 +152,7 @@ class ArmNode(Node):
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
-        self._refused = 0  #: consecutive Cartesian steps whose set-points the IK refused
+        self.ik_block = IkBlock(RESEED_AFTER_S, BLOCKED_AFTER_S)  #: the IK's refusal episode (reseed, ik_blocked)
         self._taken_up = False  #: whether s was taken up from the measured gripper (the first step with a pose)
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
@@ -250,6 +252,7 @@ class ArmNode(Node):
             self._publish_ref(js)
             return
         if self.mode == "brake":
+            self.ik_block.reset()
             self._reseed(js)  # resuming after the brakes: from where the arm is, not where it was told to be
         self._enter("run", "")
         if self.correction is not None and self.correction.raw(now):
@@ -265,7 +268,7 @@ class ArmNode(Node):
         r_b = base_position(pose, pp.mount_xy)
         r_dg = self.path.p(self.s)
         r_dgb = r_dg - r_b
-        self.C = coordination_factor(r_dgb, self.P)
+        self.C = 0.0 if self.ik_block.blocked else coordination_factor(r_dgb, self.P)  # blocked: the reference waits
         if self.r_g_cmd is None:  # the first command is the measured pose: no jump
             self.r_g_cmd = base_to_world(wrist_centre(self.q_set), pose, pp.mount_xy, pp.mount_yaw)
         # virtual vehicle on the arm's own error estimate (it needs nothing of this step's command: s[k+1] is
@@ -286,15 +289,18 @@ class ArmNode(Node):
         sp = joint_setpoints(target, self.q_set, self.arm.max_joint_step, self.arm.ws_margin)
         if sp.status != OK:
             self.count(f"ik_{sp.status}")
+        v = self.ik_block.update(sp.status not in (OK, CLAMPED), self.dt_cart)
         if sp.status in (OK, CLAMPED):
-            self._refused = 0
             self.r_g_cmd = base_to_world(sp.p, pose_cmd, pp.mount_xy, pp.mount_yaw)
             self.q_set = sp.q
             self._update_ff(now)
-        else:
-            self._refused += 1
-            if self._refused * self.dt_cart >= RESEED_AFTER_S:
-                self._reseed(js)  # e.g. the base pose jumped (plant restarted): the old command is out of reach
+        elif v.reseed:
+            self._reseed(js)  # e.g. the base pose jumped (plant restarted): the old command is out of reach
+        if v.blocked:  # the IK cannot follow the reference: it waits (C = 0; from the next step's s on)
+            self.C = 0.0
+            self.count("ik_blocked_steps")
+            if v.entered:
+                self.count("ik_blocked")
         done = s_used >= 1.0
         if self.wrap and self.s >= 1.0:
             self.s -= 1.0
@@ -306,7 +312,6 @@ class ArmNode(Node):
         """Restart the Cartesian command from the measured pose: set-points = measured q, r_g,cmd from them."""
         self.q_set = js.q.tolist()
         self.r_g_cmd = None
-        self._refused = 0
         self._update_ff()
         self.count("reseed")
 
