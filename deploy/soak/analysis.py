@@ -183,6 +183,9 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
                   if (procs[n]["rss_growth_mb"] or 0.0) > RSS_GROWTH_MAX_MB]
           + [f"{n}: no RSS samples after warm-up" for n in system if procs[n]["rss_growth_mb"] is None])
 
+    prog = progress_rows(watcher)
+    checks["progress"] = {"passed": prog["passed"], "rule": CHECKS["progress"], "detail": prog["detail"]}
+
     targets: dict[str, dict] = {}
 
     def target(name: str, value: float | None, limit: float, below: bool = True, what: str = "") -> None:
@@ -205,12 +208,34 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
             "outcome": {"code": outcome.code, "reason": outcome.reason, "wall_s": outcome.wall_s},
             "children": children, "tasks": tasks, "loss": loss, "processes": procs, "cpu_total": cpu_total,
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
-            "counters": {n: h["counters"] for n, h in watcher.last.items()},
-            "passed": all(c["passed"] for c in checks.values()),
+            "counters": {n: h["counters"] for n, h in watcher.last.items()}, "progress": prog,
+            "passed": all(c["passed"] is not False for c in checks.values()),
+            "not_checked": [k for k, c in checks.items() if c["passed"] is None],
             "health_series": watcher.series}
 
 
 # ---------------------------------------------------------------- the table
+
+#: arm counters of IK refusals (rt_arm.node: ik_<status> for every set-point the IK did not give as asked)
+IK_REFUSALS = ("ik_failed", "ik_jump")
+
+
+def progress_rows(watcher) -> dict:
+    """The progress check's figures: laps, the verdict of :class:`~deploy.soak.progress.Progress`, IK refusals per
+    lap, ik_blocked episodes and reseeds (arm), watchdog trips (plant), over the whole run (counters are cumulative).
+    """
+    p = getattr(watcher, "progress", None)
+    if p is None:
+        return {"passed": None, "detail": "not checked: the soak did not watch the gripper reference", "laps": None}
+    out = p.summary()
+    arm = (watcher.last.get("arm") or {}).get("counters", {})
+    plant = (watcher.last.get("plant") or {}).get("counters", {})
+    refused = sum(int(arm.get(k, 0)) for k in IK_REFUSALS) if arm else None
+    out.update(ik_refused=refused, ik_refused_per_lap=refused / out["laps"] if refused is not None and out["laps"]
+               else None, ik_blocked=arm.get("ik_blocked"), reseed=arm.get("reseed"), arm_laps=arm.get("laps"),
+               watchdog_trips=plant.get("watchdog_trips"), series=getattr(watcher, "progress_series", []))
+    return out
+
 
 def floor_of(task: dict, floors: dict) -> dict | None:
     """The bare-loop floor a periodic task compares with: the catch-up view for a catch-up task (the plant's step)."""
@@ -276,13 +301,21 @@ def table(rep: dict) -> str:
                  f"{f(p['rss_growth_mb'], 9, 2)}")
     tele = " + telemetry" if "telemetry" in rep["children"] else ""
     L.append(f"  {'system':10s}{rep['cpu_total']:10.1f}   (plant + arm + base{tele})")
+    pr = rep.get("progress") or {}
+    if pr.get("laps") is not None:
+        per = pr.get("ik_refused_per_lap")
+        L.append(f"\nprogress: {pr['laps']} laps (arm counts {pr.get('arm_laps')}), IK refusals "
+                 f"{pr.get('ik_refused')} ({f'{per:.1f}' if per is not None else '-'} per lap), ik_blocked "
+                 f"{pr.get('ik_blocked')}, reseed {pr.get('reseed')}, watchdog trips {pr.get('watchdog_trips')}")
     L.append("\nchecks")
     for k, c in rep["checks"].items():
-        L.append(f"  {'PASS' if c['passed'] else 'FAIL'}  {k:11s} {c['rule']}: {c['detail']}")
+        st = {True: "PASS", False: "FAIL", None: "NOT CHECKED"}[c["passed"]]
+        L.append(f"  {st}  {k:11s} {c['rule']}: {c['detail']}")
     L.append("targets (reported, not checked)")
     for k, t in rep["targets"].items():
         met = {True: "met   ", False: "missed", None: "n/a   "}[t["met"]]
         v = f"{t['value']:.2f}" if t["value"] is not None else "-"
         L.append(f"  {met} {k:28s} {v:>6s} (limit {t['limit']:g}): {t['rule']}")
-    L.append(f"\nsoak {'PASSED' if rep['passed'] else 'FAILED'}")
+    nc = rep.get("not_checked") or []
+    L.append(f"\nsoak {'PASSED' if rep['passed'] else 'FAILED'}" + (f" (not checked: {', '.join(nc)})" if nc else ""))
     return "\n".join(L)

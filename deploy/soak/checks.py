@@ -4,6 +4,7 @@ as data: read by :mod:`deploy.soak.analysis`, printed by ``remanip soak``."""
 from __future__ import annotations
 
 from common.topics import TABLE, TELEMETRY, subscriptions
+from deploy.soak.progress import RULE as PROGRESS_RULE
 
 LOSS_MAX = 1e-3  #: [-] a check: messages missed by a receiver / messages sent, per topic and receiver
 RSS_GROWTH_MAX_MB = 20.0  #: [MB] a check: RSS at the end minus RSS at the end of warm-up, per process
@@ -12,7 +13,8 @@ CHECKS = {"processes": "every process alive to the end, exit status 0, none rest
           "health": f"health from every node, the last at most {HEALTH_GAP_MAX_S:g} s before the end",
           "statistics": "lateness and execution statistics for every task, a loop-latency histogram",
           "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 80 % of the rate sent",
-          "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB"}
+          "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB",
+          "progress": PROGRESS_RULE}
 TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p99",
            "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",
            "cpu": "plant + arm + base (+ telemetry): mean CPU < 1 core in total",

@@ -18,7 +18,10 @@ sender published (``<topic>:sent``), both from health.
 
 Checks (pass/fail, :data:`deploy.soak.checks.CHECKS`) are only what holds on a shared, noisy machine: every
 process alive to the end with exit status 0, health and statistics from every node and task, loss below
-``LOSS_MAX``, RSS growth after warm-up below ``RSS_GROWTH_MAX_MB``. Targets (:data:`deploy.soak.checks.TARGETS`,
+``LOSS_MAX``, RSS growth after warm-up below ``RSS_GROWTH_MAX_MB``, and *progress* (:mod:`deploy.soak.progress`): the
+path parameter s keeps advancing and the true gripper error does not stay large, sampled from ``arm/gripper_ref``
+and ``plant/truth`` with the CPU / RSS samples (laps of a repeating path counted). A check that could not be made
+is reported "not checked", never as a pass. Targets (:data:`deploy.soak.checks.TARGETS`,
 reported, never a failure) compare the system with its floors: absolute figures move from run to run, ratios
 measured side by side hold.
 """
@@ -37,6 +40,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from deploy.soak.analysis import analyse
+from deploy.soak.progress import Progress
+
+#: [s] a gripper reference or ground truth older than this at a progress sample: the sample counts as faulted
+PROGRESS_STALE_S = 1.0
 
 
 @dataclass
@@ -105,8 +112,13 @@ def scenario_file(name_or_file: str, overrides: dict[str, dict], out_dir: Path) 
 class Watcher:
     """Health of every node (first after warm-up, last, a compact series) and CPU / RSS of every process."""
 
-    def __init__(self, bus, nodes: list[str], warmup_s: float, sample_s: float) -> None:
+    def __init__(self, bus, nodes: list[str], warmup_s: float, sample_s: float, progress: Progress | None = None
+                 ) -> None:
         self.bus, self.nodes, self.warmup_s, self.sample_s = bus, nodes, warmup_s, sample_s
+        self.progress = progress  #: s and the true gripper error, sampled with CPU / RSS (None: not watched)
+        self.progress_series: list = []  #: [t, s, e_true, C, faulted] per sample
+        self._ref = bus.latest("arm/gripper_ref") if progress is not None else None
+        self._truth = bus.latest("plant/truth") if progress is not None else None
         self.lock = threading.Lock()
         self.t_alive: float | None = None  #: [s, monotonic] every node's first health seen
         self.seen: dict[str, float] = {}
@@ -137,10 +149,26 @@ class Watcher:
                                                                    v.get("overruns", 0)] for k, v in m.tasks.items()
                                                                if isinstance(v, dict)}])
 
+    def sample_progress(self) -> None:
+        """One progress sample: s, C of the latest gripper reference, true error against the latest ground truth."""
+        if self.progress is None or self.t_alive is None:
+            return
+        ref, tr = self._ref.value, self._truth.value
+        if ref is None:
+            return
+        now = self.bus.clock.now()
+        faulted = self._ref.age(now) > PROGRESS_STALE_S or tr is None or self._truth.age(now) > PROGRESS_STALE_S
+        e = None if tr is None else float(((ref.r_dg - tr.r_g) ** 2).sum()) ** 0.5
+        t = self.t()
+        self.progress.add(t, ref.s, e, faulted)
+        self.progress_series.append([round(t, 2), round(ref.s, 5), None if e is None else round(e, 5), ref.C,
+                                     faulted])
+
     def sample(self, procs: dict[str, int]) -> None:
-        """One CPU / RSS sample of ``procs`` (name -> pid)."""
+        """One CPU / RSS sample of ``procs`` (name -> pid), and one progress sample."""
         import psutil
 
+        self.sample_progress()
         now = time.monotonic()
         for name, pid in procs.items():
             try:
@@ -213,7 +241,7 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
         launcher = Launcher(sc, ropts, echo)
         nodes = [c.name for c in launcher.children if c.spec.role != "router"]
         bus = launcher.topo.launcher_bus.open(_wall(), "soak")
-        watcher = Watcher(bus, nodes, opts.warmup_s, opts.sample_s)
+        watcher = Watcher(bus, nodes, opts.warmup_s, opts.sample_s, Progress(sc.path.arc_length, sc.repeat))
 
         def procs() -> dict[str, int]:
             out = {c.name: c.proc.pid for c in launcher.children if c.proc is not None and c.proc.poll() is None}

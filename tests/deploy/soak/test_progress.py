@@ -59,3 +59,20 @@ def test_too_short_is_not_checked_not_passed():
     passed, detail = p.verdict()
     assert passed is None and detail.startswith("not checked")
     assert Progress(L).verdict()[0] is None
+
+
+def test_the_soak_reports_progress_laps_and_ik_refusals_per_lap_and_says_not_checked_when_it_could_not():
+    from types import SimpleNamespace
+
+    from deploy.soak.analysis import progress_rows
+
+    p = Progress(L, repeat=True)
+    feed(p, 0.0, 250.0, lambda t: (t / 80.0) % 1.0)
+    w = SimpleNamespace(progress=p, progress_series=[], last={
+        "arm": {"counters": {"ik_failed": 4, "ik_jump": 2, "ik_blocked": 0, "reseed": 1, "laps": 3}},
+        "plant": {"counters": {"watchdog_trips": 0}}})
+    r = progress_rows(w)
+    assert r["passed"] is True and r["laps"] == 3 and r["ik_refused"] == 6 and r["ik_refused_per_lap"] == 2.0
+    assert r["watchdog_trips"] == 0 and r["arm_laps"] == 3
+    nothing = progress_rows(SimpleNamespace(last={}))
+    assert nothing["passed"] is None and nothing["detail"].startswith("not checked")
