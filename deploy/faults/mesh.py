@@ -8,6 +8,7 @@ every receiver (:data:`deploy.faults.check.RECEIVERS`) and its warnings from the
 
 from __future__ import annotations
 
+import math
 import time
 
 from common.scenario import load
@@ -300,14 +301,32 @@ def kill_arm(T: Trial) -> None:
 
 
 @fault("path completed after the faults", "mesh", "after every fault above, the system still completes the path "
-       "(s = 1) with no contact on the way", long=True)
+       "(s = 1) with no contact on the way, and makes progress all along (deploy.soak.progress: s never stands "
+       "still, the true gripper error never stays large)", long=True)
 def completes(T: Trial) -> None:
+    from deploy.soak.progress import Progress
+
     t0 = T.mark()
-    tl = T.sys.probe_of("arm").timeline
-    end = t0 + 240.0
-    while now() < end and not any(r["done"] for r in tl.get("ref", since=now() - 1.0, snd="arm")):
+    tl, truth = T.sys.probe_of("arm").timeline, T.truth
+    sc = load(T.sys.scenario)
+    prog = Progress(sc.path.arc_length, sc.repeat)
+    end, fed, tr = t0 + 240.0, t0, None
+    while now() < end and not (prog.s_last is not None and prog.s_last >= 1.0):
         time.sleep(0.5)
+        refs = [r for r in tl.get("ref", since=fed, snd="arm") if r["t"] > fed]
+        trs = truth.get("truth", since=fed - 1.0)
+        for r in refs:  # each reference against the latest ground truth before it
+            while trs and trs[0]["t"] <= r["t"]:
+                tr = trs.pop(0)
+            e = math.dist(r["rdg"], tr["rg"]) if tr is not None and "rdg" in r and "rg" in tr else None
+            prog.add(r["t"], r["s"], e)
+        fed = refs[-1]["t"] if refs else fed
+        if prog.longest_stall_s > 2 * prog.stall_max_s:
+            break  # deadlocked: waiting longer will not help
     ref = tl.last("ref", snd="arm")
+    passed, detail = prog.verdict()
+    T.note(f"progress: {detail}")
+    T.require(passed is not False, f"progress: {detail}")
     if T.require(bool(ref and ref["done"]), f"path not completed within 240 s (s = {ref and ref['s']})"):
         T.note(f"path completed {now() - t0:.0f} s after the last fault")
     T.ground_truth_safe(t0, now())

@@ -57,9 +57,10 @@ def _record(topic: str, m: Any, t: float) -> dict | None:
     if topic == "plant/truth":
         return {"k": "truth", **h, "pt": m.t, "x": float(m.base[0]), "y": float(m.base[1]), "th": float(m.base[2]),
                 "v": math.hypot(*m.v_b.tolist()), "clr": m.clearance, "contact": m.contact, "braked": m.braked,
-                "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits, "ca": m.cmd_age}
+                "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits, "ca": m.cmd_age,
+                "rg": [round(x, 5) for x in m.r_g.tolist()]}
     if topic == "arm/gripper_ref":
-        return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done}
+        return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done, "rdg": [round(x, 5) for x in m.r_dg.tolist()]}
     if topic == "base/cmd_vel":
         return {"k": "cmd", **h, "vx": m.vx, "vy": m.vy}
     if topic == "plant/odom":
