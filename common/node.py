@@ -130,6 +130,9 @@ class Node:
         counters = dict(self.counters)
         counters.update(self.bus.drop_counts())
         counters.update(self.bus.link_counts())
+        if gc.get_freeze_count():  # run_wall froze the start-up heap and collects only generation 0 in slack:
+            # objects surviving into the old generations are never collected, so their number must not grow
+            counters["gc_gen1"], counters["gc_gen2"] = len(gc.get_objects(1)), len(gc.get_objects(2))
         return Health(node=self.name, tasks=tasks, counters=counters)
 
     def publish_health(self) -> None:

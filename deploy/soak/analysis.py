@@ -209,6 +209,7 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
             "children": children, "tasks": tasks, "loss": loss, "processes": procs, "cpu_total": cpu_total,
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
             "counters": {n: h["counters"] for n, h in watcher.last.items()}, "progress": prog,
+            "gc_old": gc_rows(watcher),
             "passed": all(c["passed"] is not False for c in checks.values()),
             "not_checked": [k for k, c in checks.items() if c["passed"] is None],
             "health_series": watcher.series}
@@ -234,6 +235,19 @@ def progress_rows(watcher) -> dict:
     out.update(ik_refused=refused, ik_refused_per_lap=refused / out["laps"] if refused is not None and out["laps"]
                else None, ik_blocked=arm.get("ik_blocked"), reseed=arm.get("reseed"), arm_laps=arm.get("laps"),
                watchdog_trips=plant.get("watchdog_trips"), series=getattr(watcher, "progress_series", []))
+    return out
+
+
+def gc_rows(watcher) -> dict[str, dict]:
+    """Per node: objects in the old garbage-collector generations (health ``gc_gen1`` + ``gc_gen2``, reported by
+    nodes run with the start-up heap frozen) at warm-up end and at the end; None where not reported."""
+    out = {}
+    for n in watcher.nodes:
+        c0 = (watcher.first.get(n) or {}).get("counters", {})
+        c1 = (watcher.last.get(n) or {}).get("counters", {})
+        a = c0.get("gc_gen1", 0) + c0.get("gc_gen2", 0) if "gc_gen1" in c0 else None
+        b = c1.get("gc_gen1", 0) + c1.get("gc_gen2", 0) if "gc_gen1" in c1 else None
+        out[n] = {"warm": a, "end": b, "growth": b - a if a is not None and b is not None else None}
     return out
 
 
@@ -307,6 +321,11 @@ def table(rep: dict) -> str:
         L.append(f"\nprogress: {pr['laps']} laps (arm counts {pr.get('arm_laps')}), IK refusals "
                  f"{pr.get('ik_refused')} ({f'{per:.1f}' if per is not None else '-'} per lap), ik_blocked "
                  f"{pr.get('ik_blocked')}, reseed {pr.get('reseed')}, watchdog trips {pr.get('watchdog_trips')}")
+    gco = rep.get("gc_old") or {}
+    if gco:
+        L.append("gc old generations [objects, warm-up end -> end]: " + ", ".join(
+            f"{n} {g['warm']} -> {g['end']}" if g["growth"] is not None else f"{n} not reported"
+            for n, g in gco.items()))
     L.append("\nchecks")
     for k, c in rep["checks"].items():
         st = {True: "PASS", False: "FAIL", None: "NOT CHECKED"}[c["passed"]]
