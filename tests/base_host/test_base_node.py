@@ -194,23 +194,25 @@ def test_open_field_tracking_stays_in_bounds(cast):
 # ---------------------------------------------------------------- the node's own behaviour
 
 class Harness:
-    """A BaseNode on a virtual clock, fed by hand; ``cmd()`` is the last command it published."""
+    """A BaseNode on a virtual clock, fed by hand; ``cmd()`` is the last command it published (the paper's
+    translation-only base unless ``heading``: then ``omega()`` is its turn rate)."""
 
-    def __init__(self, plant=PLANT):
+    def __init__(self, plant=PLANT, heading=False):
         self.clock = VirtualClock()
         hub = InMemoryBus(self.clock)
-        sc = Scenario(name="t", path=RECEDING, params=Params(plant=plant))
+        self.heading = heading
+        sc = Scenario(name="t", path=RECEDING, params=Params(plant=plant, base=BaseParams(heading_control=heading)))
         self.base = BaseNode(self.clock, hub.view("base"), sc)
         feed = hub.view("feed")
         self.odom, self.scan, self.ref = (feed.publisher(t) for t in ("plant/odom", "plant/scan", "arm/gripper_ref"))
         self._cmd = hub.view("sink").latest("base/cmd_vel")
 
-    def feed(self, odom=(0.0, 0.0, 0.0), r_dg=(1.0, 0.0, 0.0), scan=None, done=False):
+    def feed(self, odom=(0.0, 0.0, 0.0), r_dg=(1.0, 0.0, 0.0), scan=None, done=False, r_g=None):
         if odom is not None:
             self.odom.put(Odom(*odom))
         if r_dg is not None:
-            self.ref.put(GripperRef(r_dg=np.array(r_dg), s=0.5, C=1.0, r_g=np.array(r_dg), r_b=np.zeros(3),
-                                    done=done))
+            self.ref.put(GripperRef(r_dg=np.array(r_dg), s=0.5, C=1.0, r_g=np.array(r_g if r_g is not None else r_dg),
+                                    r_b=np.zeros(3), done=done))
         self.scan.put(scan if scan is not None else Scan(-math.pi, 2 * math.pi / 720, np.full(720, 8.0)))
 
     def step(self, at=None):
@@ -221,8 +223,11 @@ class Harness:
 
     def cmd(self):
         c = self._cmd.value
-        assert isinstance(c, CmdVel) and c.omega == 0.0
+        assert isinstance(c, CmdVel) and (self.heading or c.omega == 0.0)
         return np.array([c.vx, c.vy])
+
+    def omega(self):
+        return self._cmd.value.omega
 
 
 def test_far_reference_means_full_speed_towards_it():
@@ -230,6 +235,32 @@ def test_far_reference_means_full_speed_towards_it():
     h.feed(r_dg=(0.0, 2.0, 0.1))
     assert h.step() == pytest.approx([0.0, P.V_max])
     assert h.base.last.rule == "sum" and h.base.last.reason == ""
+
+
+def test_heading_turns_the_base_towards_a_reference_round_the_side_and_leaves_translation_alone():
+    """Issue 19: a reference 120 degrees round (joint 1 would need ~133 of its 160 degrees) turns the base at the
+    full rate, the way that brings it to the front; the translation command is the paper's, unchanged."""
+    paper, h = Harness(), Harness(heading=True)
+    b = math.radians(120.0)
+    r_dg = (0.6 * math.cos(b), 0.6 * math.sin(b), 0.0)  # in the dead zone: no translation
+    for x in (paper, h):
+        x.feed(r_dg=r_dg)
+    assert np.all(paper.step() == 0.0) and np.all(h.step() == 0.0)
+    assert h.omega() == BaseParams().omega_max and h.base.counters["heading"] == 1
+    assert h.base.last.q1_ref == pytest.approx(b + math.asin(0.15005 / 0.6))
+    h.feed(r_dg=(0.6, 0.1, 0.0))  # well in front: no turn
+    h.step()
+    assert h.omega() == 0.0 and h.base.counters["heading"] == 1
+    # a wound arm (gripper at joint 1 = -160 deg) and a reference across the sector: turn the other way (round
+    # the front), not the short way across
+    b_g = math.radians(-160.0) - math.asin(0.15005 / 0.6)
+    h.feed(r_dg=(0.64 * math.cos(math.radians(149)), 0.64 * math.sin(math.radians(149)), 0.0),
+           r_g=(0.6 * math.cos(b_g), 0.6 * math.sin(b_g), 0.0))
+    h.step()
+    assert h.omega() == -BaseParams().omega_max
+    h.feed(odom=None, r_dg=None)  # a safety stop: no turn either
+    h.step(at=10.0)
+    assert h.omega() == 0.0 and h.base.last.reason
 
 
 def test_no_odometry_yet_is_zero_and_counted():
