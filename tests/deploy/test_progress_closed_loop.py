@@ -53,13 +53,27 @@ def test_the_reference_behind_the_base_is_brought_round_and_the_laps_complete():
     assert arm.get("reseed", 0) <= 2 and arm.get("ik_blocked", 0) <= 2, arm
     world = res.nodes["plant"].world
     assert abs(world.base.theta - sc.base_start[2]) > math.radians(30.0)  # it turned the reference back round
-    # theta != 0: the plant's true gripper and the telemetry's stick figure of the arm are one point
-    tr = world.truth()
-    assert abs(tr.base[2]) > 0.1
-    wrist = arm_points(np.array(tr.base), world.arm.q, sc.params.plant.mount_xy, sc.params.plant.mount_yaw)[0, 7]
-    assert np.allclose(wrist, tr.r_g, atol=1e-9)
     assert res.nodes["arm"].e_norm < 0.05  # the arm's own error, from its theta-rotated frames, agrees
     assert res.progress.e_peak < 0.1  # and so does the true one (r_dg - the plant's r_g), all along
+
+
+def test_frames_agree_at_a_heading_far_from_zero():
+    """theta = -2.5 rad (``behind``'s start): the arm's start pose (IK of the path start in the turned shoulder
+    frame), the plant's true gripper, the telemetry's stick figure and the arm's world transform are one point."""
+    from common.puma560 import wrist_centre
+    from deploy.factory import initial_q
+    from rt_arm.gripper import base_to_world
+    from sim_plant.world import PlantWorld
+
+    sc = resolve("behind")
+    pp = sc.params.plant
+    world = PlantWorld(sc, initial_q(sc))
+    tr = world.truth()
+    assert tr.base[2] == pytest.approx(-2.5)
+    assert np.allclose(tr.r_g, sc.path.p(0.0), atol=1e-9)
+    assert np.allclose(arm_points(np.array(tr.base), world.arm.q, pp.mount_xy, pp.mount_yaw)[0, 7], tr.r_g, atol=1e-9)
+    assert np.allclose(base_to_world(wrist_centre(world.arm.q), tr.base, pp.mount_xy, pp.mount_yaw), tr.r_g,
+                       atol=1e-9)
 
 
 def test_without_heading_the_same_start_deadlocks_and_the_arm_says_ik_blocked_without_a_reseed_storm():
