@@ -46,16 +46,12 @@ import math
 import numpy as np
 
 from base_host.behaviours import MIN_DIST, sat
+from common.frames import wrap_angle
 from common.params import BaseParams
 from common.puma560 import Q_LIMITS, d3
 
 #: [rad] joint 1's symmetric range, from the one arm model
 Q1_MAX = float(min(-Q_LIMITS[0][0], Q_LIMITS[0][1]))
-
-
-def wrap(a: float) -> float:
-    """``a`` [rad] wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def heading_edges(B: BaseParams) -> tuple[float, float]:
@@ -75,7 +71,7 @@ def joint1_angle(r_xy: np.ndarray, theta: float, mount_yaw: float = 0.0) -> floa
     rho = math.hypot(x, y)
     if not rho >= MIN_DIST:
         return None
-    return wrap(math.atan2(y, x) - theta - mount_yaw) + math.asin(min(1.0, d3 / rho))
+    return wrap_angle(math.atan2(y, x) - theta - mount_yaw) + math.asin(min(1.0, d3 / rho))
 
 
 def reference_joint1(r_dgb: np.ndarray, r_gb: np.ndarray | None, theta: float, mount_yaw: float = 0.0) -> float | None:
@@ -89,8 +85,8 @@ def reference_joint1(r_dgb: np.ndarray, r_gb: np.ndarray | None, theta: float, m
         return None
     q_g = joint1_angle(r_gb, theta, mount_yaw) if r_gb is not None else None
     if q_g is None:
-        return wrap(q_ref)
-    return q_g + wrap(q_ref - q_g)
+        return wrap_angle(q_ref)
+    return q_g + wrap_angle(q_ref - q_g)
 
 
 def heading_rate(q: float | None, B: BaseParams) -> float:

@@ -23,6 +23,11 @@ import numpy as np
 Pose = Sequence[float] | np.ndarray  #: (x, y, theta) [m, m, rad]
 
 
+def wrap_angle(a: float) -> float:
+    """``a`` [rad] wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def base_position(pose: Pose, mount_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """r_b [m] (world): r_b = (x, y, 0) + Rz(theta) (mount_x, mount_y, 0), for pose = (x, y, theta)."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])

@@ -19,6 +19,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from common.errors import ParamError
+from common.frames import wrap_angle
+
+__all__ = ["Base", "BaseDynamics", "wrap_angle"]  # wrap_angle lives in common.frames; sim_plant.sensors takes it here
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,11 +64,6 @@ class BaseDynamics:
         dw_max = self.alpha_max * self.dt
         dw = min(max(dw, -dw_max), dw_max)
         return vx + dvx, vy + dvy, omega + dw
-
-
-def wrap_angle(a: float) -> float:
-    """``a`` [rad] wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class Base:

@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from base_host.heading import Q1_MAX, heading_edges, heading_rate, joint1_angle, reference_joint1, wrap
+from base_host.heading import Q1_MAX, heading_edges, heading_rate, joint1_angle, reference_joint1
+from common.frames import wrap_angle as wrap
 from common.params import BaseParams
 from common.puma560 import Q_LIMITS
 from rt_arm import ik
