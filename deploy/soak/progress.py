@@ -15,8 +15,9 @@ Fed samples ``add(t, s, e_true, faulted)`` (t [s], any rate of about 1 Hz or fas
 - the longest interval with the true gripper error above ``e_max`` [m], faulted samples again excluded.
 
 Verdict: passed when the longest stall <= ``stall_max_s`` and the longest error spell <= ``e_max_s``;
-*not checked* (None) when fewer than two samples arrived or the samples cover less than ``stall_max_s`` (a run
-too short to tell a stall from a wait).
+*not checked* (None) when fewer than two samples arrived, when the samples cover less than ``stall_max_s`` (a run
+too short to tell a stall from a wait), or when more than half of the span was faulted (a reference or ground
+truth the observer does not get cannot show progress either way).
 """
 
 from __future__ import annotations
@@ -51,10 +52,12 @@ class Progress:
     stall_at: float | None = None  #: [s] start of the longest stall
     longest_error_s: float = 0.0
     e_peak: float = 0.0  #: [m] largest true gripper error seen (faulted samples included)
+    faulted_s: float = 0.0  #: [s] time covered by faulted samples (from each to the next)
     lap_times: list[float] = field(default_factory=list)  #: [s] when each lap completed
     _t_adv: float | None = None  #: [s] start of the current stall interval
     _su_adv: float = 0.0  #: s_u at its start
     _t_err: float | None = None  #: [s] start of the current error spell
+    _faulted_last: bool = False
 
     @property
     def s_unwrapped(self) -> float:
@@ -66,6 +69,9 @@ class Progress:
         if not (math.isfinite(t) and math.isfinite(s)):
             return
         self.n += 1
+        if self.t_last is not None and self._faulted_last:
+            self.faulted_s += max(0.0, t - self.t_last)
+        self._faulted_last = faulted
         self.t_first = t if self.t_first is None else self.t_first
         if self.s_last is not None and self.repeat and s < self.s_last - 0.5:
             self.laps += 1
@@ -90,6 +96,9 @@ class Progress:
         span = (self.t_last - self.t_first) if self.t_first is not None and self.t_last is not None else 0.0
         if self.n < 2 or span < self.stall_max_s:
             return None, f"not checked: {self.n} samples over {span:.0f} s (need >= {self.stall_max_s:g} s)"
+        if self.faulted_s > 0.5 * span:
+            return None, (f"not checked: faulted (reference or ground truth stale at the observer, or a fault) for "
+                          f"{self.faulted_s:.0f} of {span:.0f} s")
         bad = []
         if self.longest_stall_s > self.stall_max_s:
             bad.append(f"s stood still {self.longest_stall_s:.0f} s from t = {self.stall_at:.0f} s")
@@ -105,4 +114,5 @@ class Progress:
         passed, detail = self.verdict()
         return {"passed": passed, "detail": detail, "laps": self.laps, "lap_times": self.lap_times,
                 "s_unwrapped": self.s_unwrapped, "longest_stall_s": self.longest_stall_s, "stall_at": self.stall_at,
-                "longest_error_s": self.longest_error_s, "e_peak_m": self.e_peak, "samples": self.n}
+                "longest_error_s": self.longest_error_s, "e_peak_m": self.e_peak, "samples": self.n,
+                "faulted_s": self.faulted_s}

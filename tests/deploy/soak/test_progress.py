@@ -47,6 +47,14 @@ def test_faulted_samples_are_not_blamed():
     assert p.verdict()[0] is True
 
 
+def test_a_run_faulted_most_of_the_time_is_not_checked_rather_than_passed():
+    p = Progress(L, repeat=True)
+    feed(p, 0.0, 20.0, lambda t: t / 400.0)
+    feed(p, 21.0, 200.0, lambda t: 0.05, faulted=True)  # the observer never gets a fresh reference again
+    passed, detail = p.verdict()
+    assert passed is None and "faulted" in detail and p.faulted_s >= 179.0
+
+
 def test_a_completed_path_is_not_a_stall():
     p = Progress(L, repeat=False)
     feed(p, 0.0, 100.0, lambda t: min(1.0, t / 50.0))
