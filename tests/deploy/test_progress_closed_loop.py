@@ -60,9 +60,9 @@ def test_the_reference_behind_the_base_is_brought_round_and_the_laps_complete():
 def test_frames_agree_at_a_heading_far_from_zero():
     """theta = -2.5 rad (``behind``'s start): the arm's start pose (IK of the path start in the turned shoulder
     frame), the plant's true gripper, the telemetry's stick figure and the arm's world transform are one point."""
+    from common.frames import base_to_world
     from common.puma560 import wrist_centre
     from deploy.factory import initial_q
-    from rt_arm.gripper import base_to_world
     from sim_plant.world import PlantWorld
 
     sc = resolve("behind")
