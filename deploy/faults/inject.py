@@ -43,6 +43,7 @@ from common.messages import (
     JointTorque,
     Message,
     Odom,
+    PoseEst,
     Scan,
     Truth,
     message_type,
@@ -80,6 +81,8 @@ def template(cls: type[Message]) -> Message:
         msg = GripperRef(z3, 0.0, 0.0, z3.copy(), z3.copy())
     elif cls is CmdVel:
         msg = CmdVel(0.0, 0.0)
+    elif cls is PoseEst:
+        msg = PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     elif cls is Truth:
         msg = Truth(0.0, z3, np.zeros(2), z3.copy(), z6, 1.0)
     elif cls is Health:

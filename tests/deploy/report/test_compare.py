@@ -3,6 +3,7 @@ compensation pair, kept as an option)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -16,11 +17,14 @@ def test_tracking_beats_paper_mode_in_its_own_figure(tmp_path):
     paper, tracking = resolve("paper"), resolve("tracking")
     arm = paper.params.arm
     assert not (arm.odometry_compensation or arm.feedforward or arm.joint_ff), "paper.toml: the paper's controller"
-    # the same experiment: only the arm's switches differ
+    # the same experiment: only the controllers' switches differ (the arm's, the base's heading control, and the
+    # laser localisation), nothing of the robot, the path or the constants
     assert (paper.path, paper.obstacles, paper.base_start, paper.seed) == \
         (tracking.path, tracking.obstacles, tracking.base_start, tracking.seed)
+    assert not paper.params.base.heading_control and tracking.params.base.heading_control
+    same_base = dataclasses.replace(tracking.params.base, heading_control=False)
     assert (paper.params.paper, paper.params.rates, paper.params.plant, paper.params.base) == \
-        (tracking.params.paper, tracking.params.rates, tracking.params.plant, tracking.params.base)
+        (tracking.params.paper, tracking.params.rates, tracking.params.plant, same_base)
     cmp = compare(paper, tracking, tmp_path)
     assert json.loads((tmp_path / "comparison.json").read_text()) == json.loads(json.dumps(cmp))
     assert (tmp_path / "comparison.png").stat().st_size > 10_000
