@@ -1,6 +1,6 @@
 """The Rerun blueprint: how a recording opens in the viewer (DESIGN.md, "Telemetry (Rerun)").
 
-Left, two thirds of the width: the 3-D scene (``world/...``: base, arm, gripper, reference,
+Left, two thirds of the width: the 3-D scene (``world/...``: the robot model, gripper, reference,
 path, obstacles with their R_L / R_U circles, laser, trails). Right, a tab of time plots on the
 ``sim_time`` timeline: gripper error (true and estimated), reference-base distances with the
 dead-zone bounds, s and C, clearance with R_L / R_U, base speed with V_max; a second tab with the
@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.encodings import TimeRange
 
 from common.scenario import Scenario
 from deploy.telemetry import scene
@@ -32,21 +33,26 @@ def eye(scenario: Scenario | None) -> rrb.EyeControls3D | None:
     return rrb.EyeControls3D(position=position, look_target=centre - np.array([0.0, 0.0, 0.3]), eye_up=[0.0, 0.0, 1.0])
 
 
+def _plot(name: str, contents: list[str], **kw) -> rrb.TimeSeriesView:
+    """A time plot over the whole run: data of every time and an x axis that opens on all of it (the default
+    view follows the cursor with a window of recent time, which opens at -20 s)."""
+    every = rrb.TimeRangeBoundary.infinite()
+    return rrb.TimeSeriesView(name=name, origin="/", contents=contents,
+                              time_ranges=rrb.VisibleTimeRange(TIMELINE, start=every, end=every),
+                              axis_x=rrb.archetypes.TimeAxis(view_range=TimeRange(start=every, end=every)), **kw)
+
+
 def blueprint(scenario: Scenario | None = None) -> rrb.Blueprint:
     """The remanip layout; ``scenario`` (optional) aims the 3-D camera at its path."""
     scene = rrb.Spatial3DView(name="Scene", origin="/world", eye_controls=eye(scenario),
                               line_grid=rrb.LineGrid3D(visible=True, spacing=0.5))
     plots = rrb.Vertical(
-        rrb.TimeSeriesView(name="Gripper error [m]", origin="/",
-                           contents=["metrics/gripper_error", "metrics/gripper_error_est"]),
-        rrb.TimeSeriesView(name="Reference-base distance [m] (dead zone R_LG..R_UG)", origin="/",
-                           contents=["metrics/ref_base_cyl", "metrics/ref_base_sph", "bounds/distance"]),
-        rrb.TimeSeriesView(name="Progress s, coordination C", origin="/", contents=["metrics/s", "metrics/C"],
-                           axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))),
-        rrb.TimeSeriesView(name="Clearance [m] (R_L, R_U)", origin="/",
-                           contents=["metrics/clearance", "bounds/clearance"]),
-        rrb.TimeSeriesView(name="Base speed [m/s] (V_max)", origin="/",
-                           contents=["metrics/base_speed", "bounds/speed"]),
+        _plot("Gripper error [m]", ["metrics/gripper_error", "metrics/gripper_error_est"]),
+        _plot("Reference-base distance [m] (dead zone R_LG..R_UG)",
+              ["metrics/ref_base_cyl", "metrics/ref_base_sph", "bounds/distance"]),
+        _plot("Progress s, coordination C", ["metrics/s", "metrics/C"], axis_y=rrb.ScalarAxis(range=(-0.05, 1.05))),
+        _plot("Clearance [m] (R_L, R_U)", ["metrics/clearance", "bounds/clearance"]),
+        _plot("Base speed [m/s] (V_max)", ["metrics/base_speed", "bounds/speed"]),
         name="Plots",
     )
     health = rrb.Vertical(
@@ -71,7 +77,7 @@ SERIES = {"metrics/gripper_error": ("||r_dg - r_g|| (true)", (220, 60, 60)),
           "metrics/s": ("s", (40, 120, 220)),
           "metrics/C": ("C", (230, 140, 20))}
 OBSTACLE_COLOURS = [(200, 30, 30), (230, 120, 30), (230, 200, 60)]  #: obstacle, R_L, R_U
-BASE_COLOUR, GRIPPER_COLOUR, REF_COLOUR, ARM_COLOUR = (40, 90, 200), (220, 60, 60), (40, 200, 40), (255, 170, 40)
+BASE_COLOUR, GRIPPER_COLOUR, REF_COLOUR = (40, 90, 200), (220, 60, 60), (40, 200, 40)
 
 
 def log_static(rec: rr.RecordingStream, scenario: Scenario) -> None:
@@ -88,7 +94,6 @@ def log_static(rec: rr.RecordingStream, scenario: Scenario) -> None:
     rec.log("world/base/footprint", rr.LineStrips3D([foot, heading], colors=[BASE_COLOUR], radii=0.008), static=True)
     rec.log("world/gripper", rr.Points3D.from_fields(radii=0.02, colors=[GRIPPER_COLOUR]), static=True)
     rec.log("world/ref", rr.Points3D.from_fields(radii=0.015, colors=[REF_COLOUR]), static=True)
-    rec.log("world/arm", rr.LineStrips3D.from_fields(radii=0.02, colors=[ARM_COLOUR]), static=True)
     rec.log("world/laser", rr.Points3D.from_fields(radii=0.01, colors=[(90, 160, 90)]), static=True)
     for path, (label, colour) in SERIES.items():
         rec.log(path, rr.SeriesLines(names=label, colors=[colour]), static=True)

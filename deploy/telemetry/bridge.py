@@ -26,7 +26,9 @@ paired row on). Other topics are placed on plant time as estimated at reception,
 ``Truth.t`` + (now - its reception time), or their stamp before the first Truth.
 
 Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
-its static ``footprint``), ``world/arm`` (stick figure through the DH frame origins), ``world/gripper``,
+its static ``footprint``), the robot model (deploy.telemetry.robot: the generated URDF's link geometry, static,
+under ``world/xr4000_puma560/``, posed by ``world/transforms`` at every ground-truth sample: the base pose as the
+root transform, the joint transforms at the true q), ``world/gripper``,
 ``world/ref`` (scene_hz), ``world/laser`` (scan_hz, in the world), static ``world/path`` and
 ``world/obstacles/<i>`` (outline, R_L, R_U), ``world/trails/{base,gripper}/<k>``; ``state/odom``,
 ``state/cmd_vel``, ``state/base_est`` (with ``[localisation] landmarks``); ``bounds/{distance,clearance,speed}``
@@ -53,6 +55,7 @@ from common.scenario import Scenario
 from deploy.telemetry import scene
 from deploy.telemetry.blueprint import BASE_COLOUR, GRIPPER_COLOUR, TIMELINE, log_static
 from deploy.telemetry.recording import load_run_metadata, save_run_metadata  # noqa: F401  (re-exported)
+from deploy.telemetry.robot import RobotView
 from deploy.telemetry.sink import Sink, have_display, open_recording  # noqa: F401  (re-exported)
 
 METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_base_cyl", "metrics/ref_base_sph",
@@ -67,7 +70,8 @@ HIST_KEYS = ("p50", "p99", "max")  #: values of health/<node>/<task> for a histo
 _MS = {"late_p50", "late_p99", "late_max", "exec_p99", "p50", "p99", "max"}  #: keys logged in ms
 
 # column layout of the truth rows
-_T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _RBE, _W = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20, 23
+_T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _RBE = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20
+_Q, _W = 23, 29  # q (6), row width
 
 
 class _Rows:
@@ -126,7 +130,7 @@ class TelemetryBridge(Node):
     name = "telemetry"
 
     def __init__(self, clock: Clock, bus: Bus, scenario: Scenario, sink: Sink | rr.RecordingStream | None = None,
-                 flush_s: float | None = None, scene_hz: float = 10.0, scan_hz: float = 2.0,
+                 flush_s: float | None = None, scene_hz: float = 10.0, scan_hz: float = 10.0,
                  health_nodes: tuple[str, ...] = ("plant", "arm", "base"), trail_window_s: float = 10.0,
                  recording_id: str | None = None) -> None:
         super().__init__(clock, bus, health_hz=scenario.params.rates.health_hz)
@@ -136,7 +140,7 @@ class TelemetryBridge(Node):
         self.flush_s = flush_s if flush_s is not None else (10.0 if clock.virtual else 1.0)
         self.scene_dt, self.scan_dt, self.trail_window = 1.0 / scene_hz, 1.0 / scan_hz, trail_window_s
         self._truth = _Rows(_W)
-        self._scene = _Rows(1 + 3 + 3 + 6 + 3 + 1)  # t, base, r_g, q, r_dg, has_ref
+        self._scene = _Rows(1 + 3 + 3 + 3 + 1)  # t, base, r_g, r_dg, has_ref
         self._odom, self._cmd, self._est = _Rows(4), _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
@@ -162,6 +166,7 @@ class TelemetryBridge(Node):
             self._listen(f"{n}/health", self._on_health, name=f"{n}_health")
         self.every(1.0 / self.flush_s, self.flush, name="flush", phase=self.flush_s)
         log_static(self.rec, scenario)
+        self.robot = RobotView(self.rec, scenario.params.plant) if self.rec.is_enabled() else None
 
     def _listen(self, topic: str, fn, name: str | None = None) -> None:
         """On a wall clock, a timed handler under the node lock (transport threads vs the flush task);
@@ -179,6 +184,7 @@ class TelemetryBridge(Node):
         row[_VB:_RG] = m.v_b
         row[_RG:_CLR] = m.r_g
         row[_CLR] = m.clearance
+        row[_Q:_W] = m.q
         ref = self._ref_at(m.stamp)
         if ref is not None:
             row[_HAS] = 1.0
@@ -187,18 +193,18 @@ class TelemetryBridge(Node):
             row[_C] = ref.C
             row[_RGE:_DONE] = ref.r_g
             row[_DONE] = ref.done
-            row[_RBE:_W] = ref.r_b
+            row[_RBE:_Q] = ref.r_b
         else:
             row[_HAS] = 0.0
         self._truth_t, self._truth_rx, self._pose = m.t, self.clock.now(), m.base
         if m.t >= self._next_scene:
             self._next_scene = _next_tick(self._next_scene, self.scene_dt, m.t)
             s = self._scene.row()
-            s[0], s[1:4], s[4:7], s[7:13] = m.t, m.base, m.r_g, m.q
+            s[0], s[1:4], s[4:7] = m.t, m.base, m.r_g
             if ref is not None:
-                s[13:16], s[16] = ref.r_dg, 1.0
+                s[7:10], s[10] = ref.r_dg, 1.0
             else:
-                s[16] = 0.0
+                s[10] = 0.0
 
     def _ref_at(self, stamp: float) -> GripperRef | None:
         """The newest reference computed from a joint state no later than the truth stamp ``stamp`` (plant clock).
@@ -300,6 +306,8 @@ class TelemetryBridge(Node):
         _scalars(rec, "metrics/base_speed", t, np.hypot(rows[:, _VB], rows[:, _VB + 1]))
         _scalars(rec, "state/gripper", t, rows[:, _RG:_CLR])
         _scalars(rec, "state/base", t, rows[:, _BASE:_VB])
+        if self.robot is not None:  # the robot model at every ground-truth sample (Rates.truth_hz)
+            self.robot.send([rr.TimeColumn(TIMELINE, duration=t)], rows[:, _BASE:_VB], rows[:, _Q:_W])
         ends = t[[0, -1]]
         _scalars(rec, "bounds/distance", ends, np.tile([P.R_min, P.R_LG, P.R_UG, P.R_max], (2, 1)))
         _scalars(rec, "bounds/clearance", ends, np.tile([P.R_L, P.R_U], (2, 1)))
@@ -314,7 +322,7 @@ class TelemetryBridge(Node):
         _scalars(rec, "metrics/ref_base_cyl", tp, cyl)
         _scalars(rec, "metrics/ref_base_sph", tp, sph)
         # the same distances as the arm and the base see them: r_dg - r_b with r_b from odometry (GripperRef.r_b)
-        cyl_e, sph_e = scene.ref_base_distances(r_dg, p[:, _RBE:_W])
+        cyl_e, sph_e = scene.ref_base_distances(r_dg, p[:, _RBE:_Q])
         _scalars(rec, "metrics/ref_base_cyl_est", tp, cyl_e)
         _scalars(rec, "metrics/ref_base_sph_est", tp, sph_e)
         _scalars(rec, "metrics/s", tp, p[:, _S])
@@ -338,22 +346,19 @@ class TelemetryBridge(Node):
     def _send_scene(self, s: np.ndarray, final: bool = False) -> None:
         if not len(s):
             return
-        rec, pp = self.rec, self.scenario.params.plant
-        t, base, r_g, q = s[:, 0], s[:, 1:4], s[:, 4:7], s[:, 7:13]
+        rec = self.rec
+        t, base, r_g = s[:, 0], s[:, 1:4], s[:, 4:7]
         n, idx = len(t), [rr.TimeColumn(TIMELINE, duration=t)]
         half = 0.5 * base[:, 2]
         zero = np.zeros(n)
         rec.send_columns("world/base", indexes=idx, columns=rr.Transform3D.columns(
             translation=np.column_stack([base[:, :2], zero]),
             quaternion=np.column_stack([zero, zero, np.sin(half), np.cos(half)])))  # (x, y, z, w) about z
-        arm = scene.arm_points(base, q, pp.mount_xy, pp.mount_yaw)
-        rec.send_columns("world/arm", indexes=idx,
-                         columns=rr.LineStrips3D.columns(strips=arm).partition(np.ones(n, dtype=int)))
         rec.send_columns("world/gripper", indexes=idx, columns=rr.Points3D.columns(positions=r_g))
-        has = s[:, 16] > 0
+        has = s[:, 10] > 0
         if has.any():
             rec.send_columns("world/ref", indexes=[rr.TimeColumn(TIMELINE, duration=t[has])],
-                             columns=rr.Points3D.columns(positions=s[has, 13:16]))
+                             columns=rr.Points3D.columns(positions=s[has, 7:10]))
         self._grow_trail("base", t, scene.on_floor(base[:, :2]), final)
         self._grow_trail("gripper", t, r_g, final)
 

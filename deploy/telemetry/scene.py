@@ -14,8 +14,6 @@ import math
 
 import numpy as np
 
-from common import puma560
-from common.frames import base_positions
 from common.obstacles import CircleObstacle, Obstacle, WallObstacle
 
 PEDESTAL = 0.672  #: [m] shoulder height above the floor (PUMA560.md, joint 1 "0.672 pedestal")
@@ -27,37 +25,6 @@ def ref_base_distances(r_dg: np.ndarray, rb: np.ndarray) -> tuple[np.ndarray, np
     d = np.atleast_2d(r_dg) - np.atleast_2d(rb)
     cyl = np.hypot(d[:, 0], d[:, 1])
     return cyl, np.sqrt(cyl * cyl + d[:, 2] * d[:, 2])
-
-
-def arm_points(base: np.ndarray, q: np.ndarray, mount_xy: tuple[float, float], mount_yaw: float) -> np.ndarray:
-    """Stick figure of the arm in the world [m], (n, 8, 3): pedestal foot, shoulder, DH frame origins 1..6.
-
-    The arm base frame is :math:`T_{w0} = T(r_b) R_z(\\theta + \\text{mount\\_yaw})` and DH link i is
-    :math:`A_i = R_z(q_i) T_z(d_i) T_x(a_i) R_x(\\alpha_i)` (common.puma560, standard convention).
-    """
-    base, q = np.atleast_2d(base), np.atleast_2d(q)
-    n = len(base)
-    T = np.zeros((n, 4, 4))
-    yaw = base[:, 2] + mount_yaw
-    c, s = np.cos(yaw), np.sin(yaw)
-    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
-    T[:, 2, 2] = T[:, 3, 3] = 1.0
-    T[:, :3, 3] = base_positions(base, mount_xy)
-    out = np.empty((n, 8, 3))
-    out[:, 0] = T[:, :3, 3] + np.array([0.0, 0.0, FLOOR_Z])
-    out[:, 1] = T[:, :3, 3]
-    for i in range(6):
-        ct, st = np.cos(q[:, i]), np.sin(q[:, i])
-        ca, sa = math.cos(puma560.DH_ALPHA[i]), math.sin(puma560.DH_ALPHA[i])
-        a, d = puma560.DH_A[i], puma560.DH_D[i]
-        A = np.zeros((n, 4, 4))
-        A[:, 0, 0], A[:, 0, 1], A[:, 0, 2], A[:, 0, 3] = ct, -st * ca, st * sa, a * ct
-        A[:, 1, 0], A[:, 1, 1], A[:, 1, 2], A[:, 1, 3] = st, ct * ca, -ct * sa, a * st
-        A[:, 2, 1], A[:, 2, 2], A[:, 2, 3] = sa, ca, d
-        A[:, 3, 3] = 1.0
-        T = T @ A
-        out[:, 2 + i] = T[:, :3, 3]
-    return out
 
 
 def circle(centre: tuple[float, float], radius: float, n: int = 96) -> np.ndarray:

@@ -17,10 +17,8 @@ from rerun.chunk import RrdReader
 from common.bus import InMemoryBus
 from common.clock import VirtualClock, WallClock
 from common.errors import BusError
-from common.frames import base_positions
 from common.messages import Truth
 from common.node import run_wall
-from deploy.telemetry import scene
 from deploy.telemetry.bridge import ENTITIES, Sink, TelemetryBridge
 from deploy.telemetry.recording import entity_paths, read_all, read_scalars
 
@@ -31,7 +29,8 @@ def test_every_contract_entity_is_on_sim_time(synthetic):
     ep = entity_paths(synthetic.rrd)
     for e in ENTITIES:
         assert ep.get(e) == ["sim_time"], f"{e}: {ep.get(e)}"
-    for e in ("world/base", "world/arm", "world/gripper", "world/ref", "world/laser", "state/odom", "state/cmd_vel"):
+    for e in ("world/base", "world/transforms", "world/gripper", "world/ref", "world/laser", "state/odom",
+              "state/cmd_vel"):
         assert "sim_time" in ep.get(e, []), e
     for e in ("world/path", "world/obstacles/0", "world/base/footprint"):
         assert e in ep, e  # static
@@ -112,8 +111,9 @@ def test_scene_and_laser_rates(synthetic):
         return sum(c.num_rows for c in RrdReader(synthetic.rrd).stream()
                    if c.entity_path == "/" + entity and not c.is_static)
 
-    assert rows("world/arm") == pytest.approx(10 * synthetic.t_end, abs=2)  # scene_hz = 10
-    assert rows("world/laser") == pytest.approx(2 * synthetic.t_end, abs=2)  # scan_hz = 2
+    assert rows("world/gripper") == pytest.approx(10 * synthetic.t_end, abs=2)  # scene_hz = 10
+    assert rows("world/laser") == pytest.approx(10 * synthetic.t_end, abs=2)  # scan_hz = 10
+    assert rows("world/transforms") == 7 * len(synthetic.truth)  # root + 6 joints at every truth sample
 
 
 def test_events_mark_the_reference_waiting_and_the_path_done(synthetic):
@@ -184,21 +184,46 @@ def test_wall_clock_bridge_loses_nothing_to_concurrent_publishers(tmp_path, synt
     np.testing.assert_allclose(v[:, 0], sent, atol=1e-12)
 
 
-def test_arm_stick_figure_ends_at_the_wrist_centre():
-    from common import puma560
+def _transforms(rrd) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """child frame -> (t [s], translation (n, 3), quaternion xyzw (n, 4)) of world/transforms, with its parents."""
+    out: dict[str, list] = {}
+    for c in RrdReader(rrd).stream():
+        if c.entity_path != "/world/transforms" or c.is_static:
+            continue
+        rb = c.to_record_batch()
+        t = np.array(rb.column("sim_time").cast("int64").to_pylist()) / 1e9
+        child = [v[0] for v in rb.column("Transform3D:child_frame").to_pylist()]
+        parent = [v[0] for v in rb.column("Transform3D:parent_frame").to_pylist()]
+        tr = np.array([v[0] for v in rb.column("Transform3D:translation").to_pylist()])
+        quat = np.array([v[0] for v in rb.column("Transform3D:quaternion").to_pylist()])
+        for k, name in enumerate(child):
+            out.setdefault(name, []).append((t[k], parent[k], tr[k], quat[k]))
+    return {n: (np.array([r[0] for r in rows]), {r[1] for r in rows}, np.array([r[2] for r in rows]),
+                np.array([r[3] for r in rows])) for n, rows in out.items()}
 
-    rng = np.random.default_rng(3)
-    q = rng.uniform(-1.5, 1.5, size=(20, 6))
-    base = np.column_stack([rng.uniform(-2, 2, 20), rng.uniform(-2, 2, 20), rng.uniform(-3, 3, 20)])
-    pts = scene.arm_points(base, q, (0.05, -0.02), 0.3)
-    rb = base_positions(base, (0.05, -0.02))
-    for k in range(20):
-        a = base[k, 2] + 0.3
-        R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
-        wc = rb[k] + R @ puma560.wrist_centre(q[k])
-        np.testing.assert_allclose(pts[k, 5], wc, atol=1e-12)  # DH frame 4 origin = wrist centre
-        np.testing.assert_allclose(pts[k, 7], rb[k] + R @ puma560.forward(q[k])[:3, 3], atol=1e-12)
-        assert pts[k, 0, 2] == scene.FLOOR_Z and np.allclose(pts[k, 1], rb[k])
+
+def test_the_robot_model_is_logged_once_and_moves_with_the_truth(synthetic):
+    """The URDF's link geometry is static under world/xr4000_puma560/visual_geometries; world/transforms poses
+    base_link from the true base pose and every link from the true q (FakePlant: q1 = 0.3 sin(0.2 t))."""
+    from deploy.telemetry import urdf
+
+    geometry = [c.entity_path for c in RrdReader(synthetic.rrd).stream()
+                if "/visual_geometries/" in c.entity_path and c.is_static]
+    for link in (urdf.ROOT, urdf.SHOULDER, *urdf.LINKS):
+        assert any(f"/visual_geometries/{link}/" in p for p in geometry), link
+    tf = _transforms(synthetic.rrd)
+    assert set(tf) == {urdf.ROOT, *urdf.LINKS}
+    t, parents, trans, quat = tf[urdf.ROOT]
+    assert parents == {"tf#/world"}
+    np.testing.assert_allclose(t, synthetic.truth[:, 0], atol=1e-9)
+    np.testing.assert_allclose(trans[:, :2], synthetic.truth[:, 1:3], atol=1e-6)
+    np.testing.assert_allclose(2 * np.arctan2(quat[:, 2], quat[:, 3]), synthetic.truth[:, 3], atol=1e-6)
+    t, parents, _, quat = tf[urdf.LINKS[0]]
+    assert parents == {urdf.SHOULDER}
+    np.testing.assert_allclose(2 * np.arctan2(quat[:, 2], quat[:, 3]), 0.3 * np.sin(0.2 * t), atol=1e-6)
+    assert np.ptp(quat[:, 2]) > 0.1  # it moves over the run
+    _, parents, _, quat = tf[urdf.LINKS[1]]
+    assert parents == {urdf.LINKS[0]} and np.ptp(quat, axis=0).max() < 1e-6  # q2 = 0.4 throughout
 
 
 @pytest.mark.integration
