@@ -11,6 +11,9 @@ Stop order: arm and base first (their final safe commands: brakes, zero velocity
 Each stage gets SIGTERM, then SIGKILL after ``stop_timeout``; leftovers in a child's process group
 are killed too. Then ``summary.json`` is written from the recording (:func:`deploy.simulate.finish_recording`).
 
+While it runs, the launcher keeps a run file (:mod:`deploy.run.runfile`) from which the tools that join a
+running system (``remanip telemetry``, ``topic``, ``top``, ``fault inject``) take its ports.
+
 Exit codes (:data:`EXIT_CODES`): 0 the path was completed (a ``repeat`` scenario: ran its duration),
 or the run was stopped by Ctrl-C / SIGTERM and shut down cleanly; 1 the path was not completed within
 the duration; 2 a usage error (from the CLI); 3 a process died, did not come alive within
@@ -33,6 +36,7 @@ from pathlib import Path
 
 from common.clock import WallClock
 from common.scenario import Scenario
+from deploy.run import runfile
 from deploy.run.child import describe_exit, group_alive, stop_stage
 from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
@@ -84,9 +88,12 @@ class Launcher:
     def run(self) -> Outcome:
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
+            runfile.write(self.opts.robot, self.topo.attach_args(), self.topo.ports, self.opts.scenario_arg,
+                          self.topo.kind)
             out = self._run()
         finally:
             self._stop_all()
+            runfile.remove(self.opts.robot)
             if self.bus is not None:
                 self.bus.close()
             for sig, handler in old.items():
