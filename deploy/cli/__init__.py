@@ -168,7 +168,7 @@ def version() -> None:
 
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
-COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare")
+COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic")
 
 
 def _register_more() -> None:

@@ -1,0 +1,88 @@
+"""What a user sees: the real Rerun viewer renders a recording under Xvfb, and the robot is in the 3-D scene.
+
+``rerun --headless`` cannot get a render context from this machine's software renderer; under Xvfb (a
+virtual X display) with Mesa's Vulkan driver the ordinary viewer renders, and ``--screenshot-to`` writes
+the window to a PNG. The test skips only where Xvfb is not installed (`.ci/run` installs it with apt).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from common.zenoh_config import free_port
+from deploy.telemetry import urdf
+
+RERUN = Path(sys.executable).parent / "rerun"
+XVFB = shutil.which("Xvfb")
+
+
+@pytest.fixture(scope="module")
+def display(tmp_path_factory):
+    """A private Xvfb display (Xvfb picks a free number and writes it to -displayfd)."""
+    if XVFB is None:
+        pytest.skip("Xvfb is not installed (apt-get install -y xvfb mesa-vulkan-drivers; .ci/run does it)")
+    if not RERUN.exists():
+        pytest.skip(f"no rerun viewer at {RERUN}")
+    r, w = os.pipe()
+    proc = subprocess.Popen([XVFB, "-displayfd", str(w), "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
+                            pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    os.close(w)
+    with os.fdopen(r) as f:
+        number = f.readline().strip()
+    if not number:
+        proc.kill()
+        pytest.fail("Xvfb started but gave no display number")
+    try:
+        yield f":{number}"
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def screenshot(rrd: Path, png: Path, display: str, runtime: Path) -> np.ndarray:
+    """The viewer's window with ``rrd`` loaded, as an (h, w, 3) uint8 array."""
+    runtime.mkdir(mode=0o700, exist_ok=True)
+    env = {**os.environ, "DISPLAY": display, "XDG_RUNTIME_DIR": str(runtime)}
+    env.pop("WAYLAND_DISPLAY", None)
+    r = subprocess.run([str(RERUN), "--bind", "127.0.0.1", "--port", str(free_port()), "--window-size", "1500x950",
+                        "--screenshot-to", str(png), str(rrd)], env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0 and png.exists(), r.stderr[-2000:]
+    import matplotlib.image as mpimg
+
+    return (mpimg.imread(str(png))[..., :3] * 255).astype(np.uint8)
+
+
+def near(img: np.ndarray, rgba: tuple[float, ...], tol: int = 60) -> np.ndarray:
+    """Mask of the pixels within ``tol`` (per channel) of a URDF material's colour, lit or in shade: the hue
+    is what is kept, so the colour is compared after scaling each pixel to the material's brightness."""
+    ref = np.array(rgba[:3]) * 255
+    px = img.astype(float)
+    scale = ref.max() / np.maximum(px.max(axis=-1, keepdims=True), 1.0)
+    lit = np.clip(px * scale, 0, 255)
+    return (np.abs(lit - ref) < tol).all(axis=-1) & (px.max(axis=-1) > 60)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(600)
+def test_the_viewer_shows_the_robot_as_solids_in_the_scene(synthetic, tmp_path, display):
+    img = screenshot(synthetic.rrd, tmp_path / "viewer.png", display, tmp_path / "xdg")
+    h, w, _ = img.shape
+    assert h >= 900 and w >= 1400
+    scene = img[int(0.06 * h):int(0.95 * h), : int(0.58 * w)]  # the 3-D view: the left three fifths
+    plots = img[int(0.06 * h):, int(0.62 * w):]
+    arm, base = near(scene, urdf.COLOURS["arm"]), near(scene, urdf.COLOURS["base"])
+    # solids, not lines: thousands of pixels of each (a 6 mm line of the old stick figure gave a few hundred)
+    assert arm.sum() > 3000, f"arm: {arm.sum()} orange pixels in the scene"
+    assert base.sum() > 3000, f"base: {base.sum()} blue pixels in the scene"
+    ys, xs = np.nonzero(arm)
+    yb, xb = np.nonzero(base)
+    assert np.median(ys) < np.median(yb), "the arm stands above its base"
+    assert abs(np.median(xs) - np.median(xb)) < 0.25 * scene.shape[1], "arm and base are one robot"
+    assert len(np.unique(plots.reshape(-1, 3), axis=0)) > 50  # the plots are drawn too, not a flat fill
