@@ -49,8 +49,10 @@ def topic_list(bus: BusOptions, duration: float) -> tuple[dict[str, int], set[st
                 counts[key[len(prefix):]] = counts.get(key[len(prefix):], 0) + 1
 
         sub = zb.session.declare_subscriber(prefix + "**", on)
-        time.sleep(duration)
-        sub.undeclare()
+        try:
+            time.sleep(duration)
+        finally:
+            sub.undeclare()  # before the session closes: its callback thread would keep the process alive
         alive = zb.alive_nodes() - {zb.node}
     finally:
         zb.close()
@@ -147,7 +149,8 @@ class HealthTable:
         self._last: dict[str, tuple[float, Health]] = {}
         self._prev: dict[str, Health] = {}
         self.bus = _open(bus, "top")
-        self.bus.session.declare_subscriber(f"remanip/{bus.robot}/*/health", self._on)  # undeclared with the session
+        # undeclared in close(): a live subscriber's callback thread would keep the process from exiting
+        self._sub = self.bus.session.declare_subscriber(f"remanip/{bus.robot}/*/health", self._on)
 
     def _on(self, sample) -> None:
         try:
@@ -185,12 +188,11 @@ class HealthTable:
             for name, st in m.tasks.items():
                 if not isinstance(st, dict) or "n" not in st:
                     continue
-                rate = None
+                rate = None  # ticks (or messages, for a triggered task) per second of the sender's clock
                 if p is not None and isinstance(p.tasks.get(name), dict) and m.stamp > p.stamp:
                     rate = (st["n"] - p.tasks[name].get("n", 0)) / (m.stamp - p.stamp)
-                elif st.get("period"):
-                    rate = None
-                tasks[name] = {"rate": rate, "period": st.get("period"), "late_p99": st.get("late_p99"),
+                period = None if st.get("trigger") else st.get("period")  # a triggered task has no nominal rate
+                tasks[name] = {"rate": rate, "period": period, "late_p99": st.get("late_p99"),
                                "exec_p99": st.get("exec_p99"), "overruns": st.get("overruns", 0),
                                "skipped": st.get("skipped", 0)}
             drops = {k: v for k, v in m.counters.items() if ":" in k and isinstance(v, int) and v
@@ -199,6 +201,7 @@ class HealthTable:
         return out
 
     def close(self) -> None:
+        self._sub.undeclare()
         self.bus.close()
 
 

@@ -85,7 +85,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         topic: str = typer.Option(..., "--topic", help="Topic after remanip/<robot>/, e.g. plant/odom."),
         kind: str = typer.Option(..., "--kind", help=f"What to send: {KINDS_HELP}."),
         count: int = typer.Option(5, "--count", "-n", help="How many messages."),
-        port: int = typer.Option(7447, "--port", help="First port of the loopback mesh (as `remanip run` printed)."),
+        port: int | None = typer.Option(None, "--port", help="First port of the loopback mesh.  [default: the "
+                                        "running system's, from its run file; else 7447]", show_default=False),
         zenoh: str | None = typer.Option(None, "--zenoh", help="Zenoh profile instead of the mesh (two_host/node)."),
         connect: list[str] | None = typer.Option(None, "--connect", help="Endpoint with --zenoh (repeatable)."),
         robot: str = typer.Option("xr4000", "--robot", help="Robot name in the key expressions."),
@@ -97,7 +98,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         from common.messages import message_type
         from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
         from deploy.faults.probe import ProbeProcess
-        from deploy.run.process import BusOptions
+        from deploy.run.runfile import join_bus
 
         try:
             message_type(topic)
@@ -116,8 +117,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail(f"--kind range is defined for {', '.join(OUT_OF_RANGE)}, not {topic}")
         health: list[dict] = []
         try:
-            bus = BusOptions(robot=robot, profile=zenoh, port=port, connect=tuple(connect) if connect else None) \
-                .open(WallClock(), f"fault-{os.getpid()}")
+            bus_opts, where = join_bus(robot, port, zenoh, connect)
+            typer.echo(f"joining {where}", err=True)
+            bus = bus_opts.open(WallClock(), f"fault-{os.getpid()}")
         except RemanipError as e:
             fail(str(e))
         try:
@@ -146,8 +148,18 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
 
     @group.command("relay", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
     def relay(ctx: typer.Context) -> None:
-        """The link relay in the foreground: --tcp LISTEN=UPSTREAM, --udp LISTEN=UPSTREAM, --delay MS, --jitter MS,
-        --loss P; control commands as JSON lines on stdin (see deploy/netsim/relay.py)."""
+        """The link relay in the foreground (deploy/netsim/relay.py); control commands as JSON lines on stdin.
+
+        \b
+        Options (passed to the relay):
+          --tcp LISTEN_HOST:PORT=UPSTREAM_HOST:PORT   relay a TCP port (repeatable)
+          --udp LISTEN_HOST:PORT=UPSTREAM_HOST:PORT   relay a UDP port (repeatable)
+          --delay MS          one-way delay [ms]  [default: 0]
+          --jitter MS         uniform extra delay [ms]  [default: 0]
+          --loss P            UDP datagram loss probability in [0, 1)  [default: 0]
+          --seed N            seed of the jitter and loss draws  [default: 0]
+          --rt-priority N     SCHED_FIFO priority where permitted, 0: none  [default: 0]
+        At least one --tcp or --udp is needed."""
         from deploy.netsim.relay import main
 
         raise typer.Exit(main(list(ctx.args)))

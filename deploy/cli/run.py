@@ -23,12 +23,17 @@ _ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile: a file or a sh
                       "Default: the loopback mesh from --port.")
 _PORT = typer.Option(DEFAULT_PORT, "--port", help="First port of the loopback mesh (plant, arm, base, telemetry "
                      "listen on PORT..PORT+3).")
+_JOIN_PORT = typer.Option(None, "--port", help="First port of the loopback mesh of the system to join.  [default: "
+                          "the running system's, from the run file `remanip run` keeps (docs/messages.md, \"Joining "
+                          "from outside\"); else 7447]", show_default=False)
 _LISTEN = typer.Option(None, "--listen", help="Zenoh endpoint to listen on (repeatable; replaces the profile's).")
 _CONNECT = typer.Option(None, "--connect", help="Zenoh endpoint to connect to (repeatable; replaces the profile's).")
 _ROBOT = typer.Option("xr4000", "--robot", help="Robot name in the key expressions remanip/<robot>/...")
 _DURATION = typer.Option(None, "--duration", help="Stop after this many seconds (default: until SIGINT/SIGTERM).")
 _WAIT = typer.Option("", "--wait-for", help="Comma-separated nodes to wait for (liveliness) before starting.")
 _LOWLAT = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (every process must agree).")
+_SEED = typer.Option(None, "--seed", help="Noise seed (odometry, laser), >= 0.  [default: the scenario's]",
+                     show_default=False)
 _PARENT = typer.Option(None, "--parent-pid", hidden=True, help="Exit (SIGTERM) when this parent process dies.")
 _VERBOSE = typer.Option(False, "--verbose", "-v", help="Log at INFO level.")
 
@@ -38,6 +43,17 @@ def _bus(robot: str, zenoh: str | None, port: int, listen, connect, lowlatency: 
 
     return BusOptions(robot=robot, profile=zenoh, port=port, listen=tuple(listen) if listen else None,
                       connect=tuple(connect) if connect else None, lowlatency=lowlatency)
+
+
+def _seeded(sc, seed: int | None, fail):
+    """The scenario with ``seed`` (None: as it is)."""
+    import dataclasses
+
+    if seed is None:
+        return sc
+    if seed < 0:
+        fail("--seed must be >= 0")
+    return dataclasses.replace(sc, seed=seed)
 
 
 def _cpus(text: str) -> tuple[int, ...] | None:
@@ -62,12 +78,12 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             rt_priority: int = typer.Option(50, "--rt-priority", help="SCHED_FIFO priority with --rt (1..99)."),
             cpus: str = typer.Option("", "--cpus", help="Pin the process (every thread) to these CPUs, e.g. 1 or "
                                      "0,1, with or without --rt (default: any CPU)."),
-            parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
+            seed: int | None = _SEED, parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
         ) -> None:
             from deploy.run.process import RtOptions, serve_kind, setup_logging
 
             setup_logging(verbose)
-            sc = load_scenario(scenario)
+            sc = _seeded(load_scenario(scenario), seed, fail)
             if duration is not None and not duration > 0:
                 fail("--duration must be > 0 s")
             rto = RtOptions(priority=rt_priority, cpus=_cpus(cpus)) if rt else None
@@ -96,7 +112,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         spawn: bool = typer.Option(False, "--spawn", help="Spawn a local Rerun viewer (needs a display)."),
         rerun_port: int = typer.Option(9876, "--rerun-port", help="Port of the Rerun gRPC server / viewer."),
         bind: str = typer.Option("127.0.0.1", "--bind", help="Address the --serve gRPC server binds to."),
-        zenoh: str | None = _ZENOH, port: int = _PORT, listen: list[str] | None = _LISTEN,
+        zenoh: str | None = _ZENOH, port: int | None = _JOIN_PORT, listen: list[str] | None = _LISTEN,
         connect: list[str] | None = _CONNECT, robot: str = _ROBOT, duration: float | None = _DURATION,
         lowlatency: bool = _LOWLAT,
         rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall where permitted, so a busy machine "
@@ -105,7 +121,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
     ) -> None:
         """The bridge from the bus to Rerun (the same TelemetryBridge, entity paths and blueprint as `simulate`).
-        Attach it to a running system: `remanip telemetry --serve --port PORT` (PORT as `remanip run` printed)."""
+        Attach it to a running system: `remanip telemetry --serve` finds a run of --robot started by `remanip run`
+        (its run file); `--port PORT` joins another mesh."""
         from deploy.run.process import RtOptions, serve_node, setup_logging
         from deploy.telemetry.bridge import Sink, have_display
 
@@ -118,7 +135,11 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                  "display, or --save FILE.rrd and open it later")
         sc = load_scenario(scenario)
         sink = Sink(save=save, serve=serve, spawn=spawn, port=rerun_port, bind=bind)
-        bus_opts = _bus(robot, zenoh, port, listen, connect, lowlatency)
+        from deploy.run.runfile import join_bus
+
+        bus_opts, where = join_bus(robot, port, zenoh, connect, listen, lowlatency)
+        if where != "as given":
+            typer.echo(f"telemetry: joining {where}", err=True)
 
         def build(clock, bus):
             from deploy.telemetry.bridge import TelemetryBridge
@@ -170,7 +191,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         rt: bool = typer.Option(True, "--rt/--no-rt", help="Real-time set-up (SCHED_FIFO, mlockall) for plant, arm "
                                 "(priority 50) and base (40) where permitted, a notice where not."),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
-        robot: str = _ROBOT,
+        robot: str = _ROBOT, seed: int | None = _SEED,
         two_host: bool = typer.Option(False, "--two-host", help="The two-host profile on loopback: a router per "
                                       "host (rt: plant, arm; linux: base, telemetry)."),
         secure: Path | None = typer.Option(None, "--secure", help="The secured profile: mutual TLS and access "
@@ -197,7 +218,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         from deploy.scenarios import is_file_arg
         from deploy.telemetry.bridge import have_display
 
-        sc = load_scenario(scenario)
+        sc = _seeded(load_scenario(scenario), seed, fail)
         if viewer not in ("spawn", "serve", "none"):
             fail(f"--viewer must be spawn, serve or none, got {viewer!r}")
         if viewer == "spawn" and not have_display():
@@ -236,7 +257,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
-                          startup_timeout=startup_timeout, status_every=status_every)
+                          startup_timeout=startup_timeout, status_every=status_every, seed=seed)
         try:
             out = launch(sc, opts)
         except RemanipError as e:
