@@ -15,6 +15,14 @@ import typer
 from common.errors import RemanipError
 from deploy.cli import switches
 
+
+def _flag_type(self, ctx):  # a flag takes no value: show none (typer 0.29 shows "<bool>" for every flag)
+    return None if getattr(self, "is_flag", False) else _display_type(self, ctx)
+
+
+_display_type = typer.core.TyperOption.display_type_rich
+typer.core.TyperOption.display_type_rich = _flag_type
+
 app = typer.Typer(
     name="remanip",
     help="Reactive mobile manipulation: an XR4000 base carrying a Puma 560, run as a distributed system "
@@ -24,6 +32,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts are plain: "[s]", "[ms]" are units, not rich markup tags
 )
 
 

@@ -124,7 +124,9 @@ class Launcher:
 
     def _run(self) -> Outcome:
         o, topo = self.opts, self.topo
-        self.echo(f"remanip run: scenario {self.sc.name}, robot {o.robot}, {topo.describe()}; logs in {self.log_dir}")
+        # a temporary log directory is removed after a clean run: it is named only when it is kept (at the end)
+        logs = f"; logs in {self.log_dir}" if self._tmp is None else ""
+        self.echo(f"remanip run: scenario {self.sc.name}, robot {o.robot}, {topo.describe()}{logs}")
         routers = [c for c in self.children if c.spec.role == "router"]
         for c in routers:
             c.start()
@@ -155,7 +157,8 @@ class Launcher:
             for c in self.children:
                 if c.name in alive and c.name not in shown:
                     shown.add(c.name)
-                    self.echo(f"  {c.name:9s} alive   pid {c.proc.pid:<7d} log {c.log}")
+                    log = f" log {c.log}" if self._tmp is None else ""
+                    self.echo(f"  {c.name:9s} alive   pid {c.proc.pid:<7d}{log}")
             if time.monotonic() - t0 > o.startup_timeout:
                 missing = sorted(set(want) - shown)
                 return Outcome(EXIT_CHILD, f"{', '.join(missing)} not alive after {o.startup_timeout:g} s",

@@ -27,3 +27,4 @@ class RunOptions:
     startup_timeout: float = 60.0  #: [s] for every node to be alive
     stop_timeout: float = 10.0  #: [s] per stop stage before SIGKILL
     status_every: float | None = None  #: [s] between status lines; None: 0.5 on a terminal, else 5
+    seed: int | None = None  #: noise seed given to every node; None: the scenario's

@@ -150,6 +150,8 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
                           STAGE["telemetry"]))
     for kind in NODES:
         argv = CLI + [kind, "--scenario", opts.scenario_arg, *bus_of[kind].argv(), "--wait-for", ",".join(members)]
+        if opts.seed is not None:
+            argv += ["--seed", str(opts.seed)]
         if opts.rt:
             argv += ["--rt", "--rt-priority", str(RT_PRIORITY[kind])]
         specs.append(Spec(kind, argv, "node", STAGE[kind]))

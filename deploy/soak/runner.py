@@ -211,10 +211,11 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     from deploy.scenarios import is_file_arg, resolve
 
     echo = echo or (lambda s: print(s, flush=True))
-    tmp = Path(tempfile.mkdtemp(prefix="remanip-soak-"))
+    tmp = None  # a scenario file of our own, only with --pid-trigger; removed when the soak ends
     arg = opts.scenario
     if opts.pid_trigger is not None:
-        arg = str(scenario_file(opts.scenario, {"arm": {"pid_trigger": opts.pid_trigger}}, tmp))
+        tmp = tempfile.TemporaryDirectory(prefix="remanip-soak-")
+        arg = str(scenario_file(opts.scenario, {"arm": {"pid_trigger": opts.pid_trigger}}, Path(tmp.name)))
     elif is_file_arg(arg):
         arg = str(Path(arg).resolve())
     sc = resolve(arg)
@@ -256,6 +257,8 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
         missed_health = bus.link_counts()
         bus.close()
     finally:
+        if tmp is not None:
+            tmp.cleanup()
         if opts.tune:
             if old_env is None:
                 os.environ.pop(TUNING_ENV, None)

@@ -41,8 +41,10 @@ BODY_HEIGHT = 0.40  #: [m] height of the XR4000 body drawn (a drawing choice; th
 RADIUS = {"pedestal": 0.09, "shoulder": 0.10, "upper_arm": 0.06, "elbow": 0.07, "forearm": 0.045,
           "wrist": 0.04, "flange": 0.03}
 VELOCITY_MAX = 4.0  #: [rad/s] velocity limit written for every joint (URDF needs one; the model has none)
-COLOURS = {"arm": (1.0, 0.667, 0.157, 1.0), "joint": (0.35, 0.35, 0.38, 1.0), "base": (0.157, 0.353, 0.784, 1.0),
-           "front": (0.9, 0.9, 0.9, 1.0)}  #: URDF materials (rgba in [0, 1]); arm orange, base blue
+#: URDF materials (rgba in [0, 1]): the arm violet, a hue nothing else in the scene has (the obstacle rings are red,
+#: orange and yellow, the reference and laser green), the base blue like its footprint
+COLOURS = {"arm": (0.6, 0.35, 0.9, 1.0), "joint": (0.35, 0.35, 0.38, 1.0), "base": (0.157, 0.353, 0.784, 1.0),
+           "front": (0.9, 0.9, 0.9, 1.0)}
 
 
 def _f(*v: float) -> str:

@@ -59,14 +59,22 @@ def screenshot(rrd: Path, png: Path, display: str, runtime: Path) -> np.ndarray:
     return (mpimg.imread(str(png))[..., :3] * 255).astype(np.uint8)
 
 
-def near(img: np.ndarray, rgba: tuple[float, ...], tol: int = 60) -> np.ndarray:
-    """Mask of the pixels within ``tol`` (per channel) of a URDF material's colour, lit or in shade: the hue
-    is what is kept, so the colour is compared after scaling each pixel to the material's brightness."""
-    ref = np.array(rgba[:3]) * 255
-    px = img.astype(float)
-    scale = ref.max() / np.maximum(px.max(axis=-1, keepdims=True), 1.0)
-    lit = np.clip(px * scale, 0, 255)
-    return (np.abs(lit - ref) < tol).all(axis=-1) & (px.max(axis=-1) > 60)
+def hue(rgb) -> float:
+    """Hue [deg] of an rgb triple (0..1 or 0..255)."""
+    import colorsys
+
+    c = np.asarray(rgb[:3], dtype=float)
+    return 360.0 * colorsys.rgb_to_hsv(*(c / max(c.max(), 1e-9)))[0]
+
+
+def near(img: np.ndarray, rgba: tuple[float, ...], tol_deg: float = 15.0) -> np.ndarray:
+    """Mask of the pixels of a URDF material's hue (within ``tol_deg``), lit or in shade: the viewer draws the
+    shapes shaded and partly see-through over the grid, which changes brightness and saturation, not hue."""
+    from matplotlib.colors import rgb_to_hsv
+
+    hsv = rgb_to_hsv(img.astype(float) / 255.0)
+    d = np.abs((360.0 * hsv[..., 0] - hue(rgba) + 180.0) % 360.0 - 180.0)
+    return (d < tol_deg) & (hsv[..., 1] > 0.25) & (hsv[..., 2] > 0.15)
 
 
 @pytest.mark.integration
@@ -78,9 +86,10 @@ def test_the_viewer_shows_the_robot_as_solids_in_the_scene(synthetic, tmp_path, 
     scene = img[int(0.06 * h):int(0.95 * h), : int(0.58 * w)]  # the 3-D view: the left three fifths
     plots = img[int(0.06 * h):, int(0.62 * w):]
     arm, base = near(scene, urdf.COLOURS["arm"]), near(scene, urdf.COLOURS["base"])
-    # solids, not lines: thousands of pixels of each (a 6 mm line of the old stick figure gave a few hundred)
-    assert arm.sum() > 3000, f"arm: {arm.sum()} orange pixels in the scene"
-    assert base.sum() > 3000, f"base: {base.sum()} blue pixels in the scene"
+    # solids, not lines: tens of thousands of pixels of the base (its footprint and trail are thin lines of that
+    # hue), thousands of the arm (a hue nothing else in the scene has)
+    assert arm.sum() > 3000, f"arm: {arm.sum()} pixels of its hue in the scene"
+    assert base.sum() > 20000, f"base: {base.sum()} pixels of its hue in the scene"
     ys, xs = np.nonzero(arm)
     yb, xb = np.nonzero(base)
     assert np.median(ys) < np.median(yb), "the arm stands above its base"
