@@ -80,6 +80,8 @@ def simulate(
     heading: bool | None = switches.HEADING,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    as_json: bool = typer.Option(False, "--json", help="Print the whole summary as JSON (as in summary.json) "
+                                 "instead of the short table."),
 ) -> None:
     """Run a scenario in one process on a virtual clock (deterministic, faster than real time)."""
     import dataclasses
@@ -126,7 +128,9 @@ def simulate(
         passed, detail = res.progress.verdict()
         typer.echo(f"progress: {({True: 'PASS', False: 'FAIL', None: 'not checked'})[passed]}: {detail}")
     if record is not None:
-        typer.echo(json.dumps(res.summary, indent=2))
+        from deploy.report.table import run_table
+
+        typer.echo(json.dumps(res.summary, indent=2) if as_json else run_table(res.summary))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
                    f"figures: remanip report {record}")
     raise typer.Exit(0 if res.completed or sc.repeat else 1)

@@ -209,6 +209,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         joint_ff: bool | None = switches.JOINT_FF,
         odom_blend: float | None = switches.ODOM_BLEND,
         heading: bool | None = switches.HEADING,
+        as_json: bool = typer.Option(False, "--json", help="With --record: print the whole summary as JSON (as in "
+                                     "summary.json) instead of the short table."),
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -268,7 +270,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         t = f" at t = {out.t_plant:.2f} s" if out.t_plant is not None else ""
         typer.echo(f"{sc.name}: {out.reason}{t} ({out.wall_s:.1f} s wall); exit {out.code}")
         if record is not None and out.summary:
-            typer.echo(json.dumps(out.summary, indent=2))
+            from deploy.report.table import run_table
+
+            typer.echo(json.dumps(out.summary, indent=2) if as_json else run_table(out.summary))
             typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
                        f"logs: {record / 'logs'}   figures: remanip report {record}")
         raise typer.Exit(out.code)
