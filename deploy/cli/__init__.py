@@ -173,6 +173,23 @@ def report(run_dir: Path = typer.Argument(..., help="A directory written by `sim
 
 
 @app.command()
+def urdf(
+    out: Path = typer.Option(Path("xr4000_puma560.urdf"), "--out", "-o", help="File to write."),
+    scenario: str = typer.Option("paper", "--scenario", "-s", help="Scenario whose base parameters (radius, arm "
+                                 "mount) the URDF takes.  [default: paper]", show_default=False),
+) -> None:
+    """Write the robot's URDF (generated from common.puma560 and the scenario's base parameters; what the viewer
+    shows, and what Pinocchio's URDF parser reads back as the same kinematics)."""
+    from deploy.telemetry.urdf import write_urdf
+
+    sc = load_scenario(scenario)
+    try:
+        typer.echo(str(write_urdf(out, sc.params.plant)))
+    except OSError as e:
+        fail(f"cannot write {out}: {e.strerror or e}")
+
+
+@app.command()
 def version() -> None:
     """Print the installed remanip version."""
     from importlib.metadata import version as v
