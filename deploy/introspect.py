@@ -212,12 +212,13 @@ def _ms(v: float | None) -> str:
 def render(rows: list[NodeRow], title: str):
     """A rich Table of :meth:`HealthTable.rows`: one line per task, the node's drops on its first line."""
     from rich.table import Table
+    from rich.text import Text
 
     t = Table(title=title, title_justify="left")
     for col, just in (("node", "left"), ("alive", "left"), ("task", "left"), ("rate [Hz]", "right"),
                       ("late p99 [ms]", "right"), ("exec p99 [ms]", "right"), ("overruns", "right"),
                       ("skipped", "right"), ("drops", "left")):
-        t.add_column(col, justify=just)
+        t.add_column(Text(col), justify=just)  # Text: "[ms]" is a unit, not rich markup
     for r in rows:
         alive = "yes" if r.alive else "[red]NO[/red]"
         if r.age_s is not None and r.age_s > 3.0:

@@ -118,7 +118,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         health: list[dict] = []
         try:
             bus_opts, where = join_bus(robot, port, zenoh, connect)
-            typer.echo(f"joining {where}", err=True)
+            if where != "as given":
+                typer.echo(f"joining {where}", err=True)
             bus = bus_opts.open(WallClock(), f"fault-{os.getpid()}")
         except RemanipError as e:
             fail(str(e))

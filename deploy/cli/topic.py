@@ -30,7 +30,10 @@ def _bus(fail, robot: str, port: int | None, zenoh: str | None, connect: list[st
     if port is not None and not 0 < port < 65536:
         fail(f"--port must be in 1..65535, got {port}")
     bus, where = join_bus(robot, port, zenoh, connect)
-    typer.echo(f"joining {where}", err=True)
+    if where == "as given":
+        where = " ".join([f"--zenoh {zenoh}"] * bool(zenoh) + [f"--connect {c}" for c in connect or []]) or \
+            f"the mesh at --port {bus.port}"
+    typer.echo(f"joining {where} (robot {robot})", err=True)
     return bus
 
 

@@ -158,7 +158,7 @@ class Launcher:
                 if c.name in alive and c.name not in shown:
                     shown.add(c.name)
                     log = f" log {c.log}" if self._tmp is None else ""
-                    self.echo(f"  {c.name:9s} alive   pid {c.proc.pid:<7d}{log}")
+                    self.echo(f"  {c.name:9s} alive   pid {c.proc.pid:<7d}{log}".rstrip())
             if time.monotonic() - t0 > o.startup_timeout:
                 missing = sorted(set(want) - shown)
                 return Outcome(EXIT_CHILD, f"{', '.join(missing)} not alive after {o.startup_timeout:g} s",

@@ -100,7 +100,7 @@ def join_bus(robot: str, port: int | None = None, zenoh: str | None = None, conn
     if port is not None or zenoh or connect or listen:
         return (BusOptions(robot=robot, profile=zenoh, port=port if port is not None else DEFAULT_PORT,
                            listen=tuple(listen) if listen else None, connect=tuple(connect) if connect else None,
-                           lowlatency=lowlatency), "as given")
+                           lowlatency=lowlatency), "as given")  # the caller says nothing more
     rec = read(robot)
     if rec is not None:
         b = bus_from_args(robot, [str(a) for a in rec["attach_args"]])
