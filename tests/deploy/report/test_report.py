@@ -83,9 +83,12 @@ def test_report_plots_the_recorded_run(synthetic, tmp_path, drawn):
     np.testing.assert_allclose(y, np.linalg.norm(ref[:, 1:4] - np.column_stack([rb, np.zeros(len(rb))]), axis=1),
                                atol=1e-9)
 
-    ax_e, ax_f = drawn["error.png"].axes
-    _, y = _line(ax_e, "true")
+    ax_e, ax_t, ax_f = drawn["error.png"].axes  # against the reference's x (Figure 7), against time, spectrum
+    x, y = _line(ax_e, "true")
+    np.testing.assert_allclose(x, ref[:, 1], atol=1e-9)
     np.testing.assert_allclose(y, 1e3 * tr[:, 10], atol=1e-9)  # [mm]: the ripple A (1 + sin(2 pi 5 t))
+    x, _ = _line(ax_t, "true")
+    np.testing.assert_allclose(x, tr[:, 0], atol=1e-9)
     x, y = _line(ax_f, "largest line")
     assert x[0] == pytest.approx(synthetic.ripple_hz, abs=0.1)
     assert y[0] == pytest.approx(1e3 * synthetic.ripple_a, rel=0.1)  # a sine of amplitude A shows as A

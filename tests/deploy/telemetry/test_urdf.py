@@ -32,15 +32,18 @@ def test_forward_kinematics_equals_the_model(tmp_path, mount_xy, mount_yaw):
     f6, fs = model.getFrameId(urdf.LINKS[5]), model.getFrameId(urdf.SHOULDER)
     c, s = math.cos(mount_yaw), math.sin(mount_yaw)
     T_mount = np.array([[c, -s, 0, mount_xy[0]], [s, c, 0, mount_xy[1]], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    ref = puma560.build_model()  # the one model: its DH frames dh_1..dh_6
+    ref_data = ref.createData()
     for q in _random_q(np.random.default_rng(7), 50):
         pin.framesForwardKinematics(model, data, q)
+        pin.framesForwardKinematics(ref, ref_data, q)
         np.testing.assert_allclose(data.oMf[fs].homogeneous, T_mount, atol=1e-12)
         np.testing.assert_allclose(data.oMf[f6].homogeneous, T_mount @ puma560.forward(q), atol=1e-9)
         # every intermediate DH frame too: DH frame i is dh_link(i) in link_(i+1)
-        chain = puma560.dh_chain(q)
         for i in range(6):
             T = data.oMf[model.getFrameId(urdf.LINKS[i])].homogeneous @ puma560.dh_link(i).homogeneous
-            np.testing.assert_allclose(T, T_mount @ chain[i], atol=1e-9)
+            T_dh = ref_data.oMf[ref.getFrameId(puma560.FRAME_NAMES[i])].homogeneous
+            np.testing.assert_allclose(T, T_mount @ T_dh, atol=1e-9)
 
 
 def test_limits_and_dynamics_come_from_the_model(tmp_path):
