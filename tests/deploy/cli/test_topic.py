@@ -98,7 +98,9 @@ def test_top_once_lists_every_node_with_its_tasks(running):
     rows = {}
     node = None
     for line in r.stdout.splitlines():
-        cells = [c.strip() for c in line.strip("│┃ ").split("│")]
+        if not line.startswith("│"):
+            continue
+        cells = [c.strip() for c in line.strip()[1:-1].split("│")]
         if len(cells) >= 3 and cells[2] and cells[2] != "task":
             node = cells[0] or node
             rows.setdefault(node, []).append(cells[2])
