@@ -82,16 +82,18 @@ def read(robot: str, live_only: bool = True) -> dict | None:
 
 def bus_from_args(robot: str, args: list[str]) -> BusOptions:
     """BusOptions from ``--port N`` / ``--zenoh P --connect E...`` as :meth:`Topology.attach_args` writes them."""
-    port, profile, connect = DEFAULT_PORT, None, []
+    port, profile, connect, low = DEFAULT_PORT, None, [], False
     it = iter(args)
     for a in it:
-        if a == "--port":
+        if a == "--lowlatency":  # the run's transport: a joiner must use it (common.zenoh_config.JOINER)
+            low = True
+        elif a == "--port":
             port = int(next(it))
         elif a == "--zenoh":
             profile = next(it)
         elif a == "--connect":
             connect.append(next(it))
-    return BusOptions(robot=robot, profile=profile, port=port, connect=tuple(connect) or None)
+    return BusOptions(robot=robot, profile=profile, port=port, connect=tuple(connect) or None, lowlatency=low)
 
 
 def join_bus(robot: str, port: int | None = None, zenoh: str | None = None, connect: list[str] | None = None,
@@ -104,7 +106,8 @@ def join_bus(robot: str, port: int | None = None, zenoh: str | None = None, conn
     rec = read(robot)
     if rec is not None:
         b = bus_from_args(robot, [str(a) for a in rec["attach_args"]])
-        b = BusOptions(robot=b.robot, profile=b.profile, port=b.port, connect=b.connect, lowlatency=lowlatency)
+        b = BusOptions(robot=b.robot, profile=b.profile, port=b.port, connect=b.connect,
+                       lowlatency=lowlatency or b.lowlatency)
         return b, f"the run of {robot} (pid {rec['pid']}, {' '.join(map(str, rec['attach_args']))}; {path_of(robot)})"
     return (BusOptions(robot=robot, port=DEFAULT_PORT, lowlatency=lowlatency),
             f"no run of {robot} in {run_dir()}: the default mesh port {DEFAULT_PORT}")

@@ -38,9 +38,11 @@ def test_explicit_options_win_over_the_run_file():
 
 
 def test_a_profile_run_gives_its_profile_and_endpoints():
-    runfile.write("r3", ["--zenoh", "two_host/node", "--connect", "tcp/127.0.0.1:24002"], {}, "paper", "two hosts")
+    runfile.write("r3", ["--zenoh", "two_host/node", "--connect", "tcp/127.0.0.1:24002", "--lowlatency"], {}, "paper",
+                  "two hosts")
     bus, _ = runfile.join_bus("r3")
     assert bus.profile == "two_host/node" and bus.connect == ("tcp/127.0.0.1:24002",)
+    assert bus.lowlatency  # the run's transport
 
 
 def test_a_stale_run_file_is_ignored_and_a_newer_run_is_not_removed():
