@@ -21,7 +21,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         compensation_pair: bool = typer.Option(False, "--compensation-pair", help="Issue 10's comparison instead: "
                                                "the --baseline scenario with odometry compensation off and on."),
         out: Path = typer.Option(Path("runs/compare"), help="Directory for both recordings and the comparison."),
-        duration: float | None = typer.Option(None, help="Longest simulated time \\[s] of each run (default: the "
+        duration: float | None = typer.Option(None, help="Longest simulated time [s] of each run (default: the "
                                               "scenario's)."),
         seed: int | None = typer.Option(None, help="Noise seed of both runs (default: the baseline's)."),
         compensation: bool | None = switches.COMPENSATION,

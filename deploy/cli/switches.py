@@ -15,18 +15,18 @@ import typer
 from common.scenario import Scenario
 
 COMPENSATION = typer.Option(None, "--compensation/--no-compensation",
-                            help="\\[arm] odometry_compensation: predict the base pose between odometry samples, in "
+                            help="[arm] odometry_compensation: predict the base pose between odometry samples, in "
                             "the arm and the base (default: the scenario's; paper: off).")
 FEEDFORWARD = typer.Option(None, "--feedforward/--no-feedforward",
-                           help="\\[arm] feedforward: the reference's own step r_dg(k+1) - r_dg(k) in the gripper "
+                           help="[arm] feedforward: the reference's own step r_dg(k+1) - r_dg(k) in the gripper "
                            "law, the command placed where the base will be 1/cart_hz s on (default: the scenario's; "
                            "paper: off).")
 JOINT_FF = typer.Option(None, "--joint-ff/--no-joint-ff",
-                        help="\\[arm] joint_ff: PID set-points ramped over each Cartesian period, their velocity "
-                        "\\[rad/s] fed forward (default: the scenario's; paper: off).")
+                        help="[arm] joint_ff: PID set-points ramped over each Cartesian period, their velocity "
+                        "[rad/s] fed forward (default: the scenario's; paper: off).")
 ODOM_BLEND = typer.Option(None, "--odom-blend",
-                          help="\\[arm] odom_blend_s: each new odometry sample's innovation is blended into the arm's "
-                          "base estimate over this long \\[s] (0: at once; with --compensation; default: the "
+                          help="[arm] odom_blend_s: each new odometry sample's innovation is blended into the arm's "
+                          "base estimate over this long [s] (0: at once; with --compensation; default: the "
                           "scenario's, 0.2).")
 
 HEADING = typer.Option(None, "--heading/--no-heading",
