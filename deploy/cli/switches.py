@@ -30,7 +30,7 @@ ODOM_BLEND = typer.Option(None, "--odom-blend",
                           "scenario's, 0.2).")
 
 HEADING = typer.Option(None, "--heading/--no-heading",
-                       help="\\[base] heading_control: turn the base (at most \\[base] omega_max, 0.3 rad/s) to keep "
+                       help="[base] heading_control: turn the base (at most [base] omega_max, 0.3 rad/s) to keep "
                        "the reference inside joint 1's sector (default: the scenario's; paper: off).")
 
 #: flag name (the keyword of the command function) -> (scenario section, field)
