@@ -65,6 +65,7 @@ class Node:
         self.lock = threading.RLock()
         self.stopping = False  #: set by run_wall before stop(): message-triggered tasks no longer run
         self._timed = not clock.virtual  # virtual runs stay deterministic: no exec-time measurement
+        self.heap_frozen = False  #: set by run_wall with gc_in_slack: health then counts the old gc generations
         self._health_pub = bus.publisher(f"{self.name}/health")
         self.every(health_hz, self.publish_health, name="health")
 
@@ -130,7 +131,7 @@ class Node:
         counters = dict(self.counters)
         counters.update(self.bus.drop_counts())
         counters.update(self.bus.link_counts())
-        if gc.get_freeze_count():  # run_wall froze the start-up heap and collects only generation 0 in slack:
+        if self.heap_frozen:  # run_wall froze the start-up heap and collects only generation 0 in slack:
             # objects surviving into the old generations are never collected, so their number must not grow
             counters["gc_gen1"], counters["gc_gen2"] = len(gc.get_objects(1)), len(gc.get_objects(2))
         return Health(node=self.name, tasks=tasks, counters=counters)
@@ -198,6 +199,7 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
         gc.collect()
         gc.freeze()
         gc.disable()
+        node.heap_frozen = True
     t_stop = t0 + duration if duration is not None else float("inf")
     lock = node.lock
     try:
@@ -224,6 +226,8 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     finally:
         if gc_in_slack:
             gc.enable()
+            gc.unfreeze()
+            node.heap_frozen = False
         with lock:  # no message-triggered task is running, and none will, once stop() has spoken
             node.stopping = True
         node.stop()

@@ -17,9 +17,14 @@ class Quiet(Node):
 def test_old_generations_are_counted_only_with_the_heap_frozen():
     clock = VirtualClock()
     node = Quiet(clock, InMemoryBus(clock).view("quiet"))
-    assert "gc_gen1" not in node.health().counters  # in-process: the collector runs as usual
+    gc.freeze()  # another runner's freeze in the same process (a test, an embedding) is not this node's
+    try:
+        assert "gc_gen1" not in node.health().counters  # in-process: the collector runs as usual
+    finally:
+        gc.unfreeze()
     gc.collect()
     gc.freeze()
+    node.heap_frozen = True  # as run_wall sets it with gc_in_slack
     try:
         c0 = node.health().counters
         kept = [[i] for i in range(500)]  # tracked objects that survive a young collection
