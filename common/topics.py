@@ -27,6 +27,14 @@ class Topic:
     receivers: tuple[str, ...]  #: the control nodes that subscribe to it
     rate: str  #: the :class:`common.params.Rates` field that sets its rate
     telemetry: bool = True  #: the telemetry bridge receives it too
+    switch: str | None = None  #: ``section.field`` of the scenario that must be on for it to be published
+
+    def in_use(self, params) -> bool:
+        """Whether a run with these :class:`common.params.Params` publishes the topic (its switch on, or none)."""
+        if self.switch is None:
+            return True
+        section, name = self.switch.split(".")
+        return bool(getattr(getattr(params, section), name))
 
     @property
     def nominal_hz(self) -> float:
@@ -57,7 +65,7 @@ TABLE: tuple[Topic, ...] = (
     Topic("plant/scan", "plant", ("base",), "scan_hz"),
     Topic("arm/gripper_ref", "arm", ("base",), "cart_hz"),
     Topic("base/cmd_vel", "base", ("plant",), "base_hz"),
-    Topic("base/pose_est", "base", ("arm",), "odom_hz"),  # only with [localisation] landmarks (issue 14)
+    Topic("base/pose_est", "base", ("arm",), "odom_hz", switch="localisation.landmarks"),  # issue 14
     Topic("plant/truth", "plant", (), "truth_hz"),
 )
 TOPICS: dict[str, Topic] = {t.key: t for t in TABLE}

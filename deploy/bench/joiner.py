@@ -72,8 +72,9 @@ def nominal_rates(scenario: str = SCENARIO, telemetry: bool = False) -> dict[str
     from common.topics import HEALTH, TABLE, TELEMETRY
     from deploy.scenarios import resolve
 
-    rates = resolve(scenario).params.rates
-    rows = [*TABLE, *(h for h in HEALTH if telemetry or h.publisher != TELEMETRY)]
+    params = resolve(scenario).params
+    rates = params.rates
+    rows = [*(t for t in TABLE if t.in_use(params)), *(h for h in HEALTH if telemetry or h.publisher != TELEMETRY)]
     return {t.key: getattr(rates, t.rate) for t in rows}
 
 

@@ -10,6 +10,7 @@ the floors, the checks (pass/fail) and the targets (ratios to the floors). :func
 from __future__ import annotations
 
 from common.stats import EDGES, Histogram
+from common.topics import TOPICS
 from deploy.bench.bench_loop import merge
 from deploy.soak.checks import (
     CHECKS,
@@ -96,6 +97,8 @@ def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
         if sender not in watcher.nodes:
             continue
         sent = counters.get(sender, {}).get(f"{topic}:sent")
+        if sent is None and TOPICS[topic].switch is not None:
+            continue  # switched off in this run's scenario (e.g. base/pose_est without [localisation] landmarks)
         who = {n for n in receivers if n in watcher.nodes} | {n for n, c in counters.items() if f"{topic}:missed" in c}
         if "telemetry" in counters and topic in TELEMETRY_RECEIVES:
             who.add("telemetry")

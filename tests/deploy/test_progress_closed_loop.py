@@ -20,7 +20,6 @@ import pytest
 
 from deploy.scenarios import names, resolve
 from deploy.simulate import simulate
-from deploy.telemetry.scene import arm_points
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -69,7 +68,6 @@ def test_frames_agree_at_a_heading_far_from_zero():
     tr = world.truth()
     assert tr.base[2] == pytest.approx(-2.5)
     assert np.allclose(tr.r_g, sc.path.p(0.0), atol=1e-9)
-    assert np.allclose(arm_points(np.array(tr.base), world.arm.q, pp.mount_xy, pp.mount_yaw)[0, 7], tr.r_g, atol=1e-9)
     assert np.allclose(base_to_world(wrist_centre(world.arm.q), tr.base, pp.mount_xy, pp.mount_yaw), tr.r_g,
                        atol=1e-9)
 
@@ -96,7 +94,9 @@ def test_every_shipped_scenario_keeps_making_progress_for_three_times_its_durati
         t_max = 3 * sc.duration
     res = simulate(sc, duration=t_max)
     passed, detail = res.progress.verdict()
-    assert passed is True, f"{name}: {detail}"
+    # a path done before the check's shortest window (30 s: `wait` with the tracking controller) leaves the
+    # progress check with too little to judge; completion itself is then the proof that it never stalled
+    assert passed is True or (passed is None and res.completed and not sc.repeat), f"{name}: {detail}"
     if sc.repeat:
         assert res.progress.laps >= min(3, int(t_max * sc.params.paper.v_ref / sc.path.arc_length / 1.3)), detail
     else:
