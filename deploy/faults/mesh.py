@@ -12,6 +12,7 @@ import math
 import time
 
 from common.scenario import load
+from common.topics import TOPICS
 from deploy.faults.actions import down, freeze, signalled
 from deploy.faults.check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
@@ -32,7 +33,9 @@ WARM_UP = 2
 def bad_input(T: Trial) -> None:
     S = T.sys
     pr = S.probe_of("plant")
-    topics = [t for t, r in RECEIVERS.items() if set(r) <= set(S.members())]
+    params = load(S.scenario).params  # a topic its scenario switches off has no subscriber to count
+    topics = [t for t, r in RECEIVERS.items()
+              if set(r) <= set(S.members()) and (t not in TOPICS or TOPICS[t].in_use(params))]
     log0 = {n: len(S.procs[n].text()) for n in S.members()}
     t_warm = now()
     pr.command("bad", topics=topics, kinds=["oversized"], n=WARM_UP, gap=0.01)

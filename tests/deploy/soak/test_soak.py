@@ -204,7 +204,10 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
     for section in ("task lateness", "histograms", "loss: topic -> receiver", "process", "checks", "targets"):
         assert section in p.stdout, p.stderr[-3000:]
     rep = json.loads(out.read_text())
-    failed = {k for k, c in rep["checks"].items() if not c["passed"]}
+    failed = {k for k, c in rep["checks"].items() if c["passed"] is False}
+    # 20 s is too short for the progress window (30 s): the soak must say so, never call it a pass
+    progress = rep["checks"]["progress"]
+    assert progress["passed"] is None and "not checked" in progress["detail"], progress
     rtr = rep["real_time_ratio"]
     starved = rtr is None or rtr < REAL_TIME_MIN
     print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}")
