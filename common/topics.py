@@ -74,6 +74,16 @@ HEALTH: tuple[Topic, ...] = tuple(Topic(f"{n}/health", n, (), "health_hz", telem
                                   for n in (*NODES, TELEMETRY))
 
 
+def in_use(topic: str, params) -> bool:
+    """Whether a run with these :class:`common.params.Params` publishes ``topic`` (a data topic whose switch is
+    on or that has none, or any ``<node>/health``); raises KeyError for a key in neither table."""
+    if topic in TOPICS:
+        return TOPICS[topic].in_use(params)
+    if topic in {h.key for h in HEALTH}:
+        return True
+    raise KeyError(topic)
+
+
 def receivers(topic: str) -> tuple[str, ...]:
     """The control nodes that receive ``topic``."""
     return TOPICS[topic].receivers

@@ -157,8 +157,8 @@ def zenoh_config(profile: str | Path | None = None, listen: Iterable[str] | None
             _insert(cfg, key, value, source)
     if overrides:
         check_overrides(overrides, secured=is_secured(cfg), source=source)
-    for key, value in (overrides or {}).items():
-        _insert(cfg, key, value, source)
+        for key, value in overrides.items():
+            _insert(cfg, key, value, source)
     return cfg
 
 

@@ -12,7 +12,7 @@ import math
 import time
 
 from common.scenario import load
-from common.topics import TOPICS
+from common.topics import in_use
 from deploy.faults.actions import down, freeze, signalled
 from deploy.faults.check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
@@ -34,8 +34,7 @@ def bad_input(T: Trial) -> None:
     S = T.sys
     pr = S.probe_of("plant")
     params = load(S.scenario).params  # a topic its scenario switches off has no subscriber to count
-    topics = [t for t, r in RECEIVERS.items()
-              if set(r) <= set(S.members()) and (t not in TOPICS or TOPICS[t].in_use(params))]
+    topics = [t for t, r in RECEIVERS.items() if set(r) <= set(S.members()) and in_use(t, params)]
     log0 = {n: len(S.procs[n].text()) for n in S.members()}
     t_warm = now()
     pr.command("bad", topics=topics, kinds=["oversized"], n=WARM_UP, gap=0.01)

@@ -74,15 +74,20 @@ def ca_dir(out: Path) -> Path:
     return out.with_name(out.name + "-ca")
 
 
+def _key_dir(key_dir: Path) -> None:
+    """Make the CA key's own directory, readable by its owner only (mode 0700)."""
+    key_dir.mkdir(parents=True, exist_ok=True)
+    os.chmod(key_dir, 0o700)
+
+
 def make_ca(out: Path, name: str = "ca", cn: str = "remanip test CA", days: int = DAYS,
             key_dir: Path | None = None) -> tuple[Path, Path]:
     """A self-signed CA ``out/<name>.pem`` with its key ``key_dir/<name>.key`` (default ``out``, mode 0700 when
     apart); returns (certificate, key)."""
     out.mkdir(parents=True, exist_ok=True)
     key_dir = Path(key_dir) if key_dir is not None else out
-    key_dir.mkdir(parents=True, exist_ok=True)
     if key_dir.resolve() != out.resolve():
-        os.chmod(key_dir, 0o700)
+        _key_dir(key_dir)
     cert, key = out / f"{name}.pem", key_dir / f"{name}.key"
     _key(key)
     _openssl("req", "-x509", "-new", "-key", str(key.resolve()), "-sha256", "-days", str(days), "-subj", f"/CN={cn}",
@@ -165,8 +170,7 @@ def ensure(out: Path, port: int, host: str = "127.0.0.1", key_dir: Path | None =
     key_dir = ca_dir(out) if key_dir is None else Path(key_dir)
     hosts = dict.fromkeys((*HOSTS, host))
     if (out / "ca.key").exists() and key_dir.resolve() != out.resolve():
-        key_dir.mkdir(parents=True, exist_ok=True)
-        os.chmod(key_dir, 0o700)
+        _key_dir(key_dir)
         shutil.move(str(out / "ca.key"), str(key_dir / "ca.key"))
         print(f"secure: moved the CA key out of {out} to {key_dir} (a host never needs it)", file=sys.stderr)
     if not (out / "ca.pem").exists():
