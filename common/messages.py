@@ -26,7 +26,13 @@ from common.compiled_codec import compile_decoder, compile_encoder
 from common.errors import MessageError
 
 SCHEMA_VERSION = 1
-MAX_PAYLOAD = 65536  #: [bytes] larger payloads are refused before parsing
+#: [bytes] larger payloads are refused before parsing, and never sent (common.zenoh_bus). Zenoh 1.10's low-latency
+#: transport (the mesh's) loses a payload of about 49,150 bytes or more, and with it every message of that link for
+#: the next seconds, sometimes for good (measured: 49,140 bytes arrive, 49,152 do not; the default transport carries
+#: both). The limit stays well below that, so a bad peer's oversized payload arrives to be refused by this rule
+#: instead of breaking the link (docs/reliability.md, finding 12). The largest real message, a scan of MAX_SCAN
+#: rays, is 37 KB.
+MAX_PAYLOAD = 40960
 MAX_STR = 64  #: [chars] longest sender / key string
 MAX_SCAN = 4096  #: [-] most laser rays in one scan
 MAX_MAP_ITEMS = 256  #: [-] most keys in one health map (per level)

@@ -50,7 +50,7 @@ import zenoh
 from common.bus import Bus
 from common.clock import Clock
 from common.errors import BusError
-from common.messages import Message, encode
+from common.messages import MAX_PAYLOAD, Message, encode
 from common.zenoh_config import DEFAULT_PORT, mesh_endpoints, zenoh_config
 
 log = logging.getLogger("remanip.zenoh")
@@ -188,8 +188,12 @@ class ZenohBus(Bus):
         if pub is None:
             self._declare_publisher(topic)
             pub = self._pubs[topic]
+        data = encode(msg)
+        if len(data) > MAX_PAYLOAD:  # no receiver would take it, and the low-latency transport cannot carry it
+            self.drop(topic, "send", f"refused to send {len(data)} bytes (over {MAX_PAYLOAD})")
+            return
         try:
-            pub.put(encode(msg))
+            pub.put(data)
         except zenoh.ZError as e:
             if self._closed:
                 raise BusError(f"{self.node}: publish on {topic} after close") from None

@@ -21,9 +21,6 @@ from deploy.faults.registry import fault
 REPLAYED = ("plant/odom", "plant/scan", "arm/gripper_ref", "base/cmd_vel", "plant/joint_state", "arm/joint_torque")
 N_BAD, N_REPLAY = 4, 3  #: messages per (topic, kind) of bad input; replays per topic
 WARN_INTERVAL_S = 5.0  #: the bus's rate limit: one warning per (topic, reason) per this many seconds
-#: the storm of bad input is preceded by two oversized payloads per topic: zenoh 1.10 loses the first fragmented
-#: (over 64 KiB) messages on a link (measured: 0 of 4 reached the arm, 2 of 4 the base; every later one arrives)
-WARM_UP = 2
 
 
 # ---------------------------------------------------------------- bad input (mesh)
@@ -36,13 +33,10 @@ def bad_input(T: Trial) -> None:
     params = load(S.scenario).params  # a topic its scenario switches off has no subscriber to count
     topics = [t for t, r in RECEIVERS.items() if set(r) <= set(S.members()) and in_use(t, params)]
     log0 = {n: len(S.procs[n].text()) for n in S.members()}
-    t_warm = now()
-    pr.command("bad", topics=topics, kinds=["oversized"], n=WARM_UP, gap=0.01)
-    time.sleep(0.5)
     t0 = T.mark()
     pr.command("bad", topics=topics, kinds=list(BAD_KINDS), n=N_BAD, gap=0.002)
     t1 = now()
-    T.note(f"{len(topics)} topics x {len(BAD_KINDS)} kinds x {N_BAD} in {t1 - t0:.1f} s, after a warm-up")
+    T.note(f"{len(topics)} topics x {len(BAD_KINDS)} kinds x {N_BAD} in {t1 - t0:.1f} s")
     time.sleep(0.3)
     T.checkpoint()
     counted = 0
@@ -57,7 +51,7 @@ def bad_input(T: Trial) -> None:
             T.require(sum(d.values()) >= N_BAD * len(BAD_KINDS), f"{node} counted {sum(d.values())} bad payloads "
                       f"on {topic} of {N_BAD * len(BAD_KINDS)}")
     T.note(f"{counted} drops counted in health")
-    allowed = 1 + int((now() - t_warm) // WARN_INTERVAL_S)
+    allowed = 1 + int((now() - t0) // WARN_INTERVAL_S)
     warned = 0
     for node in S.members():
         text = S.procs[node].text()[log0[node]:]

@@ -23,7 +23,7 @@ import pytest
 from common.bus import RESTART_GAP_S
 from common.clock import WallClock
 from common.errors import BusError
-from common.messages import JointState
+from common.messages import MAX_PAYLOAD, JointState, Scan
 from common.zenoh_bus import ZenohBus, alive_key, key_expr
 from common.zenoh_config import DEFAULT_PORT, LOWLATENCY, MESH_NODES, free_port, mesh_endpoints, tcp, zenoh_config
 
@@ -118,6 +118,31 @@ def test_two_sessions_exchange_messages_and_see_each_other(lowlatency):
         assert slot.value.sender == "a" and slot.value.q[0] == 19.0
         b.close()
         assert a.wait_for_nodes(["b"], 10.0, alive=False)
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_on_the_low_latency_transport_an_oversized_payload_arrives_to_be_refused_and_the_link_goes_on():
+    """The payload limit sits below one unfragmented Zenoh batch: one byte over it still travels on the low-latency
+    transport (which cannot fragment) and is refused by the receiver's rule (size); a message over the limit is
+    never put by a sender (counted as a send drop); the link carries the next message either way."""
+    a, b = pair(lowlatency=True)
+    try:
+        assert b.wait_for_nodes(["a"], 10.0)
+        got: list[int] = []
+        b.subscribe(JS, lambda m: got.append(m.seq))
+        b.subscribe("plant/scan", lambda m: got.append(-m.seq))
+        assert a.wait_for_subscribers(JS, 10.0)
+        a.session.put(key_expr(a.robot, JS), b"\x00" * (MAX_PAYLOAD + 1))
+        assert until(lambda: b.drops[(JS, "size")] == 1, 10.0)
+        too_big = Scan(angle_min=0.0, angle_step=0.001, ranges=np.ones(2 * MAX_PAYLOAD // 9), range_max=10.0)
+        a.publisher("plant/scan").put(too_big)
+        assert a.drops[("plant/scan", "send")] == 1
+        a.publisher(JS).put(JointState(q=np.zeros(6), dq=np.zeros(6)))
+        assert until(lambda: got == [1], 10.0), got
     finally:
         a.close()
         b.close()
