@@ -1,7 +1,8 @@
 """``remanip soak``: the distributed system on a repeating path, measured against its floors (deploy/soak/runner.py).
 
 Registered on the main typer app by :func:`register` (deploy/cli/__init__.py). Exit status: 0 every check passed,
-1 a check failed (the table says which), 2 a usage error.
+1 a check failed (the table says which), 2 a usage error, 3 no check failed but one was not checked (for example
+progress, in a run shorter than its window): never a pass.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import typer
+
+NOT_CHECKED_EXIT = 3  #: exit status of a soak in which no check failed but one was not checked
 
 
 def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callable[[str], object]) -> None:
@@ -92,4 +95,4 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             json_file.parent.mkdir(parents=True, exist_ok=True)
             json_file.write_text(json.dumps(rep, indent=1, default=str))
             typer.echo(f"report: {json_file}")
-        raise typer.Exit(0 if rep["passed"] else 1)
+        raise typer.Exit({True: 0, False: 1, None: NOT_CHECKED_EXIT}[rep["passed"]])

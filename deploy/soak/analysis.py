@@ -213,7 +213,7 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
             "counters": {n: h["counters"] for n, h in watcher.last.items()}, "progress": prog,
             "gc_old": gc_rows(watcher),
-            "passed": all(c["passed"] is not False for c in checks.values()),
+            "passed": verdict(checks),
             "not_checked": [k for k, c in checks.items() if c["passed"] is None],
             "health_series": watcher.series}
 
@@ -222,6 +222,13 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
 
 #: arm counters of IK refusals (rt_arm.node: ik_<status> for every set-point the IK did not give as asked)
 IK_REFUSALS = ("ik_failed", "ik_jump")
+
+
+def verdict(checks: dict[str, dict]) -> bool | None:
+    """The soak's verdict: False if any check failed; None (not passed) if none failed but one was not checked (a
+    run too short for the progress window, say): a soak passes only on what it checked; True otherwise."""
+    states = [c["passed"] for c in checks.values()]
+    return False if False in states else None if None in states else True
 
 
 def progress_rows(watcher) -> dict:
@@ -339,5 +346,9 @@ def table(rep: dict) -> str:
         v = f"{t['value']:.2f}" if t["value"] is not None else "-"
         L.append(f"  {met} {k:28s} {v:>6s} (limit {t['limit']:g}): {t['rule']}")
     nc = rep.get("not_checked") or []
-    L.append(f"\nsoak {'PASSED' if rep['passed'] else 'FAILED'}" + (f" (not checked: {', '.join(nc)})" if nc else ""))
+    if rep["passed"] is None:
+        L.append(f"\nsoak NOT PASSED: no check failed, but not checked: {', '.join(nc)}")
+    else:
+        L.append(f"\nsoak {'PASSED' if rep['passed'] else 'FAILED'}"
+                 + (f" (not checked: {', '.join(nc)})" if nc else ""))
     return "\n".join(L)

@@ -27,11 +27,13 @@ from common.clock import VirtualClock
 from common.node import run_virtual
 from common.scenario import load
 from common.stats import EDGES, Histogram
+from deploy.cli.soak import NOT_CHECKED_EXIT
 from deploy.factory import make_node
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
 from deploy.soak.analysis import analyse, table, window_hist
 from deploy.soak.checks import RSS_GROWTH_MAX_MB
+from deploy.soak.progress import Progress
 from deploy.soak.runner import SoakOptions, scenario_file, toml_dumps
 
 #: tasks every soak must report on (node/task); loop_latency is the plant's arm-plant histogram
@@ -151,17 +153,33 @@ def _analyse(w):
     return rep
 
 
+def _progressing(w, span_s: float = 40.0):
+    """Give the fake watcher a gripper reference that advances (the progress check needs 30 s of it)."""
+    w.progress = Progress(arc_length=4.0, repeat=True)
+    for k in range(int(span_s) + 1):
+        w.progress.add(float(k), (0.01 * k) % 1.0, 0.01)
+    return w
+
+
 def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
-    rep = _analyse(_watcher(missed=0, rss_end=101.0))
-    assert rep["passed"], rep["checks"]
+    rep = _analyse(_progressing(_watcher(missed=0, rss_end=101.0)))
+    assert rep["passed"] is True, rep["checks"]
     assert rep["tasks"]["plant/step"]["n"] == 9000  # the window only
     assert rep["real_time_ratio"] == pytest.approx(9000 * 1e-3 / 9.0)
     assert rep["processes"]["plant"]["cpu_mean"] == pytest.approx(100 * 1.7 / 8.5)
     assert "soak PASSED" in table(rep)
-    bad = _analyse(_watcher(missed=50, rss_end=100.0 + RSS_GROWTH_MAX_MB + 1))
-    assert not bad["passed"] and not bad["checks"]["loss"]["passed"] and not bad["checks"]["rss"]["passed"]
+    bad = _analyse(_progressing(_watcher(missed=50, rss_end=100.0 + RSS_GROWTH_MAX_MB + 1)))
+    assert bad["passed"] is False and not bad["checks"]["loss"]["passed"] and not bad["checks"]["rss"]["passed"]
     assert bad["checks"]["processes"]["passed"] and bad["checks"]["statistics"]["passed"]
     assert "arm/joint_torque -> plant: 50 of 10000 missed" in bad["checks"]["loss"]["detail"]
+
+
+def test_a_clean_run_whose_progress_was_not_checked_is_not_a_pass():
+    rep = _analyse(_watcher(missed=0, rss_end=101.0))  # no gripper reference watched: progress not checked
+    assert rep["checks"]["progress"]["passed"] is None and rep["not_checked"] == ["progress"]
+    assert rep["passed"] is None
+    assert "soak NOT PASSED: no check failed, but not checked: progress" in table(rep)
+    assert "soak PASSED" not in table(rep)
 
 
 def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
@@ -212,7 +230,7 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
     starved = rtr is None or rtr < REAL_TIME_MIN
     print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}")
     assert failed <= ({"health"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
-    assert p.returncode == (1 if failed else 0), p.stderr[-3000:]
+    assert p.returncode == (1 if failed else NOT_CHECKED_EXIT), p.stderr[-3000:]  # progress not checked: no pass
     if "health" in failed:  # late, never missing
         assert {"plant", "arm", "base"} <= set(rep["counters"]), rep["checks"]["health"]
     assert all(c["returncode"] == 0 and not c["restarts"] for c in rep["children"].values()), rep["children"]
