@@ -10,7 +10,7 @@ the floors, the checks (pass/fail) and the targets (ratios to the floors). :func
 from __future__ import annotations
 
 from common.stats import EDGES, Histogram
-from common.topics import TOPICS
+from common.topics import in_use
 from deploy.bench.bench_loop import merge
 from deploy.soak.checks import (
     CHECKS,
@@ -86,19 +86,20 @@ def _rate(watcher, node: str, key: str) -> tuple[float, int] | None:
     return n / (last["t"] - first["t"]), n
 
 
-def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
-    """Per topic and receiver: sent (by the sender), missed (seq gaps at the receiver), dropped (by reason),
-    and ``delivered``: the receiver's rate of accepted messages over the sender's rate in the window (a stream
-    that stopped altogether has no gaps to count: this shows it)."""
+def loss_rows(watcher, soak_counts: dict[str, int], params) -> list[dict]:
+    """Per topic the run publishes (``common.topics.in_use`` with the scenario's ``params``) and receiver: sent (by
+    the sender), missed (seq gaps at the receiver), dropped (by reason), and ``delivered``: the receiver's rate of
+    accepted messages over the sender's rate in the window (a stream that stopped altogether has no gaps to count:
+    this shows it). A topic switched on whose sender reports nothing sent is a row too, and fails the check."""
     counters = {n: h["counters"] for n, h in watcher.last.items()}
     rows = []
     for topic, receivers in RECEIVERS.items():
         sender = topic.split("/")[0]
         if sender not in watcher.nodes:
             continue
-        sent = counters.get(sender, {}).get(f"{topic}:sent")
-        if sent is None and TOPICS[topic].switch is not None:
+        if not in_use(topic, params):
             continue  # switched off in this run's scenario (e.g. base/pose_est without [localisation] landmarks)
+        sent = counters.get(sender, {}).get(f"{topic}:sent")
         who = {n for n in receivers if n in watcher.nodes} | {n for n, c in counters.items() if f"{topic}:missed" in c}
         if "telemetry" in counters and topic in TELEMETRY_RECEIVES:
             who.add("telemetry")
@@ -108,9 +109,8 @@ def loss_rows(watcher, soak_counts: dict[str, int]) -> list[dict]:
             drops = {k.split(":", 1)[1]: v for k, v in c.items()
                      if k.startswith(f"{topic}:") and k.split(":", 1)[1] not in ("sent", "missed", "received")}
             tx, rx = _rate(watcher, sender, f"{topic}:sent"), _rate(watcher, r, f"{topic}:received")
-            delivered = rx[0] / tx[0] if tx and tx[1] >= DELIVERY_MIN_MSGS and tx[0] > 0 else None
-            if delivered is not None and rx is None:
-                delivered = 0.0
+            # a receiver with no received count got nothing: delivered 0
+            delivered = (rx[0] if rx else 0.0) / tx[0] if tx and tx[1] >= DELIVERY_MIN_MSGS and tx[0] > 0 else None
             rows.append({"topic": topic, "sender": sender, "receiver": r, "sent": sent, "missed": missed,
                          "dropped": drops, "ratio": missed / sent if sent else None, "delivered": delivered,
                          "received": c.get(f"{topic}:received", 0)})
@@ -151,7 +151,7 @@ def real_time_ratio(watcher) -> float | None:
 
 def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: float, soak_counts: dict) -> dict:
     tasks = task_rows(watcher)
-    loss = loss_rows(watcher, soak_counts)
+    loss = loss_rows(watcher, soak_counts, sc.params)
     procs = process_rows(watcher)
     system = [n for n in watcher.nodes if n in procs]
     fl = {"loop": merge(floors["loop"], "task") if floors["loop"] else None,

@@ -182,6 +182,24 @@ def test_a_clean_run_whose_progress_was_not_checked_is_not_a_pass():
     assert "soak PASSED" not in table(rep)
 
 
+def test_the_loss_check_covers_a_topic_exactly_when_the_scenario_switches_it_on():
+    def loss_detail(scenario: str) -> str:
+        w = _watcher(missed=0, rss_end=100.0)
+        w.nodes.append("base")  # a base that reports nothing sent
+        w.first["base"], w.last["base"] = _health("base", 1.0, 1.0, {}, 10), _health("base", 10.0, 10.0, {}, 100)
+        w.procs["base"], w.rss_warm["base"], w.cpu_window["base"] = w.procs["arm"], 100.0, w.cpu_window["arm"]
+        outcome = SimpleNamespace(code=0, reason="ran the duration", wall_s=10.0)
+        children = {n: {"returncode": 0, "restarts": 0, "killed": False} for n in w.nodes}
+        rep = analyse(SoakOptions(duration=10.0, warmup_s=1.0), resolve(scenario), w, outcome, children,
+                      {"loop": [], "pingpong": []}, 10.5, {})
+        return rep["checks"]["loss"]["detail"]
+
+    assert resolve("tracking").params.localisation.landmarks and not resolve("loop").params.localisation.landmarks
+    assert "base/pose_est: no sent count from base" in loss_detail("tracking")
+    assert "base/cmd_vel: no sent count from base" in loss_detail("loop")
+    assert "base/pose_est" not in loss_detail("loop")  # switched off there: nobody publishes it
+
+
 def test_a_stream_that_stops_fails_the_loss_check_without_any_gap():
     ok = _analyse(_watcher(missed=0, rss_end=100.0))
     row = next(r for r in ok["loss"] if r["topic"] == "plant/joint_state" and r["receiver"] == "arm")
