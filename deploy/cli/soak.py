@@ -13,7 +13,7 @@ from pathlib import Path
 
 import typer
 
-NOT_CHECKED_EXIT = 3  #: exit status of a soak in which no check failed but one was not checked
+from deploy.cli.exits import FAILED, NOT_CHECKED
 
 
 def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callable[[str], object]) -> None:
@@ -95,4 +95,4 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             json_file.parent.mkdir(parents=True, exist_ok=True)
             json_file.write_text(json.dumps(rep, indent=1, default=str))
             typer.echo(f"report: {json_file}")
-        raise typer.Exit({True: 0, False: 1, None: NOT_CHECKED_EXIT}[rep["passed"]])
+        raise typer.Exit({True: 0, False: FAILED, None: NOT_CHECKED}[rep["passed"]])

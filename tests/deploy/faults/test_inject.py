@@ -168,13 +168,14 @@ def test_a_skipped_layout_is_reported_as_skipped_never_as_holding(monkeypatch, t
     from typer.testing import CliRunner
 
     from deploy.cli import app
+    from deploy.cli.exits import NOT_CHECKED
     from deploy.netsim import netns
 
     monkeypatch.setattr(netns, "unavailable", lambda: "no network namespaces (test)")
     n = len(select(layout="udp"))
     res = CliRunner().invoke(app, ["fault", "run", "--layout", "udp", "--workdir", str(tmp_path),
                                    "--markdown", str(tmp_path / "m.md")])
-    assert res.exit_code == 0, res.output
+    assert res.exit_code == NOT_CHECKED, res.output  # nothing failed, but nothing was checked: no pass
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and "| fault |" not in ln]
     assert len(rows) == n > 0
     assert all(ln.endswith("| skipped |") and "no network namespaces (test)" in ln for ln in rows), rows

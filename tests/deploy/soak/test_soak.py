@@ -27,7 +27,7 @@ from common.clock import VirtualClock
 from common.node import run_virtual
 from common.scenario import load
 from common.stats import EDGES, Histogram
-from deploy.cli.soak import NOT_CHECKED_EXIT
+from deploy.cli.exits import NOT_CHECKED
 from deploy.factory import make_node
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
@@ -248,7 +248,7 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
     starved = rtr is None or rtr < REAL_TIME_MIN
     print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}")
     assert failed <= ({"health"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
-    assert p.returncode == (1 if failed else NOT_CHECKED_EXIT), p.stderr[-3000:]  # progress not checked: no pass
+    assert p.returncode == (1 if failed else NOT_CHECKED), p.stderr[-3000:]  # progress not checked: no pass
     if "health" in failed:  # late, never missing
         assert {"plant", "arm", "base"} <= set(rep["counters"]), rep["checks"]["health"]
     assert all(c["returncode"] == 0 and not c["restarts"] for c in rep["children"].values()), rep["children"]
