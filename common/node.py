@@ -9,7 +9,8 @@ Two runners execute the same node objects:
 
 - :func:`run_virtual`: every node of one process on one :class:`~common.clock.VirtualClock`;
 - :func:`run_wall`: one node in its own process on a :class:`~common.clock.WallClock`,
-  absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack.
+  absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack, and
+  the slower tasks kept out of the fast loop's way (:func:`pick`).
 
 All task bodies of one node run under the node's re-entrant lock, so a message-triggered
 task (on a transport thread) never interleaves with a periodic one.
@@ -44,6 +45,8 @@ class Task:
     catch_up: bool = False
     stats: TaskStats | None = None
     next_t: float = 0.0
+    exec_est: float = 0.0  #: [s] expected execution time on the wall clock (recent peaks; :func:`run_wall`)
+    deferred: bool = False  #: run_wall let the fast task go first at this deadline (:func:`pick`)
 
     def __post_init__(self) -> None:
         if not self.period > 0:
@@ -202,9 +205,10 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
         node.heap_frozen = True
     t_stop = t0 + duration if duration is not None else float("inf")
     lock = node.lock
+    fast = protected(tasks)
     try:
         while not stop.is_set():
-            task = min(tasks, key=_deadline)
+            task = pick(tasks, fast, clock.now())
             t = task.next_t
             if t > t_stop:
                 break
@@ -218,6 +222,8 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
             stats = task.stats
             assert stats is not None
             stats.record(start - t, end - start)
+            task.exec_est = max(end - start, EXEC_DECAY * task.exec_est)
+            task.deferred = False
             task.next_t = t + task.period
             if not task.catch_up and task.next_t < end:
                 missed = int((end - task.next_t) / task.period) + 1
@@ -235,3 +241,38 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
 
 def _deadline(task: Task) -> float:
     return task.next_t
+
+
+#: [s] the fastest task is protected when its period is at most this (the 1 kHz plant step, a clocked PID)
+PROTECTED_PERIOD_S = 0.005
+#: [s] a slower task starts only if its expected run ends at least this long before the protected task's tick
+SLACK_GUARD_S = 50e-6
+#: [-] the expected execution time follows recent peaks: e <- max(this run, EXEC_DECAY e) after each run
+EXEC_DECAY = 0.95
+
+
+def protected(tasks: list[Task]) -> Task | None:
+    """The task :func:`pick` protects: the one of shortest period, if that is at most ``PROTECTED_PERIOD_S`` and
+    shorter than every other's; else None."""
+    if len(tasks) < 2:
+        return None
+    fast = min(tasks, key=lambda t: t.period)
+    if fast.period > PROTECTED_PERIOD_S or any(t.period <= fast.period for t in tasks if t is not fast):
+        return None
+    return fast
+
+
+def pick(tasks: list[Task], fast: Task | None, now: float) -> Task:
+    """The task to run next: the earliest deadline, except that a slower task whose expected run would not end
+    ``SLACK_GUARD_S`` before the protected task's next tick (``max(t_d, now) + e > t_fast - guard``) lets the
+    protected task go first, and runs in the slack after it. A task is deferred so at most once per deadline, so
+    one longer than the slack still runs, right after the fast tick. Without this, a 0.5 ms laser scan started
+    0.7 ms after a plant step delays the next step by 0.2 ms: the plant's step lateness p99 was 1 ms (one step in
+    a hundred, in the 30-minute soak) with scan, truth and odometry run wherever they fell due."""
+    task = min(tasks, key=_deadline)
+    if fast is None or task is fast or task.deferred:
+        return task
+    if max(task.next_t, now) + task.exec_est > fast.next_t - SLACK_GUARD_S:
+        task.deferred = True
+        return fast
+    return task

@@ -21,7 +21,7 @@ import pytest
 from common.bus import InMemoryBus, Link
 from common.clock import VirtualClock, WallClock
 from common.messages import Health, JointState
-from common.node import Node, Task, run_virtual, run_wall
+from common.node import SLACK_GUARD_S, Node, Task, pick, protected, run_virtual, run_wall
 
 JS = "plant/joint_state"
 
@@ -272,3 +272,55 @@ def test_a_failing_task_still_stops_the_node_and_restores_gc():
     with pytest.raises(RuntimeError, match="task failed"):
         run_wall(node, node.clock, threading.Event(), duration=1.0)
     assert node.stopped == 1 and gc.isenabled()
+
+
+# ---------------------------------------------------------------- slower tasks out of the fast loop's way
+
+def _tasks(**periods: float) -> dict[str, Task]:
+    return {n: Task(n, p, lambda: None) for n, p in periods.items()}
+
+
+def test_only_a_fast_task_faster_than_every_other_is_protected():
+    plant = _tasks(step=0.001, odom=0.2, scan=0.1, truth=0.02, health=1.0)
+    assert protected(list(plant.values())) is plant["step"]
+    assert protected(list(_tasks(step=0.5, health=1.0).values())) is None  # the base: nothing that fast
+    assert protected(list(_tasks(a=0.001, b=0.001, health=1.0).values())) is None  # no single fastest
+    assert protected(list(_tasks(step=0.001).values())) is None  # nothing to protect it from
+
+
+def test_a_slow_task_that_would_overrun_the_next_fast_tick_runs_after_it_and_only_once_deferred():
+    t = _tasks(step=0.001, scan=0.1)
+    step, scan = t["step"], t["scan"]
+    tasks = [step, scan]
+    step.next_t, scan.next_t, scan.exec_est = 1.000, 0.9997, 0.0005  # due 0.7 ms after a step, 0.5 ms of work
+    assert pick(tasks, step, now=0.9996) is step and scan.deferred  # it would end 0.2 ms past the next step
+    step.next_t = 1.001  # the step ran
+    assert pick(tasks, step, now=1.00013) is scan  # at once after it: deferred once, never twice
+    scan.deferred, scan.next_t = False, 1.1001
+    step.next_t = 1.101
+    assert pick(tasks, step, now=1.1001) is scan and not scan.deferred  # it fits: 0.5 ms before the step
+    scan.exec_est = 0.002  # longer than the whole period: deferred once, then run right after a step
+    assert pick(tasks, step, now=1.1001) is step
+    step.next_t = 1.102
+    assert pick(tasks, step, now=1.1011) is scan
+
+
+def test_the_guard_and_an_unknown_execution_time():
+    t = _tasks(step=0.001, truth=0.02)
+    step, truth = t["step"], t["truth"]
+    step.next_t, truth.next_t = 1.0, 0.9995
+    assert pick([step, truth], step, now=0.9995) is truth  # never run yet: no estimate, nothing to defer for
+    truth.exec_est = 0.0005 - SLACK_GUARD_S / 2  # ends inside the guard
+    assert pick([step, truth], step, now=0.9995) is step
+    assert pick([step, truth], None, now=0.9995) is truth  # nothing protected: earliest deadline first
+
+
+@pytest.mark.timeout(20)
+def test_run_wall_learns_the_execution_time_and_runs_every_task():
+    clock = WallClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
+    work = node.every(50.0, lambda: time.sleep(0.0004), name="work")
+    run_wall(node, clock, threading.Event(), duration=0.2005)
+    assert work.exec_est >= 0.0004 and not work.deferred  # measured; nothing left deferred
+    assert work.stats.exec.n + work.stats.skipped >= 10  # every deadline ran or was counted
+    assert node.ticks[1000.0] == expected_ticks(0.2005, 1000)
