@@ -23,10 +23,16 @@ class Clock(ABC):
         """Current time [s] on this clock's time line."""
 
 
+#: [s] WallClock's default busy-wait before each deadline. Measured (python -m deploy.bench.bench_spin, a bare
+#: 1 kHz loop at SCHED_FIFO, load 2.9): 100 us gives lateness p50 1.8 us, p99 3.7 us for 0.10 core; 200 us
+#: (the old default) p50 2.0, p99 24 us for 0.20 core; 50 us p99 23 to 87 us for 0.05; 0 p50 28, p99 215 us
+SPIN_S = 0.0001
+
+
 class WallClock(Clock):
     """Monotonic wall time [s]; ``sleep_until`` sleeps, then spins the last ``spin_s``."""
 
-    def __init__(self, spin_s: float = 0.0002) -> None:
+    def __init__(self, spin_s: float = SPIN_S) -> None:
         self.spin_s = spin_s
         self._t0 = time.monotonic()
 
