@@ -8,10 +8,11 @@ Nodes cannot tell which implementation they have (STYLE.md, habit 5):
   message through the msgpack codec instead, to exercise the wire path).
 - ``common.zenoh_bus.ZenohBus``: Eclipse Zenoh between processes and hosts.
 
-Both apply the same receive rules in :meth:`Bus._deliver`: a message older than or equal
-to the last one from the same sender (``seq``, duplicates, reordering) is dropped and
-counted, unless it comes from a restarted sender (:func:`restarted`: numbered afresh after a
-silence, with a newer stamp), which is accepted and counted in ``restarts``. A seq that jumps
+Both apply the same receive rules in :meth:`Bus._deliver` (:func:`judge`): per (topic, sender),
+a message of the same incarnation (``inc``, the sending bus's, :func:`new_incarnation`) numbered
+at or below the last accepted one (``seq``: duplicates, reordering) is dropped and counted, so is
+one of an older incarnation (a late copy from a process gone since); one of a newer incarnation
+(a restarted sender) is accepted at once and counted in ``restarts``. A seq that jumps
 ahead counts the skipped numbers as ``missed`` (messages this receiver never saw: lost on
 the way, or reordered and then dropped); with the publishers' own counts (``sent``) these
 are the loss figures every node's health carries (:meth:`Bus.link_counts`).
@@ -21,6 +22,8 @@ from __future__ import annotations
 
 import logging
 import random
+import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -31,32 +34,49 @@ from common.messages import Message, decoder, encode, message_type
 
 log = logging.getLogger("remanip.bus")
 
-#: a seq this far below the last one from a sender, stamped no earlier, means that sender restarted
-RESTART_WINDOW = 1000
-#: [s] a sender silent this long that resumes with a lower seq and a newer stamp is a restarted process
-RESTART_GAP_S = 0.25
-#: [s] a sender silent this long that resumes with a lower seq is a new process whatever its stamps (a rebooted
-#: host: a new clock)
-REBOOT_GAP_S = 5.0
+#: the reasons a valid message is dropped by the stream rules (:func:`judge`), after the decoder's
+STREAM_DROPS = ("duplicate", "reordered", "old_incarnation")
+#: [s] an incarnation of a sender silent this long no longer holds off an older one (it was no real process: a forged
+#: or corrupted ``inc`` from the future would otherwise silence the real sender for good)
+INCARNATION_TIMEOUT_S = 5.0
+
+_inc_lock = threading.Lock()
+_inc_last = 0
 
 
-def restarted(seq: int, last_seq: int, stamp: float, last_stamp: float, silence: float) -> bool:
-    """Whether a message numbered ``seq`` <= ``last_seq`` comes from a new process of its sender, not from the past.
+def new_incarnation() -> int:
+    """A new incarnation id: microseconds since the epoch (the host's real-time clock), strictly increasing within
+    the process. A process's bus takes one when it is made, so a restarted process has a larger one than its
+    predecessor, as long as the real-time clock was not set back by more than the restart took (then the
+    liveliness token's loss lets the new one in, or :data:`INCARNATION_TIMEOUT_S`, :func:`judge`)."""
+    global _inc_last
+    with _inc_lock:
+        _inc_last = max(time.time_ns() // 1000, _inc_last + 1)
+        return _inc_last
 
-    restarted = (silence >= RESTART_GAP_S and stamp > last_stamp)
-                or (last_seq - seq >= RESTART_WINDOW and stamp >= last_stamp)
-                or silence >= REBOOT_GAP_S
 
-    ``silence`` [s] is the receiver's time since it accepted that sender's last message. A restart takes far longer
-    than RESTART_GAP_S, and a restarted process on the same host stamps with the same monotonic clock, so its stamps
-    are newer; a duplicate or a late copy carries the stamp it was sent with, no newer than the last accepted one,
-    however late it arrives.
+def judge(inc: int, seq: int, last_inc: int, last_seq: int, silence: float, gone: bool = False) -> str:
+    """What a message ``(inc, seq)`` is, after the last accepted ``(last_inc, last_seq)`` of its (topic, sender):
+
+    ========================================================  =====================================================
+    same incarnation, ``seq > last_seq``                      ``"next"`` (accepted; the numbers between are missed)
+    same incarnation, ``seq == last_seq``                     ``"duplicate"`` (dropped)
+    same incarnation, ``seq < last_seq``                      ``"reordered"`` (dropped)
+    a newer incarnation (``inc > last_inc``)                  ``"restart"`` (accepted at once, whatever its seq)
+    an older one, the sender's token gone (``gone``) or its
+    incarnation silent ``INCARNATION_TIMEOUT_S`` (``silence``)  ``"restart"`` (a host whose clock was set back)
+    an older one otherwise                                    ``"old_incarnation"`` (dropped: a late copy)
+    ========================================================  =====================================================
+
+    Stamps play no part: a late copy keeps its incarnation and its seq however late it comes, on any host.
     """
-    if silence >= REBOOT_GAP_S:
-        return True
-    if silence >= RESTART_GAP_S and stamp > last_stamp:
-        return True
-    return last_seq - seq >= RESTART_WINDOW and stamp >= last_stamp
+    if inc == last_inc:
+        if seq > last_seq:
+            return "next"
+        return "duplicate" if seq == last_seq else "reordered"
+    if inc > last_inc or gone or silence >= INCARNATION_TIMEOUT_S:
+        return "restart"
+    return "old_incarnation"
 
 
 class Slot:
@@ -79,22 +99,24 @@ class Slot:
 class Publisher:
     """Stamps and numbers messages of one topic, then hands them to the bus."""
 
-    __slots__ = ("topic", "_bus", "_sender", "seq", "_now", "_send")
+    __slots__ = ("topic", "_bus", "_sender", "_inc", "seq", "_now", "_send")
 
     def __init__(self, bus: "Bus", topic: str, sender: str) -> None:
         self.topic = topic
         self._bus = bus
         self._sender = sender
+        self._inc = bus.inc
         self.seq = 0
         self._now = bus.clock.now  # bound once: put runs 1000 times a second
         self._send = bus._send
 
     def put(self, msg: Message) -> Message:
-        """Fill the header (seq, stamp = clock now, sender) and publish; returns ``msg``."""
+        """Fill the header (seq, stamp = clock now, sender, incarnation) and publish; returns ``msg``."""
         self.seq = seq = self.seq + 1
         msg.seq = seq  # type: ignore[attr-defined]
         msg.stamp = self._now()  # type: ignore[attr-defined]
         msg.sender = self._sender  # type: ignore[attr-defined]
+        msg.inc = self._inc  # type: ignore[attr-defined]
         self._send(self.topic, msg)
         return msg
 
@@ -105,6 +127,7 @@ class Bus:
     def __init__(self, clock: Clock, node: str = "") -> None:
         self.clock = clock
         self.node = node
+        self.inc = new_incarnation()  #: this bus's incarnation, in the header of all it publishes
         self.drops: Counter[tuple[str, str]] = Counter()
         self.missed: Counter[str] = Counter()  #: per topic: seq numbers skipped by the senders' streams
         self.received: Counter[str] = Counter()  #: per topic: messages accepted
@@ -112,9 +135,10 @@ class Bus:
         self._slots: dict[str, Slot] = {}
         self._callbacks: dict[str, list[Callable[[Message], None]]] = {}
         self._decoders: dict[str, Callable[[bytes], Message]] = {}  #: topic -> messages.decoder of its type
-        #: (topic, sender) -> (seq, sender's stamp, time accepted on this receiver's clock) of its last accepted message
-        self._last: dict[tuple[str, str], tuple[int, float, float]] = {}
-        self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted (lower seq)
+        #: (topic, sender) -> (incarnation, seq, time accepted on this receiver's clock, token gone) of its last
+        #: accepted message
+        self._last: dict[tuple[str, str], tuple[int, int, float, bool]] = {}
+        self.restarts: Counter[str] = Counter()  #: per topic: senders recognised as restarted (a new incarnation)
         self._warned: dict[tuple[str, str], float] = {}
         self.warn_interval = 5.0  #: [s] at most one warning per (topic, reason) in this interval
 
@@ -151,15 +175,17 @@ class Bus:
         return {f"{t}:{r}": n for (t, r), n in self.drops.items()}
 
     def link_counts(self) -> dict[str, int]:
-        """Loss figures for health: ``"<topic>:sent"`` (published here), ``"<topic>:received"`` (accepted here)
-        and ``"<topic>:missed"`` (seq numbers this receiver never saw, summed over senders). Loss ratio: missed
-        over the sender's sent; a stream that stopped altogether shows as received falling behind sent."""
+        """Loss figures for health: ``"<topic>:sent"`` (published here), ``"<topic>:received"`` (accepted here),
+        ``"<topic>:missed"`` (seq numbers this receiver never saw, summed over senders) and ``"<topic>:restarts"``
+        (senders heard with a new incarnation). Loss ratio: missed over the sender's sent; a stream that stopped
+        altogether shows as received falling behind sent."""
         out: dict[str, int] = {}
         for p in self._publishers:
             key = f"{p.topic}:sent"
             out[key] = out.get(key, 0) + p.seq
         out.update({f"{t}:received": n for t, n in self.received.items()})
         out.update({f"{t}:missed": n for t, n in self.missed.items()})
+        out.update({f"{t}:restarts": n for t, n in self.restarts.items()})
         return out
 
     # ---- implementation hooks
@@ -199,17 +225,18 @@ class Bus:
         key = (topic, msg.sender)  # type: ignore[attr-defined]
         last = self._last
         prev = last.get(key)
-        seq, stamp, now = msg.seq, msg.stamp, self.clock.now()  # type: ignore[attr-defined]
-        if prev is not None and seq != prev[0] + 1:  # not the next one: old (dropped), restarted, or after a gap
-            last_seq, last_stamp, last_rx = prev
-            if seq > last_seq:
+        inc, seq, now = msg.inc, msg.seq, self.clock.now()  # type: ignore[attr-defined]
+        if prev is not None and (seq != prev[1] + 1 or inc != prev[0]):  # not the next one: judge it
+            last_inc, last_seq, last_rx, gone = prev
+            verdict = judge(inc, seq, last_inc, last_seq, now - last_rx, gone)
+            if verdict == "next":
                 self.missed[topic] += seq - last_seq - 1
-            elif restarted(seq, last_seq, stamp, last_stamp, now - last_rx):
+            elif verdict == "restart":
                 self.restarts[topic] += 1
             else:
-                self.drop(topic, "duplicate" if seq == last_seq else "reordered", f"seq {seq} after {last_seq}")
+                self.drop(topic, verdict, f"inc {inc} seq {seq} after inc {last_inc} seq {last_seq}")
                 return
-        last[key] = (seq, stamp, now)
+        last[key] = (inc, seq, now, False)
         self.received[topic] += 1
         slot = self._slots.get(topic)
         if slot is not None:

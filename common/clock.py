@@ -1,7 +1,8 @@
 """Clocks: a wall clock for processes, a virtual clock for in-process runs.
 
 A node never calls ``time.time()``: it is given a :class:`Clock` and reads ``now()``
-[s]. The virtual clock also owns the event queue of an in-process run, so emulated
+[s]: the host's monotonic clock in a process (:class:`WallClock`), simulated time in an
+in-process run. The virtual clock also owns the event queue of an in-process run, so emulated
 link delays and periodic tasks of every node share one deterministic time line.
 """
 
@@ -30,22 +31,27 @@ SPIN_S = 0.0001
 
 
 class WallClock(Clock):
-    """Monotonic wall time [s]; ``sleep_until`` sleeps, then spins the last ``spin_s``."""
+    """The system's monotonic clock [s] (``time.monotonic()``, CLOCK_MONOTONIC on Linux: time since boot, never
+    stepped); ``sleep_until`` sleeps, then spins the last ``spin_s``.
+
+    Every process on one host reads the same time line, so a message's stamp compares with the receiver's own
+    ``now()`` and with the stamps of any other process there, a restarted one included (it stamps later than its
+    predecessor did). On another host it is another clock: stamps are not compared across hosts (a restart is
+    told by the header's incarnation, ``common.bus``).
+    """
 
     def __init__(self, spin_s: float = SPIN_S) -> None:
         self.spin_s = spin_s
-        self._t0 = time.monotonic()
 
     def now(self) -> float:
-        return time.monotonic() - self._t0
+        return time.monotonic()
 
     def sleep_until(self, t: float) -> None:
         """Return at absolute time ``t`` [s] (or at once if it has passed): sleep, then busy-wait."""
-        now = time.monotonic() - self._t0
-        gap = t - now - self.spin_s
+        gap = t - time.monotonic() - self.spin_s
         if gap > 0:
             time.sleep(gap)
-        while time.monotonic() - self._t0 < t:
+        while time.monotonic() < t:
             pass
 
 

@@ -30,9 +30,10 @@ import numpy as np
 NUMBERS = frozenset((float, int))  #: element types of a number vector (bool is its own type: refused)
 
 
-def compile_encoder(cls: type, spec: dict[str, Any], version: int, float_kind: str) -> Callable[[Any], dict]:
-    """``to_wire`` of ``cls`` as one dict display: header, then the ``spec`` fields in order."""
-    items = ['"v": _V', '"seq": m.seq', '"stamp": m.stamp', '"sender": m.sender']
+def compile_encoder(cls: type, header: tuple[tuple[str, str], ...], spec: dict[str, Any], version: int,
+                    float_kind: str) -> Callable[[Any], dict]:
+    """``to_wire`` of ``cls`` as one dict display: ``v``, the ``header`` fields, then the ``spec`` fields in order."""
+    items = ['"v": _V', *(f'"{name}": m.{name}' for name, _kind in header)]
     for name, kind in spec.items():
         if isinstance(kind, tuple):
             items.append(f'"{name}": _vec(m.{name})')

@@ -2,7 +2,11 @@
 
 On the wire every message is a msgpack map::
 
-    {"v": SCHEMA_VERSION, "seq": int, "stamp": float [s], "sender": str, <fields>}
+    {"v": SCHEMA_VERSION, "seq": int, "stamp": float [s], "sender": str, "inc": int, <fields>}
+
+``inc`` is the sending process's incarnation (``common.bus.new_incarnation``): a restarted process has a newer
+one, so a receiver tells a restart from a late copy without comparing stamps, which are the sender's host's
+monotonic clock (``common.clock.WallClock``) and mean nothing on another host.
 
 Vectors are msgpack arrays of numbers, never binary blobs, so any language can speak
 it (docs/messages.md). :func:`decode` validates everything: version, presence and type
@@ -25,7 +29,7 @@ import numpy as np
 from common.compiled_codec import compile_decoder, compile_encoder
 from common.errors import MessageError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  #: 2: the header carries the sender's incarnation ``inc`` (1 had none)
 #: [bytes] larger payloads are refused before parsing, and never sent (common.zenoh_bus). Zenoh 1.10's low-latency
 #: transport (the mesh's) loses a payload of about 49,150 bytes or more, and with it every message of that link for
 #: the next seconds, sometimes for good (measured: 49,140 bytes arrive, 49,152 do not; the default transport carries
@@ -61,8 +65,8 @@ class Message:
 
     SPEC: ClassVar[dict[str, Any]] = {}
 
-    def header(self) -> tuple[int, float, str]:
-        return self.seq, self.stamp, self.sender  # type: ignore[attr-defined]
+    def header(self) -> tuple[int, float, str, int]:
+        return self.seq, self.stamp, self.sender, self.inc  # type: ignore[attr-defined]
 
 
 @dataclass(slots=True)
@@ -75,6 +79,7 @@ class JointState(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"q": V(6), "dq": V(6), "braked": B}
 
 
@@ -88,6 +93,7 @@ class JointTorque(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"tau": V(6), "js_seq": I, "brake": B}
 
 
@@ -104,6 +110,7 @@ class Odom(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "vx": F, "vy": F, "omega": F}
 
 
@@ -118,6 +125,7 @@ class Scan(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"angle_min": F, "angle_step": F, "ranges": VV(MAX_SCAN), "range_max": F}
 
 
@@ -137,6 +145,7 @@ class GripperRef(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"r_dg": V(3), "s": F, "C": F, "r_g": V(3), "r_b": V(3), "done": B,
                                       "t_plant": F}
 
@@ -151,6 +160,7 @@ class CmdVel(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"vx": F, "vy": F, "omega": F}
 
 
@@ -174,6 +184,7 @@ class PoseEst(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "odom_x": F, "odom_y": F, "odom_theta": F,
                                       "std_x": F, "std_y": F, "std_theta": F, "landmarks": I}
 
@@ -197,6 +208,7 @@ class Truth(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"t": F, "base": V(3), "v_b": V(2), "r_g": V(3), "q": V(6),
                                       "clearance": F, "contact": B, "limit_hits": I, "braked": B, "cmd_age": F}
 
@@ -211,6 +223,7 @@ class Health(Message):
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
+    inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"node": S, "tasks": M, "counters": M}
 
 
@@ -243,7 +256,7 @@ def to_wire(msg: Message) -> dict[str, Any]:
     cls = type(msg)
     fn = _ENCODERS.get(cls)
     if fn is None:
-        fn = _ENCODERS[cls] = compile_encoder(cls, cls.SPEC, SCHEMA_VERSION, F)
+        fn = _ENCODERS[cls] = compile_encoder(cls, HEADER, cls.SPEC, SCHEMA_VERSION, F)
     return fn(msg)
 
 
@@ -362,14 +375,15 @@ def _vector(n: int, exact: bool) -> Callable[[str, Any], np.ndarray]:
 
 
 _SCALARS: dict[str, Callable[[str, Any], Any]] = {F: _float, I: _uint, B: _bool, S: _str, M: _map}
-_HEADER = (("seq", I), ("stamp", F), ("sender", S))
+#: the header fields after ``v``, each with its kind (one place: the codec, its compiled fast path, the fuzzer)
+HEADER = (("seq", I), ("stamp", F), ("sender", S), ("inc", I))
 _PLANS: dict[type, tuple[tuple[str, Callable[[str, Any], Any], str], ...]] = {}
 
 
 def _plan(cls: type[Message]) -> tuple[tuple[str, Callable[[str, Any], Any], str], ...]:
     """The compiled checks of ``cls``: (field, checker, message if missing), header first."""
     plan = []
-    for name, kind in (*_HEADER, *cls.SPEC.items()):
+    for name, kind in (*HEADER, *cls.SPEC.items()):
         if isinstance(kind, tuple):
             k, n = kind
             if k not in ("v", "vv"):
@@ -379,7 +393,7 @@ def _plan(cls: type[Message]) -> tuple[tuple[str, Callable[[str, Any], Any], str
             check = _SCALARS[kind]
         else:
             raise AssertionError(f"unknown field kind {kind!r}")  # pragma: no cover - programming error
-        where = "header field" if name in ("seq", "stamp", "sender") else "field"
+        where = "header field" if any(name == h for h, _k in HEADER) else "field"
         plan.append((name, check, f"{cls.__name__}: missing {where} {name!r}"))
     _PLANS[cls] = tuple(plan)
     return _PLANS[cls]
@@ -398,7 +412,7 @@ def _compiled(cls: type[Message]) -> Callable[[Any], Message] | None:
     """The compiled decoder of ``cls`` (made on first use), None for a type the compiler leaves to the reference."""
     fn = _DECODERS.get(cls, _UNCOMPILED)
     if fn is _UNCOMPILED:
-        fn = _DECODERS[cls] = compile_decoder(cls, _HEADER, cls.SPEC, SCHEMA_VERSION,
+        fn = _DECODERS[cls] = compile_decoder(cls, HEADER, cls.SPEC, SCHEMA_VERSION,
                                               {"float": F, "uint": I, "bool": B, "str": S}, MAX_STR, validate)
     return fn  # type: ignore[return-value]
 

@@ -8,12 +8,11 @@ the subscriber callbacks on its own threads; one lock per bus serialises deliver
 the seq bookkeeping and the drop counters never race. An exception in a node's callback
 is counted (reason ``"callback"``) and logged, never propagated into Zenoh.
 
-Restarts: a restarted process numbers its messages from 1 again, and its first messages
-may be lost before the routes are set up, so the seq rule alone (a much smaller seq) would
-drop a restarted sender's stream until it passed the old count, a long time for a 2 Hz
-topic. Two signals reset a sender's numbering: its node's liveliness token going away
-(here), and the shared rule :func:`common.bus.restarted` (a lower seq after a silence, with
-a newer stamp; counted in ``restarts``).
+Restarts: a restarted process numbers its messages from 1 again under a new incarnation
+(the header's ``inc``), which the shared rule :func:`common.bus.judge` accepts at once
+(counted in ``restarts``). A node's liveliness token going away (here) also lets in any
+other incarnation of it, even an older one (a host whose real-time clock was set back),
+while its own incarnation keeps the seq rule (a cut link that comes back).
 
 Publishers are declared ``express`` (no batching delay). No warm-up put is made: the
 first put on a fresh publisher costs about 20 us more than the next ones (1 to 2 us,
@@ -201,10 +200,12 @@ class ZenohBus(Bus):
 
     # ---- liveliness
     def _forget(self, name: str) -> None:
-        """``name``'s token went away: its next incarnation numbers from 1 again."""
+        """``name``'s token went away: whatever incarnation it comes back with is accepted at once, even an older
+        one (its host's clock set back); its own incarnation keeps the seq rule (a link cut and restored)."""
         with self._lock:
-            for key in [k for k in self._last if k[1] == name]:
-                del self._last[key]
+            for key, (inc, seq, t_rx, _gone) in list(self._last.items()):
+                if key[1] == name:
+                    self._last[key] = (inc, seq, t_rx, True)
 
     def alive_nodes(self) -> set[str]:
         """Names of the nodes whose liveliness token is currently seen (this node included)."""

@@ -25,6 +25,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from common import messages
 from common.messages import (
     MAX_MAP_ITEMS,
     MAX_PAYLOAD,
@@ -45,7 +46,8 @@ from common.messages import (
 VALID, REFUSED, ANY = "valid", "refused", "any"
 #: every decoder: the types carried on the topics, and Health
 TYPES: tuple[type[Message], ...] = (*dict.fromkeys(TOPICS.values()), Health)
-HEADER = {"seq": I, "stamp": F, "sender": S}
+HEADER = dict(messages.HEADER)  #: header field -> kind
+V = messages.SCHEMA_VERSION
 EXTREME = (0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1.7976931348623157e308, -1.7976931348623157e308)
 NONFINITE = (math.nan, math.inf, -math.inf)
 Gen = Callable[[random.Random, type[Message]], tuple[bytes, str]]
@@ -122,7 +124,7 @@ def valid_message(rng: random.Random, cls: type[Message]) -> Message:
     """A random valid ``cls`` message whose encoding fits in MAX_PAYLOAD."""
     while True:
         kw = {name: _value(rng, kind) for name, kind in cls.SPEC.items()}
-        msg = cls(**kw, seq=_int(rng), stamp=_float(rng), sender=_str(rng))  # type: ignore[call-arg]
+        msg = cls(**kw, seq=_int(rng), stamp=_float(rng), sender=_str(rng), inc=_int(rng))  # type: ignore[call-arg]
         if len(encode(msg)) <= MAX_PAYLOAD:
             return msg
 
@@ -201,7 +203,8 @@ def gen_nonfinite(rng, cls):
 
 def gen_version(rng, cls):
     d = _wire(rng, cls)
-    d["v"] = rng.choice((0, 2, -1, 1.0, True, "1", None, [1], 1 << 40))  # (a missing "v" is gen_delete's)
+    # (a missing "v" is gen_delete's)
+    d["v"] = rng.choice((0, V - 1, V + 1, -1, float(V), True, str(V), None, [V], 1 << 40))
     return _pack(d), REFUSED
 
 
@@ -264,7 +267,7 @@ def _structure(rng: random.Random, depth: int = 0) -> Any:
         lambda: rng.choice((msgpack.ExtType(rng.randint(0, 127), rng.randbytes(rng.randint(0, 4))),
                             msgpack.Timestamp(rng.randint(0, 1 << 33), rng.randint(0, 999_999_999)))),
         lambda: [_structure(rng, depth + 1) for _ in range(rng.randint(0, 8))],
-        lambda: {rng.choice((_str(rng, 8), "v", "seq", "stamp", "sender")): _structure(rng, depth + 1)
+        lambda: {rng.choice((_str(rng, 8), "v", *HEADER)): _structure(rng, depth + 1)
                  for _ in range(rng.randint(0, 8))},
     ]
     return makers[rng.randrange(len(makers) if depth < 4 else len(makers) - 2)]()
@@ -274,7 +277,7 @@ def gen_structure(rng, cls):
     """A random msgpack-able structure; half the time a map with a good version and header keys."""
     obj = _structure(rng)
     if rng.random() < 0.5:
-        obj = {"v": 1, **{k: _structure(rng, 2) for k in _spec(cls) if rng.random() < 0.8}}
+        obj = {"v": V, **{k: _structure(rng, 2) for k in _spec(cls) if rng.random() < 0.8}}
     return _pack(obj), ANY
 
 

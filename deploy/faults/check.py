@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 from common.scenario import Scenario
 from common.topics import HEALTH, TABLE
@@ -91,16 +92,21 @@ def now() -> float:
 
 def sent_times(recs: list[dict]) -> list[float]:
     """Sending times of one sender's records (``Timeline.event_time`` for many at once): each record's stamp plus
-    the least ``t - st`` of its process (records whose offsets lie within 1 s of each other)."""
+    the least ``t - st`` of its process (its incarnation ``inc``, and records whose offsets lie within 1 s of each
+    other)."""
     d = [r["t"] - r["st"] for r in recs]
-    order = sorted(range(len(d)), key=d.__getitem__)
     offset = [0.0] * len(d)
-    start = 0
-    for k in range(1, len(order) + 1):
-        if k == len(order) or d[order[k]] - d[order[k - 1]] > 1.0:
-            for j in order[start:k]:
-                offset[j] = d[order[start]]
-            start = k
+    by_inc: dict[Any, list[int]] = {}
+    for i, r in enumerate(recs):
+        by_inc.setdefault(r.get("inc"), []).append(i)
+    for idx in by_inc.values():
+        order = sorted(idx, key=d.__getitem__)
+        start = 0
+        for k in range(1, len(order) + 1):
+            if k == len(order) or d[order[k]] - d[order[k - 1]] > 1.0:
+                for j in order[start:k]:
+                    offset[j] = d[order[start]]
+                start = k
     return [r["st"] + o for r, o in zip(recs, offset)]
 
 
@@ -269,8 +275,8 @@ class Trial:
             self.require(False, f"no health from {node}")
             return dict.fromkeys(names, 0)
         tl = self.sys.probe_of(node).timeline
-        offset = rec["t"] - rec["st"]  # the same process has the same clock offset; a restarted one counts from 0
-        before = [r for r in tl.get("health", until=since, node=node) if abs(r["t"] - r["st"] - offset) < 1.0]
+        # the same process (incarnation): a restarted one counts from 0
+        before = tl.get("health", until=since, node=node, inc=rec.get("inc"))
         c0 = before[-1]["c"] if before else {}
         return {n: int(rec["c"].get(n, 0)) - int(c0.get(n, 0)) for n in names}
 
@@ -324,7 +330,7 @@ class Trial:
     def _arm_stuck(self, window: float = 5.0) -> bool:
         """The arm refuses every IK step (``ik_jump`` at about its Cartesian rate): waiting longer will not help."""
         recs = self.sys.probe_of("arm").timeline.get("health", since=now() - window, node="arm")
-        if len(recs) < 2 or abs((recs[0]["t"] - recs[0]["st"]) - (recs[-1]["t"] - recs[-1]["st"])) > 1.0:
+        if len(recs) < 2 or recs[0].get("inc") != recs[-1].get("inc"):  # not one process over the window
             return False
         rate = (recs[-1]["c"].get("ik_jump", 0) - recs[0]["c"].get("ik_jump", 0)) / (recs[-1]["t"] - recs[0]["t"])
         return rate > 30.0

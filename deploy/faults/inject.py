@@ -2,7 +2,8 @@
 
 Everything here builds bytes for a key ``remanip/<robot>/<topic>``; a raw zenoh session publishes them
 (``deploy.faults.probe``). Nothing is sent through :class:`~common.bus.Publisher`, so nothing is stamped
-or numbered for us: a forged message says exactly what the caller wants.
+or numbered for us: a forged message says exactly what the caller wants (:func:`forged`: its seq, stamp,
+sender, incarnation ``inc`` or fields).
 
 Bad payloads (:data:`BAD_KINDS`), each with the drop reason the receiving bus must count
 (``common.messages.decode``; ``None``: any reason, the payload is random):
@@ -14,7 +15,7 @@ kind           reason       payload
 ``truncated``  format       a valid encoding cut in half
 ``oversized``  size         one byte more than ``MAX_PAYLOAD``
 ``random``     (any)        a random msgpack structure (seeded)
-``version``    version      a valid message with schema version 99
+``version``    version      a valid message with schema version ``SCHEMA_VERSION + 98``
 ``nonfinite``  nonfinite    a valid message with NaN (or inf) in a number field
 ``type``       type         a valid message with a string where a field wants a number / vector
 ``missing``    field        a valid message without one of its fields
@@ -34,6 +35,7 @@ import msgpack
 import numpy as np
 
 from common.messages import (
+    HEADER,
     MAX_PAYLOAD,
     SCHEMA_VERSION,
     CmdVel,
@@ -142,16 +144,19 @@ def _structure(rng: random.Random, depth: int = 0) -> Any:
                            math.nan, ""))
     if r < 0.6:
         return [_structure(rng, depth + 1) for _ in range(rng.randint(0, 6))]
-    keys = ("v", "seq", "stamp", "sender", "q", "x", "ranges", "tau", "counters", "zz")
+    keys = ("v", *(name for name, _kind in HEADER), "q", "x", "ranges", "tau", "counters", "zz")
     return {rng.choice(keys): _structure(rng, depth + 1) for _ in range(rng.randint(0, 6))}
 
 
 def forged(base: Message, seq: int | None = None, stamp: float | None = None, sender: str | None = None,
-           fields: dict[str, Any] | None = None) -> bytes:
-    """``base`` re-encoded with its header and ``fields`` replaced (valid unless ``fields`` makes it not)."""
+           fields: dict[str, Any] | None = None, inc: int | None = None) -> bytes:
+    """``base`` re-encoded with its header (seq, stamp, sender, incarnation) and ``fields`` replaced (valid unless
+    ``fields`` makes it not)."""
     wire = to_wire(base)
     if seq is not None:
         wire["seq"] = int(seq)
+    if inc is not None:
+        wire["inc"] = int(inc)
     if stamp is not None:
         wire["stamp"] = float(stamp)
     if sender is not None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 
+from common.bus import STREAM_DROPS
 from common.scenario import load
 from common.topics import in_use
 from deploy.faults.actions import down, freeze, signalled
@@ -93,6 +94,22 @@ def _replay(T: Trial, back: int) -> None:
     T.nothing_lost(SLOW_TOPICS)
 
 
+@fault("late copy of an earlier incarnation", "mesh", "a message of the sender's previous process (its incarnation "
+       "older), numbered far ahead of the live stream, stamped now: dropped and counted (old_incarnation) by every "
+       "receiver; the live stream goes on, nothing of it lost")
+def old_incarnation(T: Trial) -> None:
+    S = T.sys
+    pr = S.probe_of("plant")
+    T.mark()
+    pr.command("forge", topics=list(REPLAYED), seq_offset=1000, inc_offset=-1, n=N_REPLAY, gap=0.002)
+    T.note("copies of the latest real messages, incarnation - 1, seq + 1000")
+    T.checkpoint()
+    for topic in REPLAYED:
+        for node in RECEIVERS[topic]:
+            T.rose(node, f"{topic}:old_incarnation", N_REPLAY, label=f"{topic} old_incarnation")
+    T.nothing_lost(SLOW_TOPICS)
+
+
 @fault("backwards clock stamp", "mesh", "stamps are the sender's clock, freshness is judged on the receiver's: "
        "messages stamped an hour back (or ahead) are used like any other, no drop, no safety stop")
 def clock_stamp(T: Trial) -> None:
@@ -108,7 +125,7 @@ def clock_stamp(T: Trial) -> None:
     T.checkpoint()
     for topic in topics:
         for node in RECEIVERS[topic]:
-            T.unchanged(node, tuple(f"{topic}:{r}" for r in (*DROP_REASONS, "duplicate", "reordered")))
+            T.unchanged(node, tuple(f"{topic}:{r}" for r in (*DROP_REASONS, *STREAM_DROPS)))
     T.unchanged("base", STALE, tolerate=BACKGROUND_STOPS)
     T.unchanged("arm", ("odom_stale",), tolerate=BACKGROUND_STOPS)
 

@@ -8,7 +8,8 @@ profile) and
   clock for every namespace of the machine, so two probes' records compare directly): ``truth``
   (plant time ``pt``, base pose, speed ``v``, clearance ``clr``, ``contact``, ``braked``, ``q``),
   ``ref`` (s, C, done), ``cmd`` (vx, vy), ``odom``, ``health`` (node, counters ``c``), ``alive``
-  (liveliness token up or down). Each carries the message's sender ``snd`` and ``seq``. It reads the
+  (liveliness token up or down). Each carries the message's sender ``snd``, ``seq`` and incarnation ``inc``
+  (one per process of the sender). It reads the
   raw payloads, so it sees each message as sent, before any receive rule (duplicates included);
   payloads that do not decode are counted, not shown. ``st`` is the sender's stamp: with the sender's
   clock offset (:meth:`Timeline.event_time`) it says when the message was *sent*, which a busy probe
@@ -16,8 +17,8 @@ profile) and
 - **injects**, one JSON command per line on stdin, each answered by ``{"k": "done", "id": ...}`` with
   the send times ``t0``, ``t1`` (or ``{"k": "error"}``): ``bad`` (``deploy.faults.inject.BAD_KINDS``),
   ``range`` (out-of-range values), ``replay`` (a real message seen ``back`` messages ago, as it was:
-  a duplicate or a reordered one), ``forge`` (the latest real message with its seq, stamp, sender or
-  fields changed), ``put`` (raw bytes, hex).
+  a duplicate or a reordered one), ``forge`` (the latest real message with its seq, stamp, sender,
+  incarnation or fields changed), ``put`` (raw bytes, hex).
 
 :class:`deploy.faults.timeline.Probe` starts one (optionally under a prefix such as ``ip netns exec NS``)
 and fills a :class:`~deploy.faults.timeline.Timeline` from its output.
@@ -47,13 +48,13 @@ HEALTH_OF = ("plant", "arm", "base", "telemetry")
 RING = 16  #: real messages remembered per topic, for replay and forge
 FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
 #: [s] a "fresh" replay follows the real message by this much: late enough that a receiver a little behind has
-#: the original first, as soon as a network duplicate comes (a later one is dropped all the same: its stamp is
-#: old, so common.bus.restarted does not take it for a restarted sender)
+#: the original first, as soon as a network duplicate comes (a later one is dropped all the same: it keeps its
+#: incarnation and seq, common.bus.judge)
 FRESH_DELAY_S = 0.08
 
 
 def _record(topic: str, m: Any, t: float) -> dict | None:
-    h = {"t": t, "st": m.stamp, "snd": m.sender, "seq": m.seq}
+    h = {"t": t, "st": m.stamp, "snd": m.sender, "seq": m.seq, "inc": m.inc}
     if topic == "plant/truth":
         return {"k": "truth", **h, "pt": m.t, "x": float(m.base[0]), "y": float(m.base[1]), "th": float(m.base[2]),
                 "v": math.hypot(*m.v_b.tolist()), "clr": m.clearance, "contact": m.contact, "braked": m.braked,
@@ -159,7 +160,8 @@ class ProbeProcess:
                 seq0 = int(cmd["seq"]) if "seq" in cmd else m.seq + int(cmd.get("seq_offset", 0))
                 stamp = m.stamp + float(cmd.get("stamp_offset", 0.0))
                 sender = cmd.get("sender") or m.sender
-                out += [(key, fi.forged(m, seq=seq0 + k, stamp=stamp + k * gap, sender=sender,
+                inc = max(0, m.inc + int(cmd.get("inc_offset", 0)))
+                out += [(key, fi.forged(m, seq=seq0 + k, stamp=stamp + k * gap, sender=sender, inc=inc,
                                         fields=cmd.get("fields"))) for k in range(n)]
                 self.forged.update((topic, sender, seq0 + k) for k in range(n))
                 extra[topic] = {"seq": seq0, "real_seq": m.seq, "sender": sender}

@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from common.bus import STREAM_DROPS
 from common.topics import HOST
 from common.zenoh_config import free_port, tcp
 from deploy.faults.check import RECEIVERS
@@ -215,7 +216,7 @@ class System:
                     pass  # that host's probe has not seen the topic: its nodes show as unreached below
         out = []
         for n in self.members():
-            keys = [f"{t}:{r}" for t in REACH if n in RECEIVERS[t] for r in ("duplicate", "reordered")]
+            keys = [f"{t}:{r}" for t in REACH if n in RECEIVERS[t] for r in STREAM_DROPS]
             got = False
             while not got and time.monotonic() < t0 + REACH_WAIT_S:
                 rec = self.health(n, after=t0)

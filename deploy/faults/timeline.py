@@ -2,7 +2,8 @@
 and fills a :class:`Timeline` with what it observes; :meth:`Probe.command` injects through it.
 
 Records are the probe's JSON objects (``k`` the kind, ``t`` the arrival on ``time.monotonic()``, ``st`` the
-sender's stamp); :meth:`Timeline.event_time` turns a record into the moment it was sent.
+sender's stamp, ``inc`` the sender's incarnation); :meth:`Timeline.event_time` turns a record into the moment it
+was sent.
 """
 
 from __future__ import annotations
@@ -38,10 +39,11 @@ class Timeline:
 
     def event_time(self, rec: dict, span: float = 30.0) -> float:
         """When ``rec`` was sent, on this probe's clock: its stamp plus the sender's clock offset, the least
-        ``t - st`` among that sender's records of the same kind within ``span`` [s] and of the same process
-        (offsets within 1 s of each other: a restarted sender has a new clock, hence a new offset)."""
+        ``t - st`` among that sender's records of the same kind within ``span`` [s] and of the same process (its
+        incarnation ``inc``: on one host a restarted sender stamps on the same clock, but its messages take their
+        own way; and offsets within 1 s of each other: a forged stamp is not the sender's clock)."""
         d = rec["t"] - rec["st"]
-        near = self.get(rec["k"], since=rec["t"] - span, until=rec["t"] + span, snd=rec["snd"])
+        near = self.get(rec["k"], since=rec["t"] - span, until=rec["t"] + span, snd=rec["snd"], inc=rec.get("inc"))
         return rec["st"] + min((q["t"] - q["st"] for q in near if abs(q["t"] - q["st"] - d) < 1.0), default=d)
 
     def last(self, kind: str, **match: Any) -> dict | None:

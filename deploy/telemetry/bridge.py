@@ -22,8 +22,11 @@ metrics with numpy and sent with one ``send_columns`` per entity.
 Timeline ``sim_time`` [s] is plant time. Each Truth sample is one row at ``Truth.t``, *paired
 with the latest GripperRef received at or before it* (sample and hold: the reference entities
 ``metrics/gripper_error*``, ``ref_base_*``, ``s``, ``C`` and ``state/ref`` exist from the first
-paired row on). Other topics are placed on plant time as estimated at reception, last
-``Truth.t`` + (now - its reception time), or their stamp before the first Truth.
+paired row on); a new incarnation of the plant (its restart) drops the references queued and held
+before it (counted ``gripper_ref:before_restart``). Other topics are placed on plant time as estimated
+at reception, last ``Truth.t`` + (now - its reception time); before the first Truth there is no plant
+time on a wall clock (stamps are the host's monotonic clock): those messages are not logged, except
+on a virtual clock, whose time is plant time.
 
 Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
 its static ``footprint``), the robot model (deploy.telemetry.robot: the generated URDF's link geometry, static,
@@ -64,7 +67,6 @@ STATE = ("state/ref", "state/gripper", "state/base")
 ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
 #: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
 REF_QUEUE = 4096  #: [-] references kept waiting for their ground truth (about a minute at 65 Hz)
-REF_RESTART_S = 1.0  #: [s] a reference this far ahead of the truth predates a plant restart
 HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")
 HIST_KEYS = ("p50", "p99", "max")  #: values of health/<node>/<task> for a histogram pseudo-task [ms]
 _MS = {"late_p50", "late_p99", "late_max", "exec_p99", "p50", "p99", "max"}  #: keys logged in ms
@@ -151,6 +153,7 @@ class TelemetryBridge(Node):
         self._refs: deque[GripperRef] = deque(maxlen=REF_QUEUE)
         self._ref: GripperRef | None = None
         self._truth_t, self._truth_rx, self._pose = float("nan"), 0.0, None
+        self._plant_inc: int | None = None  #: incarnation of the plant whose truth came last
         self._next_scene = self._next_scan = float("-inf")
         self._trails = {"base": _Trail(), "gripper": _Trail()}
         self._last_C: float | None = None
@@ -185,6 +188,12 @@ class TelemetryBridge(Node):
         row[_RG:_CLR] = m.r_g
         row[_CLR] = m.clearance
         row[_Q:_W] = m.q
+        if m.inc != self._plant_inc:  # a (re)started plant: references of its predecessor never pair with it
+            if self._plant_inc is not None and self._refs:
+                self.count("gripper_ref:before_restart", len(self._refs))
+                self._refs.clear()
+                self._ref = None
+            self._plant_inc = m.inc
         ref = self._ref_at(m.stamp)
         if ref is not None:
             row[_HAS] = 1.0
@@ -207,49 +216,48 @@ class TelemetryBridge(Node):
                 s[10] = 0.0
 
     def _ref_at(self, stamp: float) -> GripperRef | None:
-        """The newest reference computed from a joint state no later than the truth stamp ``stamp`` (plant clock).
-
-        A reference stamped more than ``REF_RESTART_S`` after the truth comes from before a plant restart (its
-        clock started again at 0): a queued one is dropped (counted, ``gripper_ref:before_restart``), and so is the
-        reference held since, so that the new plant's truth waits for a reference of its own."""
-        q, ahead = self._refs, stamp + REF_RESTART_S
-        while q and (q[0].t_plant <= stamp or q[0].t_plant > ahead):
-            r = q.popleft()
-            if r.t_plant > ahead:
-                self.count("gripper_ref:before_restart")
-            else:
-                self._ref = r
-        if self._ref is not None and self._ref.t_plant > ahead:
-            self._ref = None
+        """The newest reference computed from a joint state no later than the truth stamp ``stamp`` (plant clock)."""
+        q = self._refs
+        while q and q[0].t_plant <= stamp:
+            self._ref = q.popleft()
         return self._ref
 
-    def plant_time(self, stamp: float) -> float:
-        """Plant time [s] now: last Truth.t + time since it arrived; ``stamp`` before the first Truth."""
+    def plant_time(self, stamp: float) -> float | None:
+        """Plant time [s] now: last Truth.t + time since it arrived. Before the first Truth: ``stamp`` on a
+        virtual clock (simulated time is plant time), None on a wall clock (unknown: not logged)."""
         if self._pose is None:
-            return stamp
+            return stamp if self.clock.virtual else None
         return self._truth_t + (self.clock.now() - self._truth_rx)
 
     def _on_scan(self, m: Scan) -> None:  # type: ignore[override]
         t = self.plant_time(m.stamp)
-        if self._pose is None or t < self._next_scan:
+        if t is None or self._pose is None or t < self._next_scan:
             return
         self._next_scan = _next_tick(self._next_scan, self.scan_dt, t)
         self._scans.append((t, scene.scan_points(m.angle_min, m.angle_step, m.ranges, m.range_max, self._pose)))
 
     def _on_odom(self, m: Odom) -> None:  # type: ignore[override]
-        row = self._odom.row()
-        row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.x, m.y, m.theta
+        t = self.plant_time(m.stamp)
+        if t is not None:
+            row = self._odom.row()
+            row[0], row[1], row[2], row[3] = t, m.x, m.y, m.theta
 
     def _on_pose_est(self, m: PoseEst) -> None:  # type: ignore[override]
-        row = self._est.row()
-        row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.x, m.y, m.theta
+        t = self.plant_time(m.stamp)
+        if t is not None:
+            row = self._est.row()
+            row[0], row[1], row[2], row[3] = t, m.x, m.y, m.theta
 
     def _on_cmd(self, m: CmdVel) -> None:  # type: ignore[override]
-        row = self._cmd.row()
-        row[0], row[1], row[2], row[3] = self.plant_time(m.stamp), m.vx, m.vy, m.omega
+        t = self.plant_time(m.stamp)
+        if t is not None:
+            row = self._cmd.row()
+            row[0], row[1], row[2], row[3] = t, m.vx, m.vy, m.omega
 
     def _on_health(self, m: Health) -> None:  # type: ignore[override]
         t = self.plant_time(m.stamp)
+        if t is None:
+            return
         for task, st in m.tasks.items():
             if isinstance(st, dict):
                 keys = HIST_KEYS if "hist" in st else HEALTH_KEYS

@@ -2,7 +2,8 @@
 
 Claims: a view sees its own slots and only the topics it asked for; a publisher stamps seq,
 clock time and the sending node; duplicates and reordered messages are dropped and counted
-while a sender restart is accepted; an emulated link delivers at exactly now + delay (+ jitter
+while a sender restart (a newer incarnation) is accepted at once and a late
+copy (an older one) never is; an emulated link delivers at exactly now + delay (+ jitter
 within its bounds) on the virtual clock, loses messages at its configured rate and does so
 identically for one seed; the codec path refuses what the wire codec refuses, as counted drops.
 """
@@ -16,7 +17,7 @@ import math
 import numpy as np
 import pytest
 
-from common.bus import REBOOT_GAP_S, RESTART_GAP_S, RESTART_WINDOW, InMemoryBus, Link, restarted
+from common.bus import INCARNATION_TIMEOUT_S, InMemoryBus, Link, judge, new_incarnation
 from common.clock import VirtualClock, WallClock
 from common.errors import BusError
 from common.messages import CmdVel, JointState, Odom
@@ -124,67 +125,93 @@ def test_duplicate_and_reordered_messages_are_dropped_and_counted():
     assert slot.count == 6 and slot.value.seq == 11
 
 
-def test_sender_restart_is_accepted():
-    _, _, plant, arm = hub_and_views()
+def test_publisher_stamps_its_buses_incarnation_and_a_new_bus_has_a_newer_one():
+    _, hub, plant, arm = hub_and_views()
+    got = []
+    arm.subscribe(JS, got.append)
+    plant.publisher(JS).put(js())
+    again = hub.view("plant")  # the same node made anew, as a restarted process makes its bus
+    again.publisher(JS).put(js())
+    assert [m.inc for m in got] == [plant.inc, again.inc] and again.inc > plant.inc
+    incs = [new_incarnation() for _ in range(1000)]  # strictly increasing even within one microsecond
+    assert all(b > a for a, b in zip(incs, incs[1:]))
+
+
+def test_sender_restart_is_accepted_at_once_whatever_its_seq_and_stamp():
+    """A restarted process (a new bus: a newer incarnation) numbers from 1 and, on another host, may stamp
+    earlier than its predecessor did: its first message is accepted at once, no silence needed."""
+    clock, hub, plant, arm = hub_and_views()
     slot = arm.latest(JS)
+    clock.t = 100.0
     pub = plant.publisher(JS)
-    pub.seq = RESTART_WINDOW + 500
+    pub.seq = 5000
     pub.put(js(1.0))
-    restarted = plant.publisher(JS)  # a fresh process numbers from 1 again
-    restarted.put(js(2.0))
-    assert slot.count == 2 and slot.value.seq == 1 and slot.value.q[0] == 2.0
-    assert not arm.drops
+    clock.t = 100.001  # no silence at all
+    restarted = hub.view("plant")
+    restarted.clock = VirtualClock(3.0)  # and a clock far behind (another host's, rebooted)
+    restarted.publisher(JS).put(js(2.0))
+    assert slot.count == 2 and slot.value.seq == 1 and slot.value.q[0] == 2.0 and slot.value.stamp == 3.0
+    assert arm.restarts[JS] == 1 and not arm.drops and not arm.missed
 
 
-def test_a_late_copy_after_a_silence_is_still_old_but_a_restarted_sender_is_new():
-    """The restart rule judges by stamp as well as by silence: a duplicate arriving 0.3 s late on a 2 Hz stream
-    carries its old stamp and is dropped; a new process of the sender, numbering from 1, stamps later."""
+def test_a_late_copy_is_never_accepted_however_late_it_comes_or_however_it_is_stamped():
+    """Same incarnation with seq <= last: a duplicate or reordered, at any delay; an older incarnation (a copy of a
+    message of the process before the restart), even numbered far ahead and stamped later: old_incarnation."""
     clock, hub, plant, arm = hub_and_views()
     slot = arm.latest(JS)
     pub = plant.publisher(JS)
     pub.seq = 40
     first = pub.put(js(1.0))
-    clock.t = 0.5
-    arm._deliver(JS, dataclasses.replace(first))  # the same message again, 0.5 s later
-    assert slot.count == 1 and arm.drop_counts() == {f"{JS}:duplicate": 1} and not arm.restarts
-    older = dataclasses.replace(first, seq=35, stamp=first.stamp - 2.5)  # one from 2.5 s before
-    arm._deliver(JS, older)
-    assert slot.count == 1 and arm.drop_counts()[f"{JS}:reordered"] == 1
-    plant.publisher(JS).put(js(2.0))  # a restarted process: seq 1, stamped now
-    assert slot.count == 2 and slot.value.seq == 1 and arm.restarts[JS] == 1
+    for delay in (0.001, 0.3, 10.0, 3600.0):
+        clock.t = delay
+        arm._deliver(JS, dataclasses.replace(first))  # the same message again
+        arm._deliver(JS, dataclasses.replace(first, seq=35, stamp=clock.t))  # an older one, stamped now
+    assert slot.count == 1 and arm.drop_counts() == {f"{JS}:duplicate": 4, f"{JS}:reordered": 4}
+    new = hub.view("plant")  # the sender restarts
+    new_pub = new.publisher(JS)
+    for k in range(3):
+        clock.t += 0.1
+        new_pub.put(js(2.0))
+        arm._deliver(JS, dataclasses.replace(first, seq=41 + k, stamp=clock.t + 1.0))  # old process, ahead in seq
+    assert slot.count == 4 and slot.value.seq == 3 and slot.value.inc == new.inc
+    assert arm.drops[(JS, "old_incarnation")] == 3 and arm.restarts[JS] == 1
+    clock.t += INCARNATION_TIMEOUT_S / 2  # the new one silent, but not for long: still refused
+    arm._deliver(JS, dataclasses.replace(first, seq=50))
+    assert arm.drops[(JS, "old_incarnation")] == 4 and slot.count == 4
 
 
-def test_without_the_silence_a_lower_seq_is_reordering_even_with_a_newer_stamp():
+def test_an_incarnation_from_the_future_does_not_silence_the_real_sender_for_good():
+    """A forged (or corrupted) inc far ahead is taken for a restart; once it has been silent
+    INCARNATION_TIMEOUT_S the real sender's older incarnation is heard again."""
     clock, _, plant, arm = hub_and_views()
     slot = arm.latest(JS)
     pub = plant.publisher(JS)
-    pub.seq = 10
     pub.put(js(1.0))
-    clock.t = RESTART_GAP_S / 2
-    arm._deliver(JS, dataclasses.replace(js(2.0), seq=5, stamp=clock.t, sender="plant"))
-    assert slot.count == 1 and arm.drop_counts() == {f"{JS}:reordered": 1}
+    arm._deliver(JS, dataclasses.replace(js(9.0), seq=1, sender="plant", inc=plant.inc + 10**12))
+    assert slot.value.q[0] == 9.0
+    clock.t = INCARNATION_TIMEOUT_S - 0.01
+    pub.put(js(2.0))
+    assert slot.value.q[0] == 9.0 and arm.drops[(JS, "old_incarnation")] == 1
+    clock.t = INCARNATION_TIMEOUT_S
+    pub.put(js(3.0))
+    assert slot.value.q[0] == 3.0 and arm.restarts[JS] == 2
 
 
-def test_a_rebooted_sender_with_an_older_clock_is_accepted_after_a_long_silence():
-    clock, _, plant, arm = hub_and_views()
-    slot = arm.latest(JS)
-    clock.t = 1000.0
-    pub = plant.publisher(JS)
-    pub.seq = 10
-    pub.put(js(1.0))
-    clock.t = 1000.0 + REBOOT_GAP_S
-    arm._deliver(JS, dataclasses.replace(js(2.0), seq=1, stamp=3.0, sender="plant"))  # its clock began anew
-    assert slot.count == 2 and slot.value.seq == 1 and arm.restarts[JS] == 1
-
-
-@pytest.mark.parametrize("seq, stamp, silence, expected", [
-    (1, 2.0, RESTART_GAP_S, True),  # silent, numbered afresh, stamped later: a new process
-    (1, 1.0, RESTART_GAP_S, False),  # silent but stamped as the last one: a copy
-    (1, 2.0, 0.0, False),  # not silent: reordering (a fast stream restarted is caught by the window)
-    (100, 0.5, REBOOT_GAP_S, True),  # a long silence: a new process whatever its clock
+@pytest.mark.parametrize("inc, seq, silence, gone, expected", [
+    (7, 11, 0.0, False, "next"),
+    (7, 20, 0.0, False, "next"),  # a gap: still the next accepted one
+    (7, 10, 0.0, False, "duplicate"),
+    (7, 10, 1e6, True, "duplicate"),  # same incarnation: silence and a lost token change nothing
+    (7, 3, 1e6, True, "reordered"),
+    (8, 1, 0.0, False, "restart"),  # a newer incarnation: at once, numbered afresh
+    (8, 500, 0.0, False, "restart"),
+    (6, 11, 0.0, False, "old_incarnation"),  # an older one: a late copy, whatever its seq
+    (6, 1, INCARNATION_TIMEOUT_S - 1e-6, False, "old_incarnation"),
+    (6, 1, INCARNATION_TIMEOUT_S, False, "restart"),  # the newer one went silent: it was no live process
+    (6, 1, 0.0, True, "restart"),  # the token went away: an older clock's restart is let in
 ])
-def test_restarted_is_the_equation_of_its_docstring(seq, stamp, silence, expected):
-    assert restarted(seq, 100, stamp, 1.0, silence) is expected
+def test_judge_is_the_table_of_its_docstring(inc, seq, silence, gone, expected):
+    assert judge(inc, seq, 7, 10, silence, gone) == expected
 
 
 def test_sequence_numbers_are_tracked_per_sender():

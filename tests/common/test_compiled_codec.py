@@ -20,7 +20,7 @@ from deploy.bench.fuzz_inputs import GENERATORS, TYPES, valid_message
 
 
 def _reference_to_wire(msg: messages.Message) -> dict:
-    d = {"v": messages.SCHEMA_VERSION, "seq": msg.seq, "stamp": msg.stamp, "sender": msg.sender}
+    d = {"v": messages.SCHEMA_VERSION, "seq": msg.seq, "stamp": msg.stamp, "sender": msg.sender, "inc": msg.inc}
     for name, kind in msg.SPEC.items():
         val = getattr(msg, name)
         if isinstance(kind, tuple):

@@ -23,7 +23,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from common.bus import InMemoryBus
+from common.bus import STREAM_DROPS, InMemoryBus
 from common.clock import VirtualClock
 from common.errors import MessageError
 from common.messages import SCHEMA_VERSION, TOPICS, F, Health, decode, encode, message_type, to_wire
@@ -125,7 +125,7 @@ def test_bus_counts_every_refused_input_as_a_drop(topic, caplog):
         rx._receive_bytes(topic, data)
     drops = {r: n for (t, r), n in rx.drops.items() if t == topic}
     assert slot.count + sum(drops.values()) == 200
-    bad = sum(n for r, n in drops.items() if r not in ("duplicate", "reordered"))
+    bad = sum(n for r, n in drops.items() if r not in STREAM_DROPS)
     assert bad == n_refused > 0
     warned = [r.getMessage() for r in caplog.records if r.name == "remanip.bus"]
     assert len(warned) == len(drops)  # the virtual clock stands still: once per (topic, reason)

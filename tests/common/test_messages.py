@@ -37,7 +37,7 @@ from common.messages import (
 )
 
 TYPES: list[type[Message]] = [*TOPICS.values(), Health]
-HEADER = ("v", "seq", "stamp", "sender")
+HEADER = ("v", "seq", "stamp", "sender", "inc")
 
 
 def _value(kind, k: int = 0):
@@ -51,7 +51,7 @@ def _value(kind, k: int = 0):
 
 def make(cls: type[Message], k: int = 0) -> Message:
     msg = cls(**{name: _value(kind, k) for name, kind in cls.SPEC.items()})
-    msg.seq, msg.stamp, msg.sender = 7 + k, 1.5 + k, "plant"  # type: ignore[attr-defined]
+    msg.seq, msg.stamp, msg.sender, msg.inc = 7 + k, 1.5 + k, "plant", 1_700_000_000_000_000 + k  # type: ignore[attr-defined]
     return msg
 
 
@@ -82,7 +82,7 @@ def ident(case) -> str:
 
 
 def same(a: Message, b: Message) -> bool:
-    for name in (*a.SPEC, "seq", "stamp", "sender"):
+    for name in (*a.SPEC, "seq", "stamp", "sender", "inc"):
         x, y = getattr(a, name), getattr(b, name)
         if isinstance(x, np.ndarray):
             if not (isinstance(y, np.ndarray) and y.dtype == float and np.array_equal(x, y)):
@@ -134,6 +134,7 @@ def test_random_valid_messages_round_trip(cls, data):
     msg.seq = data.draw(st.integers(0, 2**64 - 1))  # type: ignore[attr-defined]
     msg.stamp = data.draw(finite)  # type: ignore[attr-defined]
     msg.sender = data.draw(st.text(max_size=MAX_STR))  # type: ignore[attr-defined]
+    msg.inc = data.draw(st.integers(0, 2**64 - 1))  # type: ignore[attr-defined]
     assert same(msg, decode(cls, encode(msg)))
 
 
@@ -151,7 +152,7 @@ def test_long_vector_whose_sum_overflows_is_still_finite_and_accepted():
 # ---------------------------------------------------------------- refusals
 
 @pytest.mark.parametrize("cls", TYPES, ids=lambda c: c.__name__)
-@pytest.mark.parametrize("v", [SCHEMA_VERSION + 1, 0, "1", 1.0, True, None])
+@pytest.mark.parametrize("v", [SCHEMA_VERSION + 1, SCHEMA_VERSION - 1, 0, "1", 1.0, True, None])
 def test_unknown_version_is_refused(cls, v):
     assert refused(cls, wire(cls, v=v)) == "version"
 
@@ -189,7 +190,8 @@ def test_wrong_scalar_type_is_refused(case):
 
 @pytest.mark.parametrize("cls", TYPES, ids=lambda c: c.__name__)
 def test_wrong_header_type_is_refused(cls):
-    for name, bad in [("seq", -1), ("seq", 1.5), ("stamp", "now"), ("sender", 42), ("sender", "s" * (MAX_STR + 1))]:
+    for name, bad in [("seq", -1), ("seq", 1.5), ("stamp", "now"), ("sender", 42), ("sender", "s" * (MAX_STR + 1)),
+                      ("inc", -1), ("inc", 2.5), ("inc", True), ("inc", "7")]:
         assert refused(cls, wire(cls, **{name: bad})) == "type", (name, bad)
 
 

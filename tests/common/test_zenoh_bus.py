@@ -5,7 +5,8 @@ Claims: the shipped loopback profile is the built-in one; endpoints follow the m
 profile, key or taken port is a BusError naming it; messages cross between processes in order;
 malformed raw puts (not msgpack, NaN, wrong version) are dropped and counted, never fatal; a
 peer's liveliness token is seen and is lost when it exits or is killed; a process that returns
-without closing its bus still exits; a restarted sender is heard again at once.
+without closing its bus still exits; a restarted sender is heard again at once (by
+its liveliness token going away, and by its new incarnation alone), a late copy from its predecessor never.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from common.bus import RESTART_GAP_S
 from common.clock import WallClock
 from common.errors import BusError
 from common.messages import MAX_PAYLOAD, JointState, Scan
@@ -175,27 +175,6 @@ def test_a_failing_callback_is_counted_and_delivery_goes_on():
 
 @pytest.mark.integration
 @pytest.mark.timeout(60)
-def test_a_sender_that_numbers_afresh_after_a_silence_is_accepted_as_restarted():
-    a, b = pair()
-    try:
-        assert b.wait_for_nodes(["a"], 10.0)
-        slot = b.latest(JS)
-        assert a.wait_for_subscribers(JS, 10.0)
-        pub = a.publisher(JS)
-        pub.seq = 500
-        pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
-        assert until(lambda: slot.count == 1, 10.0)
-        time.sleep(RESTART_GAP_S + 0.05)  # silence, as while a process restarts (its token stays: same session)
-        a.publisher(JS).put(JointState(q=np.ones(6), dq=np.zeros(6)))  # numbered from 1 again
-        assert until(lambda: slot.count == 2, 10.0)
-        assert slot.value.seq == 1 and b.restarts[JS] == 1 and not b.drops
-    finally:
-        a.close()
-        b.close()
-
-
-@pytest.mark.integration
-@pytest.mark.timeout(60)
 def test_taken_port_bad_names_and_use_after_close_are_bus_errors():
     ep = tcp("127.0.0.1", free_port())
     a = ZenohBus(WallClock(), "a", robot="test", listen=[ep], connect=[])
@@ -300,6 +279,51 @@ def test_killed_peer_is_lost_and_its_restart_is_heard_at_once(children):
         assert until(lambda: slot.value.seq < last_seq and slot.count >= 300 + 10, 10.0), \
             "the restarted sender's messages were refused as old"
         assert not bus.drops.get((JS, "reordered"))
+        assert second.finish() == 0
+    finally:
+        bus.close()
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(90)
+def test_a_restarted_process_is_heard_at_once_and_its_predecessors_late_copies_never(children):
+    """Two real processes of one node in turn, the second started after the first was SIGKILLed. The receiver's
+    liveliness reset is switched off, so only the header decides (as when the old token outlives the process:
+    a hung process's lease, a route the token takes elsewhere): the new process's first messages, numbered from 1
+    and stamped on its own clock, are accepted at once; copies of the old process's messages put again
+    afterwards, numbered ahead of the new stream, are refused as old_incarnation and do not disturb it."""
+    port = free_port()
+    here = tcp("127.0.0.1", port)
+    bus = ZenohBus(WallClock(), "listener", robot="test", listen=[here], connect=[])
+    bus._alive._on_gone = None  # no liveliness reset: the incarnation alone must tell
+    old: list[bytes] = []
+    capture = bus.session.declare_subscriber(key_expr("test", JS), lambda smp: old.append(smp.payload.to_bytes()))
+    try:
+        got: list[JointState] = []
+        bus.subscribe(JS, got.append)
+        first = children("plant", [], [here], "--n", "50", "--wait", "listener")
+        first.expect("sent")
+        time.sleep(5.0)  # it goes on publishing at 50 Hz: its stamps grow well past the new process's first ones
+        first.kill()
+        capture.undeclare()
+        assert until(lambda: len(got) >= 100, 10.0), len(got)
+        time.sleep(0.2)
+        n1, last1 = len(got), got[-1]
+        second = children("plant", [], [here], "--n", "50", "--wait", "listener")
+        second.expect("sent")
+        assert until(lambda: len(got) >= n1 + 50, 10.0), \
+            f"the restarted process's messages were refused: {bus.drops}, {len(got) - n1} of 50 accepted"
+        assert [m.seq for m in got[n1:n1 + 50]] == list(range(1, 51)) and not bus.drops, bus.drops
+        inc2 = got[n1].inc
+        assert inc2 > last1.inc and bus.restarts[JS] == 1
+        for data in old[-3:]:  # late copies of the old process's last messages (numbered far ahead of the new)
+            bus.session.put(key_expr("test", JS), data)
+        time.sleep(0.5)
+        assert last1.seq > 100 and bus.drops[(JS, "old_incarnation")] == 3, bus.drops
+        tail = got[n1:]
+        assert all(m.inc == inc2 for m in tail), "a copy of the old process was accepted"
+        assert [m.seq for m in tail] == list(range(1, len(tail) + 1)), "the new process's stream was disturbed"
+        assert not bus.drops.get((JS, "reordered")) and bus.link_counts()[f"{JS}:restarts"] == 1
         assert second.finish() == 0
     finally:
         bus.close()

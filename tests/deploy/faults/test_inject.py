@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from common.errors import MessageError
 from common.messages import MAX_PAYLOAD, TOPICS, Odom, decode, encode, message_type
 from common.scenario import load
-from deploy.faults.check import Deadlines, Row
+from deploy.faults.check import Deadlines, Row, sent_times
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE, SENDER, bad_payload, forged, out_of_range, template
 from deploy.faults.registry import write_scenario
 from deploy.faults.runner import FAULTS, LAYOUTS, matrix, select
@@ -65,15 +65,15 @@ def test_out_of_range_values_are_valid_messages_carrying_the_absurd_values(topic
 
 @settings(max_examples=60, deadline=None)
 @given(seq=st.integers(0, 1 << 40), stamp=st.floats(-1e6, 1e6), x=st.floats(-100, 100),
-       sender=st.text(min_size=1, max_size=10))
-def test_a_forged_message_changes_exactly_what_was_asked(seq, stamp, x, sender):
+       sender=st.text(min_size=1, max_size=10), inc=st.integers(0, 1 << 62))
+def test_a_forged_message_changes_exactly_what_was_asked(seq, stamp, x, sender, inc):
     base = Odom(1.0, 2.0, 0.5, 0.1, 0.0, 0.0)
-    base.seq, base.stamp, base.sender = 3, 9.0, "plant"
-    m = decode(Odom, forged(base, seq=seq, stamp=stamp, sender=sender, fields={"x": x}))
-    assert (m.seq, m.stamp, m.sender, m.x) == (seq, stamp, sender, x)
+    base.seq, base.stamp, base.sender, base.inc = 3, 9.0, "plant", 77
+    m = decode(Odom, forged(base, seq=seq, stamp=stamp, sender=sender, fields={"x": x}, inc=inc))
+    assert (m.seq, m.stamp, m.sender, m.inc, m.x) == (seq, stamp, sender, inc, x)
     assert (m.y, m.theta, m.vx) == (2.0, 0.5, 0.1)
     same = decode(Odom, forged(base))
-    assert (same.seq, same.stamp, same.sender, same.x) == (3, 9.0, "plant", 1.0)
+    assert (same.seq, same.stamp, same.sender, same.inc, same.x) == (3, 9.0, "plant", 77, 1.0)
 
 
 def test_nonfinite_payloads_really_carry_nan_or_inf():
@@ -96,19 +96,21 @@ def _flatten(obj):
 
 
 def test_event_time_takes_the_senders_clock_offset_per_incarnation():
-    """A record received late (a busy observer) is placed at its send time; a restarted sender (a new clock) gets
-    its own offset."""
+    """A record received late (a busy observer) is placed at its send time; a restarted sender (a new incarnation)
+    stamps on the same host clock, but its messages take their own way (latency 2 ms, not 1 ms): its own offset."""
     tl = Timeline()
     for k in range(50):  # sender clock = probe clock - 100 s; latency 1 ms, one record received 0.4 s late
         late = 0.4 if k == 20 else 0.0
-        tl.add({"k": "truth", "t": 100.0 + 0.1 * k + 0.001 + late, "st": 0.1 * k, "snd": "plant"})
-    for k in range(30):  # the same sender restarted at probe time 106: its clock starts at 0 again
-        tl.add({"k": "truth", "t": 106.0 + 0.1 * k + 0.002, "st": 0.1 * k, "snd": "plant"})
+        tl.add({"k": "truth", "t": 100.0 + 0.1 * k + 0.001 + late, "st": 0.1 * k, "snd": "plant", "inc": 1})
+    for k in range(30):  # the same sender restarted at probe time 106: the same clock, a new incarnation
+        tl.add({"k": "truth", "t": 106.0 + 0.1 * k + 0.002, "st": 6.0 + 0.1 * k, "snd": "plant", "inc": 2})
     late = tl.get("truth", since=102.3, until=102.5)[0]
     assert late["t"] == pytest.approx(102.401)
     assert tl.event_time(late) == pytest.approx(102.001)
-    restarted = tl.get("truth", since=107.0)[0]  # on time: its own incarnation's offset (106.002), not 100.001
+    restarted = tl.get("truth", since=106.0)[0]  # on time: its own incarnation's offset (100.002), not 100.001
     assert tl.event_time(restarted) == pytest.approx(restarted["t"])
+    recs = tl.get("truth", since=101.0)
+    assert sent_times(recs) == pytest.approx([tl.event_time(r) for r in recs])
 
 
 def test_timeline_selects_by_time_and_fields():

@@ -316,11 +316,14 @@ class _Shifted:
         return self.clock.now() - self.offset
 
 
-def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tmp_path, synthetic_sc):
+@pytest.mark.parametrize("new_offset", [-100.0, 8.0], ids=["same_host_clock", "clock_from_zero"])
+def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tmp_path, synthetic_sc, new_offset):
     """The plant runs at plant time 100 .. 102 s with references x = 1 (the arm queued some ahead of the truth,
-    up to 102.4 s), falls silent for 6 s (a restart), and comes back with its clock at 0; the arm's first new
-    reference (x = 2) is for plant time 0.5 s. Truth of the new plant before 0.5 s has no reference (neither the
-    last one held nor those queued from before); from 0.5 s on, only new references."""
+    up to 102.4 s), falls silent for 6 s (a restart), and comes back as a new incarnation: on the same host's
+    monotonic clock (its stamps go on from 108 s, past the old references), or on a clock begun at 0; the arm's
+    first new reference (x = 2) is for the new plant's time 0.5 s after its start. Truth of the new plant before
+    that has no reference (neither the last one held nor those queued from before); from then on, only new
+    references."""
     from common.messages import GripperRef
 
     clock = VirtualClock()
@@ -328,7 +331,7 @@ def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tm
     bridge = TelemetryBridge(clock, hub.view("telemetry"), synthetic_sc, Sink(save=tmp_path / "t.rrd"))
     arm = hub.view("arm").publisher("arm/gripper_ref")
     old_plant, new_plant = hub.view("plant"), hub.view("plant")
-    old_plant.clock, new_plant.clock = _Shifted(clock, -100.0), _Shifted(clock, 8.0)
+    old_plant.clock, new_plant.clock = _Shifted(clock, -100.0), _Shifted(clock, new_offset)
     z3 = np.zeros(3)
 
     def ref(x: float, t_plant: float) -> None:
@@ -343,17 +346,18 @@ def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tm
         clock.call_at(0.1 * k - 0.45 if k >= 5 else 0.0, lambda k=k: ref(1.0, 100.0 + 0.1 * k))
     for k in range(20):  # old truth at 100.05 .. 101.95 s
         clock.call_at(0.05 + 0.1 * k, lambda: truth(old_plant))
-    for k in range(20):  # new truth at 0.05 .. 1.95 s (hub time 8.05 ..)
+    for k in range(20):  # new truth from hub time 8.05 s on
         clock.call_at(8.05 + 0.1 * k, lambda: truth(new_plant))
-    for k in range(5, 20):  # new references from plant time 0.5 s
-        clock.call_at(8.0 + 0.1 * k - 0.01, lambda k=k: ref(2.0, 0.1 * k))
+    for k in range(5, 20):  # new references from the new plant's time at hub time 8.5 s on
+        clock.call_at(8.0 + 0.1 * k - 0.01, lambda k=k: ref(2.0, 8.0 + 0.1 * k - new_offset))
     clock.run_until(10.5)
     bridge.stop()
     t, r_dg = read_scalars(tmp_path / "t.rrd", "state/ref")
     t_truth, _ = read_scalars(tmp_path / "t.rrd", "metrics/clearance")
-    assert np.sum(t_truth < 50) == 20 and np.sum(t_truth > 50) == 20, "every truth sample recorded"
-    old, new = t > 50, t < 50
-    assert np.all(r_dg[old, 0] == 1.0) and old.sum() == 20
+    t_new0 = 8.05 - new_offset  # the new plant's first truth
+    assert len(t_truth) == 40 and np.sum(np.abs(t_truth - t_new0) < 1.95) == 20, "every truth sample recorded"
+    new = np.abs(t - t_new0) < 1.95
+    assert np.all(r_dg[~new, 0] == 1.0) and (~new).sum() == 20
     assert np.all(r_dg[new, 0] == 2.0), f"new truth paired with references from before the restart: {r_dg[new, 0]}"
-    np.testing.assert_allclose(t[new], 0.55 + 0.1 * np.arange(15), atol=1e-9)  # none before the first new one
+    np.testing.assert_allclose(t[new], t_new0 + 0.5 + 0.1 * np.arange(15), atol=1e-9)  # none before the first new
     assert bridge.counters["gripper_ref:before_restart"] == 5  # 102.0 .. 102.4: queued, dropped, counted
