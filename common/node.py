@@ -9,8 +9,9 @@ Two runners execute the same node objects:
 
 - :func:`run_virtual`: every node of one process on one :class:`~common.clock.VirtualClock`;
 - :func:`run_wall`: one node in its own process on a :class:`~common.clock.WallClock`,
-  absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack, and
-  the slower tasks kept out of the fast loop's way (:func:`pick`).
+  absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack
+  (:class:`SlackCollector`: every generation, each only where its measured cost fits before the next
+  deadline), and the slower tasks kept out of the fast loop's way (:func:`pick`).
 
 All task bodies of one node run under the node's re-entrant lock, so a message-triggered
 task (on a transport thread) never interleaves with a periodic one.
@@ -27,7 +28,91 @@ from dataclasses import dataclass
 from common.bus import Bus, Publisher, Slot
 from common.clock import Clock, VirtualClock, WallClock
 from common.messages import Health, Message
-from common.stats import TaskStats
+from common.stats import Histogram, TaskStats
+
+#: [s] a collection runs only if the next deadline is further away than its generation's cost estimate plus this
+GC_MARGIN_S = 0.0002
+#: [s] a generation's cost estimate before it was ever measured (a gen-2 collection of a frozen node's few thousand
+#: survivors takes about 0.1 ms on the 2-core VM, docs/performance.md)
+GC_FIRST_COST_S = 0.0003
+#: [s] a due generation deferred this long (its estimate never fitted) has its estimate halved: a heap grown while
+#: there was no slack must not keep the collector away for good
+GC_STARVE_S = 10.0
+GC_RECENT = 5  #: a generation's cost estimate is the median of its last this many collections
+
+
+class SlackCollector:
+    """The cyclic garbage collector of a wall-clock node, in slack time only (:func:`run_wall` with
+    ``gc_in_slack``): the start-up heap frozen (``gc.freeze``), automatic collection off.
+
+    Before each sleep, :meth:`slack` looks at the oldest generation that is *due* by CPython's own rule
+    (``gc.get_count()[g] >= gc.get_threshold()[g]``: generation 0 after 700 net allocations, 1 after 10
+    collections of 0, 2 after 10 of 1) and collects it if the time left before the next deadline exceeds its cost
+    estimate plus GC_MARGIN_S; if it does not fit, the next younger due one that fits, else nothing. A
+    generation's estimate is the median of its last GC_RECENT collections (a collection the scheduler preempted
+    does not count for the cost of the next ones), GC_FIRST_COST_S before the first; a generation deferred
+    GC_STARVE_S has its estimate halved. Per generation it counts collections, deferrals, collections that ran
+    past the next deadline (``late``: the tick they delayed) and keeps their times (``hist``; the longest in
+    :meth:`counters`, in the node's health).
+    """
+
+    __slots__ = ("threshold", "cost", "runs", "deferred", "late", "max_s", "hist", "_due_since", "_recent")
+
+    def __init__(self) -> None:
+        self.threshold = gc.get_threshold()
+        self.cost = [GC_FIRST_COST_S] * 3  #: [s] per generation: the time a collection is expected to take
+        self.runs = [0, 0, 0]
+        self.deferred = [0, 0, 0]  #: checks at which the generation was due but did not fit
+        self.late = [0, 0, 0]  #: collections that ended after the next deadline
+        self.max_s = [0.0, 0.0, 0.0]  #: [s] the longest collection of each generation
+        self.hist = [Histogram(), Histogram(), Histogram()]  #: [s] collection times, per generation
+        self._due_since: list[float | None] = [None, None, None]
+        self._recent: list[list[float]] = [[], [], []]  #: [s] the last GC_RECENT collection times, per generation
+
+    def slack(self, now: float, left: float) -> int | None:
+        """``left`` [s] to the next deadline at ``now`` [s]: collect the oldest due generation that fits;
+        returns the generation collected, or None."""
+        count, threshold = gc.get_count(), self.threshold
+        for g in (2, 1, 0):
+            if count[g] < threshold[g]:
+                self._due_since[g] = None
+                continue
+            if left > self.cost[g] + GC_MARGIN_S:
+                t0 = time.perf_counter()
+                gc.collect(g)
+                dt = time.perf_counter() - t0
+                self.runs[g] += 1
+                self.max_s[g] = max(self.max_s[g], dt)
+                self.hist[g].add(dt)
+                if dt > left:
+                    self.late[g] += 1
+                recent = self._recent[g]
+                recent.append(dt)
+                if len(recent) > GC_RECENT:
+                    del recent[0]
+                self.cost[g] = sorted(recent)[len(recent) // 2]
+                for k in range(g + 1):
+                    self._due_since[k] = None
+                return g
+            self.deferred[g] += 1
+            since = self._due_since[g]
+            if since is None:
+                self._due_since[g] = now
+            elif now - since >= GC_STARVE_S:
+                self.cost[g] *= 0.5
+                self._due_since[g] = now
+        return None
+
+    def counters(self) -> dict[str, int]:
+        """For health: ``gc_runs_<g>``, ``gc_deferred_<g>``, ``gc_late_<g>``, ``gc_max_us_<g>`` (the longest
+        collection [us])."""
+        out: dict[str, int] = {}
+        for g in range(3):
+            out[f"gc_runs_{g}"] = self.runs[g]
+            out[f"gc_deferred_{g}"] = self.deferred[g]
+            out[f"gc_late_{g}"] = self.late[g]
+            out[f"gc_max_us_{g}"] = round(1e6 * self.max_s[g])
+        return out
 
 
 @dataclass
@@ -69,6 +154,7 @@ class Node:
         self.stopping = False  #: set by run_wall before stop(): message-triggered tasks no longer run
         self._timed = not clock.virtual  # virtual runs stay deterministic: no exec-time measurement
         self.heap_frozen = False  #: set by run_wall with gc_in_slack: health then counts the old gc generations
+        self.collector: SlackCollector | None = None  #: run_wall's, with gc_in_slack (its counters in health)
         self._health_pub = bus.publisher(f"{self.name}/health")
         self.every(health_hz, self.publish_health, name="health")
 
@@ -134,9 +220,11 @@ class Node:
         counters = dict(self.counters)
         counters.update(self.bus.drop_counts())
         counters.update(self.bus.link_counts())
-        if self.heap_frozen:  # run_wall froze the start-up heap and collects only generation 0 in slack:
-            # objects surviving into the old generations are never collected, so their number must not grow
+        if self.heap_frozen:  # run_wall froze the start-up heap and collects in slack (SlackCollector): the
+            # objects in the old generations, whose number must not grow, and what the collector did
             counters["gc_gen1"], counters["gc_gen2"] = len(gc.get_objects(1)), len(gc.get_objects(2))
+            if self.collector is not None:
+                counters.update(self.collector.counters())
         return Health(node=self.name, tasks=tasks, counters=counters)
 
     def publish_health(self) -> None:
@@ -187,21 +275,23 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     """Run one node's periodic tasks on the wall clock until ``stop`` is set (or ``duration`` [s]).
 
     Absolute deadlines ``t_k = t_0 + phase + k * period``; sleep-then-spin up to each; lateness
-    and execution time recorded per task. With ``gc_in_slack`` the cyclic garbage collector is
-    disabled and a young-generation collection runs only when the next deadline is at least
-    2 ms away. ``node.stop()`` is always called on the way out, after ``node.stopping`` is set under
-    the node lock, so no message-triggered task (a PID answering a joint state) runs after the final
-    safe command.
+    and execution time recorded per task. With ``gc_in_slack`` the start-up heap is frozen, the cyclic
+    garbage collector disabled, and a :class:`SlackCollector` collects the generations that are due, each
+    only when its measured cost fits before the next deadline. ``node.stop()`` is always called on the way
+    out, after ``node.stopping`` is set under the node lock, so no message-triggered task (a PID answering a
+    joint state) runs after the final safe command.
     """
     node.start()
     tasks = node.tasks
     t0 = clock.now()
     for task in tasks:
         task.next_t = t0 + task.phase
+    collector = None
     if gc_in_slack:
         gc.collect()
         gc.freeze()
         gc.disable()
+        collector = node.collector = SlackCollector()
         node.heap_frozen = True
     t_stop = t0 + duration if duration is not None else float("inf")
     lock = node.lock
@@ -212,8 +302,9 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
             t = task.next_t
             if t > t_stop:
                 break
-            if gc_in_slack and t - clock.now() > 0.002:
-                gc.collect(0)
+            if collector is not None:
+                now = clock.now()
+                collector.slack(now, t - now)
             clock.sleep_until(t)
             start = clock.now()
             with lock:

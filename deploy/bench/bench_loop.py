@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.bus import new_incarnation
 from common.clock import WallClock
 from common.messages import JointState, encode
 from common.stats import EDGES, Histogram, TaskStats
@@ -52,7 +53,7 @@ _HEAD = struct.Struct("<q")  #: ping number in front of the payload
 def payload_size() -> int:
     """Bytes of one encoded JointState as the plant sends it (the ping-pong payload size)."""
     m = JointState(np.linspace(-1.0, 1.0, 6) + 0.123456789, np.linspace(-0.5, 0.5, 6) + 0.0123456789)
-    m.seq, m.stamp, m.sender = 123456, 12345.678901, "plant"
+    m.seq, m.stamp, m.sender, m.inc = 123456, 12345.678901, "plant", new_incarnation()
     return len(encode(m))
 
 

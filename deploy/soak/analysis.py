@@ -257,7 +257,8 @@ def gc_rows(watcher) -> dict[str, dict]:
         c1 = (watcher.last.get(n) or {}).get("counters", {})
         a = c0.get("gc_gen1", 0) + c0.get("gc_gen2", 0) if "gc_gen1" in c0 else None
         b = c1.get("gc_gen1", 0) + c1.get("gc_gen2", 0) if "gc_gen1" in c1 else None
-        out[n] = {"warm": a, "end": b, "growth": b - a if a is not None and b is not None else None}
+        out[n] = {"warm": a, "end": b, "growth": b - a if a is not None and b is not None else None,
+                  "collector": {k: v for k, v in c1.items() if k.startswith(("gc_runs_", "gc_late_", "gc_max_us_"))}}
     return out
 
 
@@ -336,6 +337,13 @@ def table(rep: dict) -> str:
         L.append("gc old generations [objects, warm-up end -> end]: " + ", ".join(
             f"{n} {g['warm']} -> {g['end']}" if g["growth"] is not None else f"{n} not reported"
             for n, g in gco.items()))
+        col = {n: g.get("collector") or {} for n, g in gco.items()}
+        if any(col.values()):
+            L.append("gc in slack [collections of gen 0/1/2, of them late, longest us]: " + ", ".join(
+                f"{n} " + "/".join(str(c.get(f"gc_runs_{k}", "-")) for k in range(3)) + ", late "
+                + "/".join(str(c.get(f"gc_late_{k}", "-")) for k in range(3)) + ", "
+                + "/".join(str(c.get(f"gc_max_us_{k}", "-")) for k in range(3))
+                for n, c in col.items() if c))
     L.append("\nchecks")
     for k, c in rep["checks"].items():
         st = {True: "PASS", False: "FAIL", None: "NOT CHECKED"}[c["passed"]]
