@@ -94,7 +94,7 @@ def _replay(T: Trial, back: int) -> None:
     T.nothing_lost(SLOW_TOPICS)
 
 
-@fault("late copy of an earlier incarnation", "mesh", "a message of the sender's previous process (its incarnation "
+@fault("old incarnation copies", "mesh", "a message of the sender's previous process (its incarnation "
        "older), numbered far ahead of the live stream, stamped now: dropped and counted (old_incarnation) by every "
        "receiver; the live stream goes on, nothing of it lost")
 def old_incarnation(T: Trial) -> None:
