@@ -361,3 +361,41 @@ def test_references_from_before_a_plant_restart_never_pair_with_the_new_truth(tm
     assert np.all(r_dg[new, 0] == 2.0), f"new truth paired with references from before the restart: {r_dg[new, 0]}"
     np.testing.assert_allclose(t[new], t_new0 + 0.5 + 0.1 * np.arange(15), atol=1e-9)  # none before the first new
     assert bridge.counters["gripper_ref:before_restart"] == 5  # 102.0 .. 102.4: queued, dropped, counted
+
+
+class _Wall:
+    """A wall clock as the bridge sees one (not virtual), reading the hub's virtual time plus the host's uptime."""
+
+    virtual = False
+
+    def __init__(self, clock: VirtualClock, uptime: float) -> None:
+        self.clock, self.uptime = clock, uptime
+
+    def now(self) -> float:
+        return self.clock.now() + self.uptime
+
+
+def test_on_a_wall_clock_nothing_is_logged_before_the_first_truth(tmp_path, synthetic_sc):
+    """A process's stamps are the host's monotonic clock (hours of uptime), not plant time: a command that comes
+    before the first ground truth has no place on sim_time and is left out; once truth came, commands are placed
+    at plant time as estimated from it."""
+    from common.messages import CmdVel
+
+    hub_clock = VirtualClock()
+    wall = _Wall(hub_clock, 3600.0 * 5)
+    hub = InMemoryBus(hub_clock)
+    view = hub.view("telemetry")
+    view.clock = wall
+    bridge = TelemetryBridge(wall, view, synthetic_sc, Sink(save=tmp_path / "t.rrd"), flush_s=100.0)
+    base, plant = hub.view("base"), hub.view("plant")
+    base.clock = plant.clock = wall
+    cmd, truth = base.publisher("base/cmd_vel"), plant.publisher("plant/truth")
+    z3 = np.zeros(3)
+    cmd.put(CmdVel(0.1, 0.0))
+    hub_clock.t = 0.5
+    truth.put(Truth(t=2.0, base=z3, v_b=np.zeros(2), r_g=z3, q=np.zeros(6), clearance=1.0))
+    hub_clock.t = 0.75
+    cmd.put(CmdVel(0.2, 0.0))
+    bridge.stop()
+    t, v = read_scalars(tmp_path / "t.rrd", "state/cmd_vel")
+    assert list(v[:, 0]) == [0.2] and t[0] == pytest.approx(2.25)
