@@ -25,7 +25,8 @@ import typer
 from deploy.cli.exits import FAILED, NOT_CHECKED
 
 KINDS_HELP = ("bad payload (malformed, truncated, oversized, random, version, nonfinite, type, missing), range "
-              "(valid but absurd values), duplicate, reorder, stamp-back, stamp-ahead")
+              "(valid but absurd values), duplicate, reorder, stamp-back, stamp-ahead, old-incarnation (a copy of "
+              "the latest real message from its sender's previous process, numbered 1000 ahead)")
 
 
 def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callable[[str], object]) -> None:
@@ -114,7 +115,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                "duplicate": {"op": "replay", "back": 0, "fresh": True},
                "reorder": {"op": "replay", "back": 3, "fresh": True},
                "stamp-back": {"op": "forge", "seq": 1, "sender": "clockstep", "stamp_offset": -3600.0},
-               "stamp-ahead": {"op": "forge", "seq": 1, "sender": "clockstep", "stamp_offset": 3600.0}}
+               "stamp-ahead": {"op": "forge", "seq": 1, "sender": "clockstep", "stamp_offset": 3600.0},
+               "old-incarnation": {"op": "forge", "seq_offset": 1000, "inc_offset": -1}}
         if kind not in ops:
             fail(f"--kind must be one of {', '.join(ops)}, got {kind!r}")
         if kind == "range" and topic not in OUT_OF_RANGE:
