@@ -68,8 +68,10 @@ class Transit:
 
     late_k = (t_rx,k - stamp_k) - d_min,   d_min = min over k of (t_rx,k - stamp_k), let creep up at DRIFT
 
-    The sender's clock need not be the receiver's (``stamp`` is the sender's): only differences count. A stamp that
-    goes backwards is a restarted sender with a new clock: the least transit starts over.
+    The sender's clock need not be the receiver's (``stamp`` is the sender's: its host's monotonic clock): only
+    differences count. A sender restarted on the same host stamps on the same clock, so the least transit holds
+    across its restart; a stamp that goes backwards is a sender on a new clock (a rebooted host, or another one):
+    the least transit starts over.
     """
 
     __slots__ = ("d_min", "_t_min", "_stamp")
