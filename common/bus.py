@@ -58,15 +58,13 @@ def new_incarnation() -> int:
 def judge(inc: int, seq: int, last_inc: int, last_seq: int, silence: float, gone: bool = False) -> str:
     """What a message ``(inc, seq)`` is, after the last accepted ``(last_inc, last_seq)`` of its (topic, sender):
 
-    ========================================================  =====================================================
-    same incarnation, ``seq > last_seq``                      ``"next"`` (accepted; the numbers between are missed)
-    same incarnation, ``seq == last_seq``                     ``"duplicate"`` (dropped)
-    same incarnation, ``seq < last_seq``                      ``"reordered"`` (dropped)
-    a newer incarnation (``inc > last_inc``)                  ``"restart"`` (accepted at once, whatever its seq)
-    an older one, the sender's token gone (``gone``) or its
-    incarnation silent ``INCARNATION_TIMEOUT_S`` (``silence``)  ``"restart"`` (a host whose clock was set back)
-    an older one otherwise                                    ``"old_incarnation"`` (dropped: a late copy)
-    ========================================================  =====================================================
+    - the same incarnation: ``"next"`` if ``seq > last_seq`` (accepted; the numbers between are missed), else
+      ``"duplicate"`` (``seq == last_seq``) or ``"reordered"`` (``seq < last_seq``), dropped;
+    - a newer incarnation (``inc > last_inc``): ``"restart"``, accepted at once whatever its seq;
+    - an older one: ``"old_incarnation"`` (a late copy), dropped; unless the sender's token went away (``gone``)
+      or its last incarnation has been silent ``INCARNATION_TIMEOUT_S`` (``silence`` [s], the receiver's time
+      since it accepted that sender's last message): then ``"restart"`` (a host whose clock was set back, or a
+      forged incarnation from the future).
 
     Stamps play no part: a late copy keeps its incarnation and its seq however late it comes, on any host.
     """
