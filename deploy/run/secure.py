@@ -28,7 +28,7 @@ import os
 import shutil
 import subprocess
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from common.errors import BusError
@@ -160,31 +160,48 @@ def write_profiles(out: Path, endpoint: str | None = None,
     return files
 
 
-def ensure(out: Path, port: int, host: str = "127.0.0.1", key_dir: Path | None = None) -> dict[str, Path]:
-    """Profiles in ``out`` for a router on ``tls/<host>:<port>``, keeping the CA and certificates already there
-    (a missing certificate is issued by that CA; a directory without a CA gets a new one): ``remanip run
-    --secure DIR``, run after run on a fresh port. The CA key lives in ``key_dir`` (default :func:`ca_dir`);
-    a ``ca.key`` found in ``out`` (the layout before the split) is moved there, never left beside the node keys.
-    Raises BusError when ``out`` has a CA certificate but its key is nowhere."""
+def issue(out: Path, sans: Mapping[str, Iterable[str]], key_dir: Path | None = None) -> None:
+    """``out/<name>.pem`` and ``.key`` for each name of ``sans`` (its subjectAltName hosts), keeping the CA and the
+    certificates already in ``out``: a missing one is issued by that CA (a directory without a CA gets a new one). The
+    CA key lives in ``key_dir`` (default :func:`ca_dir`); a ``ca.key`` found in ``out`` (the layout before the split)
+    is moved there, never left beside the node keys. Raises BusError when a certificate is missing and ``out`` has a
+    CA certificate but its key is nowhere."""
     out.mkdir(parents=True, exist_ok=True)
     key_dir = ca_dir(out) if key_dir is None else Path(key_dir)
-    hosts = dict.fromkeys((*HOSTS, host))
     if (out / "ca.key").exists() and key_dir.resolve() != out.resolve():
         _key_dir(key_dir)
         shutil.move(str(out / "ca.key"), str(key_dir / "ca.key"))
         print(f"secure: moved the CA key out of {out} to {key_dir} (a host never needs it)", file=sys.stderr)
     if not (out / "ca.pem").exists():
-        make_certs(out, hosts=hosts, key_dir=key_dir)
+        ca, missing = make_ca(out, key_dir=key_dir), list(sans)
     else:
-        missing = [n for n in (ROUTER, *NODES, LAUNCHER)
-                   if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists()]
-        if missing:
-            if not (key_dir / "ca.key").exists():
-                raise BusError(f"{out} lacks the certificates of {', '.join(missing)} and the CA key to issue them "
-                               f"is not in {key_dir}")
-            ca = (out / "ca.pem", key_dir / "ca.key")
-            for n in missing:
-                make_cert(out, n, ca, hosts)
+        missing = [n for n in sans if not (out / f"{n}.pem").exists() or not (out / f"{n}.key").exists()]
+        if missing and not (key_dir / "ca.key").exists():
+            raise BusError(f"{out} lacks the certificates of {', '.join(missing)} and the CA key to issue them "
+                           f"is not in {key_dir}")
+        ca = (out / "ca.pem", key_dir / "ca.key")
+    for n in missing:
+        make_cert(out, n, ca, sans[n])
+
+
+def subject_alt_names(cert: Path) -> tuple[str, ...]:
+    """The DNS names and IP addresses a certificate's subjectAltName lists (``openssl x509 -ext``)."""
+    exe = shutil.which("openssl")
+    if exe is None:
+        raise BusError("openssl is not installed (needed to read the certificates)")
+    r = subprocess.run([exe, "x509", "-in", str(cert), "-noout", "-ext", "subjectAltName"], capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        raise BusError(f"cannot read {cert}: {r.stderr.strip()[-400:]}")
+    return tuple(item.split(":", 1)[1].strip() for line in r.stdout.splitlines()[1:] for item in line.split(",")
+                 if ":" in item)
+
+
+def ensure(out: Path, port: int, host: str = "127.0.0.1", key_dir: Path | None = None) -> dict[str, Path]:
+    """Profiles in ``out`` for a router on ``tls/<host>:<port>``, keeping the CA and certificates already there
+    (:func:`issue`): ``remanip run --secure DIR``, run after run on a fresh port."""
+    hosts = tuple(dict.fromkeys((*HOSTS, host)))
+    issue(out, {n: hosts for n in (ROUTER, *NODES, LAUNCHER)}, key_dir)
     return write_profiles(out, f"tls/{host}:{port}")
 
 
