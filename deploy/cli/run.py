@@ -193,10 +193,12 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
         robot: str = _ROBOT, seed: int | None = _SEED,
         two_host: bool = typer.Option(False, "--two-host", help="The two-host profile on loopback: a router per "
-                                      "host (rt: plant, arm; linux: base, telemetry)."),
+                                      "host (rt: plant, arm; linux: base, telemetry); with --secure, every link "
+                                      "mutual TLS and both routers access-controlled."),
         secure: Path | None = typer.Option(None, "--secure", help="The secured profile: mutual TLS and access "
                                            "control through one router (docs/security.md), certificates in this "
-                                           "directory; a test CA and certificates are made there if it has none."),
+                                           "directory; a test CA and certificates are made there if it has none. "
+                                           "With --two-host, a secured router per host."),
         lowlatency: bool = _LOWLAT,
         restart: str = typer.Option("never", "--restart", help="never | on-failure | always: restart a process "
                                     "that dies."),
@@ -237,8 +239,6 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 fail(f"--record {e}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
-        if secure is not None and two_host:
-            fail("--secure and --two-host are two different profiles: choose one")
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere

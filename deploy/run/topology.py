@@ -17,6 +17,10 @@ Three topologies, all on this machine:
   "linux" host (base, telemetry, the launcher), each node a client of its host's router, the
   routers linked on one port standing for the inter-host link. On two real machines the same
   profile files run with their own addresses (docs/operations.md, "Two hosts").
+- **secured two hosts on loopback** (``--two-host --secure DIR``): the same layout, every link mutual TLS (the
+  router-to-router link too: each router presents its certificate and checks the other's) and both routers with
+  the access control :mod:`deploy.run.secure_two_host` derives from the topic table; each node, and the launcher
+  (subject ``launcher``, on the linux host), a TLS client of its own host's router with its certificate from DIR.
 
 With ``--rt`` the routers of both router profiles run at SCHED_FIFO :data:`ROUTER_PRIORITY` (they carry the
 1 kHz loop and whatever a joiner subscribes to). An outside process joins with the run's transport
@@ -79,7 +83,7 @@ class Topology:
     @classmethod
     def make(cls, opts: RunOptions) -> Topology:
         if opts.secure is not None:
-            return _secure(opts)
+            return _secure_two_host(opts) if opts.two_host else _secure(opts)
         return _two_host(opts) if opts.two_host else _mesh(opts)
 
     def describe(self) -> str:
@@ -204,4 +208,28 @@ def _secure(opts: RunOptions) -> Topology:
                   "router", ROUTER_STAGE, ready_port=port)
     return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
                     client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
+                    attach_bus=client("telemetry"))
+
+
+def _secure_two_host(opts: RunOptions) -> Topology:
+    """The secured two-host profile on loopback (docs/security.md, "Two hosts"): the rt router on
+    ``tls/127.0.0.1:<port>``, the inter-host link on ``<port> + 1``, the linux router on ``<port> + 2``; every node and
+    the launcher a TLS client of its own host's router with its own certificate from ``opts.secure``."""
+    from deploy.run import secure
+    from deploy.run import secure_two_host as s2
+
+    assert opts.secure is not None
+    port = opts.port if opts.port else free_port(span=3)
+    files = s2.ensure(Path(opts.secure).resolve(), port)
+
+    def client(name: str) -> BusOptions:
+        return BusOptions(robot=opts.robot, profile=str(files[name]), lowlatency=opts.lowlatency)
+
+    low = ["--lowlatency"] if opts.lowlatency else []
+    low += ["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else []
+    routers = [Spec(s2.ROUTERS[h], CLI + ["router", "--profile", str(files[s2.ROUTERS[h]]), *low], "router",
+                    ROUTER_STAGE, ready_port=ready) for h, ready in (("rt", port), ("linux", port + 2))]
+    return Topology(routers + _children(opts, {n: client(n) for n in (*NODES, "telemetry")}),
+                    client(secure.LAUNCHER), "two hosts on loopback, secured: mutual TLS and access control",
+                    {"rt router (TLS)": port, "inter-host link (TLS)": port + 1, "linux router (TLS)": port + 2},
                     attach_bus=client("telemetry"))

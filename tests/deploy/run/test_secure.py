@@ -453,13 +453,15 @@ def test_secure_tool_refuses_to_put_the_ca_key_in_dir(tmp_path, capsys):
     assert (tmp_path / "keys" / "ca.key").exists() and not (tmp_path / "c" / "ca.key").exists()
 
 
-def test_run_refuses_two_profiles_at_once(tmp_path):
+def test_run_refuses_a_secure_dir_that_is_a_file(tmp_path):
     from typer.testing import CliRunner
 
     from deploy.cli import app
 
-    res = CliRunner().invoke(app, ["run", "--scenario", "line", "--secure", str(tmp_path), "--two-host"])
-    assert res.exit_code == 2 and "--secure" in res.output and "--two-host" in res.output
+    (tmp_path / "f").write_text("")
+    for extra in ([], ["--two-host"]):
+        res = CliRunner().invoke(app, ["run", "--scenario", "line", "--secure", str(tmp_path / "f"), *extra])
+        assert res.exit_code == 2 and "not a directory" in res.output, res.output
 
 
 @pytest.mark.integration

@@ -179,3 +179,32 @@ def test_a_host_with_only_its_own_files_gets_its_profiles_without_the_ca_key(mad
     assert not ca_dir(rt).exists()  # nothing was issued, no CA was made
     (rt / "arm.pem").unlink()  # a missing certificate with no CA key at hand: a clear error
     assert s2.main([str(rt), "--host", "rt", "--link-addr", "10.42.0.1"]) == 2
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(240)
+def test_remanip_run_two_host_secure_runs_the_system_through_both_routers(tmp_path):
+    """`remanip run --two-host --secure DIR`: certificates made in DIR, both routers, the nodes, the recording bridge
+    and the launcher (subject launcher, linux host) on mutual TLS; the arm's path advances in the recording, which
+    means the gripper reference crossed to the linux host and the base's commands came back."""
+    import subprocess
+    import sys
+
+    from deploy.telemetry.recording import read_scalars
+
+    cli = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
+    certs, rec = tmp_path / "certs", tmp_path / "run"
+    res = subprocess.run([*cli, "run", "--two-host", "--secure", str(certs), "--scenario", "line", "--duration", "12",
+                          "--no-rt", "--record", str(rec), "--status-every", "3"], capture_output=True, text=True,
+                         timeout=200)
+    out = res.stdout + res.stderr
+    assert res.returncode == 1, out  # 1: not completed within the 12 s asked for (the path takes longer)
+    assert "two hosts on loopback, secured" in out and "all alive" in out
+    assert not (certs / "ca.key").exists() and (ca_dir(certs) / "ca.key").exists()
+    assert {f"{n}.pem" for n in s2.names()} <= {p.name for p in certs.iterdir()}
+    t, s_ = read_scalars(rec / "telemetry.rrd", "metrics/s")
+    assert len(t) > 100 and s_[-1, 0] > s_[0, 0] + 0.05, "the path did not advance on the secured two-host profile"
+    _, v = read_scalars(rec / "telemetry.rrd", "metrics/base_speed")
+    assert v[:, 0].max() > 0.02, "the base never moved: its commands did not cross the link to the plant"
+    summary = json.loads((rec / "summary.json").read_text())
+    assert summary["completed"] is False and summary["clearance_min"] > 0.3
