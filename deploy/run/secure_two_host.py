@@ -43,6 +43,10 @@ ROUTERS = {"rt": "router_rt", "linux": "router_linux"}  #: each host's router (c
 PROCESSES = {"rt": hosted("rt"), "linux": (*hosted("linux"), secure.LAUNCHER)}
 DEFAULT_PORT = secure.DEFAULT_PORT  #: [-] the rt router's local TLS port; the link is on +1, the linux router on +2
 LOOPBACK = "127.0.0.1"
+#: the network interfaces on which a router honours its own host's node certificates: the nodes connect over loopback,
+#: so a node's key taken to the inter-host network gets nothing there (the other router's subject is not restricted:
+#: its interface is the link's, whatever its name on that machine)
+LOCAL_INTERFACES = ("lo",)
 
 
 def other(host: str) -> str:
@@ -102,14 +106,15 @@ def _rules(subject: str, pubs, subs, tokens) -> list[dict]:
 def access_control(host: str) -> dict:
     """The access control of ``host``'s router: default deny; a subject per process of the host
     (:data:`deploy.run.secure.ACCESS`) and one for the other host's router (:func:`link_rights`), matched by
-    certificate common name on a TLS link."""
+    certificate common name on a TLS link, the host's own processes only on :data:`LOCAL_INTERFACES`."""
     far = ROUTERS[other(host)]
     grants = {n: (*secure.ACCESS[n], _tokens(n)) for n in PROCESSES[host]} | {far: link_rights(host)}
     rules, subjects, policies = [], [], []
     for subject, (pubs, subs, tokens) in grants.items():
         mine = _rules(subject, pubs, subs, tokens)
         rules += mine
-        subjects.append({"id": subject, "cert_common_names": [subject], "link_protocols": ["tls"]})
+        subjects.append({"id": subject, "cert_common_names": [subject], "link_protocols": ["tls"]}
+                        | ({"interfaces": list(LOCAL_INTERFACES)} if subject != far and LOCAL_INTERFACES else {}))
         policies.append({"id": subject, "subjects": [subject], "rules": [r["id"] for r in mine]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -7,11 +7,13 @@ link included, both routers access-controlled).
 Rogues on the inter-host network (the linux namespace, connecting to the rt router's link endpoint
 ``tls/10.42.0.1:P+1``) flood ``base/cmd_vel`` and ``arm/joint_torque`` and listen to everything: plain TCP, TLS with no
 certificate, a forged certificate (another CA) claiming to be the linux router, and the real certificates of the
-telemetry bridge and of the plant (a node's key taken to the network). Judged by ground truth: the plant never
-applies a base command (``Truth.cmd_age`` stays -1), the base never moves, the observer sees no command, no rogue hears
-any data; and the run goes on: ground truth keeps crossing the link after the attacks, and the legitimate base's
-commands then do cross it and move the base (which shows the observation could have failed). Every Zenoh session is a
-process of its own (this file run as a script is the probe).
+telemetry bridge and of the plant (a node's key taken to the network, which also forges ``plant/truth``). Judged by
+ground truth: the plant never applies a base command (``Truth.cmd_age`` stays -1), the base never moves (and no forged
+truth arrives), the observer sees no command, no rogue hears any data; and the run goes on: ground truth keeps
+crossing the link after the attacks, and the legitimate base's commands then do cross it and move the base (which
+shows the observation could have failed). With the access control off, or with node certificates honoured on any
+interface (``LOCAL_INTERFACES = ()``), it fails. Every Zenoh session is a process of its own (this file run as a
+script is the probe).
 """
 
 from __future__ import annotations
@@ -52,7 +54,7 @@ def probe_rogue(kind: str, certs: str, forged: str, endpoint: str, seconds: str,
     import numpy as np
     import zenoh
 
-    from common.messages import CmdVel, JointTorque, encode
+    from common.messages import CmdVel, JointTorque, Truth, encode
 
     tls = {"root_ca_certificate": f"{certs}/ca.pem"}
     own = f"{forged}/router_linux" if kind == "forged" else f"{certs}/{kind}"
@@ -77,11 +79,15 @@ def probe_rogue(kind: str, certs: str, forged: str, endpoint: str, seconds: str,
                                allowed_origin=zenoh.Locality.REMOTE)  # not its own puts
     cmd = s.declare_publisher(f"remanip/{ROBOT}/base/cmd_vel")
     tau = s.declare_publisher(f"remanip/{ROBOT}/arm/joint_torque")
+    fake = s.declare_publisher(f"remanip/{ROBOT}/plant/truth")  # what the plant's key could forge: ground truth
     n, end = 0, time.monotonic() + float(seconds)
     while time.monotonic() < end:
         n += 1
         cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(), sender="base")))
         tau.put(encode(JointTorque(tau=np.full(6, 50.0), js_seq=0, seq=10**6 + n, stamp=time.time(), sender="arm")))
+        fake.put(encode(Truth(t=0.0, base=np.array([5.0, 5.0, 1.0]), v_b=np.array([1.0, 0.0]),
+                              r_g=np.zeros(3), q=np.zeros(6), clearance=1.0, seq=10**6 + n, stamp=time.time(),
+                              sender="plant")))
         time.sleep(0.02)
     links = len(list(s.info.routers_zid())) + len(list(s.info.peers_zid()))
     sub.undeclare()
@@ -249,7 +255,7 @@ def test_rogues_on_the_inter_host_link_move_nothing_and_the_run_goes_on(tmp_path
     assert len([r for r in during if r[0] >= t_attack]) > 100, "too little ground truth crossed during the attacks"
     x0, y0, th0 = during[0][1:4]
     assert all(r[5] == -1.0 for r in during), "the plant applied a base command before the legitimate base sent one"
-    assert max(r[4] for r in during) == 0.0, "the base moved during the attacks"
+    assert max(r[4] for r in during) == 0.0, "ground truth moved during the attacks (a rogue's command, or its forgery)"
     assert max(abs(r[1] - x0) + abs(r[2] - y0) + abs(r[3] - th0) for r in during) == 0.0
     assert [c for c in cmds if c[0] < t_base] == [], f"rogue commands reached the linux host: {cmds[:5]}"
     assert len([r for r in rows if t_after < r[0] < t_base]) > 50, "ground truth stopped after the attacks"

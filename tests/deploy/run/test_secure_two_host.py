@@ -107,6 +107,10 @@ def test_each_router_grants_its_own_processes_their_table_rights_and_no_one_else
             assert not any(allowed(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in ("put", "declare_subscriber")
                            for f in ("ingress", "egress") for t in TOPICS), (host, cn)
             assert not allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{cn or 'x'}")
+    for host in s2.HOSTS:  # a node certificate counts only on its host's loopback; the other router's on any link
+        far = s2.ROUTERS[s2.other(host)]
+        for sub in acls[host]["subjects"]:
+            assert sub.get("interfaces") == (None if sub["id"] == far else ["lo"]), (host, sub)
     assert not allowed(acls["rt"], "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
     assert not allowed(acls["rt"], "router_linux", "put", "ingress", f"remanip/{ROBOT}/arm/joint_torque")
 
