@@ -241,6 +241,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail("--duration must be > 0 s")
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
+        span = 3 if two_host else 1 if secure is not None else 4  # the ports a run takes from --port on
+        if port and not 0 < port <= 65536 - span:
+            fail(f"--port {port}: this profile takes {span} port(s) from it, so it must be 1..{65536 - span}")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
         flags = dict(compensation=compensation, feedforward=feedforward, joint_ff=joint_ff, odom_blend=odom_blend,
                      heading=heading)

@@ -185,6 +185,17 @@ def test_a_host_with_only_its_own_files_gets_its_profiles_without_the_ca_key(mad
     assert s2.main([str(rt), "--host", "rt", "--link-addr", "10.42.0.1"]) == 2
 
 
+def test_run_refuses_a_port_whose_layout_does_not_fit(tmp_path):
+    from typer.testing import CliRunner
+
+    from deploy.cli import app
+
+    res = CliRunner().invoke(app, ["run", "--scenario", "line", "--two-host", "--secure", str(tmp_path / "c"),
+                                   "--port", "65534"])
+    assert res.exit_code == 2 and "--port 65534" in res.output and "1..65533" in res.output, res.output
+    assert not (tmp_path / "c").exists()  # refused before anything was made
+
+
 @pytest.mark.integration
 @pytest.mark.timeout(240)
 def test_remanip_run_two_host_secure_runs_the_system_through_both_routers(tmp_path):
