@@ -37,6 +37,9 @@ from deploy.run.secure import ACCESS, NODES, make_ca, make_cert, make_certs, ren
 HERE = Path(__file__).resolve()
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 ROBOT = "xr4000"
+#: a rogue's incarnation from the far future: were its messages let through, every receiver would take them
+#: (common.bus.judge: a newer incarnation is accepted at once), so only the access control can stop them
+ROGUE_INC = 2**62
 MESSAGES = ("put", "declare_subscriber")
 LISTENED = ("plant/truth", "plant/joint_state", "base/cmd_vel", "**")  #: what an intruder listens to
 
@@ -172,10 +175,11 @@ def probe_intruder(kind: str, certs: str, rogue: str, port: str, seconds: str, m
     n, end = 0, time.monotonic() + float(seconds)
     while time.monotonic() < end:
         n += 1
-        cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(), sender="base")))
+        cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(),
+                              sender="base", inc=ROGUE_INC)))
         if kind != "arm":  # torques are the arm's to send: from anyone else they are an attack
             tau.put(encode(JointTorque(tau=np.full(6, 50.0), js_seq=0, seq=10**6 + n, stamp=time.time(),
-                                       sender="arm")))
+                                       sender="arm", inc=ROGUE_INC)))
         time.sleep(0.02)
     links = len(list(s.info.routers_zid())) + len(list(s.info.peers_zid()))
     for x in subs:

@@ -35,6 +35,9 @@ from deploy.netsim import netns
 HERE = Path(__file__).resolve()
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 ROBOT = "xr4000"
+#: a rogue's incarnation from the far future: were its messages let through, every receiver would take them
+#: (common.bus.judge: a newer incarnation is accepted at once), so only the access control can stop them
+ROGUE_INC = 2**62
 LOGS = Path(tempfile.gettempdir()) / "remanip-test-secure-netns"
 ENV = dict(os.environ, PYTHONUNBUFFERED="1")
 #: (certificate, mode) of each rogue: tcp = plain TCP to the TLS port, none = TLS without a client certificate,
@@ -83,11 +86,13 @@ def probe_rogue(kind: str, certs: str, forged: str, endpoint: str, seconds: str,
     n, end = 0, time.monotonic() + float(seconds)
     while time.monotonic() < end:
         n += 1
-        cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(), sender="base")))
-        tau.put(encode(JointTorque(tau=np.full(6, 50.0), js_seq=0, seq=10**6 + n, stamp=time.time(), sender="arm")))
+        cmd.put(encode(CmdVel(vx=0.5, vy=0.5, omega=0.5, seq=10**6 + n, stamp=time.time(),
+                              sender="base", inc=ROGUE_INC)))
+        tau.put(encode(JointTorque(tau=np.full(6, 50.0), js_seq=0, seq=10**6 + n, stamp=time.time(), sender="arm",
+                                   inc=ROGUE_INC)))
         fake.put(encode(Truth(t=0.0, base=np.array([5.0, 5.0, 1.0]), v_b=np.array([1.0, 0.0]),
                               r_g=np.zeros(3), q=np.zeros(6), clearance=1.0, seq=10**6 + n, stamp=time.time(),
-                              sender="plant")))
+                              sender="plant", inc=ROGUE_INC)))
         time.sleep(0.02)
     links = len(list(s.info.routers_zid())) + len(list(s.info.peers_zid()))
     sub.undeclare()
