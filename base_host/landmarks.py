@@ -70,27 +70,37 @@ class WallFace(NamedTuple):
 
 
 class Map(NamedTuple):
-    """The landmarks of a scenario: circles (m, 3) rows (cx, cy, R) [m]; walls."""
+    """The landmarks of a scenario: circles (m, 3) rows (cx, cy, R) [m]; walls; and the index in the scenario's
+    obstacles of each circle and each wall (``circle_ids``, ``wall_ids``: what ``PoseEst.matched`` names)."""
 
     circles: np.ndarray
     walls: tuple[WallFace, ...]
+    circle_ids: tuple[int, ...] = ()
+    wall_ids: tuple[int, ...] = ()
 
     @property
     def empty(self) -> bool:
         return self.circles.shape[0] == 0 and not self.walls
 
+    def obstacle(self, kind: str, index: int) -> int:
+        """The scenario obstacle index of landmark ``index`` of ``kind`` ("circle" | "wall")."""
+        return (self.circle_ids if kind == "circle" else self.wall_ids)[index]
+
 
 def landmark_map(obstacles: tuple[Obstacle, ...]) -> Map:
     """The landmark map of a scenario's obstacles (circles by centre and radius, walls by their axis)."""
-    circles = [(o.centre[0], o.centre[1], o.radius) for o in obstacles if isinstance(o, CircleObstacle)]
-    walls = []
-    for o in obstacles:
-        if isinstance(o, WallObstacle):
+    circles, circle_ids, walls, wall_ids = [], [], [], []
+    for i, o in enumerate(obstacles):
+        if isinstance(o, CircleObstacle):
+            circles.append((o.centre[0], o.centre[1], o.radius))
+            circle_ids.append(i)
+        elif isinstance(o, WallObstacle):
             a, b = np.asarray(o.a, dtype=float), np.asarray(o.b, dtype=float)
             e = (b - a) / np.linalg.norm(b - a)
             n = np.array([-e[1], e[0]])
             walls.append(WallFace(math.atan2(n[1], n[0]), float(n @ a), 0.5 * o.thickness, a, b))
-    return Map(np.array(circles, dtype=float).reshape(-1, 3), tuple(walls))
+            wall_ids.append(i)
+    return Map(np.array(circles, dtype=float).reshape(-1, 3), tuple(walls), tuple(circle_ids), tuple(wall_ids))
 
 
 def scan_points(scan: Scan, range_min: float) -> np.ndarray:

@@ -11,7 +11,9 @@
   odometry pose it belongs to: the receiver takes the correction T = est * odom^-1 (``common.pose_correction``)
   and applies it to its own, fresher odometry, so the 0.2 s the estimate lags costs nothing;
 - a scan with no landmark matched (none in view, hidden, a scenario without obstacles, a malformed scan) only
-  predicts: the filter coasts on odometry and says so (``coast`` count; ``PoseEst.landmarks`` = 0).
+  predicts: the filter coasts on odometry and says so (``coast`` count; ``PoseEst.landmarks`` = 0);
+- ``PoseEst.matched`` names the landmarks fused since the previous estimate (scenario obstacle indices, for
+  the telemetry's 3-D view), at most ``MAX_LANDMARKS`` of them.
 
 Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``matched`` landmark
 measurements fused, ``update_refused`` measurements the filter refused (singular or non-finite),
@@ -38,7 +40,7 @@ from base_host.landmarks import (
     wrap,
 )
 from base_host.perception import scan_fault
-from common.messages import PoseEst, Scan
+from common.messages import MAX_LANDMARKS, PoseEst, Scan
 from common.params import LocalisationParams
 
 MAX_HELD = 4  #: scans held at most while waiting for the odometry sample after them
@@ -60,6 +62,7 @@ class Localiser:
         self._odom: tuple[float, tuple[float, float, float]] | None = None  #: (stamp, pose) of the last sample
         self._held: list[tuple[float, Scan]] = []
         self._seen = 0  #: landmarks fused since the last estimate
+        self._ids: set[int] = set()  #: scenario obstacle indices of those landmarks
         self.last_matches: list[Match] = []  #: the landmarks of the last fused scan (telemetry, tests)
 
     def scan(self, scan: Scan, stamp: float) -> None:
@@ -133,6 +136,7 @@ class Localiser:
         self.last_matches = fused
         self.counts["matched"] += len(fused)
         self._seen += len(fused)
+        self._ids.update(self.lmap.obstacle(m.kind, m.index) for m in fused)
         if not fused:
             self.counts["coast"] += 1
 
@@ -141,5 +145,6 @@ class Localiser:
         x, y, th = (float(v) for v in self.ekf.pose)
         sd = np.sqrt(np.maximum(np.diag(self.ekf.P)[:3], 0.0))
         n, self._seen = self._seen, 0
+        ids, self._ids = np.array(sorted(self._ids)[:MAX_LANDMARKS], dtype=float), set()
         return PoseEst(x=x, y=y, theta=wrap(th), odom_x=odom[0], odom_y=odom[1], odom_theta=odom[2],
-                       std_x=float(sd[0]), std_y=float(sd[1]), std_theta=float(sd[2]), landmarks=n)
+                       std_x=float(sd[0]), std_y=float(sd[1]), std_theta=float(sd[2]), landmarks=n, matched=ids)

@@ -9,8 +9,9 @@ compiles, once per type, two straight-line functions with the same behaviour and
 - :func:`compile_decoder`: one validation pass over the decoded map that builds the message directly.
   It only *accepts*: on anything it does not accept at once (a missing key, a wrong type, a sum of a
   vector that is not finite...) it calls the reference validator, which gives the verdict, the reason
-  and the detail. So every refusal is the reference's own, and an input the fast path accepts is one the
-  reference accepts with the same fields (checked by ``tests/common/test_compiled_codec.py``).
+  and the detail (and takes the default of a missing ``OPTIONAL`` field: an older sender's message). So every
+  refusal is the reference's own, and an input the fast path accepts is one the reference accepts with the same
+  fields (checked by ``tests/common/test_compiled_codec.py``).
 
 The vector test is a type loop (up to 16 elements) or ``NUMBERS.issuperset(map(type, val))`` (longer ones, one
 C-level pass): every element a float or an int, never a bool; then ``isfinite(sum(val))`` (NaN and inf

@@ -12,7 +12,9 @@ Vectors are msgpack arrays of numbers, never binary blobs, so any language can s
 it (docs/messages.md). :func:`decode` validates everything: version, presence and type
 of every field, vector lengths, finite numbers, payload size. Anything wrong raises
 :class:`~common.errors.MessageError` (and nothing else), which nodes count and drop.
-Keys a receiver does not know are ignored (forward compatibility within a version).
+Keys a receiver does not know are ignored (forward compatibility within a version). A field added to a type
+after its first release is named in the type's ``OPTIONAL``: a receiver takes its default when an older sender
+leaves it out (backward compatibility within a version); every other field is required.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ MAX_PAYLOAD = 40960
 MAX_STR = 64  #: [chars] longest sender / key string
 MAX_SCAN = 4096  #: [-] most laser rays in one scan
 MAX_MAP_ITEMS = 256  #: [-] most keys in one health map (per level)
+MAX_LANDMARKS = 256  #: [-] most landmark indices in one PoseEst.matched
 
 # field kinds
 F = "f"  # finite float (ints accepted)
@@ -64,6 +67,8 @@ class Message:
     """Base of every message; the header is filled by the publisher."""
 
     SPEC: ClassVar[dict[str, Any]] = {}
+    #: SPEC fields added after the type's first release: absent on the wire -> the dataclass default
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset()
 
     def header(self) -> tuple[int, float, str, int]:
         return self.seq, self.stamp, self.sender, self.inc  # type: ignore[attr-defined]
@@ -169,7 +174,9 @@ class PoseEst(Message):
     """base -> arm, at each odometry sample (5 Hz) with ``[localisation] landmarks``: the base pose x, y [m],
     theta [rad] (world) the laser localisation estimates at the instant of the odometry pose odom_x, odom_y
     [m], odom_theta [rad] it belongs to; std_x, std_y [m], std_theta [rad]: the filter's standard deviations;
-    landmarks: landmark measurements fused since the previous estimate (0: the filter coasted on odometry)."""
+    landmarks: landmark measurements fused since the previous estimate (0: the filter coasted on odometry);
+    matched (optional): the landmarks those measurements were of, as indices into the scenario's obstacles
+    (``[[obstacles]]`` in file order, 0-based), ascending, each once (empty: none)."""
 
     x: float
     y: float
@@ -181,12 +188,15 @@ class PoseEst(Message):
     std_y: float = 0.0
     std_theta: float = 0.0
     landmarks: int = 0
+    matched: np.ndarray = field(default_factory=lambda: np.zeros(0))
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     inc: int = 0
     SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "odom_x": F, "odom_y": F, "odom_theta": F,
-                                      "std_x": F, "std_y": F, "std_theta": F, "landmarks": I}
+                                      "std_x": F, "std_y": F, "std_theta": F, "landmarks": I,
+                                      "matched": VV(MAX_LANDMARKS)}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"matched"})  #: added with the telemetry of issue 14
 
 
 @dataclass(slots=True)
@@ -433,6 +443,8 @@ def validate(cls: type[Message], d: Any) -> Message:
     kw: dict[str, Any] = {}
     for name, check, missing in plan:
         if name not in d:
+            if name in cls.OPTIONAL:
+                continue  # an older sender's message: the field's default
             raise MessageError("field", missing)
         kw[name] = check(name, d[name])
     return cls(**kw)

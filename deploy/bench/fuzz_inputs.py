@@ -113,7 +113,7 @@ def _value(rng: random.Random, kind: Any) -> Any:
     if isinstance(kind, tuple):
         k, n = kind
         if k == "vv":
-            n = rng.choice((0, 1, 361, rng.randint(0, 64), rng.randint(0, 64), rng.randint(0, n), n))
+            n = min(rng.choice((0, 1, 361, rng.randint(0, 64), rng.randint(0, 64), rng.randint(0, n), n)), n)
         return _vector(rng, n)
     if kind == B:
         return rng.random() < 0.5
@@ -176,8 +176,9 @@ def gen_extra_keys(rng, cls):
 
 def gen_delete(rng, cls):
     d = _wire(rng, cls)
-    del d[rng.choice(list(d))]
-    return _pack(d), REFUSED
+    name = rng.choice(list(d))
+    del d[name]
+    return _pack(d), VALID if name in cls.OPTIONAL else REFUSED  # an older sender's message lacks an optional field
 
 
 def gen_type_swap(rng, cls):
@@ -327,6 +328,8 @@ def check(cls: type[Message], data: bytes, expect: str) -> str:
         if isinstance(val, float) and not math.isfinite(val) or isinstance(val, list) and not np.isfinite(val).all():
             raise Unexpected(f"{cls.__name__}.{name}: non-finite value accepted")
     raw = msgpack.unpackb(data, raw=False)
+    for name in cls.OPTIONAL:  # an older sender's message: the receiver holds the default
+        raw.setdefault(name, wire[name])
     for name, kind in _spec(cls).items():  # ints are accepted for floats (and may round)
         if kind == F:
             raw[name] = float(raw[name])

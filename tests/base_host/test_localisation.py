@@ -209,13 +209,31 @@ def test_without_a_landmark_the_filter_coasts_on_odometry_and_says_so(cast, case
     else:
         loc, ests = run_filter(cast, obstacles, truth, odom, mapped=mapped,
                                t_scan=(lambda t: False) if case == "silent_laser" else None)
-    assert all(e.landmarks == 0 for _, e in ests)
+    assert all(e.landmarks == 0 and e.matched.size == 0 for _, e in ests)
     assert loc.counts["matched"] == 0
     if case != "silent_laser":
         assert loc.counts["coast"] == loc.counts["scans"] > 0
     k, e = ests[-1]
     assert (e.x, e.y, e.theta) == pytest.approx(tuple(odom[k]), abs=1e-9)
     assert all(math.isfinite(v) for _, e in ests for v in (e.x, e.y, e.theta, e.std_x, e.std_y, e.std_theta))
+
+
+def test_estimates_name_the_landmarks_they_fused_by_scenario_obstacle_index(cast):
+    """Along a wall and past a disc listed after it (index 1, though it is the map's circle 0): every estimate
+    with fused measurements names the obstacles they came from, ascending, each once; both are named over the
+    run, and nothing else ever is."""
+    obstacles = [WALL, CircleObstacle((4.0, 0.0), 0.1)]
+    lmap = landmark_map(tuple(obstacles))
+    assert (lmap.obstacle("wall", 0), lmap.obstacle("circle", 0)) == (0, 1)
+    truth = straight_past()
+    loc, ests = run_filter(cast, obstacles, truth, drifting_odometry(truth))
+    named: set[int] = set()
+    for _, e in ests[1:]:
+        ids = e.matched.tolist()
+        assert ids == sorted(set(ids)) and set(ids) <= {0, 1}
+        assert (e.landmarks > 0) == bool(ids) and e.landmarks >= len(ids)
+        named.update(int(i) for i in ids)
+    assert named == {0, 1}
 
 
 def test_the_filter_refuses_a_nonfinite_update_and_keeps_its_state():

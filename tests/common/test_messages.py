@@ -164,12 +164,37 @@ def test_missing_version_is_refused(cls):
     assert refused(cls, d) == "version"
 
 
-@pytest.mark.parametrize("case", [(c, n, None) for c in TYPES for n in (*c.SPEC, *HEADER[1:])], ids=ident)
+@pytest.mark.parametrize("case", [(c, n, None) for c in TYPES for n in (*c.SPEC, *HEADER[1:])
+                                  if n not in c.OPTIONAL], ids=ident)
 def test_missing_field_is_refused(case):
     cls, name, _ = case
     d = wire(cls)
     del d[name]
     assert refused(cls, d) == "field"
+
+
+OPTIONAL_FIELDS = [(c, n, None) for c in TYPES for n in sorted(c.OPTIONAL)]
+
+
+def test_some_type_has_an_optional_field():
+    assert OPTIONAL_FIELDS, "the optional-field rule is tested on nothing"
+
+
+@pytest.mark.parametrize("case", OPTIONAL_FIELDS, ids=ident)
+def test_missing_optional_field_takes_its_default(case):
+    """An older sender's message (without a field added later) still decodes, on the fast path's fallback too."""
+    cls, name, _ = case
+    assert name in cls.SPEC
+    d = wire(cls)
+    del d[name]
+    got = decode(cls, msgpack.packb(d))
+    default = getattr(cls(**{n: _value(k) for n, k in cls.SPEC.items() if n != name}), name)
+    assert np.array_equal(getattr(got, name), default)
+    for other in cls.SPEC:
+        if other != name:
+            assert np.array_equal(getattr(got, other), getattr(make(cls), other)), other
+    d[name] = "not a value"  # present, it is checked like any field
+    assert refused(cls, d) in ("type", "length")
 
 
 BAD_TYPES = {
