@@ -1,8 +1,8 @@
 """The Rerun blueprint: how a recording opens in the viewer (DESIGN.md, "Telemetry (Rerun)").
 
 Left, two thirds of the width: the 3-D scene (``world/...``: the robot model, gripper, reference,
-path, obstacles with their R_L / R_U circles, laser, trails). Right, a tab of time plots on the
-``sim_time`` timeline: gripper error (true and estimated), reference-base distances with the
+path, obstacles with their R_L / R_U circles, laser, the landmarks the localisation matched, trails). Right, a
+tab of time plots on the ``sim_time`` timeline: gripper error (true and estimated), reference-base distances with the
 dead-zone bounds, s and C, clearance with R_L / R_U, base speed with V_max; a second tab with the
 loop health and the event log. :func:`log_static` logs what never changes: the path, the
 obstacles with their field circles, the base footprint, and the names and colours of the series.
@@ -78,6 +78,7 @@ SERIES = {"metrics/gripper_error": ("||r_dg - r_g|| (true)", (220, 60, 60)),
           "metrics/C": ("C", (230, 140, 20))}
 OBSTACLE_COLOURS = [(200, 30, 30), (230, 120, 30), (230, 200, 60)]  #: obstacle, R_L, R_U
 BASE_COLOUR, GRIPPER_COLOUR, REF_COLOUR = (40, 90, 200), (220, 60, 60), (40, 200, 40)
+LANDMARK_COLOUR = (0, 200, 230)  #: the landmarks the laser localisation matched (world/landmarks/matched)
 
 
 def log_static(rec: rr.RecordingStream, scenario: Scenario) -> None:

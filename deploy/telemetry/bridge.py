@@ -11,7 +11,8 @@ arm/gripper_ref     GripperRef  r_dg [m], s, C, r_g [m] (the arm's estimate), do
 plant/scan          Scan        angle_min, angle_step [rad] (base frame), ranges [m], range_max [m]
 plant/odom          Odom        x, y [m], theta [rad]
 base/cmd_vel        CmdVel      vx, vy [m/s], omega [rad/s]
-base/pose_est       PoseEst     x, y [m], theta [rad]: the laser-corrected pose (``state/base_est``)
+base/pose_est       PoseEst     x, y [m], theta [rad]: the laser-corrected pose (``state/base_est``); matched:
+                                the landmarks it fused (``world/landmarks/matched``)
 <node>/health       Health      node, tasks {task: late_p99, exec_p99 [s], overruns, skipped}, counters
 ==================  ==========  ========================================================================
 
@@ -33,7 +34,11 @@ its static ``footprint``), the robot model (deploy.telemetry.robot: the generate
 under ``world/xr4000_puma560/``, posed by ``world/transforms`` at every ground-truth sample: the base pose as the
 root transform, the joint transforms at the true q), ``world/gripper``,
 ``world/ref`` (scene_hz), ``world/laser`` (scan_hz, in the world), static ``world/path`` and
-``world/obstacles/<i>`` (outline, R_L, R_U), ``world/trails/{base,gripper}/<k>``; ``state/odom``,
+``world/obstacles/<i>`` (outline, R_L, R_U), ``world/landmarks/matched`` (with ``[localisation] landmarks``, one
+row per PoseEst: the outlines of the obstacles whose landmarks the filter fused since the previous estimate,
+drawn over ``world/obstacles/<i>`` in :data:`LANDMARK_COLOUR`; an empty row while it coasts; an index that names no
+obstacle of the scenario is left out, counted ``pose_est:bad_landmark``), ``world/trails/{base,gripper}/<k>``;
+``state/odom``,
 ``state/cmd_vel``, ``state/base_est`` (with ``[localisation] landmarks``); ``bounds/{distance,clearance,speed}``
 (R_min R_LG R_UG R_max; R_L R_U; V_max) for the plots; ``events`` (TextLog: the reference waits / moves again,
 path completed); and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
@@ -56,7 +61,7 @@ from common.messages import CmdVel, GripperRef, Health, Odom, PoseEst, Scan, Tru
 from common.node import Node
 from common.scenario import Scenario
 from deploy.telemetry import scene
-from deploy.telemetry.blueprint import BASE_COLOUR, GRIPPER_COLOUR, TIMELINE, log_static
+from deploy.telemetry.blueprint import BASE_COLOUR, GRIPPER_COLOUR, LANDMARK_COLOUR, TIMELINE, log_static
 from deploy.telemetry.recording import load_run_metadata, save_run_metadata  # noqa: F401  (re-exported)
 from deploy.telemetry.robot import RobotView
 from deploy.telemetry.sink import Sink, have_display, open_recording  # noqa: F401  (re-exported)
@@ -70,6 +75,8 @@ REF_QUEUE = 4096  #: [-] references kept waiting for their ground truth (about a
 HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")
 HIST_KEYS = ("p50", "p99", "max")  #: values of health/<node>/<task> for a histogram pseudo-task [ms]
 _MS = {"late_p50", "late_p99", "late_max", "exec_p99", "p50", "p99", "max"}  #: keys logged in ms
+LANDMARK_LIFT = 0.01  #: [m] matched landmarks are drawn this far above the floor, over the obstacle's outline
+LANDMARK_RADIUS = 0.015  #: [m] their line radius (the obstacle outline's is 0.006)
 
 # column layout of the truth rows
 _T, _BASE, _VB, _RG, _CLR, _HAS, _RDG, _S, _C, _RGE, _DONE, _RBE = 0, 1, 4, 6, 9, 10, 11, 14, 15, 16, 19, 20
@@ -145,6 +152,10 @@ class TelemetryBridge(Node):
         self._scene = _Rows(1 + 3 + 3 + 3 + 1)  # t, base, r_g, r_dg, has_ref
         self._odom, self._cmd, self._est = _Rows(4), _Rows(4), _Rows(4)
         self._scans: list[tuple[float, np.ndarray]] = []
+        #: the obstacle outlines a matched landmark is drawn as, by scenario obstacle index
+        self._outlines = [scene.on_floor(scene.outline(o, 0.0), scene.FLOOR_Z + LANDMARK_LIFT)
+                          for o in scenario.obstacles]
+        self._matched: list[tuple[float, list[int]]] = []  #: (t, obstacle indices) per PoseEst
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
         self._health_keys: dict[str, tuple[str, ...]] = {}  # task series -> the keys of its columns
         self._named: set[str] = set()  # health entities logged so far (from their first non-zero value)
@@ -244,9 +255,15 @@ class TelemetryBridge(Node):
 
     def _on_pose_est(self, m: PoseEst) -> None:  # type: ignore[override]
         t = self.plant_time(m.stamp)
-        if t is not None:
-            row = self._est.row()
-            row[0], row[1], row[2], row[3] = t, m.x, m.y, m.theta
+        if t is None:
+            return
+        row = self._est.row()
+        row[0], row[1], row[2], row[3] = t, m.x, m.y, m.theta
+        n = len(self._outlines)
+        ids = [int(i) for i in m.matched if i == int(i) and 0 <= i < n]
+        if len(ids) != len(m.matched):
+            self.count("pose_est:bad_landmark")
+        self._matched.append((t, ids))
 
     def _on_cmd(self, m: CmdVel) -> None:  # type: ignore[override]
         t = self.plant_time(m.stamp)
@@ -292,6 +309,9 @@ class TelemetryBridge(Node):
             cols = rr.Points3D.columns(positions=pts).partition([len(s[1]) for s in self._scans])
             self.rec.send_columns("world/laser", indexes=[rr.TimeColumn(TIMELINE, duration=t)], columns=cols)
             self._scans = []
+        if self._matched:
+            self._send_landmarks(self._matched)
+            self._matched = []
         for path, vals in self._health.items():
             if path not in self._named:  # a health series starts at its first non-zero value: quiet costs nothing
                 first = next((i for i, v in enumerate(vals) if any(v[1])), None)
@@ -305,6 +325,17 @@ class TelemetryBridge(Node):
             if vals:
                 _scalars(self.rec, path, np.array([v[0] for v in vals]), np.array([v[1] for v in vals]))
         self._health = {k: [] for k in self._health}
+
+    def _send_landmarks(self, rows: list[tuple[float, list[int]]]) -> None:
+        """``world/landmarks/matched``: one row of obstacle outlines per estimate, in one send_columns."""
+        strips = [self._outlines[i] for _, ids in rows for i in ids]
+        k = len(strips)
+        cols = rr.LineStrips3D.columns(strips=strips, colors=np.tile(LANDMARK_COLOUR, (k, 1)).reshape(k, 3),
+                                       radii=np.full(k, LANDMARK_RADIUS),
+                                       labels=[f"landmark: obstacle {i}" for _, ids in rows for i in ids])
+        idx = [rr.TimeColumn(TIMELINE, duration=[r[0] for r in rows])]
+        self.rec.send_columns("world/landmarks/matched", indexes=idx,
+                              columns=cols.partition([len(ids) for _, ids in rows]))
 
     def _send_truth(self, rows: np.ndarray) -> None:
         rec, sc = self.rec, self.scenario

@@ -1,7 +1,8 @@
 """A run directory, read back: ``telemetry.rrd`` (Rerun) and ``scenario.json``.
 
 :func:`read_scalars` / :func:`read_all` read the ``rr.Scalars`` entities of a recording on the
-``sim_time`` timeline with :class:`rerun.chunk.RrdReader`, so reports and summaries are built
+``sim_time`` timeline (:func:`read_strips` a ``rr.LineStrips3D`` one, such as ``world/landmarks/matched``) with
+:class:`rerun.chunk.RrdReader`, so reports and summaries are built
 from what was recorded, never from memory of the run. Times come back in seconds (Rerun
 stores durations in integer nanoseconds, so a time is exact to 1 ns); values exactly as logged.
 
@@ -29,6 +30,7 @@ from common.scenario import Scenario
 
 TIMELINE = "sim_time"
 SCALARS = "Scalars:scalars"
+STRIPS, LABELS = "LineStrips3D:strips", "LineStrips3D:labels"
 RRD_NAME, SCENARIO_NAME, SUMMARY_NAME = "telemetry.rrd", "scenario.json", "summary.json"
 
 
@@ -92,6 +94,28 @@ def read_scalars(rrd_path: str | Path, entity: str) -> tuple[np.ndarray, np.ndar
 def read_all(rrd_path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Every Scalars entity of the recording: ``{entity: (t [s], values (n, k))}``."""
     return _collect(rrd_path, None)
+
+
+def read_strips(rrd_path: str | Path, entity: str) -> list[tuple[float, list[np.ndarray], list[str]]]:
+    """The rows of the ``rr.LineStrips3D`` entity ``entity`` on ``sim_time``, sorted by time: ``(t [s], strips
+    ((k, 3) [m] each), labels)``; a row logged empty (cleared) has no strips. Raises RecordingError if there is none."""
+    entity = entity.lstrip("/")
+    rows: list[tuple[int, list[np.ndarray], list[str]]] = []
+    for chunk in _chunks(rrd_path):
+        if chunk.is_static or chunk.entity_path.lstrip("/") != entity:
+            continue
+        rb = chunk.to_record_batch()
+        names = rb.schema.names
+        if STRIPS not in names or TIMELINE not in names:
+            continue
+        t_ns = rb.column(TIMELINE).cast(pa.int64()).fill_null(0).to_numpy(zero_copy_only=False)
+        labels = rb.column(LABELS).to_pylist() if LABELS in names else [None] * len(t_ns)
+        for t, strips, lab in zip(t_ns.tolist(), rb.column(STRIPS).to_pylist(), labels, strict=True):
+            rows.append((t, [np.asarray(s, dtype=float).reshape(-1, 3) for s in strips or []], list(lab or [])))
+    if not rows:
+        raise RecordingError(f"{rrd_path}: no LineStrips3D entity {entity!r} on timeline {TIMELINE!r}")
+    rows.sort(key=lambda r: r[0])
+    return [(t * 1e-9, s, lab) for t, s, lab in rows]
 
 
 def entity_paths(rrd_path: str | Path) -> dict[str, list[str]]:

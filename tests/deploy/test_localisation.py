@@ -11,7 +11,9 @@ import pytest
 from common.params import LocalisationParams
 from deploy.scenarios import resolve
 from deploy.simulate import simulate
-from deploy.telemetry.recording import read_all
+from deploy.telemetry import scene
+from deploy.telemetry.bridge import LANDMARK_LIFT
+from deploy.telemetry.recording import entity_paths, read_all, read_strips
 
 pytestmark = pytest.mark.timeout(600)
 RUN_S = 25.0  #: [s] simulated
@@ -51,6 +53,33 @@ def test_the_laser_removes_the_odometry_drift_in_closed_loop(tmp_path):
     assert "state/base_est" not in off and "health/base/counters/loc_matched" not in off
     raw = on.get("health/arm/counters/pose_est_raw")
     assert raw is None or raw[1][-1, 0] < 10, "the arm ran on raw odometry beyond its first steps"
+
+
+def test_the_matched_landmarks_are_drawn_in_the_3d_view_at_the_estimate_rate(tmp_path):
+    """A short tracking run with every message through the wire codec, read back with Rerun's reader:
+    ``world/landmarks/matched`` has one row per estimate (5 Hz, on the times of ``state/base_est``); the rows
+    after the first name the scenario's one obstacle, drawn as its outline just above the floor; with the
+    switch off there is no such entity."""
+    sc = resolve("tracking")
+    run_s = 8.0
+    simulate(sc, duration=run_s, record=tmp_path / "on", codec=True)
+    rrd = tmp_path / "on" / "telemetry.rrd"
+    rows = read_strips(rrd, "world/landmarks/matched")
+    t_est = read_all(rrd)["state/base_est"][0]
+    assert len(rows) == len(t_est) == pytest.approx(5 * run_s, abs=2)
+    np.testing.assert_allclose([r[0] for r in rows], t_est, atol=1e-9)
+    (c, radius), = [(np.array(o.centre), o.radius) for o in sc.obstacles]
+    drawn = [r for r in rows if r[1]]
+    assert len(drawn) >= len(rows) - 2, "the obstacle is in view all along: nearly every estimate fused it"
+    for _, strips, labels in drawn:
+        assert labels == ["landmark: obstacle 0"] and len(strips) == 1
+        pts = strips[0]
+        np.testing.assert_allclose(np.hypot(*(pts[:, :2] - c).T), radius, atol=1e-5)
+        np.testing.assert_allclose(pts[:, 2], scene.FLOOR_Z + LANDMARK_LIFT, atol=1e-5)
+    off = sc.with_params(localisation=dataclasses.replace(sc.params.localisation, landmarks=False))
+    simulate(off, duration=2.0, record=tmp_path / "off")
+    assert "world/landmarks/matched" not in entity_paths(tmp_path / "off" / "telemetry.rrd")
+    assert "world/landmarks/matched" in entity_paths(rrd)
 
 
 def test_the_switch_is_a_scenario_field():

@@ -399,3 +399,34 @@ def test_on_a_wall_clock_nothing_is_logged_before_the_first_truth(tmp_path, synt
     bridge.stop()
     t, v = read_scalars(tmp_path / "t.rrd", "state/cmd_vel")
     assert list(v[:, 0]) == [0.2] and t[0] == pytest.approx(2.25)
+
+
+def test_matched_landmarks_are_drawn_and_an_index_naming_no_obstacle_is_left_out_and_counted(tmp_path, synthetic_sc):
+    """PoseEst.matched through the wire codec into ``world/landmarks/matched``: obstacle 0 drawn as its outline,
+    an empty list as an empty row (the filter coasted), an estimate from an older sender (no ``matched`` key)
+    as an empty row too; indices that name no obstacle of the scenario (7, 0.5, -1) are left out and counted."""
+    import msgpack
+
+    from common.messages import PoseEst, to_wire
+    from deploy.telemetry.recording import read_strips
+
+    clock = VirtualClock()
+    hub = InMemoryBus(clock, codec=True)
+    bridge = TelemetryBridge(clock, hub.view("telemetry"), synthetic_sc, Sink(save=tmp_path / "t.rrd"))
+    pub = hub.view("base").publisher("base/pose_est")
+    sent = ([0.0], [], [7.0, 0.0, 0.5, -1.0])
+    for k, ids in enumerate(sent):
+        clock.call_at(0.2 * (k + 1), lambda ids=ids: pub.put(PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, landmarks=len(ids),
+                                                                      matched=np.array(ids))))
+    old = to_wire(PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, seq=9, stamp=1.0, sender="base"))
+    del old["matched"]
+    clock.call_at(1.0, lambda: bridge.bus._receive_bytes("base/pose_est", msgpack.packb(old)))  # as off the wire
+    clock.run_until(1.5)
+    bridge.stop()
+    rows = read_strips(tmp_path / "t.rrd", "world/landmarks/matched")
+    assert [len(r[1]) for r in rows] == [1, 0, 1, 0]
+    assert [r[2] for r in rows] == [["landmark: obstacle 0"], [], ["landmark: obstacle 0"], []]
+    assert not bridge.bus.drops, "the older sender's estimate is decoded, not dropped"
+    (o,) = synthetic_sc.obstacles
+    np.testing.assert_allclose(np.hypot(*(rows[0][1][0][:, :2] - np.array(o.centre)).T), o.radius, atol=1e-5)
+    assert bridge.counters["pose_est:bad_landmark"] == 1
