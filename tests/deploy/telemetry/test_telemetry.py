@@ -413,12 +413,13 @@ def test_matched_landmarks_are_drawn_and_an_index_naming_no_obstacle_is_left_out
     clock = VirtualClock()
     hub = InMemoryBus(clock, codec=True)
     bridge = TelemetryBridge(clock, hub.view("telemetry"), synthetic_sc, Sink(save=tmp_path / "t.rrd"))
-    pub = hub.view("base").publisher("base/pose_est")
+    base = hub.view("base")
+    pub = base.publisher("base/pose_est")
     sent = ([0.0], [], [7.0, 0.0, 0.5, -1.0])
     for k, ids in enumerate(sent):
         clock.call_at(0.2 * (k + 1), lambda ids=ids: pub.put(PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, landmarks=len(ids),
                                                                       matched=np.array(ids))))
-    old = to_wire(PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, seq=9, stamp=1.0, sender="base"))
+    old = to_wire(PoseEst(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, seq=9, stamp=1.0, sender="base", inc=base.inc))
     del old["matched"]
     clock.call_at(1.0, lambda: bridge.bus._receive_bytes("base/pose_est", msgpack.packb(old)))  # as off the wire
     clock.run_until(1.5)
