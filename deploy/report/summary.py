@@ -103,6 +103,22 @@ def _f(x: Any) -> float | None:
     return None if x is None or not math.isfinite(float(x)) else float(x)
 
 
+def pose_error(data: Data, entity: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """(t [s], e [m]): the planar distance :math:`e = \\|(x, y) - (x, y)_{true}\\|` of the pose entity ``entity``
+    (``state/odom``, ``state/base_est``) from the true base ``state/base``, interpolated at the entity's own times
+    (those within the truth's span); None when either is missing."""
+    got, truth = data.get(entity), data.get("state/base")
+    if got is None or truth is None or len(got[0]) == 0 or len(truth[0]) < 2:
+        return None
+    t, v = got
+    tb, b = truth
+    keep = (t >= tb[0]) & (t <= tb[-1])
+    if not keep.any():
+        return None
+    t, v = t[keep], v[keep]
+    return t, np.hypot(v[:, 0] - np.interp(t, tb, b[:, 0]), v[:, 1] - np.interp(t, tb, b[:, 1]))
+
+
 def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, Any]:
     """Headline figures of a run; a figure whose entity is missing from ``data`` is None."""
     P = scenario.params.paper
@@ -171,6 +187,14 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
             out["dead_zone_still_s"] = None
     else:
         out["dead_zone_s"], out["dead_zone_still_s"] = None, None
+
+    # the raw odometry and the laser-corrected pose (issue 14) against the truth
+    for name, entity in (("odom", "state/odom"), ("pose_est", "state/base_est")):
+        pe = pose_error(data, entity)
+        e = pe[1] if pe is not None else None
+        out[f"{name}_error_rms"] = float(np.sqrt(np.mean(e**2))) if e is not None else None
+        out[f"{name}_error_max"] = float(e.max()) if e is not None else None
+        out[f"{name}_error_final"] = float(e[-1]) if e is not None else None
 
     C = _series(data, "metrics/C")
     out["C_zero_s"] = float(weights(C[0])[C[1] == 0].sum()) if C else None

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from common.params import LocalisationParams
+from deploy.report.summary import pose_error
 from deploy.scenarios import resolve
 from deploy.simulate import simulate
 from deploy.telemetry import scene
@@ -31,9 +32,7 @@ def _run(tmp_path, landmarks: bool):
 
 def _pose_error(data, entity):
     """[m] planar distance of ``entity``'s (x, y) from the true base at the entity's own times."""
-    t, v = data[entity]
-    tb, b = data["state/base"]
-    return np.hypot(v[:, 0] - np.interp(t, tb, b[:, 0]), v[:, 1] - np.interp(t, tb, b[:, 1]))
+    return pose_error(data, entity)[1]
 
 
 def _rms(x):

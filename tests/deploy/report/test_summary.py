@@ -28,7 +28,8 @@ def _published(run) -> dict:
     return {"metrics/clearance": (t, col(tr[:, 9])), "metrics/base_speed": (t, col(np.hypot(tr[:, 4], tr[:, 5]))),
             "metrics/gripper_error": (t, col(tr[:, 10])), "metrics/gripper_error_est": (t, col(np.full(len(t), 1e-3))),
             "metrics/ref_base_cyl": (t, col(cyl)), "metrics/ref_base_sph": (t, col(sph)),
-            "metrics/s": (t, col(ref[:, 4])), "metrics/C": (t, col(ref[:, 5])), "state/base": (t, tr[:, 1:4])}
+            "metrics/s": (t, col(ref[:, 4])), "metrics/C": (t, col(ref[:, 5])), "state/base": (t, tr[:, 1:4]),
+            "state/odom": (t[::13], tr[::13, 1:4] + [0.01, 0.0, 0.0])}  # 5 Hz, 1 cm ahead in x (FakePlant.odo)
 
 
 def test_summary_of_the_recording_gives_the_known_figures(synthetic):
@@ -51,6 +52,9 @@ def test_summary_of_the_recording_gives_the_known_figures(synthetic):
     assert s["R_L_entries"] == 0
     assert s["still_s"] == pytest.approx(synthetic.t_end - synthetic.t_path, abs=2 * dt)
     assert s["C_zero_s"] == pytest.approx(synthetic.c_zero[1] - synthetic.c_zero[0], abs=2 * dt)
+    # the odometry is 1 cm ahead of the truth in x all along; no laser-corrected pose in this stream
+    assert (s["odom_error_rms"], s["odom_error_max"], s["odom_error_final"]) == pytest.approx((0.01,) * 3, abs=1e-9)
+    assert s["pose_est_error_rms"] is s["pose_est_error_max"] is s["pose_est_error_final"] is None
 
 
 def test_summary_from_the_recording_equals_summary_from_the_published_values(synthetic):
