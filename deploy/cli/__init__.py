@@ -78,6 +78,7 @@ def simulate(
     joint_ff: bool | None = switches.JOINT_FF,
     odom_blend: float | None = switches.ODOM_BLEND,
     heading: bool | None = switches.HEADING,
+    landmarks: bool | None = switches.LANDMARKS,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
     as_json: bool = typer.Option(False, "--json", help="Print the whole summary as JSON (as in summary.json) "
@@ -96,8 +97,7 @@ def simulate(
         sc = dataclasses.replace(sc, seed=seed)
     try:
         sc = switches.apply(sc, compensation=compensation, feedforward=feedforward, joint_ff=joint_ff,
-                            odom_blend=odom_blend,
-                            heading=heading)
+                            odom_blend=odom_blend, heading=heading, landmarks=landmarks)
     except RemanipError as e:
         fail(str(e))
     if duration is not None and not duration > 0:

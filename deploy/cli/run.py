@@ -211,6 +211,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         joint_ff: bool | None = switches.JOINT_FF,
         odom_blend: float | None = switches.ODOM_BLEND,
         heading: bool | None = switches.HEADING,
+        landmarks: bool | None = switches.LANDMARKS,
         as_json: bool = typer.Option(False, "--json", help="With --record: print the whole summary as JSON (as in "
                                      "summary.json) instead of the short table."),
     ) -> None:
@@ -246,7 +247,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail(f"--port {port}: this profile takes {span} port(s) from it, so it must be 1..{65536 - span}")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere
         flags = dict(compensation=compensation, feedforward=feedforward, joint_ff=joint_ff, odom_blend=odom_blend,
-                     heading=heading)
+                     heading=heading, landmarks=landmarks)
         try:
             sc = switches.apply(sc, **flags)
         except RemanipError as e:

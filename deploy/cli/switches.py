@@ -1,9 +1,10 @@
-"""The controllers' switches as command-line flags (``simulate``, ``run``, ``compare``; issues 13 and 19).
+"""The controllers' switches as command-line flags (``simulate``, ``run``, ``compare``; issues 13, 14 and 19).
 
 Each flag overrides one field of a scenario section (``[arm]``: ``common.params.ArmParams``; ``[base]``:
-``BaseParams``); not given, the scenario's value stands (on in every shipped scenario except ``paper.toml``,
-which keeps the paper's controller bit for bit).
-The options are module-level typer options so the three commands share one definition.
+``BaseParams``; ``[localisation]``: ``LocalisationParams``); not given, the scenario's value stands (on in every
+shipped scenario except ``paper.toml``, which keeps the paper's controller bit for bit, and, for ``--landmarks``,
+``wall.toml``). The options are module-level typer options so the commands share one definition (``compare``
+takes the arm's; ``simulate`` and ``run`` all of them).
 """
 
 from __future__ import annotations
@@ -33,10 +34,14 @@ HEADING = typer.Option(None, "--heading/--no-heading",
                        help="[base] heading_control: turn the base (at most [base] omega_max, 0.3 rad/s) to keep "
                        "the reference inside joint 1's sector (default: the scenario's; paper: off).")
 
+LANDMARKS = typer.Option(None, "--landmarks/--no-landmarks",
+                         help="[localisation] landmarks: correct the odometry from the laser against the scenario's "
+                         "known obstacles (issue 14; default: the scenario's; paper, wall: off).")
+
 #: flag name (the keyword of the command function) -> (scenario section, field)
 FIELDS = {"compensation": ("arm", "odometry_compensation"), "feedforward": ("arm", "feedforward"),
           "joint_ff": ("arm", "joint_ff"), "odom_blend": ("arm", "odom_blend_s"),
-          "heading": ("base", "heading_control")}
+          "heading": ("base", "heading_control"), "landmarks": ("localisation", "landmarks")}
 
 
 def overrides(**flags: bool | float | None) -> dict[str, dict]:

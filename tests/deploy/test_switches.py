@@ -52,3 +52,19 @@ def test_every_command_has_the_flags_and_refuses_a_bad_value_in_one_line(command
         assert flag in r.output, f"{command} --help lacks {flag}"
     r = CliRunner().invoke(app, [command, "--odom-blend", "-1", "--duration", "1"])
     assert r.exit_code == 2 and r.output.strip().splitlines()[-1].startswith("error: ArmParams.odom_blend_s")
+
+
+def test_the_landmarks_flag_switches_the_localisation_in_simulate_and_run(tmp_path):
+    """--no-landmarks turns the laser localisation of a scenario off (and --landmarks on), in-process and for the
+    children of `remanip run` alike (the file they are handed)."""
+    sc = resolve("tracking")
+    assert sc.params.localisation.landmarks
+    off = switches.apply(sc, landmarks=False)
+    assert not off.params.localisation.landmarks
+    assert dataclasses.replace(off.params.localisation, landmarks=True) == sc.params.localisation
+    assert switches.apply(resolve("paper"), landmarks=True).params.localisation.landmarks
+    f = scenario_file("tracking", switches.overrides(landmarks=False), tmp_path)
+    assert load(f) == dataclasses.replace(off, source=str(f))
+    for command in ("simulate", "run"):
+        r = CliRunner().invoke(app, [command, "--help"], terminal_width=200)
+        assert "--no-landmarks" in r.output, f"{command} --help lacks --landmarks/--no-landmarks"
