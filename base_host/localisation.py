@@ -15,9 +15,11 @@
 - ``PoseEst.matched`` names the landmarks fused since the previous estimate (scenario obstacle indices, for
   the telemetry's 3-D view), at most ``MAX_LANDMARKS`` of them.
 
-Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``matched`` landmark
-measurements fused, ``update_refused`` measurements the filter refused (singular or non-finite),
-``scan_late`` scans older than the last odometry sample, ``scan_unpaired`` scans dropped for want of odometry
+Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``estimates`` published,
+``estimates_coast`` those with no landmark fused since the previous one (the filter coasted over that odometry
+period: scans without a landmark, or no scan at all, a silent laser), ``matched`` landmark measurements fused,
+``update_refused`` measurements the filter refused (singular or non-finite), ``scan_late`` scans older than the
+last odometry sample, ``scan_unpaired`` scans dropped for want of odometry
 (held more than ``MAX_HELD`` or across an odometry gap longer than ``max_gap``), ``scan_fault`` malformed scans.
 """
 
@@ -145,6 +147,9 @@ class Localiser:
         x, y, th = (float(v) for v in self.ekf.pose)
         sd = np.sqrt(np.maximum(np.diag(self.ekf.P)[:3], 0.0))
         n, self._seen = self._seen, 0
+        self.counts["estimates"] += 1
+        if n == 0:
+            self.counts["estimates_coast"] += 1
         ids, self._ids = np.array(sorted(self._ids)[:MAX_LANDMARKS], dtype=float), set()
         return PoseEst(x=x, y=y, theta=wrap(th), odom_x=odom[0], odom_y=odom[1], odom_theta=odom[2],
                        std_x=float(sd[0]), std_y=float(sd[1]), std_theta=float(sd[2]), landmarks=n, matched=ids)

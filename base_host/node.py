@@ -21,7 +21,8 @@ topic                      direction  use
 odometry and publishes ``base/pose_est`` at every odometry sample; the arm coordination's r_b is then the
 corrected pose (``common.pose_correction``; raw odometry while the correction is missing or stale, counted
 ``pose_est_raw``; a correction jumping more than the gate is refused, ``pose_est_refused``). The filter's own
-counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark).
+counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark; ``loc_estimates_coast``:
+estimates with none fused since the previous one, a silent laser included).
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the

@@ -175,6 +175,7 @@ def test_the_filter_removes_the_drift_of_a_circle_landmark_with_noise_and_outlie
     assert odom_end > 0.08
     assert errs.max() < 0.01 and errs[-1] < 0.005, (errs.max(), errs[-1])
     assert loc.counts["matched"] > 150
+    assert loc.counts["estimates_coast"] <= 2 < loc.counts["estimates"], "fused estimates are not counted coasting"
     assert all(math.isfinite(v) for _, e in ests for v in (e.x, e.y, e.theta, e.std_x, e.std_theta))
 
 
@@ -211,6 +212,7 @@ def test_without_a_landmark_the_filter_coasts_on_odometry_and_says_so(cast, case
                                t_scan=(lambda t: False) if case == "silent_laser" else None)
     assert all(e.landmarks == 0 and e.matched.size == 0 for _, e in ests)
     assert loc.counts["matched"] == 0
+    assert loc.counts["estimates_coast"] == loc.counts["estimates"] == len(ests), "coasting is counted, laser or not"
     if case != "silent_laser":
         assert loc.counts["coast"] == loc.counts["scans"] > 0
     k, e = ests[-1]
