@@ -1,6 +1,6 @@
-"""The fault catalogue of the loopback mesh: bad input, duplicates, stamps, stale odometry, frozen and killed
-processes (registered in :data:`deploy.faults.registry.FAULTS`; see :mod:`deploy.faults.registry` for the
-expected behaviours).
+"""The fault catalogue of the loopback mesh: bad input, duplicates, stamps, stale odometry and scans, a silent laser
+under the localisation, frozen and killed processes (registered in :data:`deploy.faults.registry.FAULTS`; see
+:mod:`deploy.faults.registry` for the expected behaviours).
 
 Bad input goes out through the probe (``deploy.faults.probe``); its drops are read back from the health of
 every receiver (:data:`deploy.faults.check.RECEIVERS`) and its warnings from their logs.
@@ -15,7 +15,17 @@ from common.bus import STREAM_DROPS
 from common.scenario import load
 from common.topics import in_use
 from deploy.faults.actions import down, freeze, signalled
-from deploy.faults.check import BACKGROUND_STOPS, DROP_REASONS, RECEIVERS, SLOW_TOPICS, STALE, Trial, now
+from deploy.faults.check import (
+    BACKGROUND_STOPS,
+    DROP_REASONS,
+    RECEIVERS,
+    SLACK_S,
+    SLOW_TOPICS,
+    STALE,
+    Trial,
+    now,
+    sent_times,
+)
 from deploy.faults.inject import BAD_KINDS, OUT_OF_RANGE
 from deploy.faults.registry import fault
 
@@ -179,6 +189,53 @@ def scan_stale(T: Trial) -> None:
     T.unchanged("arm", ("odom_stale", "joint_state_lost"))
     T.recovered(t1, ("released", "tracking", "active"))
     T.ground_truth_safe(t0, now())
+
+
+@fault("laser silent 3 s (localisation)", "mesh", "the laser stops for 3 s (SIGUSR2) with the laser localisation "
+       "on: the filter coasts on odometry (every estimate fuses no landmark, counted loc_estimates_coast) and "
+       "base/pose_est keeps flowing, finite; the base stops on the stale scan (zero velocity within 1 s, at rest, "
+       "scan_stale); no contact; once the laser is back the filter fuses landmarks again")
+def laser_silent(T: Trial) -> None:
+    prm = load(T.sys.scenario).params
+    T.require(prm.localisation.landmarks, "the fault scenario has the laser localisation off")
+    t0, t1 = _dropout(T, "scan", 3.0)
+    T.base_zero()
+    T.rest(T.dl.stale + T.dl.settle, until=t1)
+    T.checkpoint()
+    T.rose("base", "scan_stale")  # (waits for the health after the checkpoint: the estimates are in by then)
+    T.rose("plant", "scan_withheld", 25)
+    tl = T.sys.probe_of("base").timeline
+    # a scan taken just before the injection is fused at the odometry sample after it: judged from then on
+    lead = 1.0 / prm.rates.odom_hz + 1.0 / prm.rates.scan_hz + SLACK_S
+    period = 1.0 / prm.rates.odom_hz
+    during = _sent_between(tl, "est", t0 + lead, t1, "base")
+    n_min = int((t1 - t0 - lead) / period * 0.8)
+    T.require(len(during) >= n_min, f"{len(during)} estimates while the laser was silent (expected >= {n_min})")
+    gaps = [b[0] - a[0] for a, b in zip(during, during[1:])]
+    T.require(max(gaps, default=0.0) <= 2 * period + SLACK_S, f"pose_est stopped for {max(gaps, default=0):.2f} s")
+    fused = [r["n"] for _, r in during if r["n"] > 0]
+    T.require(not fused, f"{len(fused)} estimates fused landmarks while the laser was silent")
+    finite = all(math.isfinite(v) for _, r in during for v in (r["x"], r["y"], r["th"], *r["sd"]))
+    T.require(finite, "a non-finite estimate")
+    T.note(f"{len(during)} estimates while silent, none with a landmark, longest gap {max(gaps, default=0):.2f} s")
+    T.rose("base", "loc_estimates_coast", len(during))
+    T.unchanged("arm", ("odom_stale", "joint_state_lost", "pose_est_refused", "pose_est_raw"))  # it kept its correction
+    T.unchanged("arm", tuple(f"base/pose_est:{r}" for r in DROP_REASONS))
+    T.recovered(t1, ("released", "tracking", "active"))
+    again: list[float] = []
+    end = now() + 3.0
+    while not again and now() < end:
+        again = [t for t, r in _sent_between(tl, "est", t1, now(), "base") if r["n"] > 0]
+        time.sleep(0.1)
+    if T.require(bool(again), "the filter fused no landmark in the 3 s after the laser came back and resumed"):
+        T.note(f"landmarks fused again {again[0] - t1:.2f} s after the laser came back")
+    T.ground_truth_safe(t0, now())
+
+
+def _sent_between(tl, kind: str, t_from: float, t_to: float, snd: str) -> list[tuple[float, dict]]:
+    """(sending time, record) of ``snd``'s records of ``kind`` sent in [t_from, t_to] (the probe's clock)."""
+    near = tl.get(kind, since=t_from - 5.0, until=t_to + 5.0, snd=snd)
+    return [(t, r) for r, t in zip(near, sent_times(near)) if t_from <= t <= t_to]
 
 
 @fault("frozen odometry", "mesh", "the plant re-sends one odometry sample, freshly stamped, for 3 s (SIGRTMIN): fresh "

@@ -7,7 +7,8 @@ profile) and
 - **observes**: one JSON object per line on stdout, ``t`` its arrival on ``time.monotonic()`` (one
   clock for every namespace of the machine, so two probes' records compare directly): ``truth``
   (plant time ``pt``, base pose, speed ``v``, clearance ``clr``, ``contact``, ``braked``, ``q``),
-  ``ref`` (s, C, done), ``cmd`` (vx, vy), ``odom``, ``health`` (node, counters ``c``), ``alive``
+  ``ref`` (s, C, done), ``cmd`` (vx, vy), ``odom``, ``est`` (``base/pose_est``: x, y, th, landmarks ``n``,
+  standard deviations ``sd``), ``health`` (node, counters ``c``), ``alive``
   (liveliness token up or down). Each carries the message's sender ``snd``, ``seq`` and incarnation ``inc``
   (one per process of the sender). It reads the
   raw payloads, so it sees each message as sent, before any receive rule (duplicates included);
@@ -43,7 +44,7 @@ from common.errors import MessageError
 from common.messages import decode, message_type
 from common.zenoh_bus import key_expr
 
-OBSERVED = ("plant/truth", "arm/gripper_ref", "base/cmd_vel", "plant/odom", "plant/scan")
+OBSERVED = ("plant/truth", "arm/gripper_ref", "base/cmd_vel", "plant/odom", "plant/scan", "base/pose_est")
 HEALTH_OF = ("plant", "arm", "base", "telemetry")
 RING = 16  #: real messages remembered per topic, for replay and forge
 FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
@@ -66,6 +67,9 @@ def _record(topic: str, m: Any, t: float) -> dict | None:
         return {"k": "cmd", **h, "vx": m.vx, "vy": m.vy}
     if topic == "plant/odom":
         return {"k": "odom", **h, "x": m.x, "y": m.y, "th": m.theta}
+    if topic == "base/pose_est":
+        return {"k": "est", **h, "x": m.x, "y": m.y, "th": m.theta, "n": m.landmarks,
+                "sd": [m.std_x, m.std_y, m.std_theta]}
     if topic.endswith("/health"):
         return {"k": "health", **h, "node": m.node, "c": m.counters}
     return None

@@ -20,7 +20,9 @@ in network namespaces: partitions, delay and jitter, stalls, router crashes; los
 
 The workload (:data:`SCENARIO_TOML`): a 10 m line past three small obstacles with a brisk reference, so the
 base is moving (0.07 to 0.1 m/s) when a fault hits, and R_L kept 0.1 m above the base's radius, so that
-contact is a fault and not a near miss; about 130 s to complete.
+contact is a fault and not a near miss; about 130 s to complete. The laser localisation is on (the obstacles are
+its landmarks), so every fault also hits ``base/pose_est`` and the correction the arm and the base apply; without
+it the odometry's drift (14 cm at the end of the line) would put the true gripper error at about 80 mm RMS.
 """
 
 from __future__ import annotations
@@ -70,6 +72,9 @@ base = [0.0, -0.6, 0.0]
 v_ref = 0.1
 R_L = 0.4
 R_U = 0.7
+
+[localisation]
+landmarks = true  # the laser localisation against the three obstacles, as in the shipped scenarios (issue 14)
 """
 
 

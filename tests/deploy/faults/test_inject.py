@@ -144,6 +144,22 @@ def test_the_fault_scenario_keeps_a_margin_between_the_field_and_contact(tmp_pat
         assert o.distance(np.array([o.centre[0], y_track])) < P.R_U, o
 
 
+def test_the_fault_scenario_runs_the_laser_localisation_and_the_probe_sees_its_estimates(tmp_path):
+    """The workload has the localisation on (so base/pose_est is published, and the bad-input row floods it too),
+    and the probe turns an estimate into an ``est`` record with its landmark count."""
+    from common.messages import PoseEst
+    from common.topics import in_use
+    from deploy.faults.probe import OBSERVED, _record
+
+    params = load(write_scenario(tmp_path)).params
+    assert params.localisation.landmarks and in_use("base/pose_est", params)
+    assert "base/pose_est" in OBSERVED
+    m = PoseEst(1.0, 2.0, 0.5, 1.1, 2.1, 0.4, 0.01, 0.02, 0.003, landmarks=2, seq=4, stamp=9.0, sender="base")
+    rec = _record("base/pose_est", m, 10.0)
+    assert rec == {"k": "est", "t": 10.0, "st": 9.0, "snd": "base", "seq": 4, "x": 1.0, "y": 2.0, "th": 0.5, "n": 2,
+                   "sd": [0.01, 0.02, 0.003]}
+
+
 def test_the_catalogue_covers_every_layout_and_selection_names_the_unknown():
     assert {f.layout for f in FAULTS.values()} == set(LAYOUTS)
     assert all(f.expected and f.name for f in FAULTS.values())
