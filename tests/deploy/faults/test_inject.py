@@ -154,10 +154,11 @@ def test_the_fault_scenario_runs_the_laser_localisation_and_the_probe_sees_its_e
     params = load(write_scenario(tmp_path)).params
     assert params.localisation.landmarks and in_use("base/pose_est", params)
     assert "base/pose_est" in OBSERVED
-    m = PoseEst(1.0, 2.0, 0.5, 1.1, 2.1, 0.4, 0.01, 0.02, 0.003, landmarks=2, seq=4, stamp=9.0, sender="base")
+    m = PoseEst(1.0, 2.0, 0.5, 1.1, 2.1, 0.4, 0.01, 0.02, 0.003, landmarks=2, seq=4, stamp=9.0, sender="base",
+                inc=77)
     rec = _record("base/pose_est", m, 10.0)
-    assert rec == {"k": "est", "t": 10.0, "st": 9.0, "snd": "base", "seq": 4, "x": 1.0, "y": 2.0, "th": 0.5, "n": 2,
-                   "sd": [0.01, 0.02, 0.003]}
+    assert rec == {"k": "est", "t": 10.0, "st": 9.0, "snd": "base", "seq": 4, "inc": 77, "x": 1.0, "y": 2.0,
+                   "th": 0.5, "n": 2, "sd": [0.01, 0.02, 0.003]}
 
 
 def test_the_catalogue_covers_every_layout_and_selection_names_the_unknown():
