@@ -45,7 +45,9 @@ DAYS = 30  #: [days] validity of the test certificates
 
 #: subject -> (topics it publishes, topics it subscribes to); ``*`` is any one chunk. From the topic table
 #: (common.topics): a node publishes its own topics (``<node>/*``) and subscribes to what it receives; the telemetry
-#: bridge publishes its health and reads everything; the launcher only reads
+#: bridge publishes its health and reads everything; the launcher only reads. A subject that publishes is also told
+#: of every subscription the router admitted (egress ``declare_subscriber`` on ``remanip/*/**``, the template's
+#: ``matching`` rule), wildcard ones included: without that its session drops what only a wildcard subscriber wants
 ACCESS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     **{n: ((f"{n}/*",), subscriptions(n)) for n in TOPIC_NODES},
     TELEMETRY: ((f"{TELEMETRY}/health",), ("**",)),

@@ -118,9 +118,13 @@ def test_access_control_grants_exactly_the_topic_table(tmp_path):
         for topic in topics:
             key, may_pub, may_sub = f"remanip/{ROBOT}/{topic}", _may(pubs, topic), _may(subs, topic)
             assert allowed(acl, cn, "put", "ingress", key) == may_pub, (cn, "publish", topic)
-            assert allowed(acl, cn, "declare_subscriber", "egress", key) == may_pub, (cn, "matching", topic)
+            assert allowed(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", topic)
             assert allowed(acl, cn, "declare_subscriber", "ingress", key) == may_sub, (cn, "subscribe", topic)
             assert allowed(acl, cn, "put", "egress", key) == may_sub, (cn, "receive", topic)
+        for wild in ("**", "*/health", "plant/*"):  # a publisher is told of wildcard subscriptions too (a reader
+            # of remanip/<robot>/** got no health when the rule was on the node's own keys: zenoh judges inclusion)
+            key = f"remanip/{ROBOT}/{wild}"
+            assert allowed(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", wild)
         for other in NODES:  # its own liveliness token only; everyone's in view
             assert allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (other == cn)
             assert allowed(acl, cn, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/{other}")
@@ -186,6 +190,18 @@ def probe_intruder(kind: str, certs: str, rogue: str, port: str, seconds: str, m
         x.undeclare()
     s.close()
     return {"opened": True, "links": links, "sent": n, "received": dict(got)}
+
+
+def probe_reader(subject: str, certs: str, seconds: str) -> dict:
+    """A raw Zenoh session on ``subject``'s rendered profile that subscribes to ``remanip/<robot>/**`` for
+    ``seconds``, as a late joiner of docs/messages.md does: how many messages it heard on each key."""
+    got: Counter = Counter()
+    prefix = len(f"remanip/{ROBOT}/")
+    with zenoh.open(zenoh.Config.from_file(str(Path(certs) / f"{subject}.json5"))) as s:
+        sub = s.declare_subscriber(f"remanip/{ROBOT}/**", lambda smp: got.update([str(smp.key_expr)[prefix:]]))
+        time.sleep(float(seconds))
+        sub.undeclare()
+    return {"received": dict(got)}
 
 
 def _told_to_stop(timeout: float) -> bool:
@@ -296,6 +312,9 @@ def _stop(p: subprocess.Popen) -> int:
     return p.returncode
 
 
+PLANT_SCENARIO = "line"  #: the scenario of the plant of :func:`secured`
+
+
 @pytest.fixture(scope="module")
 def secured(tmp_path_factory):
     """Certificates, a rogue CA, a router and a real plant on the secure profile; yields (certs, rogue, port)."""
@@ -309,13 +328,32 @@ def secured(tmp_path_factory):
     plant = None
     try:
         _wait_line(router, "routing", 30)
-        plant = _spawn([*CLI, "plant", "--scenario", "line", "--zenoh", str(files["plant"])], "plant")
+        plant = _spawn([*CLI, "plant", "--scenario", PLANT_SCENARIO, "--zenoh", str(files["plant"])], "plant")
         _wait_line(plant, "running", 60)
         yield certs, rogue, port
     finally:
         for p in (plant, router):
             if p is not None:
                 _stop(p)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(60)
+def test_a_reader_of_everything_gets_every_topic_the_plant_publishes(secured):
+    """An observer subscribing to ``remanip/<robot>/**`` (the launcher's certificate, as a late joiner does) while
+    nobody else subscribes to anything: it hears every topic the plant publishes, its health included. With the
+    matching rule on each node's own keys it heard nothing at all (the router judges a declaration by inclusion,
+    never told the plant of ``remanip/<robot>/**``, and the plant's session dropped its own puts); in a full run
+    only the topics some node or the launcher subscribed to by name came through, so never ``<node>/health``."""
+    from common.topics import HEALTH, TABLE
+    from deploy.scenarios import resolve
+
+    certs, _, _ = secured
+    params = resolve(PLANT_SCENARIO).params
+    expected = {t.key for t in (*TABLE, *HEALTH) if t.publisher == "plant" and t.in_use(params)}
+    got = _result(_probe("reader", "launcher", str(certs), "3"))["received"]
+    assert expected <= set(got), f"a reader of ** missed {sorted(expected - set(got))} of the plant's topics: {got}"
+    assert got["plant/joint_state"] > 1000 and got["plant/health"] >= 1, got
 
 
 INTRUDERS = [("rogue", "client"), ("rogue", "peer"), ("none", "client"), ("tcp", "client"),
@@ -491,5 +529,5 @@ def test_remanip_run_secure_runs_the_system_through_the_access_control(tmp_path)
 
 if __name__ == "__main__":
     which, *args = sys.argv[1:]
-    out = probe_intruder(*args) if which == "intruder" else probe_node(*args)
+    out = {"intruder": probe_intruder, "reader": probe_reader}.get(which, probe_node)(*args)
     print(json.dumps(out), flush=True)
