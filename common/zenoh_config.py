@@ -29,22 +29,23 @@ the default transport, a 1 kHz publisher whose transmit thread is starved (a loa
 fills the two-batch queue and, after waiting 1 ms inside ``put``, drops: 26 of 28 soaks lost
 joint states and torques (up to 19 % of the joint states), and the plant stalled in ``put``; in
 the low-latency transport the caller writes the socket itself, and 10 of 10 soaks lost nothing.
-``lowlatency=True`` applies the same keys to any profile (two-host, secured), where they are
-off unless asked for. Measured with ``python -m deploy.bench.bench_bus`` on the
+``lowlatency=True`` applies the same keys to any profile (the two-host one, where they are off unless
+asked for). Measured with ``python -m deploy.bench.bench_bus`` on the
 shared 2-core VM, over four runs: the median two-process round trip of raw Zenoh bytes
 drops by 13 to 34 %, that of the full ZenohBus path (codec and validation on both sides
 included) by 7 to 20 %; p99 is usually lower too. Caveats (zenoh 1.10): a link between a
 low-latency and a normal peer opens, but as a normal transport without QoS, so use the
 setting on every process; and ``session.info.transports()`` / ``links()`` panic in this
-mode (remanip never calls them). On in the mesh profile; off in the shipped JSON5 files
-of the two-host and secured profiles unless ``--lowlatency``.
+mode (remanip never calls them). On in the mesh profile and in the secured profile's templates
+(``deploy/run/zenoh/secure/``: through its router the queued transport lost 2 to 4 % of the plant's streams to
+late joiners, docs/reliability.md); off in the two-host profile's files unless ``--lowlatency``.
 
 **An outside session must use the same transport** (:data:`JOINER`: low-latency on, QoS off). One with
 Zenoh's defaults (QoS on) still connects, but its links to the mesh are negotiated down to the universal
 transport *without* QoS, and in zenoh 1.10.2 the sending side of such a link stops for good within 0 to 4 s
 of the first message (silently: the publisher still reports a match): measured, 4 to 7 of 8 late joins
 stalled, with remanip or with a raw zenoh publisher alike (``python -m deploy.bench.bench_join_raw``), while
-low-latency at both ends stalled in 0 of 8, and QoS on at both ends (the two-host and secured profiles'
+low-latency at both ends stalled in 0 of 8, and QoS on at both ends (the two-host profile's
 default) in 0 of 8. docs/reliability.md, "A late joiner got nothing".
 
 ``deploy/run/zenoh/peer.json5`` is this default profile written out as a file (the plant's

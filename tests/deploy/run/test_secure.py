@@ -32,6 +32,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from common.zenoh_config import LOWLATENCY
 from deploy.run.secure import ACCESS, NODES, make_ca, make_cert, make_certs, render, setup
 
 HERE = Path(__file__).resolve()
@@ -79,6 +80,9 @@ def test_rendered_profiles_load_and_point_at_the_certificates(tmp_path):
         side = "listen" if name == "router" else "connect"
         assert Path(tls[f"{side}_certificate"]) == tmp_path.resolve() / f"{name}.pem"
         assert json.loads(cfg.get_json(f"{side}/endpoints")) == ["tls/127.0.0.1:17999"]
+        # every process of the profile on the low-latency transport (the queued one dropped through the router;
+        # a mismatch is the universal transport without QoS, which stalls: docs/reliability.md)
+        assert {k: json.loads(cfg.get_json(k)) for k in LOWLATENCY} == LOWLATENCY, name
         if name != "router":
             assert json.loads(cfg.get_json("mode")) == "client"  # no peer links past the router
             assert json.loads(cfg.get_json("listen/endpoints")) == []
