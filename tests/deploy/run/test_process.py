@@ -60,6 +60,17 @@ def test_shipped_profiles_resolve_by_name_and_unknown_ones_are_refused(tmp_path)
         resolve_profile("no_such_profile")
 
 
+def test_the_two_host_routers_queue_16_batches_of_data():
+    """Both routers of the two-host profile keep 16 data batches per link (with Zenoh's default 2, 6 of 20 late joins
+    got every topic whole, with 16, 16 of 20: docs/reliability.md, "A late joiner got nothing")."""
+    import zenoh
+
+    for name in ("router_rt", "router_linux"):
+        cfg = zenoh.Config.from_file(str(resolve_profile(f"two_host/{name}")))
+        assert cfg.get_json("transport/link/tx/queue/size/data") == "16", name
+        assert cfg.get_json("transport/link/tx/lease") == "3000", name
+
+
 def test_bus_options_round_trip_through_the_command_line():
     from typer.testing import CliRunner
 
