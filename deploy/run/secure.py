@@ -253,3 +253,28 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def allows(acl: dict, cn: str, message: str, flow: str, key: str) -> bool:
+    """Whether a router's access control ``acl`` (its ``access_control`` section, allow rules only) lets the subject
+    with certificate common name ``cn`` do ``message`` on ``key`` in ``flow``, as Zenoh judges it: a rule of one of
+    the subject's policies whose key expression *includes* ``key``; else the default permission. The tests of both
+    secured profiles check the generated rules against the topic table with it."""
+    import zenoh
+
+    subjects = {s["id"] for s in acl["subjects"] if cn in s.get("cert_common_names", [])}
+    rules = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
+    ke = zenoh.KeyExpr(key)
+    for r in acl["rules"]:
+        if r["id"] in rules and message in r["messages"] and flow in r.get("flows", ["ingress", "egress"]):
+            if any(zenoh.KeyExpr(k).includes(ke) for k in r["key_exprs"]):
+                return r["permission"] == "allow"
+    return acl["default_permission"] == "allow"
+
+
+def listed(patterns, topic: str, robot: str) -> bool:
+    """Whether ``topic`` (after ``remanip/<robot>/``) is one of ``patterns`` (topics, wildcards allowed)."""
+    import zenoh
+
+    key = zenoh.KeyExpr(f"remanip/{robot}/{topic}")
+    return any(zenoh.KeyExpr(f"remanip/*/{p}").includes(key) for p in patterns)

@@ -33,7 +33,7 @@ import pytest
 import zenoh
 
 from common.zenoh_config import LOWLATENCY
-from deploy.run.secure import ACCESS, NODES, make_ca, make_cert, make_certs, render, setup
+from deploy.run.secure import ACCESS, NODES, allows, listed, make_ca, make_cert, make_certs, render, setup
 
 HERE = Path(__file__).resolve()
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
@@ -94,24 +94,6 @@ def _acl(tmp_path: Path) -> dict:
     return json.loads(zenoh.Config.from_file(str(setup(tmp_path)["router"])).get_json("access_control"))
 
 
-def allowed(acl: dict, cn: str, message: str, flow: str, key: str) -> bool:
-    """Whether ``acl`` lets subject ``cn`` do ``message`` on ``key`` in ``flow`` (default deny)."""
-    subjects = {s["id"] for s in acl["subjects"] if cn in s.get("cert_common_names", [])}
-    rules = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
-    ke = zenoh.KeyExpr(key)
-    for r in acl["rules"]:
-        if r["id"] in rules and message in r["messages"] and flow in r.get("flows", ["ingress", "egress"]):
-            if any(zenoh.KeyExpr(k).includes(ke) for k in r["key_exprs"]):
-                return r["permission"] == "allow"
-    return acl["default_permission"] == "allow"
-
-
-def _may(patterns, topic: str) -> bool:
-    """Whether ``topic`` is one of ``patterns`` (topics after remanip/<robot>/, wildcards allowed)."""
-    key = zenoh.KeyExpr(f"remanip/{ROBOT}/{topic}")
-    return any(zenoh.KeyExpr(f"remanip/*/{p}").includes(key) for p in patterns)
-
-
 def test_access_control_grants_exactly_the_topic_table(tmp_path):
     from common.messages import TOPICS
 
@@ -120,23 +102,23 @@ def test_access_control_grants_exactly_the_topic_table(tmp_path):
     topics = [*TOPICS, *(f"{n}/health" for n in NODES)]
     for cn, (pubs, subs) in ACCESS.items():
         for topic in topics:
-            key, may_pub, may_sub = f"remanip/{ROBOT}/{topic}", _may(pubs, topic), _may(subs, topic)
-            assert allowed(acl, cn, "put", "ingress", key) == may_pub, (cn, "publish", topic)
-            assert allowed(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", topic)
-            assert allowed(acl, cn, "declare_subscriber", "ingress", key) == may_sub, (cn, "subscribe", topic)
-            assert allowed(acl, cn, "put", "egress", key) == may_sub, (cn, "receive", topic)
+            key, may_pub, may_sub = f"remanip/{ROBOT}/{topic}", listed(pubs, topic, ROBOT), listed(subs, topic, ROBOT)
+            assert allows(acl, cn, "put", "ingress", key) == may_pub, (cn, "publish", topic)
+            assert allows(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", topic)
+            assert allows(acl, cn, "declare_subscriber", "ingress", key) == may_sub, (cn, "subscribe", topic)
+            assert allows(acl, cn, "put", "egress", key) == may_sub, (cn, "receive", topic)
         for wild in ("**", "*/health", "plant/*"):  # a publisher is told of wildcard subscriptions too (a reader
             # of remanip/<robot>/** got no health when the rule was on the node's own keys: zenoh judges inclusion)
             key = f"remanip/{ROBOT}/{wild}"
-            assert allowed(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", wild)
+            assert allows(acl, cn, "declare_subscriber", "egress", key) == bool(pubs), (cn, "matching", wild)
         for other in NODES:  # its own liveliness token only; everyone's in view
-            assert allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (other == cn)
-            assert allowed(acl, cn, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/{other}")
+            assert allows(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (other == cn)
+            assert allows(acl, cn, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/{other}")
     for cn in ("router", "intruder", "base2", ""):
-        assert not any(allowed(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in MESSAGES for f in ("ingress", "egress")
+        assert not any(allows(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in MESSAGES for f in ("ingress", "egress")
                        for t in topics)
-    assert not allowed(acl, "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
-    assert not allowed(acl, "plant", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
+    assert not allows(acl, "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
+    assert not allows(acl, "plant", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
 
 
 # ---------------------------------------------------------------- probes (this file as a script)
@@ -388,7 +370,7 @@ def test_no_intruder_moves_the_base_or_reads_telemetry(secured):
             n = r["received"].get(key, 0)
             assert (n > 0) == (key in rights), f"{kind} received {n} on {key}: {r}"
         everything = {k[3:] for k in r["received"] if k.startswith("** ")}  # all it heard, whatever it asked
-        assert all(_may(ACCESS[kind][1], k) for k in everything), f"{kind} heard {everything}"
+        assert all(listed(ACCESS[kind][1], k, ROBOT) for k in everything), f"{kind} heard {everything}"
         assert "base/cmd_vel" not in everything and "arm/joint_torque" not in everything
 
     assert seen["truth"] > 50, seen  # the legitimate observer does get the telemetry

@@ -19,30 +19,13 @@ import zenoh
 from common.errors import BusError
 from common.topics import HEALTH, HOST, TABLE, hosted
 from deploy.run import secure_two_host as s2
-from deploy.run.secure import ACCESS, LAUNCHER, ca_dir
+from deploy.run.secure import ACCESS, LAUNCHER, allows, ca_dir, listed
 
 ROBOT = "xr4000"
 TOPICS = [t.key for t in (*TABLE, *HEALTH)]
 #: what the inter-host link carries, written out: the 1 kHz joint state and torques stay on the rt host
 RT_TO_LINUX = {"plant/odom", "plant/scan", "arm/gripper_ref", "plant/truth", "plant/health", "arm/health"}
 LINUX_TO_RT = {"base/cmd_vel", "base/pose_est"}
-
-
-def allowed(acl: dict, cn: str, message: str, flow: str, key: str) -> bool:
-    """Whether ``acl`` lets subject ``cn`` do ``message`` on ``key`` in ``flow`` (default deny; allow rules only)."""
-    subjects = {s["id"] for s in acl["subjects"] if cn in s.get("cert_common_names", [])}
-    rules = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
-    ke = zenoh.KeyExpr(key)
-    for r in acl["rules"]:
-        if r["id"] in rules and message in r["messages"] and flow in r.get("flows", ["ingress", "egress"]):
-            if any(zenoh.KeyExpr(k).includes(ke) for k in r["key_exprs"]):
-                return r["permission"] == "allow"
-    return acl["default_permission"] == "allow"
-
-
-def _may(patterns, topic: str) -> bool:
-    key = zenoh.KeyExpr(f"remanip/{ROBOT}/{topic}")
-    return any(zenoh.KeyExpr(f"remanip/*/{p}").includes(key) for p in patterns)
 
 
 @pytest.fixture(scope="module")
@@ -71,17 +54,17 @@ def test_each_router_grants_the_other_router_only_the_link(made):
         assert acl["enabled"] and acl["default_permission"] == "deny"
         for topic in TOPICS:
             key = f"remanip/{ROBOT}/{topic}"
-            assert allowed(acl, far, "put", "ingress", key) == (topic in sent), (host, far, "send", topic)
-            assert allowed(acl, far, "declare_subscriber", "egress", key) == (topic in sent), (host, "matching", topic)
-            assert allowed(acl, far, "declare_subscriber", "ingress", key) == (topic in received), (host, topic)
-            assert allowed(acl, far, "put", "egress", key) == (topic in received), (host, far, "receive", topic)
+            assert allows(acl, far, "put", "ingress", key) == (topic in sent), (host, far, "send", topic)
+            assert allows(acl, far, "declare_subscriber", "egress", key) == (topic in sent), (host, "matching", topic)
+            assert allows(acl, far, "declare_subscriber", "ingress", key) == (topic in received), (host, topic)
+            assert allows(acl, far, "put", "egress", key) == (topic in received), (host, far, "receive", topic)
         for topic in ("plant/joint_state", "arm/joint_torque"):  # the 1 kHz loop never crosses
-            assert not allowed(acl, far, "put", "egress", f"remanip/{ROBOT}/{topic}")
-            assert not allowed(acl, far, "put", "ingress", f"remanip/{ROBOT}/{topic}")
+            assert not allows(acl, far, "put", "egress", f"remanip/{ROBOT}/{topic}")
+            assert not allows(acl, far, "put", "ingress", f"remanip/{ROBOT}/{topic}")
         far_procs = [*hosted(s2.other(host)), *([LAUNCHER] if host == "rt" else [])]
         for n in (*hosted("rt"), *hosted("linux"), LAUNCHER):  # tokens: the far host's processes only
-            assert allowed(acl, far, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{n}") == (n in far_procs)
-        assert allowed(acl, far, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/plant")
+            assert allows(acl, far, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{n}") == (n in far_procs)
+        assert allows(acl, far, "liveliness_token", "egress", f"remanip/{ROBOT}/alive/plant")
 
 
 def test_each_router_grants_its_own_processes_their_table_rights_and_no_one_else_anything(made):
@@ -94,25 +77,26 @@ def test_each_router_grants_its_own_processes_their_table_rights_and_no_one_else
             pubs, subs = ACCESS[cn]
             for topic in TOPICS:
                 key = f"remanip/{ROBOT}/{topic}"
-                assert allowed(acl, cn, "put", "ingress", key) == _may(pubs, topic), (host, cn, "publish", topic)
-                assert allowed(acl, cn, "declare_subscriber", "egress", key) == _may(pubs, topic), (host, cn, topic)
-                assert allowed(acl, cn, "declare_subscriber", "ingress", key) == _may(subs, topic), (host, cn, topic)
-                assert allowed(acl, cn, "put", "egress", key) == _may(subs, topic), (host, cn, "receive", topic)
+                may_pub, may_sub = listed(pubs, topic, ROBOT), listed(subs, topic, ROBOT)
+                assert allows(acl, cn, "put", "ingress", key) == may_pub, (host, cn, "publish", topic)
+                assert allows(acl, cn, "declare_subscriber", "egress", key) == may_pub, (host, cn, topic)
+                assert allows(acl, cn, "declare_subscriber", "ingress", key) == may_sub, (host, cn, topic)
+                assert allows(acl, cn, "put", "egress", key) == may_sub, (host, cn, "receive", topic)
             for other in (*hosted("rt"), *hosted("linux")):
-                assert allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (
+                assert allows(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{other}") == (
                     other == cn)
         strangers = [n for n in (*hosted("rt"), *hosted("linux"), LAUNCHER) if n not in mine]
         strangers += [s2.ROUTERS[host], "router", "intruder", ""]  # its own name, the single-host router, anyone
         for cn in strangers:  # e.g. the telemetry bridge's certificate used on the rt router: nothing at all
-            assert not any(allowed(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in ("put", "declare_subscriber")
+            assert not any(allows(acl, cn, m, f, f"remanip/{ROBOT}/{t}") for m in ("put", "declare_subscriber")
                            for f in ("ingress", "egress") for t in TOPICS), (host, cn)
-            assert not allowed(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{cn or 'x'}")
+            assert not allows(acl, cn, "liveliness_token", "ingress", f"remanip/{ROBOT}/alive/{cn or 'x'}")
     for host in s2.HOSTS:  # a node certificate counts only on its host's loopback; the other router's on any link
         far = s2.ROUTERS[s2.other(host)]
         for sub in acls[host]["subjects"]:
             assert sub.get("interfaces") == (None if sub["id"] == far else ["lo"]), (host, sub)
-    assert not allowed(acls["rt"], "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
-    assert not allowed(acls["rt"], "router_linux", "put", "ingress", f"remanip/{ROBOT}/arm/joint_torque")
+    assert not allows(acls["rt"], "telemetry", "put", "ingress", f"remanip/{ROBOT}/base/cmd_vel")
+    assert not allows(acls["rt"], "router_linux", "put", "ingress", f"remanip/{ROBOT}/arm/joint_torque")
 
 
 def test_profiles_are_tls_only_in_the_port_layout(made):
