@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -59,6 +60,12 @@ def test_close_kills_what_still_runs_in_the_namespaces():
     h = netns.TwoHosts().create()
     p = subprocess.Popen(h.argv("rt", ["sleep", "600"]))
     try:
+        # `ip netns exec` enters the namespace a moment after it starts: close() kills what runs *in* it, so wait
+        # for that (seen in CI: closed first, the process was not yet listed, and ran on outside)
+        deadline = time.monotonic() + 10.0
+        while str(p.pid) not in subprocess.run(["ip", "netns", "pids", h.rt.ns], capture_output=True,
+                                                text=True).stdout.split() and time.monotonic() < deadline:
+            time.sleep(0.01)
         h.close()
         assert p.wait(10) == -9
         assert h.rt.ns not in _listed()
