@@ -54,6 +54,9 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
   base that has moved on (seen: the reference then fell behind the base, where joint 1's limits keep the arm
   from reaching, and the IK failed at 65 Hz for good);
+- so does the arm when the *plant* restarts (a joint state of a newer incarnation of its sender, ``plant_restart``):
+  the robot is back at its start pose, its gripper near p(0), and the reference it held stands metres away
+  (seen in CI: s = 0.438, the base crawling towards it at 0.15 m/s, the IK refusing for over 10 s);
 - resuming to track after the brakes, and once after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
   measured pose (set-points = measured q), counted as ``reseed``; refused for ``BLOCKED_AFTER_S``, the arm is
@@ -109,6 +112,7 @@ _ZERO6 = (0.0,) * 6
 #: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
 #: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
 RESUME_TOL = 0.25
+MAX_SENDERS = 8  #: joint-state senders whose incarnation the arm follows (a restarted plant, _plant_restart)
 
 
 class ArmNode(Node):
@@ -154,6 +158,8 @@ class ArmNode(Node):
         self._t_cart: float | None = None
         self.ik_block = IkBlock(RESEED_AFTER_S, BLOCKED_AFTER_S)  #: the IK's refusal episode (reseed, ik_blocked)
         self._taken_up = False  #: whether s was taken up from the measured gripper (the first step with a pose)
+        #: joint-state sender -> its last incarnation seen (a newer one: the plant restarted), at most MAX_SENDERS
+        self._js_inc: dict[str, int] = {}
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
         else:
@@ -227,6 +233,7 @@ class ArmNode(Node):
             self.count("wait_joint_state")  # Cartesian ticks spent waiting for the first joint state
             self._brake()
             return
+        self._plant_restart(js)
         js_age = self._js_fresh.age(now)
         if js_age > self.arm.js_brake_s:
             self._enter("brake", "joint_state_lost")
@@ -307,6 +314,23 @@ class ArmNode(Node):
             self.count("laps")
         self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap,
                                     t_plant=js.stamp))
+
+    def _plant_restart(self, js: JointState) -> None:
+        """A joint state from a newer incarnation of a sender already heard: the robot was restarted (at its start
+        pose): the path is taken up anew where the gripper stands (as by a restarted arm), the command restarts
+        from the measured pose; counted ``plant_restart``."""
+        sender, inc = js.sender, js.inc  # type: ignore[attr-defined]
+        last = self._js_inc.get(sender)
+        if last is None:
+            if len(self._js_inc) < MAX_SENDERS:  # forged senders cannot grow the table without bound
+                self._js_inc[sender] = inc
+            return
+        if inc > last:
+            self._js_inc[sender] = inc
+            self.count("plant_restart")
+            self._taken_up = False
+            self.ik_block.reset()
+            self._reseed(js)
 
     def _reseed(self, js: JointState) -> None:
         """Restart the Cartesian command from the measured pose: set-points = measured q, r_g,cmd from them."""

@@ -339,7 +339,8 @@ def kill_base(T: Trial) -> None:
 
 
 @fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
-       "velocity; restarted (at the scenario's start pose), control resumes")
+       "velocity; restarted (at the scenario's start pose), the arm takes the path up where the gripper now stands "
+       "(plant_restart) and control resumes")
 def kill_plant(T: Trial) -> None:
     t0, t1 = down(T, "plant", 2.0)
     T.base_zero()
@@ -347,6 +348,8 @@ def kill_plant(T: Trial) -> None:
     T.rose("arm", "joint_state_lost")
     T.rose("base", STALE, label="stale inputs")
     T.recovered(t1, ("alive", "released", "tracking", "active"))
+    T.checkpoint()
+    T.rose("arm", "plant_restart")
     T.ground_truth_safe(t0, now())
 
 

@@ -322,6 +322,32 @@ def test_an_arm_started_with_its_gripper_on_the_path_takes_it_up_there():
 
 
 @pytest.mark.timeout(60)
+def test_a_restarted_plant_back_at_its_start_pose_is_taken_up_where_its_gripper_stands():
+    """kill -9 of the plant, restarted: the robot is back at its start pose (gripper at p(0)) while the arm held
+    s = 0.4; the arm takes the path up anew from the gripper (plant_restart), as a restarted arm does, instead of
+    driving the command at a reference that now stands far away (CI: IK refusing for 10 s and more)."""
+    sc = _scenario(v_ref=0.02)
+    rig = Rig(sc)
+    rig.run(11.0)
+    s_held = rig.ref.value.s
+    assert s_held > 0.3 and "plant_restart" not in rig.arm.counters
+    rig.plant.js_on = rig.plant.odom_on = False  # the plant process is gone ...
+    rig.run(13.0)
+    assert rig.arm.mode == "brake"
+    fresh = Plant(rig.clock, rig.hub.view("plant"), sc, _q0(sc))  # ... and restarted: a new incarnation
+    rig.plant = fresh
+    run_virtual(rig.clock, [fresh], 14.0)
+    assert rig.ref.value.s < 0.05  # from where the gripper stands, not from s = 0.4
+    assert rig.arm.counters["plant_restart"] == 1
+    t0 = rig.clock.now()
+    rig.run(t0 + 5.0)
+    t, s, C, e = rig.arrays(t0=t0 + 1.0)
+    assert (C > 0).all() and s[-1] > s[0] + 0.1  # tracking again, at once
+    assert e.max() < 0.01
+    assert rig.arm.counters["plant_restart"] == 1  # the old plant's silence and its successor's stream: one restart
+
+
+@pytest.mark.timeout(60)
 def test_an_unreachable_reference_is_clamped_never_nan():
     path = Line((1.0, 0.0, 0.1), (1.2, 0.0, 0.1))  # beyond the 0.877 m reach from a base at rest
     rig = Rig(_scenario(path=path), q0=ik.Q_HOME)
