@@ -97,10 +97,16 @@ def _replay(T: Trial, back: int) -> None:
     pr = S.probe_of("plant")
     T.mark()
     pr.command("replay", topics=list(REPLAYED), back=back, n=N_REPLAY, fresh=True)
+    _counted_by_every_receiver(T, ("duplicate", "reordered"), "dup/reord")
+
+
+def _counted_by_every_receiver(T: Trial, reasons: tuple[str, ...], label: str) -> None:
+    """Every receiver of every replayed topic counted the ``N_REPLAY`` copies as dropped for one of ``reasons``;
+    the live slow streams lost nothing."""
     T.checkpoint()
     for topic in REPLAYED:
         for node in RECEIVERS[topic]:
-            T.rose(node, (f"{topic}:duplicate", f"{topic}:reordered"), N_REPLAY, label=f"{topic} dup/reord")
+            T.rose(node, tuple(f"{topic}:{r}" for r in reasons), N_REPLAY, label=f"{topic} {label}")
     T.nothing_lost(SLOW_TOPICS)
 
 
@@ -113,11 +119,7 @@ def old_incarnation(T: Trial) -> None:
     T.mark()
     pr.command("forge", topics=list(REPLAYED), seq_offset=1000, inc_offset=-1, n=N_REPLAY, gap=0.002)
     T.note("copies of the latest real messages, incarnation - 1, seq + 1000")
-    T.checkpoint()
-    for topic in REPLAYED:
-        for node in RECEIVERS[topic]:
-            T.rose(node, f"{topic}:old_incarnation", N_REPLAY, label=f"{topic} old_incarnation")
-    T.nothing_lost(SLOW_TOPICS)
+    _counted_by_every_receiver(T, ("old_incarnation",), "old_incarnation")
 
 
 @fault("backwards clock stamp", "mesh", "stamps are the sender's clock, freshness is judged on the receiver's: "
