@@ -8,16 +8,19 @@ landmark (its centre), a wall a line landmark (the face the base sees).
 2. Segments: consecutive returns (ray order, wrapping round a full turn) closer than ``gap`` [m]; a range jump
    (an obstacle in front of another) starts a new segment, so a partly hidden landmark keeps its own arc.
 3. Circle of known radius R: the centre c minimises sum_i (|p_i - c| - R)^2, solved by Gauss-Newton from the
-   algebraic (Kasa) fit |p|^2 + D x + E y + F = 0, c0 = -(D, E) / 2 (or, for a short arc, from the
-   arc's mid point pushed back by R). Jacobian rows J_i = -(p_i - c)^T / |p_i - c|; cov(c) = sigma^2 (J^T J)^-1
-   with sigma^2 the residual variance (floored at the range noise).
+   arc's mid point pushed back by R (robust for short arcs). Jacobian rows J_i = -(p_i - c)^T / |p_i - c|;
+   cov(c) = sigma^2 (J^T J)^-1 with sigma^2 the residual variance (floored at the range noise). J^T J is 2x2:
+   its sums and inverse are taken in scalars (numpy's 2x2 determinant, solve and inverse were most of the fit's
+   cost; docs/reliability.md, finding 15).
 4. Line: total least squares. With the centroid m and the scatter matrix S = sum (p_i - m)(p_i - m)^T the
    normal n is the eigenvector of the least eigenvalue; rho = n . m >= 0 (n turned to point away from the
    laser), alpha = atan2(n_y, n_x). Residuals d_i = n . p_i - rho; var(rho) = sigma^2 / k,
    var(alpha) = sigma^2 / lambda_max (lambda_max: the scatter along the line).
 5. Matching: a segment is tried against every landmark the map predicts in view; it is taken for the one of
    least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from the filter) below
-   ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. A
+   ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. The
+   circle fit depends on the segment and the radius alone, so a segment is fitted once per radius among the
+   circles in range, not once per circle (three circles of one radius: one fit, not three). A
    segment of another shape (a wall's points against a circle, two landmarks run together) fails the residual
    test: an outlier is dropped, never fused.
 """
@@ -125,9 +128,19 @@ def segments(points: np.ndarray, gap: float, min_points: int, full_turn: bool = 
     return [p for p in parts if p.size >= min_points]
 
 
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a finite 1-d array, without its generic machinery: the middle element, or the mean of the
+    two middle ones (the same value)."""
+    h = a.size // 2
+    if a.size % 2:
+        return float(np.partition(a, h)[h])
+    q = np.partition(a, (h - 1, h))
+    return float((q[h - 1] + q[h]) / 2)
+
+
 def _inliers(res: np.ndarray, sigma_min: float) -> np.ndarray:
     """Points whose residual is within 3 robust standard deviations (1.4826 MAD, floored at ``sigma_min``)."""
-    s = max(1.4826 * float(np.median(np.abs(res - np.median(res)))), sigma_min)
+    s = max(1.4826 * _median(np.abs(res - _median(res))), sigma_min)
     return np.abs(res) <= 3.0 * s
 
 
@@ -150,38 +163,48 @@ def fit_circle(p: np.ndarray, radius: float, sigma_min: float) -> CircleFit | No
 
 
 def _fit_circle(p: np.ndarray, radius: float, sigma_min: float, iters: int = 8) -> CircleFit | None:
+    """Gauss-Newton on sum_i (|p_i - c| - R)^2 (module docstring, 3) with the 2x2 normal equations in scalars:
+    u_i = (p_i - c) / |p_i - c| (J_i = -u_i^T), J^T J = [[a, b], [b, d]] = sum_i u_i u_i^T, -J^T res = sum_i u_i res_i,
+    step = (J^T J)^-1 (-J^T res) by Cramer's rule; cov(c) = s^2 (J^T J)^-1."""
     k = p.shape[0]
     if k < 3:
         return None
-    m = p.mean(axis=0)
+    x, y = p[:, 0].copy(), p[:, 1].copy()  # contiguous: each vector operation below is one pass
+    mx, my = float(x.mean()), float(y.mean())
     # start: the arc's mid point pushed away from the laser by R (robust for short arcs)
-    u = m / max(float(np.linalg.norm(m)), 1e-9)
-    c = m + radius * u
+    nm = max(math.hypot(mx, my), 1e-9)
+    cx, cy = mx + radius * mx / nm, my + radius * my / nm
     for _ in range(iters):
-        d = p - c
-        rr = np.hypot(d[:, 0], d[:, 1])
-        if np.any(rr < 1e-9):
+        dx, dy = x - cx, y - cy
+        rr = np.hypot(dx, dy)
+        if float(rr.min()) < 1e-9:
             return None
+        ux, uy = dx / rr, dy / rr
         res = rr - radius
-        J = -d / rr[:, None]
-        JtJ = J.T @ J
-        if np.linalg.det(JtJ) <= 1e-9 * float(np.trace(JtJ)) ** 2:
+        a, b, d = float(ux @ ux), float(ux @ uy), float(uy @ uy)
+        det = a * d - b * b
+        if det <= 1e-9 * (a + d) ** 2:
             return None  # all points on one line through c: the centre is not determined
-        step = np.linalg.solve(JtJ, -J.T @ res)
-        c = c + step
-        if float(np.hypot(*step)) < 1e-7:
+        gx, gy = float(ux @ res), float(uy @ res)
+        sx, sy = (d * gx - b * gy) / det, (a * gy - b * gx) / det
+        cx, cy = cx + sx, cy + sy
+        if math.hypot(sx, sy) < 1e-7:
             break
-    d = p - c
-    rr = np.hypot(d[:, 0], d[:, 1])
+    dx, dy = x - cx, y - cy
+    rr = np.hypot(dx, dy)
     res = rr - radius
-    J = -d / np.maximum(rr, 1e-9)[:, None]
-    rms = float(np.sqrt(np.mean(res**2)))
-    s2 = max(float(res @ res) / max(k - 2, 1), sigma_min**2)
-    try:
-        cov = s2 * np.linalg.inv(J.T @ J)
-    except np.linalg.LinAlgError:
+    rs = np.maximum(rr, 1e-9)
+    ux, uy = dx / rs, dy / rs
+    a, b, d = float(ux @ ux), float(ux @ uy), float(uy @ uy)
+    det = a * d - b * b
+    ss = float(res @ res)
+    rms = math.sqrt(ss / k)
+    s2 = max(ss / max(k - 2, 1), sigma_min**2)
+    if det == 0.0:
         return None
-    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(cov))):
+    c = np.array([cx, cy])
+    cov = (s2 / det) * np.array([[d, -b], [-b, a]])
+    if not (math.isfinite(cx) and math.isfinite(cy) and np.all(np.isfinite(cov))):
         return None
     return CircleFit(c, cov, rms, k)
 
@@ -280,18 +303,23 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
     taken: set[tuple[str, int]] = set()
     out: list[Match] = []
     cands = []
+    in_range = []  # (index, R, h, H, H P H^T) of each circle within range: its prediction, once per scan
+    for j, (cx, cy, R) in enumerate(lmap.circles):
+        h, H = predict_circle(pose, np.array([cx, cy]))
+        if float(np.hypot(*h)) <= range_max:
+            in_range.append((j, float(R), h, H, H @ P @ H.T))
     for seg in segs:
         p = points[seg]
         best: Match | None = None
-        for j, (cx, cy, R) in enumerate(lmap.circles):
-            h, H = predict_circle(pose, np.array([cx, cy]))
-            if float(np.hypot(*h)) > range_max:
-                continue
-            fit = fit_circle(p, float(R), sigma)
+        fits: dict[float, CircleFit | None] = {}  # a fit depends on the segment and the radius alone
+        for j, R, h, H, HPH in in_range:
+            if R not in fits:
+                fits[R] = fit_circle(p, R, sigma)
+            fit = fits[R]
             if fit is None or fit.rms > rms_max:
                 continue
             nu = _innovation(fit.centre, h, "circle")
-            S = H @ P @ H.T + fit.cov
+            S = HPH + fit.cov
             d2 = float(nu @ np.linalg.solve(S, nu))
             if d2 <= gate and (best is None or d2 < best.d2):
                 best = Match("circle", j, fit.centre, h, H, fit.cov, d2)

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from base_host import landmarks
 from base_host.ekf import PoseEkf, increment
-from base_host.landmarks import fit_circle, fit_line, landmark_map, match_scan, scan_points, segments
+from base_host.landmarks import CircleFit, fit_circle, fit_line, landmark_map, match_scan, scan_points, segments
 from base_host.localisation import Localiser
 from common.messages import Scan
 from common.obstacles import CircleObstacle, WallObstacle
@@ -70,6 +71,205 @@ def test_line_fit_with_noise_and_outliers():
     assert fit is not None
     assert abs(fit.rho - rho) < 0.003 and abs(fit.alpha - alpha) < 0.005
     assert fit.extent[1] - fit.extent[0] > 1.9
+
+
+def _reference_fit_circle(p, radius, sigma_min, iters=8):
+    """The circle fit as first written (issue 14): Gauss-Newton with numpy's 2x2 determinant, solve and inverse;
+    the fit the scalar one of ``base_host.landmarks`` must reproduce."""
+    k = p.shape[0]
+    if k < 3:
+        return None
+    m = p.mean(axis=0)
+    u = m / max(float(np.linalg.norm(m)), 1e-9)
+    c = m + radius * u
+    for _ in range(iters):
+        d = p - c
+        rr = np.hypot(d[:, 0], d[:, 1])
+        if np.any(rr < 1e-9):
+            return None
+        res = rr - radius
+        J = -d / rr[:, None]
+        JtJ = J.T @ J
+        if np.linalg.det(JtJ) <= 1e-9 * float(np.trace(JtJ)) ** 2:
+            return None
+        step = np.linalg.solve(JtJ, -J.T @ res)
+        c = c + step
+        if float(np.hypot(*step)) < 1e-7:
+            break
+    d = p - c
+    rr = np.hypot(d[:, 0], d[:, 1])
+    res = rr - radius
+    J = -d / np.maximum(rr, 1e-9)[:, None]
+    rms = float(np.sqrt(np.mean(res**2)))
+    s2 = max(float(res @ res) / max(k - 2, 1), sigma_min**2)
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return None
+    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(cov))):
+        return None
+    return CircleFit(c, cov, rms, k)
+
+
+def _segment(kind, rng, n, noise, dist, bearing, radius, span):
+    """Points a laser at the origin might put in one segment: an arc of a circle facing it, a straight face, two
+    arcs run together, scattered clutter, or a few points on one line through the start of the fit."""
+    c = np.array([dist * math.cos(bearing), dist * math.sin(bearing)])
+    if kind == "arc":
+        return arc(c, radius, bearing + math.pi - span / 2, bearing + math.pi + span / 2, n, noise, rng)
+    if kind == "face":
+        t = np.array([-math.sin(bearing), math.cos(bearing)])
+        return c + np.linspace(-span, span, n)[:, None] * t + noise * rng.standard_normal((n, 1)) * c / dist
+    if kind == "two":
+        a = arc(c, radius, bearing + math.pi - span / 2, bearing + math.pi, n // 2 + 2, noise, rng)
+        c2 = c + 2.2 * radius * np.array([-math.sin(bearing), math.cos(bearing)])
+        return np.vstack((a, arc(c2, radius, bearing + math.pi, bearing + math.pi + span / 2, n // 2 + 2, noise,
+                                 rng)))
+    if kind == "clutter":
+        return c + 0.1 * rng.standard_normal((n, 2))
+    return np.outer(np.linspace(0.5, 1.5, n), c)  # collinear with the origin
+
+
+@given(st.sampled_from(["arc", "face", "two", "clutter", "line"]), st.integers(3, 120),
+       st.floats(0.0, 0.02), st.floats(0.3, 6.0), st.floats(-math.pi, math.pi), st.floats(0.03, 0.4),
+       st.floats(0.05, 3.0), st.integers(0, 2**31))
+@settings(deadline=None, max_examples=300)
+def test_the_circle_fit_reproduces_the_reference_gauss_newton(kind, n, noise, dist, bearing, radius, span, seed):
+    """The fit with scalar 2x2 algebra (finding 15: numpy's 2x2 linear algebra was most of its cost) against the
+    fit as first written, on arcs, faces, merged arcs, clutter and degenerate lines, with and without the outlier
+    refits: the same verdict (a fit or None), the centre within 1e-9 m, rms and covariance to 1e-6 relative."""
+    rng = np.random.default_rng(seed)
+    p = _segment(kind, rng, n, noise, dist, bearing, radius, span)
+    new, old = landmarks._fit_circle(p, radius, 0.005), _reference_fit_circle(p, radius, 0.005)
+    assert (new is None) == (old is None), (new, old)
+    if new is not None:
+        np.testing.assert_allclose(new.centre, old.centre, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(new.rms, old.rms, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(new.cov, old.cov, rtol=1e-6, atol=1e-15)
+        assert new.n == old.n
+
+
+def _reference_match_scan(points, segs, pose, P, lmap, sigma, gate, rms_max, range_max, min_wall_len=0.2):
+    """``match_scan`` as first written: every segment fitted anew for every circle in range, with the reference
+    fit (and its outlier refits); the walls as now."""
+    def fit(p, radius):
+        f = _reference_fit_circle(p, radius, sigma)
+        keep = np.ones(p.shape[0], dtype=bool)
+        for _ in range(landmarks.TRIM_ROUNDS):
+            if f is None:
+                return None
+            k2 = landmarks._inliers(np.hypot(*(p - f.centre).T) - radius, sigma)
+            if np.array_equal(k2, keep) or k2.sum() < 3:
+                break
+            keep = k2
+            f = _reference_fit_circle(p[keep], radius, sigma)
+        return f
+
+    cands = []
+    for seg in segs:
+        p = points[seg]
+        best = None
+        for j, (cx, cy, R) in enumerate(lmap.circles):
+            h, H = landmarks.predict_circle(pose, np.array([cx, cy]))
+            if float(np.hypot(*h)) > range_max:
+                continue
+            f = fit(p, float(R))
+            if f is None or f.rms > rms_max:
+                continue
+            nu = f.centre - h
+            d2 = float(nu @ np.linalg.solve(H @ P @ H.T + f.cov, nu))
+            if d2 <= gate and (best is None or d2 < best.d2):
+                best = landmarks.Match("circle", j, f.centre, h, H, f.cov, d2)
+        if lmap.walls:
+            f = fit_line(p, sigma)
+            if f is not None and f.rms <= rms_max and f.extent[1] - f.extent[0] >= min_wall_len:
+                for j, w in enumerate(lmap.walls):
+                    h, H, _ = landmarks.predict_wall(pose, w)
+                    z = np.array([f.rho, f.alpha])
+                    nu = z - h
+                    nu[1] = landmarks.wrap(float(nu[1]))
+                    d2 = float(nu @ np.linalg.solve(H @ P @ H.T + f.cov, nu))
+                    if d2 <= gate and (best is None or d2 < best.d2):
+                        best = landmarks.Match("wall", j, z, h, H, f.cov, d2)
+        if best is not None:
+            cands.append(best)
+    out, taken = [], set()
+    for m in sorted(cands, key=lambda m: m.d2):
+        if (m.kind, m.index) not in taken:
+            taken.add((m.kind, m.index))
+            out.append(m)
+    return out
+
+
+def _field(rng, n_circles, radii, wall):
+    """A random landmark field round the origin: circles of the given radii 0.5 to 5 m away (some overlapping
+    in bearing, so one hides another), optionally a wall."""
+    obs = []
+    for _ in range(n_circles):
+        d, b = rng.uniform(0.5, 5.0), rng.uniform(-math.pi, math.pi)
+        obs.append(CircleObstacle((d * math.cos(b), d * math.sin(b)), float(rng.choice(radii))))
+    if wall:
+        y = rng.uniform(-3.0, -0.8)
+        obs.append(WallObstacle((-4.0, y), (4.0, y + rng.uniform(-1.0, 1.0)), thickness=0.1))
+    return obs
+
+
+@given(st.integers(1, 5), st.sampled_from([(0.1,), (0.1, 0.25), (0.05, 0.1, 0.3)]), st.booleans(),
+       st.booleans(), st.floats(0.0, 0.05), st.integers(0, 2**31))
+@settings(fixture_ok, max_examples=120)
+def test_matching_with_one_fit_per_radius_accepts_what_a_fit_per_circle_accepted(cast, n_circles, radii, wall,
+                                                                                   stranger, outliers, seed):
+    """Random scans (one to five mapped circles of one to three radii, a wall, an unmapped disc, random outlier
+    returns, a pose guess centimetres off): matching with a segment's circle fit shared by the circles of its
+    radius (finding 15) accepts exactly the landmarks, with the same measurements, that fitting each segment anew
+    for every circle accepted, and never one it refused."""
+    rng = np.random.default_rng(seed)
+    obs = _field(rng, n_circles, radii, wall)
+    seen = obs + ([CircleObstacle((rng.uniform(-3, 3), rng.uniform(1.0, 3.0)), 0.18)] if stranger else [])
+    truth = (0.0, 0.0, float(rng.uniform(-math.pi, math.pi)))
+    sc = cast(truth, seen, noise=0.005, rng=rng)
+    if outliers:
+        r = sc.ranges.copy()
+        bad = rng.random(r.size) < outliers
+        r[bad] = rng.uniform(0.1, 6.0, bad.sum())
+        sc = Scan(sc.angle_min, sc.angle_step, r, sc.range_max)
+    pts = scan_points(sc, 0.05)
+    segs = segments(pts, L.segment_gap, L.min_points)
+    guess = np.array(truth) + np.array([rng.normal(0, 0.01), rng.normal(0, 0.01), rng.normal(0, 0.003)])
+    P = np.diag([0.01, 0.01, 0.005]) ** 2
+    lmap = landmark_map(tuple(obs))
+    args = (pts, segs, guess, P, lmap, L.range_noise, L.gate, L.rms_max, 8.0)
+    new, old = match_scan(*args), _reference_match_scan(*args)
+    assert [(m.kind, m.index) for m in new] == [(m.kind, m.index) for m in old]
+    for a, b in zip(new, old, strict=True):
+        np.testing.assert_allclose(a.z, b.z, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.R, b.R, rtol=1e-6, atol=1e-15)
+        assert a.d2 == pytest.approx(b.d2, rel=1e-6, abs=1e-9)
+
+
+def test_a_segment_is_fitted_once_per_radius_not_once_per_circle(cast, monkeypatch):
+    """Three mapped circles of one radius in view, the fault suite's layout: each segment is fitted as a circle
+    once, not once for each of the three (finding 15: most fits were of circles the segment could not be), and
+    all three are still matched."""
+    obs = [CircleObstacle((x, -0.15), 0.1) for x in (1.5, 4.0, 6.5)]
+    pose = (2.5, -0.6, 0.0)
+    sc = cast(pose, obs, noise=0.005, rng=np.random.default_rng(4))
+    pts = scan_points(sc, 0.05)
+    segs = segments(pts, L.segment_gap, L.min_points)
+    assert len(segs) == 3
+    calls = []
+    fit = landmarks.fit_circle
+    monkeypatch.setattr(landmarks, "fit_circle", lambda p, *a: calls.append(len(p)) or fit(p, *a))
+    ms = match_scan(pts, segs, np.array(pose), np.diag([0.01, 0.01, 0.005]) ** 2, landmark_map(tuple(obs)),
+                    L.range_noise, L.gate, L.rms_max, 8.0)
+    assert sorted(m.index for m in ms) == [0, 1, 2]
+    assert len(calls) == len(segs), f"{len(calls)} circle fits for {len(segs)} segments"
+
+
+@given(st.lists(st.floats(-10.0, 10.0), min_size=1, max_size=200))
+def test_the_median_of_the_outlier_test_is_numpys(values):
+    a = np.array(values)
+    assert landmarks._median(a) == float(np.median(a))
 
 
 def test_fits_refuse_too_few_points():
