@@ -18,11 +18,16 @@ topic                      direction  use
 =========================  =========  ==========================================================
 
 ``[localisation] landmarks`` (issue 14): :class:`~base_host.localisation.Localiser` fuses each scan with the
-odometry and publishes ``base/pose_est`` at every odometry sample; the arm coordination's r_b is then the
-corrected pose (``common.pose_correction``; raw odometry while the correction is missing or stale, counted
+odometry and publishes ``base/pose_est`` at every odometry sample. The deliveries of ``plant/odom`` and
+``plant/scan`` are only stored, in arrival order (on the transport thread, without the node lock: a fusion in
+progress never holds up the link); the node's own task ``localise`` (``LOCALISE_PER_ODOM`` ticks per odometry
+period) feeds them to the filter and publishes, and so does each step before it computes, so the 2 Hz law acts
+on the estimate of the latest odometry it has (docs/reliability.md, finding 15). The arm coordination's r_b is
+then the corrected pose (``common.pose_correction``; raw odometry while the correction is missing or stale, counted
 ``pose_est_raw``; a correction jumping more than the gate is refused, ``pose_est_refused``). The filter's own
 counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark; ``loc_estimates_coast``:
-estimates with none fused since the previous one, a silent laser included).
+estimates with none fused since the previous one, a silent laser included; ``loc_inbox_dropped``: inputs
+pushed out of the full inbox unfused, a stalled node).
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
@@ -52,6 +57,7 @@ show the rule at work in health; ``heading`` counts the steps the heading behavi
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -73,6 +79,11 @@ from common.pose_correction import Correction
 from common.scenario import Scenario
 
 ZERO2 = np.zeros(2)
+#: the localisation task runs this many times per odometry period: an estimate goes out at most a quarter period
+#: after its odometry sample on the wall clock; a power of two, so on a virtual clock its ticks fall exactly on the
+#: plant's odometry ticks (t_k = k / rate in floating point) and the estimate goes out at the sample's own instant
+LOCALISE_PER_ODOM = 4
+INBOX_MAX = 64  #: localisation inputs held at most (4 s of scans and odometry): a stalled node cannot grow without end
 
 
 class BaseStep(NamedTuple):
@@ -116,29 +127,48 @@ class BaseNode(Node):
         L = p.localisation
         self.loc: Localiser | None = None  #: the laser localisation (``[localisation] landmarks``)
         self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad)
+        self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
+        self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
         if L.landmarks:
             self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s)
             self._pose_pub = self.publisher("base/pose_est")
-            self.on_message("plant/scan", self._on_scan, name="loc_scan")
-            self.on_message("plant/odom", self._on_odom, name="loc_odom")
+            self.bus.subscribe("plant/scan", self._receive)
+            self.bus.subscribe("plant/odom", self._receive)
+            self.every(LOCALISE_PER_ODOM * p.rates.odom_hz, self.localise, name="localise")
 
     # ---- the laser localisation
-    def _on_scan(self, scan: Scan) -> None:
-        assert self.loc is not None
-        self.loc.scan(scan, scan.stamp)
+    def _receive(self, msg: Odom | Scan) -> None:
+        """A scan or an odometry sample for the localisation: stored, nothing else (on the transport thread, without
+        the node lock, so a fusion in progress never holds up the link's deliveries)."""
+        inbox = self._inbox
+        if len(inbox) >= INBOX_MAX:
+            inbox.popleft()
+            self.inbox_dropped += 1
+        inbox.append(msg)
 
-    def _on_odom(self, odom: Odom) -> None:
-        assert self.loc is not None
-        est = self.loc.odometry((odom.x, odom.y, odom.theta), odom.stamp)
-        if est is None:
+    def localise(self) -> None:
+        """Feed the localisation the scans and odometry received since the last call, in arrival order, and publish
+        the estimate of each odometry sample (``base/pose_est``), which also becomes this node's correction."""
+        loc, inbox = self.loc, self._inbox
+        if loc is None:
             return
-        if not self.correction.offer(est, self.clock.now()):
-            self.count("pose_est_refused")
-        self._pose_pub.put(est)
+        while inbox:
+            msg = inbox.popleft()
+            if isinstance(msg, Scan):
+                loc.scan(msg, msg.stamp)
+                continue
+            assert isinstance(msg, Odom)
+            est = loc.odometry((msg.x, msg.y, msg.theta), msg.stamp)
+            if est is None:
+                continue
+            if not self.correction.offer(est, self.clock.now()):
+                self.count("pose_est_refused")
+            self._pose_pub.put(est)
 
     # ---- the periodic task
     def step(self) -> None:
-        """Compute and publish one base command."""
+        """Compute and publish one base command (after :meth:`localise`: on the estimate of the latest odometry)."""
+        self.localise()
         st = self.compute(self.clock.now())
         if st.reason:
             self.count(st.reason)
@@ -203,6 +233,7 @@ class BaseNode(Node):
         h = super().health()
         if self.loc is not None:
             h.counters.update({f"loc_{k}": v for k, v in self.loc.counts.items()})
+            h.counters["loc_inbox_dropped"] = self.inbox_dropped
         return h
 
     def stop(self) -> None:

@@ -6,19 +6,21 @@ path at v_ref while C = 1, C from PAPER.md's bounds on the odometry it receives)
 """
 
 import math
+import threading
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from base_host import node as node_mod
 from base_host.node import BaseNode
 from common.bus import InMemoryBus
 from common.clock import VirtualClock
-from common.messages import CmdVel, GripperRef, Odom, Scan
+from common.messages import CmdVel, GripperRef, Odom, PoseEst, Scan
 from common.node import Node, run_virtual
 from common.obstacles import CircleObstacle, WallObstacle
-from common.params import BaseParams, PaperParams, Params, PlantParams, Rates
+from common.params import BaseParams, LocalisationParams, PaperParams, Params, PlantParams, Rates
 from common.paths import Line, Path
 from common.scenario import Scenario
 
@@ -367,3 +369,140 @@ def test_never_nan_never_above_V_max(odom, r_dg, ranges, a0, step):
     h.feed(odom=odom, r_dg=r_dg, scan=Scan(a0, step, np.array(ranges, dtype=float), 8.0))
     v = h.step()
     assert np.all(np.isfinite(v)) and np.linalg.norm(v) <= P.V_max * (1 + 1e-9)
+
+
+# ---------------------------------------------------------------- the laser localisation in the node (finding 15)
+
+LANDMARK = CircleObstacle((1.5, -0.4), 0.1)
+
+
+class LocHarness:
+    """A BaseNode with the laser localisation on, on a virtual clock, fed odometry and scans by hand; ``estimates``
+    are the ``base/pose_est`` messages published, with the clock time each went out."""
+
+    def __init__(self, cast, obstacles=(LANDMARK,)):
+        self.clock = VirtualClock()
+        self.hub = hub = InMemoryBus(self.clock)
+        self.obstacles, self.cast = list(obstacles), cast
+        sc = Scenario(name="t", path=RECEDING, obstacles=tuple(obstacles),
+                      params=Params(localisation=LocalisationParams(landmarks=True)))
+        self.base = BaseNode(self.clock, hub.view("base"), sc)
+        feed = hub.view("feed")
+        self.odom, self.scan = feed.publisher("plant/odom"), feed.publisher("plant/scan")
+        self.estimates: list[tuple[float, PoseEst]] = []
+        hub.view("arm").subscribe("base/pose_est", lambda m: self.estimates.append((self.clock.now(), m)))
+
+    def put(self, t, pose=(0.0, 0.0, 0.0), scan=True, odom=True):
+        self.clock.t = t
+        if odom:
+            self.odom.put(Odom(*pose))
+        if scan:
+            self.scan.put(self.cast(pose, self.obstacles, noise=0.005, rng=np.random.default_rng(int(10 * t))))
+
+
+def test_an_odometry_delivery_is_only_stored_and_the_localise_task_fuses_it(cast):
+    """Finding 15: the fusion used to run inside the plant/odom callback, on the transport thread. Now a delivery
+    stores the message and nothing else; the node's ``localise`` task fuses what came in, in arrival order, and
+    publishes one estimate per odometry sample."""
+    h = LocHarness(cast)
+    assert "localise" in [t.name for t in h.base.tasks]
+    h.put(0.0)
+    h.put(0.1, pose=(0.01, 0.0, 0.0), odom=False)
+    h.put(0.2, pose=(0.02, 0.0, 0.0))
+    assert h.estimates == [] and h.base.loc.counts["estimates"] == 0, "the delivery fused: work on the link's thread"
+    h.base.localise()
+    assert [round(m.odom_x, 6) for _, m in h.estimates] == [0.0, 0.02]
+    assert h.base.loc.counts["scans"] == 2 and h.base.loc.counts["matched"] == 2
+    h.base.localise()
+    assert len(h.estimates) == 2, "each sample is fused once"
+
+
+def test_a_delivery_never_waits_for_the_node_lock(cast):
+    """While the node's lock is held (a fusion, a step in progress) odometry and scans are still delivered: the
+    transport thread, which carries every other topic of the link as well, is never held up by the node."""
+    h = LocHarness(cast)
+    held, release, delivered = threading.Event(), threading.Event(), threading.Event()
+
+    def hold():
+        with h.base.lock:
+            held.set()
+            release.wait(10.0)
+
+    def deliver():
+        h.put(0.0)
+        delivered.set()
+
+    holder = threading.Thread(target=hold)
+    holder.start()
+    assert held.wait(10.0)
+    link = threading.Thread(target=deliver, daemon=True)
+    link.start()
+    try:
+        assert delivered.wait(5.0), "the delivery waited for the node lock"
+    finally:
+        release.set()
+        holder.join()
+        link.join(10.0)
+    h.base.localise()
+    assert len(h.estimates) == 1
+
+
+def test_the_step_acts_on_the_estimate_of_the_latest_odometry(cast):
+    """Odometry delivered after the last localise tick (on the wall clock, any time): the step fuses it first, so
+    the command uses the correction of that very sample, and the estimate goes out before the command."""
+    h = LocHarness(cast)
+    h.put(0.0)
+    h.base.localise()
+    order: list[str] = []
+    for topic in ("base/pose_est", "base/cmd_vel"):
+        h.hub.view("probe-" + topic).subscribe(topic, lambda m, topic=topic: order.append(topic))
+    h.put(0.2, pose=(0.02, 0.0, 0.0))
+    h.base.step()
+    assert h.base.correction.t_rx == h.base._odom.t_rx == 0.2
+    assert order == ["base/pose_est", "base/cmd_vel"]
+
+
+def test_each_odometry_sample_gets_its_estimate_at_its_own_instant_in_a_closed_loop(cast):
+    """The kinematic plant, the test arm and the base with the localisation on, on one virtual clock: one
+    ``base/pose_est`` per odometry sample, out at the sample's own instant (the localise ticks fall on the odometry
+    ticks), for that sample's pose; every base step acts on the correction of the latest odometry it has."""
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    obstacles = [LANDMARK]
+    sc = Scenario(name="t", path=RECEDING, obstacles=tuple(obstacles), base_start=(0.0, 0.0, 0.0),
+                  params=Params(localisation=LocalisationParams(landmarks=True)))
+    plant = KinematicPlant(clock, hub.view("plant"), (0.0, 0.0, 0.0), obstacles, cast, noise=0.005)
+    arm = TestArm(clock, hub.view("arm"), RECEDING)
+    base = BaseNode(clock, hub.view("base"), sc)
+    probe = hub.view("probe")
+    odoms: list[tuple[float, Odom]] = []
+    ests: list[tuple[float, PoseEst]] = []
+    probe.subscribe("plant/odom", lambda m: odoms.append((clock.now(), m)))
+    probe.subscribe("base/pose_est", lambda m: ests.append((clock.now(), m)))
+    steps: list[tuple[float | None, float]] = []
+    compute = base.compute
+
+    def watched(now):
+        steps.append((base.correction.t_rx, base._odom.t_rx))
+        return compute(now)
+
+    base.compute = watched
+    run_virtual(clock, [plant, arm, base], 6.0)
+    assert len(ests) == len(odoms) > 25
+    for (t_o, o), (t_e, e) in zip(odoms, ests, strict=True):
+        assert t_e == t_o and (e.odom_x, e.odom_y, e.odom_theta) == (o.x, o.y, o.theta)
+    assert sum(e.landmarks > 0 for _, e in ests) > 20
+    assert len(steps) > 10 and all(t_c == t_o for t_c, t_o in steps), steps
+
+
+def test_a_stalled_localisation_holds_a_bounded_inbox_and_counts_what_it_pushed_out(cast):
+    """Deliveries with no localise tick for a long while (a stalled node): the inbox keeps the latest INBOX_MAX,
+    counts the rest (``loc_inbox_dropped`` in health), and the filter then fuses what it kept."""
+    h = LocHarness(cast)
+    n = node_mod.INBOX_MAX + 10
+    for k in range(n):
+        h.put(0.2 * k, pose=(0.02 * k, 0.0, 0.0), scan=False)
+    assert h.base.health().counters["loc_inbox_dropped"] == 10
+    h.base.localise()
+    assert len(h.estimates) == node_mod.INBOX_MAX
+    assert h.estimates[-1][1].odom_x == pytest.approx(0.02 * (n - 1))
