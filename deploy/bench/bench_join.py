@@ -90,7 +90,9 @@ class Run:
 def _fmt(r: TopicResult) -> str:
     first = "never" if r.first is None else f"{r.first:.2f} s"
     rate = "-" if r.rate is None else f"{r.rate:.1f}"
-    return f"{r.topic} {r.fault}: {r.got}/{r.sent} ({100 * r.deliv:.1f} %), sender {rate} Hz, first {first}"
+    others = "".join(f", {n} missed {m} of {m + k}" for n, (m, k) in r.receivers.items())
+    return (f"{r.topic} {r.fault}: {r.got}/{r.sent} ({100 * r.deliv:.1f} %), sender {rate} Hz, first {first}"
+            f"{others}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -148,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no join measured: {not_started} trial(s) skipped (system not alive)")
         return 1
     print(f"\n{'topic':20s} {'nominal':>8s} {'min deliv':>10s} {'min sent/nominal':>17s} "
-          f"{'stamp rate min..max [Hz]':>25s} {'max first':>10s}")
+          f"{'stamp rate min..max [Hz]':>25s} {'max first':>10s}  the system's receivers: missed of all, every window")
     for k, topic in enumerate(nominal):
         col = [row[k] for row in rows]
         rates = [r.rate for r in col if r.rate is not None]
@@ -156,8 +158,13 @@ def main(argv: list[str] | None = None) -> int:
         span = f"{min(rates):.1f}..{max(rates):.1f}" if rates else "-"
         first = f"{max(firsts):.2f} s" if len(firsts) == len(col) else "never"
         sent = min(r.sent / (r.nominal * r.window) for r in col)
+        recv: dict[str, list[int]] = {}
+        for r in col:
+            for n, (m, k) in r.receivers.items():
+                recv.setdefault(n, [0, 0])
+                recv[n] = [recv[n][0] + m, recv[n][1] + m + k]
         print(f"{topic:20s} {nominal[topic]:8g} {100 * min(r.deliv for r in col):9.1f}% {100 * sent:16.1f}% "
-              f"{span:>25s} {first:>10s}")
+              f"{span:>25s} {first:>10s}  " + (", ".join(f"{n} {m}/{k}" for n, (m, k) in recv.items()) or "-"))
     ok = sum(all(r.ok for r in row) for row in rows)
     join_bad = sum(any(r.fault in JOIN_FAULTS for r in row) for row in rows)
     print(f"{kind} {'--rt' if a.rt else '--no-rt'}: {ok}/{len(rows)} joins saw every topic at full rate; "

@@ -99,6 +99,11 @@ class TopicResult:
     sent: int
     rate: float | None
     window: float = 0.0  #: [s] the counting window
+    #: the system's own receivers of this topic over about the same window, from their health (the counters
+    #: ``<topic>:missed`` / ``:received``, first health after the window opened to the last one within a second
+    #: of its end): node -> [missed, received]. Where the joiner lost messages that a receiver behind the same
+    #: links did not, the loss was on the joiner's own link (docs/reliability.md, issue 20)
+    receivers: dict[str, list[int]] = field(default_factory=dict)
 
     @property
     def deliv(self) -> float:
@@ -161,6 +166,7 @@ def joiner_config(kind: str, port: int, secure_dir: Path | None = None, default_
 def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], window: float) -> list[TopicResult]:
     """Join with ``cfg``, subscribe to ``remanip/<robot>/**``, count each topic (module docstring)."""
     streams: dict[tuple[str, str], Stream] = {}
+    health: dict[str, list[dict]] = {}  #: node -> [counters of its first health in the window, of its last]
     lock = threading.Lock()
     prefix = f"remanip/{robot}/"
     t_win = [float("inf")]
@@ -171,6 +177,9 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         topic = str(sample.key_expr)[len(prefix):]
         seq, stamp = msg["seq"], msg["stamp"]
         with lock:
+            if topic.endswith("/health") and t_win[0] <= t <= t_win[0] + window + 1.0:
+                h, c = health.setdefault(topic[: -len("/health")], []), msg.get("counters") or {}
+                h[1:] = [c]  # [first, last]: the first one stays
             s = streams.setdefault((topic, str(msg.get("sender"))), Stream())
             if s.first_t is None:
                 s.first_t = t - t0
@@ -197,7 +206,10 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         sent = sum(s.seq[-1] - s.seq[0] + 1 for s in ss if s.seq)
         spans = [(s.seq[-1] - s.seq[0], s.stamp[-1] - s.stamp[0]) for s in ss if s.seq and s.stamp[-1] > s.stamp[0]]
         rate = sum(n for n, _ in spans) / sum(d for _, d in spans) if spans else None
-        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window))
+        receivers = {node: [int(h[-1].get(f"{topic}:{k}", 0)) - int(h[0].get(f"{topic}:{k}", 0))
+                            for k in ("missed", "received")]
+                     for node, h in sorted(health.items()) if len(h) == 2 and f"{topic}:received" in h[-1]}
+        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers))
     return out
 
 
