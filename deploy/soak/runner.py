@@ -54,6 +54,9 @@ class SoakOptions:
     duration: float = 60.0  #: [s] of the system, once every node is alive
     rt: bool = True  #: SCHED_FIFO, mlockall for plant and arm (and the floors); on, as ``remanip run``'s default
     lowlatency: bool = False  #: Zenoh low-latency transport (system and ping-pong)
+    #: the two-host profile on loopback (a router per host: the arm-plant loop through router_rt); the floors stay
+    #: the bare ones (a direct ping-pong), so the loop latency's ratio to its floor says what the routers add
+    two_host: bool = False
     pid_trigger: str | None = None  #: override ArmParams.pid_trigger ("joint_state" | "clock")
     tune: dict | None = None  #: REMANIP_TUNING for the children (deploy.run.process.tuning)
     floors: bool = True
@@ -208,6 +211,7 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     from deploy.bench import bench_loop
     from deploy.run.launcher import Launcher, RunOptions
     from deploy.run.process import TUNING_ENV
+    from deploy.run.topology import accepts
     from deploy.scenarios import is_file_arg, resolve
 
     echo = echo or (lambda s: print(s, flush=True))
@@ -237,20 +241,44 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     if opts.tune:
         os.environ[TUNING_ENV] = json.dumps(opts.tune)
     ropts = RunOptions(scenario_arg=arg, duration=opts.duration, record=opts.record, rt=opts.rt, port=opts.port,
-                       lowlatency=opts.lowlatency, status_every=max(10.0, opts.duration / 6))
+                       lowlatency=opts.lowlatency, two_host=opts.two_host, status_every=max(10.0, opts.duration / 6))
     try:
         launcher = Launcher(sc, ropts, echo)
         nodes = [c.name for c in launcher.children if c.spec.role != "router"]
-        bus = launcher.topo.launcher_bus.open(_wall(), "soak")
-        watcher = Watcher(bus, nodes, opts.warmup_s, opts.sample_s, Progress(sc.path.arc_length, sc.repeat))
+        routers = [c for c in launcher.children if c.spec.role == "router"]
+        held: dict = {}
 
         def procs() -> dict[str, int]:
             out = {c.name: c.proc.pid for c in launcher.children if c.proc is not None and c.proc.poll() is None}
             out["soak"] = os.getpid()
             return out
 
-        watcher.run_sampler(procs)
+        def watch() -> None:
+            # a router profile's clients fail at once without their router (two_host/node.json5): the soak's own
+            # session opens once the launcher's routers accept connections, as the launcher's does
+            t0 = time.monotonic()
+            while not all(accepts(c.spec.ready_port) for c in routers):
+                if time.monotonic() - t0 > ropts.startup_timeout:
+                    return
+                time.sleep(0.05)
+            held["bus"] = launcher.topo.launcher_bus.open(_wall(), "soak")
+            held["watcher"] = Watcher(held["bus"], nodes, opts.warmup_s, opts.sample_s,
+                                      Progress(sc.path.arc_length, sc.repeat))
+            held["watcher"].run_sampler(procs)
+
+        opener = threading.Thread(target=watch, name="soak-open", daemon=True)
+        if routers:
+            opener.start()  # while launcher.run() (in this thread: it handles the signals) starts them
+        else:
+            watch()
         outcome = launcher.run()
+        if routers:
+            opener.join(timeout=ropts.startup_timeout)
+        if "watcher" not in held:
+            from common.errors import BusError
+
+            raise BusError("soak: could not open its session on the run's bus (routers not accepting)")
+        bus, watcher = held["bus"], held["watcher"]
         watcher.stop()
         # the end of the run: launcher.run() returns after the staged stop (and, recording, the summary: seconds)
         t_end = min(watcher.t(), outcome.wall_s) if outcome.wall_s > 0 else watcher.t()
