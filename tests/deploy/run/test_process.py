@@ -71,6 +71,35 @@ def test_the_two_host_routers_queue_16_batches_of_data():
         assert cfg.get_json("transport/link/tx/lease") == "3000", name
 
 
+def test_nothing_the_two_host_profile_sends_or_forwards_is_express():
+    """The two-host profile's transport is Zenoh's queued one, where an express message takes a transmit batch of its
+    own: a queue held up for a moment filled after 2 messages at a node and 16 at a router, and Zenoh dropped the rest
+    after 1 ms (2 to 4 % of the plant's streams to a late joiner). So every publication of a node's profile is
+    overridden to not express (remanip's bus declares them express), every message a router forwards too, whoever
+    published it, and batching has no time limit (a batch goes out as soon as the transmit thread is free):
+    docs/reliability.md, "A late joiner got nothing". Fails on the old files (express, batching time limit 1 ms)."""
+    import json
+
+    import zenoh
+
+    for name in ("node", "router_rt", "router_linux"):
+        cfg = zenoh.Config.from_file(str(resolve_profile(f"two_host/{name}")))
+        assert json.loads(cfg.get_json("transport/link/tx/queue/batching")) == {"enabled": True, "time_limit": 0}, name
+        assert cfg.get_json("transport/link/tx/lease") == "3000", name
+        if name == "node":
+            rules = json.loads(cfg.get_json("qos/publication"))
+            assert [(r["key_exprs"], r["config"]["express"]) for r in rules] == [(["remanip/**"], False)]
+        else:
+            rules = json.loads(cfg.get_json("qos/network"))
+            assert len(rules) == 1, name
+            r = rules[0]
+            assert r["overwrite"]["express"] is False and r["flows"] == ["egress"], name
+            assert {"put", "delete"} <= set(r["messages"]), name
+            # on every link, every key, every message whatever its QoS: no filter narrows it
+            assert all(r[k] is None for k in ("zids", "interfaces", "link_protocols", "key_exprs", "qos",
+                                              "payload_size")), name
+
+
 def test_bus_options_round_trip_through_the_command_line():
     from typer.testing import CliRunner
 
