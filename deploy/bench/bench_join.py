@@ -91,8 +91,8 @@ def _fmt(r: TopicResult) -> str:
     first = "never" if r.first is None else f"{r.first:.2f} s"
     rate = "-" if r.rate is None else f"{r.rate:.1f}"
     others = "".join(f", {n} missed {m} of {m + k}" for n, (m, k) in r.receivers.items())
-    return (f"{r.topic} {r.fault}: {r.got}/{r.sent} ({100 * r.deliv:.1f} %), sender {rate} Hz, first {first}"
-            f"{others}")
+    return (f"{r.topic} {r.fault}: {r.got}/{r.sent} ({100 * r.deliv:.1f} %), sender {rate} Hz, first {first}, "
+            f"longest gap {r.gap:.2f} s{others}")
 
 
 def main(argv: list[str] | None = None) -> int:

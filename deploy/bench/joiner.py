@@ -86,6 +86,7 @@ class Stream:
     got: int = 0  #: messages received in the window
     seq: list[int] = field(default_factory=list)  #: [first, last] seq in the window
     stamp: list[float] = field(default_factory=list)  #: [first, last] sender stamp in the window
+    gap: float = 0.0  #: [s] longest interval between two messages received in the window (sender clock)
 
 
 @dataclass
@@ -104,6 +105,9 @@ class TopicResult:
     #: of its end): node -> [missed, received]. Where the joiner lost messages that a receiver behind the same
     #: links did not, the loss was on the joiner's own link (docs/reliability.md, issue 20)
     receivers: dict[str, list[int]] = field(default_factory=dict)
+    #: [s] the longest interval between two messages of the window received from one sender (sender clock): one
+    #: period when nothing was lost; scattered losses keep it short, a hole in the stream shows as a long one
+    gap: float = 0.0
 
     @property
     def deliv(self) -> float:
@@ -188,6 +192,7 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
                     return
                 s.stamp, s.seq = [stamp, stamp], [seq, seq]  # the window opens on this sender's clock
             if s.stamp[0] <= stamp < s.stamp[0] + window:
+                s.gap = max(s.gap, stamp - s.stamp[1])
                 s.got += 1
                 s.seq[:] = [min(s.seq[0], seq), max(s.seq[1], seq)]
                 s.stamp[1] = max(s.stamp[1], stamp)
@@ -209,7 +214,8 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         receivers = {node: [int(h[-1].get(f"{topic}:{k}", 0)) - int(h[0].get(f"{topic}:{k}", 0))
                             for k in ("missed", "received")]
                      for node, h in sorted(health.items()) if len(h) == 2 and f"{topic}:received" in h[-1]}
-        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers))
+        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers,
+                               max((s.gap for s in ss), default=0.0)))
     return out
 
 
