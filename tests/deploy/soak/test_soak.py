@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
+import sys
 import tomllib
 from types import SimpleNamespace
 
@@ -267,6 +268,30 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
         assert len(rep["processes"][n]["series"]) >= 10  # sampled over time
     assert rep["floors"]["loop"]["n"] > 0 and rep["floors"]["pingpong"]["n"] > 0
     assert set(rep["targets"]) >= {"loop_latency", "cpu", "real_time"}
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(200)
+def test_a_two_host_soak_runs_through_both_routers_and_loses_nothing(tmp_path):
+    """``python -m deploy.soak --two-host``: the soak of the two-host profile (a router per host, the arm-plant loop
+    through router_rt), its own session opened once the routers accept. Every process (routers too) to the end with
+    status 0, a loop-latency histogram beside the ping-pong floor, and the loss check held: with the profile's old
+    files (every message express on the queued transport) a 30 s soak lost 137 of 30002 joint states and the same
+    odometry at the arm and the base (docs/reliability.md, issue 20, third pass); the loss check's limit is 0.1 %.
+    Only the health check's freshness may fail, and only on a starved machine (as in the mesh soak's test)."""
+    out = tmp_path / "soak.json"
+    p = subprocess.run([sys.executable, "-m", "deploy.soak", "--two-host", "--duration", "15", "--floor-seconds", "2",
+                        "--warmup", "5", "--json", str(out)], capture_output=True, text=True, timeout=190,
+                       stdin=subprocess.DEVNULL)
+    assert out.is_file(), (p.stdout[-2000:], p.stderr[-3000:])
+    rep = json.loads(out.read_text())
+    assert {"router_rt", "router_linux", "plant", "arm", "base"} <= set(rep["children"]), rep["children"]
+    assert all(c["returncode"] == 0 and not c["restarts"] for c in rep["children"].values()), rep["children"]
+    failed = {k for k, c in rep["checks"].items() if c["passed"] is False}
+    rtr = rep["real_time_ratio"]
+    starved = rtr is None or rtr < REAL_TIME_MIN
+    assert failed <= ({"health"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
+    assert rep["tasks"]["plant/loop_latency"]["n"] > 0 and rep["floors"]["pingpong"]["n"] > 0
 
 
 def test_soak_refuses_bad_options():
