@@ -29,6 +29,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                 "(on by default, as for remanip run: the soak measures run's default set-up)."),
         lowlatency: bool = typer.Option(False, "--lowlatency", help="Zenoh low-latency transport (already the mesh "
                                         "profile's; this adds it on any profile)."),
+        two_host: bool = typer.Option(False, "--two-host", help="Soak the two-host profile on loopback (a router "
+                                      "per host, nodes as clients; the arm-plant loop goes through router_rt) "
+                                      "against the same bare floors: the loop latency's ratio to the ping-pong "
+                                      "says what the routers cost."),
         pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "
                                                "joint_state or clock."),
         tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '
@@ -80,7 +84,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 fail(f"--tune is not JSON: {e}")
             if not isinstance(tune_map, dict) or set(tune_map) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
                 fail(f"--tune must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {tune!r}")
-        opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, pid_trigger=pid_trigger,
+        opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, two_host=two_host,
+                           pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
                            sample_s=sample_every, port=port or None, record=record)
         try:

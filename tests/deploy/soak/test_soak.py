@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
-import sys
 import tomllib
 from types import SimpleNamespace
 
@@ -273,7 +272,7 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
 @pytest.mark.integration
 @pytest.mark.timeout(200)
 def test_a_two_host_soak_runs_through_both_routers_and_loses_nothing(tmp_path):
-    """``python -m deploy.soak --two-host``: the soak of the two-host profile (a router per host, the arm-plant loop
+    """``remanip soak --two-host``: the soak of the two-host profile (a router per host, the arm-plant loop
     through router_rt), its own session opened once the routers accept. Every process (routers too) to the end with
     status 0, a loop-latency histogram beside the ping-pong floor, and the loss check held (at most 0.1 % per topic
     and receiver). With the profile's old files (every message express on the queued transport) one 30 s soak lost
@@ -281,8 +280,8 @@ def test_a_two_host_soak_runs_through_both_routers_and_loses_nothing(tmp_path):
     ``test_nothing_the_two_host_profile_sends_or_forwards_is_express`` does (docs/reliability.md, issue 20, third
     pass). Only the health check's freshness may fail, and only on a starved machine (as in the mesh soak's test)."""
     out = tmp_path / "soak.json"
-    p = subprocess.run([sys.executable, "-m", "deploy.soak", "--two-host", "--duration", "15", "--floor-seconds", "2",
-                        "--warmup", "5", "--json", str(out)], capture_output=True, text=True, timeout=190,
+    p = subprocess.run(CLI + ["soak", "--two-host", "--duration", "15", "--floor-seconds", "2",
+                              "--warmup", "5", "--json", str(out)], capture_output=True, text=True, timeout=190,
                        stdin=subprocess.DEVNULL)
     assert out.is_file(), (p.stdout[-2000:], p.stderr[-3000:])
     rep = json.loads(out.read_text())
