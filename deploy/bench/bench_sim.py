@@ -33,6 +33,7 @@ from common.params import ArmParams, PlantParams
 from rt_arm.pid import JointPID
 
 TARGET_RTF = 30.0  #: [-] issue 6: the paper scenario at >= 30x real time
+TARGET_RTF_CPU = 50.0  #: [-] issue 15: the paper scenario at >= 50x real time on CPU time
 
 
 def floor(seconds: float = 10.0, hz: float = 1000.0) -> tuple[float, float]:
@@ -104,6 +105,8 @@ def main(argv: list[str] | None = None) -> None:
           "   (how many times the floor's cost the whole run takes)")
     met = "met" if best["sim_wall"] >= TARGET_RTF else "NOT met"
     print(f"  target: sim >= {TARGET_RTF:g}x real time (wall) -> {met}")
+    met = "met" if best["sim_cpu"] >= TARGET_RTF_CPU else "NOT met"
+    print(f"  target (issue 15): sim >= {TARGET_RTF_CPU:g}x real time (cpu) -> {met}")
     if a.profile:
         print(profile(a.scenario, a.duration))
 
