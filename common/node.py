@@ -271,13 +271,15 @@ def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> 
 
 
 def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: bool = True,
-             duration: float | None = None) -> None:
+             duration: float | None = None, protect: bool = True) -> None:
     """Run one node's periodic tasks on the wall clock until ``stop`` is set (or ``duration`` [s]).
 
     Absolute deadlines ``t_k = t_0 + phase + k * period``; sleep-then-spin up to each; lateness
     and execution time recorded per task. With ``gc_in_slack`` the start-up heap is frozen, the cyclic
     garbage collector disabled, and a :class:`SlackCollector` collects the generations that are due, each
-    only when its measured cost fits before the next deadline. ``node.stop()`` is always called on the way
+    only when its measured cost fits before the next deadline. With ``protect`` the fastest task (a 1 kHz
+    step) keeps its ticks clear of the slower ones (:func:`pick`); without, plain earliest deadline first
+    (a measurement switch: ``--tune '{"protect": false}'``). ``node.stop()`` is always called on the way
     out, after ``node.stopping`` is set under the node lock, so no message-triggered task (a PID answering a
     joint state) runs after the final safe command.
     """
@@ -295,7 +297,7 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
         node.heap_frozen = True
     t_stop = t0 + duration if duration is not None else float("inf")
     lock = node.lock
-    fast = protected(tasks)
+    fast = protected(tasks) if protect else None
     try:
         while not stop.is_set():
             task = pick(tasks, fast, clock.now())

@@ -36,7 +36,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         pid_trigger: str | None = typer.Option(None, "--pid-trigger", help="Override ArmParams.pid_trigger: "
                                                "joint_state or clock."),
         tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '
-                                        '{"spin_s": 0.0002, "gc_in_slack": true, "zenoh": {"path": value}, '
+                                        '{"spin_s": 0.0002, "gc_in_slack": true, "protect": false, '
+                                        '"zenoh": {"path": value}, '
                                         '"cpus": {"plant": [1]}}.'),
         floor_seconds: float | None = typer.Option(None, "--floor-seconds", help="Seconds of each floor, before "
                                                    "and after the run (default: duration / 6 within [3, 10])."),
@@ -51,6 +52,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         same run (a bare 1 kHz loop, a bare zenoh ping-pong); pass/fail on checks that hold on a shared machine
         (docs/performance.md)."""
         from common.errors import RemanipError
+        from deploy.run.process import TUNING_KEYS
         from deploy.soak.analysis import table
         from deploy.soak.runner import SoakOptions
         from deploy.soak.runner import soak as run_soak
@@ -82,8 +84,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 tune_map = json.loads(tune)
             except ValueError as e:
                 fail(f"--tune is not JSON: {e}")
-            if not isinstance(tune_map, dict) or set(tune_map) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
-                fail(f"--tune must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {tune!r}")
+            if not isinstance(tune_map, dict) or set(tune_map) - set(TUNING_KEYS):
+                fail(f"--tune must be a JSON map of {', '.join(TUNING_KEYS)}; got {tune!r}")
         opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, two_host=two_host,
                            pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,

@@ -44,10 +44,12 @@ LINGER_S = 0.1  #: [s] between the final safe command and closing the session
 PR_SET_PDEATHSIG = 1
 EXIT_FORCED = 130
 #: environment variable with tuning overrides for measurement runs (``remanip soak --tune``, docs/performance.md):
-#: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall), ``zenoh``
-#: (zenoh config path -> value, applied to every session opened through BusOptions) and ``cpus`` (node name ->
-#: CPU list: affinity, with or without --rt); the launcher's children inherit it
+#: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall), ``protect``
+#: (bool, run_wall: the fast task's ticks kept clear of the slower tasks), ``zenoh`` (zenoh config path -> value,
+#: applied to every session opened through BusOptions) and ``cpus`` (node name -> CPU list: affinity, with or
+#: without --rt); the launcher's children inherit it
 TUNING_ENV = "REMANIP_TUNING"
+TUNING_KEYS = ("spin_s", "gc_in_slack", "protect", "zenoh", "cpus")  #: the keys :data:`TUNING_ENV` may hold
 
 log = logging.getLogger("remanip.process")
 
@@ -61,8 +63,8 @@ def tuning() -> dict:
         t = json.loads(text)
     except ValueError as e:
         raise BusError(f"{TUNING_ENV} is not JSON: {e}") from None
-    if not isinstance(t, dict) or set(t) - {"spin_s", "gc_in_slack", "zenoh", "cpus"}:
-        raise BusError(f"{TUNING_ENV} must be a JSON map of spin_s, gc_in_slack, zenoh, cpus; got {text!r}")
+    if not isinstance(t, dict) or set(t) - set(TUNING_KEYS):
+        raise BusError(f"{TUNING_ENV} must be a JSON map of {', '.join(TUNING_KEYS)}; got {text!r}")
     return t
 
 
@@ -249,6 +251,7 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
     tune = tuning()
     clock = WallClock(tune["spin_s"]) if "spin_s" in tune else WallClock()
     gc_in_slack = bool(tune.get("gc_in_slack", gc_in_slack))
+    protect = bool(tune.get("protect", True))
     try:
         bus = bus_opts.open(clock, name)
     except BusError as e:
@@ -277,7 +280,8 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
             return 0
         say(name, "running" + (f" for {duration:g} s" if duration else " (Ctrl-C or SIGTERM stops)"))
         wall0 = time.monotonic()
-        run_wall(node, clock, stopper.event, gc_in_slack=gc_in_slack, duration=duration)  # node.stop() inside
+        run_wall(node, clock, stopper.event, gc_in_slack=gc_in_slack, duration=duration,  # node.stop() inside
+                 protect=protect)
         why = f"by {stopper.signal}" if stopper.signal else "at the end of its duration"
         say(name, f"stopped {why} after {time.monotonic() - wall0:.1f} s: {stopped_note}")
         time.sleep(LINGER_S)

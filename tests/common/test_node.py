@@ -316,6 +316,25 @@ def test_the_guard_and_an_unknown_execution_time():
 
 
 @pytest.mark.timeout(20)
+@pytest.mark.parametrize("protect", [True, False])
+def test_run_wall_protects_the_fast_task_only_when_asked(protect):
+    """A 0.6 ms task due 0.5 ms after each 1 kHz tick would overrun the next: protected, it waits for that tick
+    (deferred); with ``protect=False`` (``--tune '{"protect": false}'``) plain earliest deadline first, never."""
+    clock = WallClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
+    seen: list[bool] = []
+
+    def work() -> None:
+        seen.append(slow.deferred)
+        time.sleep(0.0006)
+
+    slow = node.every(50.0, work, name="work", phase=0.0005)
+    run_wall(node, clock, threading.Event(), duration=0.3, protect=protect)
+    assert len(seen) >= 5
+    assert any(seen[1:]) is protect  # from the second run on, its execution time is known
+
+
+@pytest.mark.timeout(20)
 def test_run_wall_learns_the_execution_time_and_runs_every_task():
     clock = WallClock()
     node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
