@@ -137,7 +137,8 @@ def _segment(kind, rng, n, noise, dist, bearing, radius, span):
 def test_the_circle_fit_reproduces_the_reference_gauss_newton(kind, n, noise, dist, bearing, radius, span, seed):
     """The fit with scalar 2x2 algebra (finding 15: numpy's 2x2 linear algebra was most of its cost) against the
     fit as first written, on arcs, faces, merged arcs, clutter and degenerate lines, with and without the outlier
-    refits: the same verdict (a fit or None), the centre within 1e-9 m, rms and covariance to 1e-6 relative."""
+    refits: the same verdict (a fit or None), the centre within 1e-9 m, rms and covariance to 1e-6 relative (the
+    covariance's terms to 1e-12 of its largest)."""
     rng = np.random.default_rng(seed)
     p = _segment(kind, rng, n, noise, dist, bearing, radius, span)
     new, old = landmarks._fit_circle(p, radius, 0.005), _reference_fit_circle(p, radius, 0.005)
@@ -145,7 +146,9 @@ def test_the_circle_fit_reproduces_the_reference_gauss_newton(kind, n, noise, di
     if new is not None:
         np.testing.assert_allclose(new.centre, old.centre, rtol=0, atol=1e-9)
         np.testing.assert_allclose(new.rms, old.rms, rtol=1e-6, atol=1e-12)
-        np.testing.assert_allclose(new.cov, old.cov, rtol=1e-6, atol=1e-15)
+        # relative to the matrix: an off-diagonal term that is zero in exact arithmetic comes out as 0.0 or as
+        # 5e-15 (beside diagonal terms of 0.7: CI found it), whichever order the sums ran in
+        np.testing.assert_allclose(new.cov, old.cov, rtol=1e-6, atol=1e-12 * np.abs(old.cov).max())
         assert new.n == old.n
 
 
