@@ -114,11 +114,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="mesh: join with Zenoh's default transport instead of the mesh's (for comparison)")
     ap.add_argument("--client", action="store_true", help="mesh: the joiner in client mode instead of a peer")
     ap.add_argument("--lowlatency", action="store_true", help="run the system (and join) with --lowlatency")
+    ap.add_argument("--process-per-join", action="store_true",
+                    help="one joiner process per join instead of every join's session in one process")
     a = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the system (with's exit) when terminated
     kind = "two-host" if a.two_host else "secure" if a.secure else "mesh"
     nominal = nominal_rates(telemetry=a.telemetry)
     print(f"late join, {kind}, {'--rt' if a.rt else '--no-rt'}, {a.trials} x {a.joins} joins, window {a.window:g} s"
+          f"{', a process per join' if a.process_per_join else ''}"
           f"; uptime: {os.popen('uptime').read().strip()}", flush=True)
     rows: list[list[TopicResult]] = []
     not_started = 0
@@ -134,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             time.sleep(a.join_after)
             joins = run_joiners(kind, run.port, run.robot, run.secure_dir, a.joins, a.stagger, a.window, a.priority,
-                                a.joiner_default, a.telemetry, a.client, a.lowlatency)
+                                a.joiner_default, a.telemetry, a.client, a.lowlatency, a.process_per_join)
         for j, res in enumerate(joins, 1):
             rows.append(res)
             fails = [r for r in res if not r.ok]

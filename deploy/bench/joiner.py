@@ -250,18 +250,34 @@ def _child(a: argparse.Namespace) -> int:
 
 def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None, joins: int = 1,
                 stagger: float = 0.0, window: float = 5.0, priority: int = PRIORITY, default_transport: bool = False,
-                telemetry: bool = False, client: bool = False, lowlatency: bool = False) -> list[list[TopicResult]]:
-    """Run the joiner process against a running system; one list of :class:`TopicResult` per join."""
-    argv = [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
-            "--joins", str(joins), "--stagger", str(stagger), "--window", str(window), "--priority", str(priority),
-            *(["--secure-dir", str(secure_dir)] if secure_dir else []),
-            *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else []),
-            *(["--client"] if client else []), *(["--lowlatency"] if lowlatency else [])]
+                telemetry: bool = False, client: bool = False, lowlatency: bool = False,
+                processes: bool = False) -> list[list[TopicResult]]:
+    """Run the joiner process against a running system; one list of :class:`TopicResult` per join
+    (``processes``: one joiner process per join, started ``stagger`` apart, instead of every join's session in
+    one process: to tell the joiner process's own share of a loss from the router's, issue 20)."""
+    def argv(n: int, st: float) -> list[str]:
+        return [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
+                "--joins", str(n), "--stagger", str(st), "--window", str(window), "--priority", str(priority),
+                *(["--secure-dir", str(secure_dir)] if secure_dir else []),
+                *(["--default-transport"] if default_transport else []), *(["--telemetry"] if telemetry else []),
+                *(["--client"] if client else []), *(["--lowlatency"] if lowlatency else [])]
     timeout = joins * stagger + SETTLE_S + window + 60
-    r = subprocess.run(argv, capture_output=True, text=True, timeout=timeout)
-    if r.returncode != 0:
-        raise RuntimeError(f"joiner failed ({r.returncode}): {r.stderr.strip()[-1500:]}")
-    return [[TopicResult(**d) for d in json.loads(line)] for line in r.stdout.splitlines() if line.strip()]
+    if processes:
+        procs = []
+        for k in range(joins):
+            if k:
+                time.sleep(stagger)
+            procs.append(subprocess.Popen(argv(1, 0.0), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        outs = [p.communicate(timeout=timeout) for p in procs]
+        codes = [p.returncode for p in procs]
+    else:
+        r = subprocess.run(argv(joins, stagger), capture_output=True, text=True, timeout=timeout)
+        outs, codes = [(r.stdout, r.stderr)], [r.returncode]
+    for (_, err), code in zip(outs, codes):
+        if code != 0:
+            raise RuntimeError(f"joiner failed ({code}): {err.strip()[-1500:]}")
+    return [[TopicResult(**d) for d in json.loads(line)] for out, _ in outs for line in out.splitlines()
+            if line.strip()]
 
 
 def main(argv: list[str] | None = None) -> int:
