@@ -79,15 +79,17 @@ def judge(inc: int, seq: int, last_inc: int, last_seq: int, silence: float, gone
 
 class Slot:
     """Latest value of a topic: ``value`` (None until the first message), ``t_rx`` [s] on the
-    receiver's clock, ``count`` of accepted messages."""
+    receiver's clock, ``count`` of accepted messages, ``restarts``: of them, those from a sender recognised as
+    restarted (:func:`judge`'s ``"restart"``: a new incarnation of a sender already heard)."""
 
-    __slots__ = ("topic", "value", "t_rx", "count")
+    __slots__ = ("topic", "value", "t_rx", "count", "restarts")
 
     def __init__(self, topic: str) -> None:
         self.topic = topic
         self.value: Message | None = None
         self.t_rx = float("-inf")
         self.count = 0
+        self.restarts = 0
 
     def age(self, now: float) -> float:
         """Seconds since the last accepted message (inf if none)."""
@@ -224,6 +226,7 @@ class Bus:
         last = self._last
         prev = last.get(key)
         inc, seq, now = msg.inc, msg.seq, self.clock.now()  # type: ignore[attr-defined]
+        restart = False
         if prev is not None and (seq != prev[1] + 1 or inc != prev[0]):  # not the next one: judge it
             last_inc, last_seq, last_rx, gone = prev
             verdict = judge(inc, seq, last_inc, last_seq, now - last_rx, gone)
@@ -231,6 +234,7 @@ class Bus:
                 self.missed[topic] += seq - last_seq - 1
             elif verdict == "restart":
                 self.restarts[topic] += 1
+                restart = True
             else:
                 self.drop(topic, verdict, f"inc {inc} seq {seq} after inc {last_inc} seq {last_seq}")
                 return
@@ -241,6 +245,8 @@ class Bus:
             slot.value = msg
             slot.t_rx = now
             slot.count += 1
+            if restart:
+                slot.restarts += 1
         cbs = self._callbacks.get(topic)
         if cbs:
             for cb in cbs:

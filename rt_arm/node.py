@@ -112,7 +112,6 @@ _ZERO6 = (0.0,) * 6
 #: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
 #: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
 RESUME_TOL = 0.25
-MAX_SENDERS = 8  #: joint-state senders whose incarnation the arm follows (a restarted plant, _plant_restart)
 
 
 class ArmNode(Node):
@@ -158,8 +157,7 @@ class ArmNode(Node):
         self._t_cart: float | None = None
         self.ik_block = IkBlock(RESEED_AFTER_S, BLOCKED_AFTER_S)  #: the IK's refusal episode (reseed, ik_blocked)
         self._taken_up = False  #: whether s was taken up from the measured gripper (the first step with a pose)
-        #: joint-state sender -> its last incarnation seen (a newer one: the plant restarted), at most MAX_SENDERS
-        self._js_inc: dict[str, int] = {}
+        self._js_restarts = 0  #: restarted joint-state senders taken up so far (the bus's ``Slot.restarts``)
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
         else:
@@ -316,21 +314,17 @@ class ArmNode(Node):
                                     t_plant=js.stamp))
 
     def _plant_restart(self, js: JointState) -> None:
-        """A joint state from a newer incarnation of a sender already heard: the robot was restarted (at its start
-        pose): the path is taken up anew where the gripper stands (as by a restarted arm), the command restarts
-        from the measured pose; counted ``plant_restart``."""
-        sender, inc = js.sender, js.inc  # type: ignore[attr-defined]
-        last = self._js_inc.get(sender)
-        if last is None:
-            if len(self._js_inc) < MAX_SENDERS:  # forged senders cannot grow the table without bound
-                self._js_inc[sender] = inc
+        """A joint state from a newer incarnation of a sender already heard (the bus's judgement, ``Slot.restarts``):
+        the robot was restarted (at its start pose): the path is taken up anew where the gripper stands (as by a
+        restarted arm), the command restarts from the measured pose; counted ``plant_restart``."""
+        restarts = self.js.restarts
+        if restarts == self._js_restarts:
             return
-        if inc > last:
-            self._js_inc[sender] = inc
-            self.count("plant_restart")
-            self._taken_up = False
-            self.ik_block.reset()
-            self._reseed(js)
+        self._js_restarts = restarts
+        self.count("plant_restart")
+        self._taken_up = False
+        self.ik_block.reset()
+        self._reseed(js)
 
     def _reseed(self, js: JointState) -> None:
         """Restart the Cartesian command from the measured pose: set-points = measured q, r_g,cmd from them."""

@@ -152,6 +152,7 @@ def test_sender_restart_is_accepted_at_once_whatever_its_seq_and_stamp():
     restarted.publisher(JS).put(js(2.0))
     assert slot.count == 2 and slot.value.seq == 1 and slot.value.q[0] == 2.0 and slot.value.stamp == 3.0
     assert arm.restarts[JS] == 1 and not arm.drops and not arm.missed
+    assert slot.restarts == 1  # what a node reads to know its sender restarted (the arm: plant_restart)
 
 
 def test_a_late_copy_is_never_accepted_however_late_it_comes_or_however_it_is_stamped():
@@ -175,6 +176,7 @@ def test_a_late_copy_is_never_accepted_however_late_it_comes_or_however_it_is_st
         arm._deliver(JS, dataclasses.replace(first, seq=41 + k, stamp=clock.t + 1.0))  # old process, ahead in seq
     assert slot.count == 4 and slot.value.seq == 3 and slot.value.inc == new.inc
     assert arm.drops[(JS, "old_incarnation")] == 3 and arm.restarts[JS] == 1
+    assert slot.restarts == 1  # the late copies of the old process do not count as restarts
     clock.t += INCARNATION_TIMEOUT_S / 2  # the new one silent, but not for long: still refused
     arm._deliver(JS, dataclasses.replace(first, seq=50))
     assert arm.drops[(JS, "old_incarnation")] == 4 and slot.count == 4
@@ -194,7 +196,7 @@ def test_an_incarnation_from_the_future_does_not_silence_the_real_sender_for_goo
     assert slot.value.q[0] == 9.0 and arm.drops[(JS, "old_incarnation")] == 1
     clock.t = INCARNATION_TIMEOUT_S
     pub.put(js(3.0))
-    assert slot.value.q[0] == 3.0 and arm.restarts[JS] == 2
+    assert slot.value.q[0] == 3.0 and arm.restarts[JS] == 2 and slot.restarts == 2
 
 
 @pytest.mark.parametrize("inc, seq, silence, gone, expected", [
