@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from common import puma560 as P
@@ -201,6 +201,7 @@ def test_nearest_uses_the_wrist_turns():
 
 @settings(max_examples=200, deadline=None)
 @given(joint_vectors)
+@example(np.array([1.0, 0.0, 1.5625, 0.0, 1e-05, 0.0]))  # q5 = 1e-5: q4 and q6 each 1.1e-8 off, their sum exact
 def test_position_mode_meets_p(q):
     p = P.wrist_centre(q)
     try:
@@ -210,8 +211,9 @@ def test_position_mode_meets_p(q):
         return
     assert np.abs(P.wrist_centre(n) - p).max() < 1e-9
     assert np.abs(P.forward(n) - P.forward(q)).max() < 1e-9  # R met: q5 = q[4] is inside its limit
-    # q_ref = q is itself a solution; near q5 = 0 the wrist is ill conditioned (and both flips are near)
-    if abs(math.sin(q[4])) > 1e-6:
+    # q_ref = q is itself a solution; near q5 = 0 the wrist is ill conditioned (and both flips are near): q4 and q6
+    # alone can be off more than 1e-8 while the pose is met exactly (hypothesis found 1.1e-8 at q5 = 1e-5)
+    if abs(math.sin(q[4])) > 1e-3:
         assert np.allclose(n, q, atol=1e-8)
     else:
         assert np.allclose(n[:3], q[:3], atol=1e-8) and abs(n[4]) == pytest.approx(abs(q[4]), abs=1e-8)
