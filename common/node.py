@@ -257,15 +257,16 @@ def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> 
     fn, stats, period = task.fn, task.stats, task.period
     assert stats is not None
     lateness, call_at, lock = stats.lateness, clock.call_at, node.lock
-    k = [0]
+    k = 0
     t_first = t
 
     def tick() -> None:
+        nonlocal k
         with lock:
             fn()
         lateness.n += 1  # TaskStats.tick(), inlined
-        k[0] += 1
-        call_at(t_first + k[0] * period, tick)  # no drift: deadlines from the first one
+        k += 1
+        call_at(t_first + k * period, tick)  # no drift: deadlines from the first one
 
     clock.call_at(t, tick)
 
