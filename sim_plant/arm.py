@@ -86,9 +86,8 @@ class Arm:
         if not math.isfinite(sum(tl)) and not all(map(math.isfinite, tl)):  # (a huge finite sum may overflow)
             return False
         m = self._tau_max
-        for i in range(6):
-            x = tl[i]
-            if x > m[i] or x < -m[i]:
+        for x, x_max in zip(tl, m):
+            if x > x_max or x < -x_max:
                 self.tau_clipped += 1
                 tl = [min(max(x, -m[i]), m[i]) for i, x in enumerate(tl)]
                 break
@@ -141,10 +140,10 @@ class Arm:
                 x = dql[i]
                 s = tanh(x * k)
                 net.append(tau[i] - B[i] * x - a[i] * s - b[i] * abs(s))
-            tn[:] = net
+            tn[...] = net  # ([...] = is a third cheaper than [:] = for a list into a 6-array)
         else:
             tn = self._tau_net
-            tn[:] = tau
+            tn[...] = tau
         ddq = pin.aba(self.model, self.data, self.q, self.dq, tn).tolist()
         q_new, dq_new = [], []
         for i in range(6):
@@ -172,8 +171,8 @@ class Arm:
         if not math.isfinite(sum(q_new) + sum(dq_new)):
             self._numeric_fault()
             return False
-        self.q[:] = q_new
-        self.dq[:] = dq_new
+        self.q[...] = q_new
+        self.dq[...] = dq_new
         return True
 
     def _numeric_fault(self) -> None:
