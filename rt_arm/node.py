@@ -202,7 +202,7 @@ class ArmNode(Node):
         else:
             q_ref, dq_ref = self.ramp.at(self.clock.now())
             tau = self.pid.step(q_ref, q, dq, self.tau_ff, integrate=not msg.braked, dq_set=dq_ref)
-        self.pub_tau.put(JointTorque(tau=np.array(tau), js_seq=msg.seq, brake=False))
+        self.pub_tau.put(JointTorque(np.array(tau), msg.seq, False))  # (tau, js_seq, brake): positional, 1 kHz
 
     def _update_ff(self, t: float | None = None) -> None:
         """After a new q_set: the gravity feed-forward, and the set-point ramp (from ``t`` [s]; None: no ramp)."""
