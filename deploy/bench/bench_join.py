@@ -91,8 +91,11 @@ def _fmt(r: TopicResult) -> str:
     first = "never" if r.first is None else f"{r.first:.2f} s"
     rate = "-" if r.rate is None else f"{r.rate:.1f}"
     others = "".join(f", {n} missed {m} of {m + k}" for n, (m, k) in r.receivers.items())
+    holes = "" if not r.holes else (f", missing seq {' '.join(f'{a}-{b}' if b > a else str(a) for a, b in r.holes)}"
+                                    f" ({r.strays} of them arrived outside the window)")
+    errors = f", {r.errors} callback errors (first: {r.error})" if r.errors else ""
     return (f"{r.topic} {r.fault}: {r.got}/{r.sent} ({100 * r.deliv:.1f} %), sender {rate} Hz, first {first}, "
-            f"longest gap {r.gap:.2f} s{others}")
+            f"longest gap {r.gap:.2f} s (joiner's clock {r.rx_gap:.2f} s){others}{holes}{errors}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,8 +145,11 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(res)
             fails = [r for r in res if not r.ok]
             jsr = next(r for r in res if r.topic == "plant/joint_state")
+            stall = max(r.rx_gap for r in res)
+            errs = sum(r.errors for r in res)
             print(f"trial {trial:2d} join {j}: {'OK  ' if not fails else 'FAIL'} (alive after {alive:.1f} s) "
-                  f"joint_state {jsr.got}/{jsr.sent}; "
+                  f"joint_state {jsr.got}/{jsr.sent}, joiner's longest gap {stall:.2f} s"
+                  f"{f', {errs} callback errors' if errs else ''}; "
                   + ("; ".join(_fmt(r) for r in fails) if fails else "every topic at full rate"), flush=True)
         if run.proc.returncode not in (0, -signal.SIGTERM):
             print(f"  remanip run exited {run.proc.returncode}; log kept in {workdir}")

@@ -87,6 +87,9 @@ class Stream:
     seq: list[int] = field(default_factory=list)  #: [first, last] seq in the window
     stamp: list[float] = field(default_factory=list)  #: [first, last] sender stamp in the window
     gap: float = 0.0  #: [s] longest interval between two messages received in the window (sender clock)
+    rx: list[float] = field(default_factory=list)  #: [s] arrival times (joiner's clock) of the window's messages
+    seen: set[int] = field(default_factory=set)  #: every seq that arrived once the window opened, in it or not
+    win: set[int] = field(default_factory=set)  #: the seqs counted in the window
 
 
 @dataclass
@@ -108,6 +111,17 @@ class TopicResult:
     #: [s] the longest interval between two messages of the window received from one sender (sender clock): one
     #: period when nothing was lost; scattered losses keep it short, a hole in the stream shows as a long one
     gap: float = 0.0
+    #: where the window's lost messages were (issue 20's scan losses): the missing seq ranges [first, last] of
+    #: each sender (up to 20), ...
+    holes: list[list[int]] = field(default_factory=list)
+    #: ... how many of them arrived anyway, outside the window's stamps (a counting artefact, not a loss), ...
+    strays: int = 0
+    #: ... [s] the longest interval between two arrivals of the window's messages on the joiner's own clock (a
+    #: stall of the joiner process shows here, in every topic alike), ...
+    rx_gap: float = 0.0
+    #: ... and the callback's exceptions on this topic (a sample that raised is not counted; zenoh only logs it)
+    errors: int = 0
+    error: str = ""  #: the first of them
 
     @property
     def deliv(self) -> float:
@@ -174,11 +188,19 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
     lock = threading.Lock()
     prefix = f"remanip/{robot}/"
     t_win = [float("inf")]
+    errors: dict[str, list] = {}  #: topic -> [count, first exception]
 
     def on_sample(sample: zenoh.Sample) -> None:
+        topic = str(sample.key_expr)[len(prefix):]
+        try:
+            count(sample, topic)
+        except Exception as e:  # noqa: BLE001 - counted and reported, never lost silently
+            with lock:
+                errors.setdefault(topic, [0, repr(e)])[0] += 1
+
+    def count(sample: zenoh.Sample, topic: str) -> None:
         t = time.monotonic()
         msg = msgpack.unpackb(sample.payload.to_bytes())
-        topic = str(sample.key_expr)[len(prefix):]
         seq, stamp = msg["seq"], msg["stamp"]
         with lock:
             if topic.endswith("/health") and t_win[0] <= t <= t_win[0] + window + 1.0:
@@ -191,9 +213,12 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
                 if t < t_win[0]:
                     return
                 s.stamp, s.seq = [stamp, stamp], [seq, seq]  # the window opens on this sender's clock
+            s.seen.add(seq)
             if s.stamp[0] <= stamp < s.stamp[0] + window:
                 s.gap = max(s.gap, stamp - s.stamp[1])
                 s.got += 1
+                s.rx.append(t)
+                s.win.add(seq)
                 s.seq[:] = [min(s.seq[0], seq), max(s.seq[1], seq)]
                 s.stamp[1] = max(s.stamp[1], stamp)
 
@@ -214,8 +239,24 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         receivers = {node: [int(h[-1].get(f"{topic}:{k}", 0)) - int(h[0].get(f"{topic}:{k}", 0))
                             for k in ("missed", "received")]
                      for node, h in sorted(health.items()) if len(h) == 2 and f"{topic}:received" in h[-1]}
+        missing = [set(range(s.seq[0], s.seq[1] + 1)) - s.win for s in ss if s.seq]
+        rx_gap = max((b - a for s in ss for a, b in zip(s.rx, s.rx[1:])), default=0.0)
+        n_err, first_err = errors.get(topic, [0, ""])
         out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers,
-                               max((s.gap for s in ss), default=0.0)))
+                               max((s.gap for s in ss), default=0.0), [r for m in missing for r in _ranges(m)][:20],
+                               sum(len(m & s.seen) for m, s in zip(missing, (s for s in ss if s.seq))), rx_gap,
+                               n_err, first_err))
+    return out
+
+
+def _ranges(seqs: set[int]) -> list[list[int]]:
+    """``{3, 4, 5, 9}`` -> ``[[3, 5], [9, 9]]``."""
+    out: list[list[int]] = []
+    for q in sorted(seqs):
+        if out and q == out[-1][1] + 1:
+            out[-1][1] = q
+        else:
+            out.append([q, q])
     return out
 
 
