@@ -145,10 +145,9 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(res)
             fails = [r for r in res if not r.ok]
             jsr = next(r for r in res if r.topic == "plant/joint_state")
-            stall = max(r.rx_gap for r in res)
             errs = sum(r.errors for r in res)
             print(f"trial {trial:2d} join {j}: {'OK  ' if not fails else 'FAIL'} (alive after {alive:.1f} s) "
-                  f"joint_state {jsr.got}/{jsr.sent}, joiner's longest gap {stall:.2f} s"
+                  f"joint_state {jsr.got}/{jsr.sent}, longest arrival gap {jsr.rx_gap:.3f} s"
                   f"{f', {errs} callback errors' if errs else ''}; "
                   + ("; ".join(_fmt(r) for r in fails) if fails else "every topic at full rate"), flush=True)
         if run.proc.returncode not in (0, -signal.SIGTERM):
