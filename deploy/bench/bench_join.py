@@ -146,9 +146,10 @@ def main(argv: list[str] | None = None) -> int:
             fails = [r for r in res if not r.ok]
             jsr = next(r for r in res if r.topic == "plant/joint_state")
             errs = sum(r.errors for r in res)
+            shm = ", ".join(f"{r.topic} {r.shm}" for r in res if r.shm)
             print(f"trial {trial:2d} join {j}: {'OK  ' if not fails else 'FAIL'} (alive after {alive:.1f} s) "
                   f"joint_state {jsr.got}/{jsr.sent}, longest arrival gap {jsr.rx_gap:.3f} s"
-                  f"{f', {errs} callback errors' if errs else ''}; "
+                  f"{f', {errs} callback errors' if errs else ''}, in shared memory: {shm or 'none'}; "
                   + ("; ".join(_fmt(r) for r in fails) if fails else "every topic at full rate"), flush=True)
         if run.proc.returncode not in (0, -signal.SIGTERM):
             print(f"  remanip run exited {run.proc.returncode}; log kept in {workdir}")

@@ -90,6 +90,7 @@ class Stream:
     rx: list[float] = field(default_factory=list)  #: [s] arrival times (joiner's clock) of the window's messages
     seen: set[int] = field(default_factory=set)  #: every seq that arrived once the window opened, in it or not
     win: set[int] = field(default_factory=set)  #: the seqs counted in the window
+    shm: int = 0  #: messages that arrived in Zenoh shared memory (its transport optimisation), once the window opened
 
 
 @dataclass
@@ -122,6 +123,9 @@ class TopicResult:
     #: ... and the callback's exceptions on this topic (a sample that raised is not counted; zenoh only logs it)
     errors: int = 0
     error: str = ""  #: the first of them
+    #: messages of the topic that reached the joiner in Zenoh shared memory (once the window opened): Zenoh puts a
+    #: payload of 3072 bytes or more there on a link between two processes of one host, unless its config says not to
+    shm: int = 0
 
     @property
     def deliv(self) -> float:
@@ -200,6 +204,7 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
 
     def count(sample: zenoh.Sample, topic: str) -> None:
         t = time.monotonic()
+        in_shm = sample.payload.as_shm() is not None
         msg = msgpack.unpackb(sample.payload.to_bytes())
         seq, stamp = msg["seq"], msg["stamp"]
         with lock:
@@ -214,6 +219,7 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
                     return
                 s.stamp, s.seq = [stamp, stamp], [seq, seq]  # the window opens on this sender's clock
             s.seen.add(seq)
+            s.shm += in_shm
             if s.stamp[0] <= stamp < s.stamp[0] + window:
                 s.gap = max(s.gap, stamp - s.stamp[1])
                 s.got += 1
@@ -245,7 +251,7 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers,
                                max((s.gap for s in ss), default=0.0), [r for m in missing for r in _ranges(m)][:20],
                                sum(len(m & s.seen) for m, s in zip(missing, (s for s in ss if s.seq))), rx_gap,
-                               n_err, first_err))
+                               n_err, first_err, sum(s.shm for s in ss)))
     return out
 
 
@@ -261,6 +267,9 @@ def _ranges(seqs: set[int]) -> list[list[int]]:
 
 
 def _child(a: argparse.Namespace) -> int:
+    # zenoh's own errors to stderr (RUST_LOG overrides): a push the session cannot resolve ("Received Data for
+    # unknown expr_id") is dropped with an error only, and the callback never runs; run_joiners passes it on
+    zenoh.init_log_from_env_or("error")
     if a.priority > 0:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.priority))
@@ -317,6 +326,8 @@ def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None
     for (_, err), code in zip(outs, codes):
         if code != 0:
             raise RuntimeError(f"joiner failed ({code}): {err.strip()[-1500:]}")
+        for line in err.strip().splitlines()[:20]:  # zenoh's errors (_child), the scheduling notice
+            print(f"joiner: {line}", file=sys.stderr, flush=True)
     return [[TopicResult(**d) for d in json.loads(line)] for out, _ in outs for line in out.splitlines()
             if line.strip()]
 

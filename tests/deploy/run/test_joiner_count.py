@@ -1,6 +1,7 @@
 """What the late joiner (``deploy.bench.joiner.measure_join``) reports of a stream with losses, with a real Zenoh
-publisher: the missing seqs, those that arrived outside the window anyway, and the callback's exceptions (issue
-20: a lost scan must be told from a miscount or a sample the callback could not read)."""
+publisher: the missing seqs, those that arrived outside the window anyway, the callback's exceptions, and the
+messages that came in Zenoh's shared memory (issue 20: a lost scan must be told from a miscount or a sample the
+callback could not read, and the one message large enough for Zenoh's shared memory from the others)."""
 
 from __future__ import annotations
 
@@ -35,8 +36,9 @@ def publish(port: int, robot: str, stop: threading.Event) -> None:
             now = time.monotonic()
             if seq % 10 == 0:
                 held.append(seq)
-            else:
-                pub.put(msgpack.packb({"seq": seq, "stamp": now, "sender": "plant"}))
+            else:  # every other one as large as a scan (3.3 kB)
+                pad = bytes(3300 if seq % 2 else 0)
+                pub.put(msgpack.packb({"seq": seq, "stamp": now, "sender": "plant", "pad": pad}))
             if now - t0 > 3.5 and held:
                 for q in held:
                     pub.put(msgpack.packb({"seq": q, "stamp": now + 1000.0, "sender": "plant"}))
@@ -67,3 +69,4 @@ def test_holes_strays_and_callback_errors_are_reported():
     assert r.strays == len(r.holes)  # each came later, outside the window's stamps
     assert r.errors == 3 and r.error  # not counted, but reported
     assert 0 < r.rx_gap < 0.5
+    assert r.shm > 0  # the 3.3 kB ones came in Zenoh's shared memory (its default for 3072 bytes or more)
