@@ -48,6 +48,13 @@ stalled, with remanip or with a raw zenoh publisher alike (``python -m deploy.be
 low-latency at both ends stalled in 0 of 8, and QoS on at both ends (the two-host profile's
 default) in 0 of 8. docs/reliability.md, "A late joiner got nothing".
 
+**No shared memory**, in every profile (built-in and files): Zenoh's default puts a payload of 3072 bytes or more
+into shared memory on a link between two processes of one host, and its receive path drops such a message silently
+when the buffer is no longer valid as it is mapped (eclipse-zenoh/zenoh#2628). The scan (3.3 kB) is the only
+remanip message that large and the only one late joiners ever lost (half of a window's scans, 3 joins in about 150,
+every other topic whole): docs/reliability.md, "A late joiner got nothing". Shared memory needs both ends, so with
+it off at every process no link of the system uses it, whatever an outside session sets.
+
 ``deploy/run/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.
 """
@@ -81,6 +88,7 @@ LOOPBACK_PEER: dict[str, Any] = {
     "transport/link/tx/keep_alive": 4,
     "transport/unicast/lowlatency": True,  # no loss under CPU starvation (docs/performance.md)
     "transport/unicast/qos/enabled": False,  # (the low-latency transport has no QoS)
+    "transport/shared_memory/enabled": False,  # late joiners lost scans in it (module docstring)
 }
 
 LOWLATENCY: dict[str, Any] = {
