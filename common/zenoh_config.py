@@ -51,9 +51,10 @@ default) in 0 of 8. docs/reliability.md, "A late joiner got nothing".
 **No shared memory**, in every profile (built-in and files): Zenoh's default puts a payload of 3072 bytes or more
 into shared memory on a link between two processes of one host, and its receive path drops such a message silently
 when the buffer is no longer valid as it is mapped (eclipse-zenoh/zenoh#2628). The scan (3.3 kB) is the only
-remanip message that large and the only one late joiners ever lost (half of a window's scans, 3 joins in about 150,
-every other topic whole): docs/reliability.md, "A late joiner got nothing". Shared memory needs both ends, so with
-it off at every process no link of the system uses it, whatever an outside session sets.
+remanip message that large, and the only one late joiners still lost (about half of a window's scans, every other
+topic whole, in 2 of 48 joins of the router profiles): docs/reliability.md, "A late joiner got nothing". Shared
+memory needs both ends, so with it off at every process no link of the system uses it, whatever an outside session
+sets.
 
 ``deploy/run/zenoh/peer.json5`` is this default profile written out as a file (the plant's
 view of the mesh); ``tests/common/test_zenoh_bus.py`` checks they agree.

@@ -1,7 +1,7 @@
 """No remanip process uses Zenoh's shared memory (common/zenoh_config.py, "No shared memory"; issue 20): on a link
 between two processes of one host Zenoh's default puts a payload of 3072 bytes or more there, and its receive path
 drops such a message silently when the buffer is no longer valid as it is mapped. The scan (3.3 kB) is the only
-message that large, and the only one late joiners lost (docs/reliability.md, "A late joiner got nothing")."""
+message that large, and the only one late joiners still lost (docs/reliability.md, "A late joiner got nothing")."""
 
 from __future__ import annotations
 
