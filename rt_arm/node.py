@@ -351,9 +351,11 @@ class ArmNode(Node):
         return pose if self.correction is None else self.correction.apply(pose, now)
 
     def _publish_ref(self, js: JointState) -> None:
-        """gripper_ref while holding (C = 0), from the last odometry if there is one."""
+        """gripper_ref while holding (C = 0), from the last odometry if there is one; none before the path is
+        taken up (a (re)started arm does not know its s yet: a reference at s = 0 would tell the base the
+        gripper's reference is at p(0), wherever the gripper stands)."""
         odom: Odom | None = self.odom.value  # type: ignore[assignment]
-        if odom is None:
+        if odom is None or not self._taken_up:
             return
         pose, pp = self._base_pose(odom, self.clock.now()), self.plant_p
         r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)

@@ -418,3 +418,25 @@ def test_a_jump_of_the_base_pose_restarts_the_command_and_tracking_resumes():
     t, s, C, e = rig.arrays(t0=6.0 + 6.0)
     assert s[-1] > s_before + 0.05, "the reference did not move again"
     assert e.max() < 0.02, f"tracking did not resume: error {e.max() * 1000:.1f} mm"
+
+
+@pytest.mark.timeout(60)
+def test_an_arm_holding_before_it_has_taken_the_path_up_publishes_no_reference():
+    """A (re)started arm whose first Cartesian steps hold (here: a joint state older than joint_state_stale_s, as
+    on a loaded machine while the process starts) does not yet know where on the path it is: it publishes no
+    gripper_ref until it has taken the path up where its gripper stands (CI: a restarted arm's first reference
+    said s = 0 while its gripper stood 0.34 m along the path, and the base was told the reference was there)."""
+    sc = _scenario(v_ref=0.02)
+    q0 = ik.nearest_position(world_to_base(sc.path.p(0.4), sc.base_start), ik.Q_HOME)
+    rig = Rig(sc, q0=q0)
+    clock, plant, arm = rig.clock, rig.plant, rig.arm
+    plant.step()
+    plant.publish_odom()
+    clock.run_until(0.001)
+    clock.run_until(0.001 + 2 * arm.safety.joint_state_stale_s)  # the joint state goes stale, the odometry not
+    arm.cart_step()
+    assert arm.mode == "hold_joint_state" and rig.ref.count == 0
+    plant.step()
+    clock.run_until(clock.now() + 0.001)
+    arm.cart_step()
+    assert rig.ref.count == 1 and 0.4 <= rig.ref.value.s < 0.45  # taken up where the gripper stands
