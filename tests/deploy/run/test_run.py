@@ -210,9 +210,15 @@ def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cl
         attached = Proc(["telemetry", "--scenario", "loop", "--zenoh", "two_host/node", "--connect", linux_router,
                          "--save", str(tmp_path / "att.rrd")], tmp_path / "attached.log")
         attached.wait_for(r"telemetry: running", 60)
+        base_log = run_dir / "logs" / "base.log"
+        # "alive" is the liveliness token, declared before the ready barrier: the base may still be waiting for
+        # its peers; kill it only once it has run, so that the count below tells a restart from a late start
+        deadline = time.monotonic() + 60
+        while "base: running" not in base_log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert "base: running" in base_log.read_text(), base_log.read_text()
         os.kill(pids["base"], signal.SIGKILL)
         run.wait_for(r"base killed by SIGKILL: restarting \(1/2", 30)
-        base_log = run_dir / "logs" / "base.log"
         deadline = time.monotonic() + 60
         while base_log.read_text().count("base: running") < 2 and time.monotonic() < deadline:
             time.sleep(0.2)
@@ -229,7 +235,8 @@ def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cl
     assert code == 0, out
     assert "stopped by SIGINT" in out
     wait_no_leftovers(run.p.pid, pids)  # routers included: they carry --parent-pid too
-    assert base_log.read_text().count("base: running") == 2, "the base was not restarted"
+    base_text = base_log.read_text()
+    assert "---- start 2:" in base_text and base_text.count("base: running") == 2, base_text
     for rrd in (run_dir / "telemetry.rrd", tmp_path / "att.rrd"):
         verify_rrd(rrd)
         data = read_all(rrd)
