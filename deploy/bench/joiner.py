@@ -245,13 +245,15 @@ def measure_join(cfg: zenoh.Config, robot: str, nominal: dict[str, float], windo
         receivers = {node: [int(h[-1].get(f"{topic}:{k}", 0)) - int(h[0].get(f"{topic}:{k}", 0))
                             for k in ("missed", "received")]
                      for node, h in sorted(health.items()) if len(h) == 2 and f"{topic}:received" in h[-1]}
-        missing = [(set(range(s.seq[0], s.seq[1] + 1)) - s.win, s.seen) for s in ss if s.seq]
+        missing = [(set(range(s.seq[0], s.seq[-1] + 1)) - s.win, s.seen) for s in ss if s.seq]
         rx_gap = max((b - a for s in ss for a, b in zip(s.rx, s.rx[1:])), default=0.0)
         n_err, first_err = errors.get(topic, [0, ""])
-        out.append(TopicResult(topic, hz, min(firsts) if firsts else None, got, sent, rate, window, receivers,
-                               max((s.gap for s in ss), default=0.0), [r for m, _ in missing for r in _ranges(m)][:20],
-                               sum(len(m & seen) for m, seen in missing), rx_gap, n_err, first_err,
-                               sum(s.shm for s in ss)))
+        out.append(TopicResult(topic=topic, nominal=hz, first=min(firsts) if firsts else None, got=got, sent=sent,
+                               rate=rate, window=window, receivers=receivers,
+                               gap=max((s.gap for s in ss), default=0.0),
+                               holes=[r for m, _ in missing for r in _ranges(m)][:20],
+                               strays=sum(len(m & seen) for m, seen in missing), rx_gap=rx_gap, errors=n_err,
+                               error=first_err, shm=sum(s.shm for s in ss)))
     return out
 
 
