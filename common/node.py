@@ -11,7 +11,8 @@ Two runners execute the same node objects:
 - :func:`run_wall`: one node in its own process on a :class:`~common.clock.WallClock`,
   absolute deadlines, sleep-then-spin, overrun counting, garbage collection only in slack
   (:class:`SlackCollector`: every generation, each only where its measured cost fits before the next
-  deadline), and the slower tasks kept out of the fast loop's way (:func:`pick`).
+  deadline), and the slower tasks kept out of the fast loop's way (:func:`pick` for a periodic fast task,
+  :func:`answer_wait` for a message-triggered one such as the arm's PID answer).
 
 All task bodies of one node run under the node's re-entrant lock, so a message-triggered
 task (on a transport thread) never interleaves with a periodic one.
@@ -139,6 +140,24 @@ class Task:
         self.stats = TaskStats(self.name, self.period)
 
 
+class Arrivals:
+    """A message-triggered task with a known arrival ``period`` [s] (the arm's PID answer to the 1 kHz joint
+    states): when its last run started (``t_last``, [s] on the node's wall clock) and how many runs have ended
+    (``n``), so that :func:`run_wall` can start a slower task right after an answer instead of across the next
+    arrival (:func:`answer_wait`). ``answered`` is set after each run while ``waiting``."""
+
+    __slots__ = ("period", "t_last", "n", "waiting", "answered")
+
+    def __init__(self, period: float) -> None:
+        if not period > 0:
+            raise ValueError(f"arrival period must be > 0, got {period}")
+        self.period = period
+        self.t_last = float("-inf")
+        self.n = 0
+        self.waiting = False
+        self.answered = threading.Event()
+
+
 class Node:
     """Base of PlantNode, ArmNode, BaseNode. Subclasses register tasks in ``__init__``."""
 
@@ -155,6 +174,8 @@ class Node:
         self._timed = not clock.virtual  # virtual runs stay deterministic: no exec-time measurement
         self.heap_frozen = False  #: set by run_wall with gc_in_slack: health then counts the old gc generations
         self.collector: SlackCollector | None = None  #: run_wall's, with gc_in_slack (its counters in health)
+        #: the message-triggered task declared with a ``period`` (at most one; :func:`answer_wait`)
+        self.arrivals: Arrivals | None = None
         self._health_pub = bus.publisher(f"{self.name}/health")
         self.every(health_hz, self.publish_health, name="health")
 
@@ -168,8 +189,11 @@ class Node:
         self.tasks.append(task)
         return task
 
-    def on_message(self, topic: str, fn: Callable[[Message], None], name: str | None = None) -> None:
-        """Run ``fn(msg)`` on every accepted message of ``topic`` (under the node lock, timed)."""
+    def on_message(self, topic: str, fn: Callable[[Message], None], name: str | None = None,
+                   period: float | None = None) -> None:
+        """Run ``fn(msg)`` on every accepted message of ``topic`` (under the node lock, timed). ``period`` [s]: the
+        messages come at this period (the arm's 1 kHz joint states): on the wall clock the slower tasks then start
+        in the slack after an answer, not across the next arrival (:attr:`arrivals`, :func:`answer_wait`)."""
         stats = TaskStats(name or fn.__name__, 1.0)
         self.triggered[stats.name] = stats
         timed = self._timed
@@ -184,6 +208,27 @@ class Node:
                         lateness.n += 1  # TaskStats.tick(), inlined: this runs 1000 times per simulated second
 
             self.bus.subscribe(topic, run_untimed)
+            return
+
+        if period is not None:
+            if self.arrivals is not None:
+                raise ValueError(f"{self.name}: only one message-triggered task may declare a period")
+            arrivals = self.arrivals = Arrivals(period)
+            now = self.clock.now
+
+            def run_paced(msg: Message) -> None:
+                with lock:
+                    if self.stopping:
+                        return
+                    arrivals.t_last = now()
+                    t0 = time.perf_counter()
+                    fn(msg)
+                    stats.record(0.0, time.perf_counter() - t0)
+                    arrivals.n += 1
+                    if arrivals.waiting:
+                        arrivals.answered.set()
+
+            self.bus.subscribe(topic, run_paced)
             return
 
         def run(msg: Message) -> None:
@@ -272,7 +317,7 @@ def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> 
 
 
 def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: bool = True,
-             duration: float | None = None, protect: bool = True) -> None:
+             duration: float | None = None, protect: bool = True, protect_answer: bool = True) -> None:
     """Run one node's periodic tasks on the wall clock until ``stop`` is set (or ``duration`` [s]).
 
     Absolute deadlines ``t_k = t_0 + phase + k * period``; sleep-then-spin up to each; lateness
@@ -280,7 +325,10 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     garbage collector disabled, and a :class:`SlackCollector` collects the generations that are due, each
     only when its measured cost fits before the next deadline. With ``protect`` the fastest task (a 1 kHz
     step) keeps its ticks clear of the slower ones (:func:`pick`); without, plain earliest deadline first
-    (a measurement switch: ``--tune '{"protect": false}'``). ``node.stop()`` is always called on the way
+    (a measurement switch: ``--tune '{"protect": false}'``). With ``protect_answer`` and a message-triggered task
+    declared with a period (``node.arrivals``: the arm's PID), a slower task that would run across the next
+    arrival waits for that arrival's answer and runs in the slack after it (:func:`answer_wait`; ``--tune
+    '{"protect_answer": false}'``). ``node.stop()`` is always called on the way
     out, after ``node.stopping`` is set under the node lock, so no message-triggered task (a PID answering a
     joint state) runs after the final safe command.
     """
@@ -299,6 +347,7 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
     t_stop = t0 + duration if duration is not None else float("inf")
     lock = node.lock
     fast = protected(tasks) if protect else None
+    arrivals = node.arrivals if protect_answer else None
     try:
         while not stop.is_set():
             task = pick(tasks, fast, clock.now())
@@ -309,6 +358,8 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
                 now = clock.now()
                 collector.slack(now, t - now)
             clock.sleep_until(t)
+            if arrivals is not None:
+                _wait_for_answer(node, arrivals, task, clock)
             start = clock.now()
             with lock:
                 task.fn()
@@ -337,12 +388,50 @@ def _deadline(task: Task) -> float:
     return task.next_t
 
 
+def _wait_for_answer(node: Node, arrivals: Arrivals, task: Task, clock: WallClock) -> None:
+    """Hold ``task`` until the answer :func:`answer_wait` says it must not run across has ended (or its limit);
+    counted ``answer_waits`` in the node's health."""
+    n0 = arrivals.n
+    until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period)
+    if until is None:
+        return
+    arrivals.answered.clear()
+    arrivals.waiting = True
+    try:
+        while arrivals.n == n0:
+            left = until - clock.now()
+            if left <= 0.0 or not arrivals.answered.wait(left):
+                break
+    finally:
+        arrivals.waiting = False
+    with node.lock:
+        node.count("answer_waits")
+
+
 #: [s] the fastest task is protected when its period is at most this (the 1 kHz plant step, a clocked PID)
 PROTECTED_PERIOD_S = 0.005
 #: [s] a slower task starts only if its expected run ends at least this long before the protected task's tick
 SLACK_GUARD_S = 50e-6
 #: [-] the expected execution time follows recent peaks: e <- max(this run, EXEC_DECAY e) after each run
 EXEC_DECAY = 0.95
+
+
+def answer_wait(now: float, e: float, t_last: float, period: float, guard: float = SLACK_GUARD_S) -> float | None:
+    """When a slower task of expected run ``e`` [s], due at ``now``, must wait for the next answer of a
+    message-triggered task whose last answer started at ``t_last`` and whose messages come every ``period``:
+
+        t_next = t_last + period                        (the next arrival, predicted)
+        run now          if now + e <= t_next - guard   (it ends before the next arrival)
+                         or now - t_last > 2 period     (no stream: a plant that is down must not hold the arm)
+        else wait for the answer, at most until t_next + period
+
+    Returns None (run now) or the limit [s]. Run right after an answer, a 0.6 ms Cartesian step fits in the
+    1 ms before the next joint state; run across it, that joint state waits for the node lock (and the GIL)
+    for the rest of the step: its loop latency grows by up to the step's length (docs/performance.md)."""
+    t_next = t_last + period
+    if now + e <= t_next - guard or now - t_last > 2.0 * period:
+        return None
+    return t_next + period
 
 
 def protected(tasks: list[Task]) -> Task | None:

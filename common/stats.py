@@ -6,7 +6,7 @@ increment: no allocation, so it is safe inside the 1 kHz loop.
 
 from __future__ import annotations
 
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 
 #: bin upper edges [s]: 1e-6 * 10**(k/10), k = 0..70, so edges[-1] = 10 s; anything above is in the last bin
 EDGES: tuple[float, ...] = tuple(1e-6 * 10 ** (k / 10) for k in range(71))
@@ -31,6 +31,13 @@ class Histogram:
         self.total += x
         if x > self.max:
             self.max = x
+
+    def share_from(self, x: float) -> float | None:
+        """The share of the samples in the bins that lie wholly at or above ``x`` [s] (lower edge >= x): a lower
+        bound of the share >= x, within one bin (a factor 10**0.1); None when empty."""
+        if self.n == 0:
+            return None
+        return sum(self.counts[bisect_left(EDGES, x) + 1:]) / self.n
 
     def merge(self, counts: list[int]) -> None:
         """Add another histogram's bin counts (same bins).

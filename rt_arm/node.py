@@ -161,7 +161,8 @@ class ArmNode(Node):
         if self.arm.pid_trigger == "clock":
             self.every(prm.rates.pid_hz, self.pid_tick, name="pid")
         else:
-            self.on_message("plant/joint_state", self.on_joint_state, name="pid")
+            # the joint states come at pid_hz: the Cartesian step runs after an answer, not across one (run_wall)
+            self.on_message("plant/joint_state", self.on_joint_state, name="pid", period=1.0 / prm.rates.pid_hz)
         self.every(prm.rates.cart_hz, self.cart_step, name="cart")
         L = prm.localisation
         #: the laser correction of the odometry (``[localisation] landmarks``; None: raw odometry)

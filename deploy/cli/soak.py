@@ -37,7 +37,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                                "joint_state or clock."),
         tune: str | None = typer.Option(None, "--tune", help='Tuning overrides for the children, JSON: '
                                         '{"spin_s": 0.0002, "gc_in_slack": true, "protect": false, '
-                                        '"zenoh": {"path": value}, '
+                                        '"protect_answer": false, "zenoh": {"path": value}, '
                                         '"cpus": {"plant": [1]}}.'),
         floor_seconds: float | None = typer.Option(None, "--floor-seconds", help="Seconds of each floor, before "
                                                    "and after the run (default: duration / 6 within [3, 10])."),

@@ -45,11 +45,13 @@ PR_SET_PDEATHSIG = 1
 EXIT_FORCED = 130
 #: environment variable with tuning overrides for measurement runs (``remanip soak --tune``, docs/performance.md):
 #: a JSON map with any of ``spin_s`` [s] (WallClock.spin_s), ``gc_in_slack`` (bool, run_wall), ``protect``
-#: (bool, run_wall: the fast task's ticks kept clear of the slower tasks), ``zenoh`` (zenoh config path -> value,
+#: (bool, run_wall: the fast task's ticks kept clear of the slower tasks), ``protect_answer`` (bool, run_wall: the
+#: slower tasks start after a periodic message's answer, not across it), ``zenoh`` (zenoh config path -> value,
 #: applied to every session opened through BusOptions) and ``cpus`` (node name -> CPU list: affinity, with or
 #: without --rt); the launcher's children inherit it
 TUNING_ENV = "REMANIP_TUNING"
-TUNING_KEYS = ("spin_s", "gc_in_slack", "protect", "zenoh", "cpus")  #: the keys :data:`TUNING_ENV` may hold
+#: the keys :data:`TUNING_ENV` may hold
+TUNING_KEYS = ("spin_s", "gc_in_slack", "protect", "protect_answer", "zenoh", "cpus")
 
 log = logging.getLogger("remanip.process")
 
@@ -252,6 +254,7 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
     clock = WallClock(tune["spin_s"]) if "spin_s" in tune else WallClock()
     gc_in_slack = bool(tune.get("gc_in_slack", gc_in_slack))
     protect = bool(tune.get("protect", True))
+    protect_answer = bool(tune.get("protect_answer", True))
     try:
         bus = bus_opts.open(clock, name)
     except BusError as e:
@@ -281,7 +284,7 @@ def serve_node(name: str, build: Callable[[WallClock, object], Node], bus_opts: 
         say(name, "running" + (f" for {duration:g} s" if duration else " (Ctrl-C or SIGTERM stops)"))
         wall0 = time.monotonic()
         run_wall(node, clock, stopper.event, gc_in_slack=gc_in_slack, duration=duration,  # node.stop() inside
-                 protect=protect)
+                 protect=protect, protect_answer=protect_answer)
         why = f"by {stopper.signal}" if stopper.signal else "at the end of its duration"
         say(name, f"stopped {why} after {time.monotonic() - wall0:.1f} s: {stopped_note}")
         time.sleep(LINGER_S)

@@ -21,7 +21,7 @@ from deploy.soak.checks import (
     TARGETS,
     TELEMETRY_RECEIVES,
 )
-from deploy.soak.figures import TARGETS_15, figures
+from deploy.soak.figures import TAIL_X, TARGETS_15, figures
 
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
 #: [-] a check: each receiver accepts at least 80 % of the rate its sender publishes (a stream that stops shows
@@ -72,7 +72,8 @@ def task_rows(watcher) -> dict[str, dict]:
                                           "overruns": over, "overrun_ratio": over / h.n if h.n else None,
                                           "skipped": d["skipped"] - (f["skipped"] if f else 0), **ex}
             elif "hist" in d:
-                rows[f"{node}/{name}"] = {"kind": "histogram", **_pcts(window_hist(d, f, "hist", "max"))}
+                h = window_hist(d, f, "hist", "max")
+                rows[f"{node}/{name}"] = {"kind": "histogram", **_pcts(h), "hist": h.counts}  # the window's bins
     return rows
 
 
@@ -310,6 +311,10 @@ def table(rep: dict) -> str:
     if pp:
         L.append(f"  {'floor: zenoh ping-pong':26s}{_us(pp['p50'])}{_us(pp['p99'])}{_us(pp['p999'])}{_us(pp['max'])}"
                  f"{pp['n']:9d}")
+    tail = rep["figures"].get("loop_latency_tail_share")
+    if tail is not None:
+        L.append(f"  loop latency of at least {TAIL_X:g} x the ping-pong p50: {100 * tail:.2f} % of the joint states "
+                 f"(from {_us(TAIL_X * pp['p50']).strip()} us, to within one bin)")
     L.append(f"\n{'loss: topic -> receiver':40s}{'sent':>9s}{'missed':>8s}{'ratio':>10s}{'delivered':>10s}  dropped")
     for r in rep["loss"]:
         ratio = f"{r['ratio']:10.2e}" if r["ratio"] is not None else f"{'-':>10s}"

@@ -21,7 +21,7 @@ import pytest
 from common.bus import InMemoryBus, Link
 from common.clock import VirtualClock, WallClock
 from common.messages import Health, JointState
-from common.node import SLACK_GUARD_S, Node, Task, pick, protected, run_virtual, run_wall
+from common.node import SLACK_GUARD_S, Node, Task, answer_wait, pick, protected, run_virtual, run_wall
 
 JS = "plant/joint_state"
 
@@ -343,3 +343,91 @@ def test_run_wall_learns_the_execution_time_and_runs_every_task():
     assert work.exec_est >= 0.0004 and not work.deferred  # measured; nothing left deferred
     assert work.stats.exec.n + work.stats.skipped >= 10  # every deadline ran or was counted
     assert node.ticks[1000.0] == expected_ticks(0.2005, 1000)
+
+
+# ---------------------------------------------------------------- a message-triggered fast task (the arm's PID)
+def test_answer_wait_runs_a_task_now_when_it_ends_before_the_next_arrival_or_there_is_no_stream():
+    period, e = 0.001, 0.0006
+    assert answer_wait(1.0001, e, t_last=1.0, period=period) is None  # right after an answer: it fits
+    assert answer_wait(1.0004, e, t_last=1.0, period=period) == pytest.approx(1.002)  # across 1.001: wait
+    assert answer_wait(1.0005, e, t_last=1.0, period=period, guard=0.0) == pytest.approx(1.002)
+    assert answer_wait(1.00034, e, t_last=1.0, period=period, guard=0.0) is None  # ends exactly before it
+    assert answer_wait(1.0021, e, t_last=1.0, period=period) is None  # two periods without one: no stream
+    assert answer_wait(5.0, e, t_last=float("-inf"), period=period) is None  # never an arrival: never waits
+    assert answer_wait(1.0004, 0.0, t_last=1.0, period=period) is None  # no execution time known yet
+
+
+class Answering(Node):
+    """A node answering ``JS`` (declared with a period) and running one slow periodic task of ``work_s``."""
+
+    name = "answering"
+
+    def __init__(self, clock, bus, period: float, slow_hz: float, work_s: float) -> None:
+        super().__init__(clock, bus)
+        self.answers: list[float] = []  #: [s] how long each message waited for its answer to start
+        self.slow: list[tuple[float, float]] = []  #: (start, end) of each slow run
+        self.on_message(JS, self._answer, name="answer", period=period)
+        self.work_s = work_s
+        self.every(slow_hz, self._work, name="work")
+
+    def _answer(self, msg: JointState) -> None:
+        self.answers.append(self.clock.now() - msg.stamp)  # stamp: when it was put, on the same clock
+
+    def _work(self) -> None:
+        t0 = self.clock.now()
+        while self.clock.now() - t0 < self.work_s:
+            pass
+        self.slow.append((t0, self.clock.now()))
+
+
+def _feed(bus, clock, period: float, stop: threading.Event) -> None:
+    pub = bus.view("feeder").publisher(JS)
+    t = clock.now()
+    while not stop.is_set():
+        t += period
+        clock.sleep_until(t)
+        pub.put(JointState(q=np.zeros(6), dq=np.zeros(6)))
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("protect_answer", [True, False])
+def test_run_wall_starts_a_slow_task_after_an_answer_not_across_one_only_when_asked(protect_answer):
+    """Messages every 50 ms, answered on the feeder's thread; a 35 ms task at 7 Hz. Run across an arrival, the
+    answer waits for the node lock (and the GIL) until the task ends. With ``protect_answer`` the task
+    waits for the answer and runs in the 50 ms after it (counted ``answer_waits``); without (``--tune
+    '{"protect_answer": false}'``) it runs where it falls due."""
+    clock = WallClock()
+    bus = InMemoryBus(clock)
+    period = 0.05
+    node = Answering(clock, bus.view("answering"), period=period, slow_hz=7.0, work_s=0.035)
+    assert node.arrivals is not None and node.arrivals.period == period
+    stop = threading.Event()
+    feeder = threading.Thread(target=_feed, args=(bus, clock, period, stop), daemon=True)
+    feeder.start()
+    try:
+        run_wall(node, clock, threading.Event(), gc_in_slack=False, duration=3.0, protect_answer=protect_answer)
+    finally:
+        stop.set()
+        feeder.join(5)
+    runs = node.slow[1:]  # from the second run on, its execution time is known
+    assert len(runs) >= 15 and len(node.answers) >= 40
+    across = sum(d > 0.001 for d in node.answers)  # answers held up by a slow run (an answer's own wait: 0.1 ms)
+    waits = node.counters.get("answer_waits", 0)
+    # measured: protected 0 of 22 runs, 12 waits; unprotected 9 of 22 (the phases of 7 Hz and 20 Hz repeat
+    # every 7 runs); a stall of this VM may still put one run across an arrival
+    if protect_answer:
+        assert waits >= len(runs) // 3, (waits, len(runs))
+        assert across <= len(runs) // 8, (across, len(runs))
+    else:
+        assert waits == 0
+        assert across > len(runs) // 8, (across, len(runs))
+
+
+def test_only_one_message_triggered_task_may_declare_a_period():
+    clock = WallClock()
+    node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(10.0,))
+    node.on_message(JS, lambda m: None, name="a", period=0.001)
+    with pytest.raises(ValueError, match="only one"):
+        node.on_message("plant/odom", lambda m: None, name="b", period=0.2)
+    with pytest.raises(ValueError, match="period must be > 0"):
+        Probe(clock, InMemoryBus(clock).view("p2"), rates=(10.0,)).on_message(JS, lambda m: None, period=0.0)

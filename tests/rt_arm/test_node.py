@@ -378,6 +378,10 @@ def test_runs_on_the_wall_clock_and_stops_safely():
     assert all(m.brake and not np.any(m.tau) for m in got)
     assert got[-1].js_seq == 0  # the final one from stop(): nothing was ever answered
     assert h.value is not None and "cart" in h.value.tasks
+    # the PID's joint states are declared periodic (run_wall starts the Cartesian step after an answer), and a
+    # plant that never sent one holds nothing up
+    assert arm.arrivals is not None and arm.arrivals.period == pytest.approx(1.0 / arm.scenario.params.rates.pid_hz)
+    assert "answer_waits" not in arm.counters
 
 
 @pytest.mark.timeout(60)
