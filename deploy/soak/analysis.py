@@ -9,6 +9,8 @@ the floors, the checks (pass/fail) and the targets (ratios to the floors). :func
 
 from __future__ import annotations
 
+from bisect import bisect_left
+
 from common.stats import EDGES, Histogram
 from common.topics import in_use
 from deploy.bench.bench_loop import merge
@@ -21,7 +23,7 @@ from deploy.soak.checks import (
     TARGETS,
     TELEMETRY_RECEIVES,
 )
-from deploy.soak.figures import TAIL_X, TARGETS_15, figures
+from deploy.soak.figures import TARGETS_15, figures
 
 KHZ_PERIOD = 1e-3  #: [s] the period of the tasks the lateness target applies to
 #: [-] a check: each receiver accepts at least 80 % of the rate its sender publishes (a stream that stops shows
@@ -41,6 +43,20 @@ def window_hist(last: dict, first: dict | None, key: str, max_key: str) -> Histo
     whole_max = float(last.get(max_key, 0.0))
     h.max = whole_max if top is None or top >= len(EDGES) else min(whole_max, EDGES[top])
     return h
+
+
+#: [-] the loop latency's tail is shown from the first bin edge at or above this many ping-pong medians (a joint
+#: state that waited for a slower task of the arm or the plant; the median loop is about 2)
+TAIL_FROM = 2.5
+
+
+def tail_shares(counts: list[int], from_s: float, edges: int = 4) -> list[tuple[float, float]]:
+    """``(edge [s], share of the samples >= edge)`` for ``edges`` bin edges of common.stats from the first at or
+    above ``from_s`` (exact at an edge: the bins below it end there); empty without samples."""
+    h = Histogram()
+    h.merge(counts)
+    k = bisect_left(EDGES, from_s)
+    return [(EDGES[j], h.share_from(EDGES[j])) for j in range(k, min(k + edges, len(EDGES)))] if h.n else []
 
 
 def _pcts(h) -> dict:
@@ -311,10 +327,10 @@ def table(rep: dict) -> str:
     if pp:
         L.append(f"  {'floor: zenoh ping-pong':26s}{_us(pp['p50'])}{_us(pp['p99'])}{_us(pp['p999'])}{_us(pp['max'])}"
                  f"{pp['n']:9d}")
-    tail = rep["figures"].get("loop_latency_tail_share")
-    if tail is not None:
-        L.append(f"  loop latency of at least {TAIL_X:g} x the ping-pong p50: {100 * tail:.2f} % of the joint states "
-                 f"(from {_us(TAIL_X * pp['p50']).strip()} us, to within one bin)")
+    ll = rep["tasks"].get("plant/loop_latency")
+    if ll and ll.get("hist") and pp and pp["p50"]:
+        L.append("  loop latency tail, share of the joint states: " + ", ".join(
+            f">= {1e6 * e:.0f} us {100 * x:.2f} %" for e, x in tail_shares(ll["hist"], TAIL_FROM * pp["p50"])))
     L.append(f"\n{'loss: topic -> receiver':40s}{'sent':>9s}{'missed':>8s}{'ratio':>10s}{'delivered':>10s}  dropped")
     for r in rep["loss"]:
         ratio = f"{r['ratio']:10.2e}" if r["ratio"] is not None else f"{'-':>10s}"

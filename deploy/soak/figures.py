@@ -7,8 +7,6 @@ Every key is flat, in SI units (seconds, cores) or a plain ratio, and None when 
 
 from __future__ import annotations
 
-from common.stats import Histogram
-
 #: key -> what it is; the order is the order of the JSON map and of docs/performance.md
 FIGURES = {
     "plant_step_exec_p50_s": "[s] plant/step execution time, median of the window",
@@ -19,17 +17,12 @@ FIGURES = {
     "loop_latency_p50_s": "[s] arm-plant loop latency, median (measured in the plant)",
     "pingpong_p50_s": "[s] the bare zenoh ping-pong round trip, median (the floor of the loop latency)",
     "loop_latency_over_pingpong": "[-] loop latency p50 / ping-pong p50",
-    "loop_latency_tail_share": "[-] share of the loop latencies of at least TAIL_X ping-pong p50s (the bins wholly "
-                               "above: a lower bound, within one bin)",
     "cpu_system_cores": "[cores] mean CPU of plant + arm + base over the window",
     "cpu_plant_cores": "[cores] mean CPU of the plant",
     "cpu_arm_cores": "[cores] mean CPU of the arm",
     "cpu_base_cores": "[cores] mean CPU of the base",
     "real_time_ratio": "[-] plant time / wall time over the window",
 }
-#: [-] the loop latency's tail starts at this many ping-pong medians (a joint state that waited for a slower task of
-#: the arm or the plant; the median loop is about 2)
-TAIL_X = 4.0
 SYSTEM = ("plant", "arm", "base")  #: the processes of the system's CPU figure (not the soak, not telemetry)
 
 #: issue 15's targets: key -> (figure, limit, scale to the printed unit, rule)
@@ -45,16 +38,6 @@ TARGETS_15 = {
 
 def _ratio(a: float | None, b: float | None) -> float | None:
     return a / b if a is not None and b else None
-
-
-def _tail_share(ll: dict, pingpong_p50: float | None) -> float | None:
-    """The share of the window's loop latencies (``ll["hist"]``, common.stats bins) of at least TAIL_X x
-    ``pingpong_p50``; None without either."""
-    if not ll.get("hist") or not pingpong_p50:
-        return None
-    h = Histogram()
-    h.merge(ll["hist"])
-    return h.share_from(TAIL_X * pingpong_p50)
 
 
 def figures(tasks: dict, procs: dict, floors: dict, real_time: float | None) -> dict:
@@ -77,7 +60,6 @@ def figures(tasks: dict, procs: dict, floors: dict, real_time: float | None) -> 
         "loop_latency_p50_s": ll.get("p50") if ll.get("n") else None,
         "pingpong_p50_s": pp.get("p50"),
         "loop_latency_over_pingpong": _ratio(ll.get("p50") if ll.get("n") else None, pp.get("p50")),
-        "loop_latency_tail_share": _tail_share(ll, pp.get("p50")),
         "cpu_system_cores": sum(per.values()) if all(v is not None for v in per.values()) else None,
         "cpu_plant_cores": per["plant"], "cpu_arm_cores": per["arm"], "cpu_base_cores": per["base"],
         "real_time_ratio": real_time,

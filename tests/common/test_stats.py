@@ -96,3 +96,14 @@ def test_task_stats_map_is_a_valid_health_payload():
     msg = Health(node="arm", tasks={"pid": s.to_dict()}, counters={"drops": 0})
     back = decode(Health, encode(msg))
     assert back.tasks["pid"]["late_hist"] == s.to_dict()["late_hist"]
+
+
+def test_share_from_counts_the_bins_wholly_at_or_above_a_duration():
+    h = Histogram()
+    assert h.share_from(1e-3) is None  # nothing recorded: nothing to share
+    for x in [3e-4] * 6 + [9e-4] + [1.2e-3] * 2 + [2e-3]:
+        h.add(x)
+    assert h.share_from(EDGES[30]) == pytest.approx(0.3)  # exact at an edge (1 ms): 1.2 ms twice and 2 ms
+    assert h.share_from(8e-4) == pytest.approx(0.3)  # 0.9 ms's bin [0.79, 1) ms is not wholly above: a lower bound
+    assert h.share_from(EDGES[29]) == pytest.approx(0.4)
+    assert h.share_from(0.0) == pytest.approx(1.0) and h.share_from(20.0) == 0.0

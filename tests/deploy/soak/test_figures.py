@@ -25,25 +25,24 @@ def test_figures_carry_every_documented_key_from_the_report():
     assert f["real_time_ratio"] == 0.999
 
 
-def test_the_loop_latency_tail_is_the_share_of_the_window_at_least_tail_x_ping_pong_medians():
-    from common.stats import Histogram
-
-    h = Histogram()
-    # ping-pong p50 2e-4: the tail starts at 8e-4 (TAIL_X = 4); 9e-4's bin, [7.94e-4, 1e-3), is not wholly in it
-    for x in [3e-4] * 96 + [9e-4] + [1.2e-3] * 2 + [2e-3]:
-        h.add(x)
-    f = figures({**TASKS, "plant/loop_latency": {"kind": "histogram", "n": h.n, "p50": 3e-4, "hist": h.counts}},
-                PROCS, FLOORS, 1.0)
-    assert f["loop_latency_tail_share"] == pytest.approx(0.03)
-    assert figures(TASKS, PROCS, FLOORS, 1.0)["loop_latency_tail_share"] is None  # no bins: not measured
-
-
 def test_figures_not_measured_are_none():
     f = figures({}, {"plant": {"cpu_mean": 20.0}}, {"pingpong": None, "loop_catch_up": None}, None)
     assert f["plant_step_exec_p50_s"] is None and f["loop_latency_over_pingpong"] is None
-    assert f["loop_latency_tail_share"] is None
     assert f["cpu_system_cores"] is None and f["cpu_plant_cores"] == pytest.approx(0.2)
 
 
 def test_issue_15_targets_name_existing_figures():
     assert {key for key, *_ in TARGETS_15.values()} <= set(FIGURES)
+
+
+def test_the_loop_latency_tail_starts_at_the_first_bin_edge_from_a_multiple_of_the_floor():
+    from common.stats import EDGES, Histogram
+    from deploy.soak.analysis import TAIL_FROM, tail_shares
+
+    h = Histogram()
+    for x in [3e-4] * 96 + [9e-4] + [1.2e-3] * 2 + [2e-3]:
+        h.add(x)
+    rows = tail_shares(h.counts, TAIL_FROM * 2e-4)  # a ping-pong p50 of 0.2 ms: from 0.5 ms on
+    assert [e for e, _ in rows] == [EDGES[27], EDGES[28], EDGES[29], EDGES[30]]  # 0.50, 0.63, 0.79, 1.0 ms
+    assert [x for _, x in rows] == pytest.approx([0.04, 0.04, 0.04, 0.03])
+    assert tail_shares(Histogram().counts, 5e-4) == []
