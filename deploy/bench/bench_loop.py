@@ -224,29 +224,72 @@ def run_loop(seconds: float, spin_s: float | None = None, rt: bool = False) -> d
     return _result(_child(["--role", "loop", "--seconds", str(seconds), "--spin-s", str(spin), *extra]), seconds + 60)
 
 
+PINGPONG_TRIES = 2  #: the ping-pong floor is tried this many times, each on fresh ports, before it fails
+
+
 def run_pingpong(seconds: float, lowlatency: bool = False, port: int | None = None,
                  spin_s: float | None = None, rt: bool = False, overrides: dict | None = None) -> dict:
-    """The ping-pong floor in two child processes; returns the pinger's result (``rtt``: round trips [s]).
+    """The ping-pong floor in two child processes; returns the pinger's result (``rtt``: round trips [s]), with
+    ``tries`` (1 when the first pair ran) and ``failed`` (why the earlier tries did not).
 
-    ``overrides``: zenoh config path -> value on top of the mesh profile (as ``REMANIP_TUNING`` ``zenoh``)."""
+    ``overrides``: zenoh config path -> value on top of the mesh profile (as ``REMANIP_TUNING`` ``zenoh``). A pair
+    whose ponger dies, or whose pinger hears nothing, is tried again on fresh ports (``port`` is for the first
+    try: a port taken since :func:`common.zenoh_config.free_port` looked is one way to lose a pair); after
+    :data:`PINGPONG_TRIES`, RuntimeError with each try's reason and both children's last words."""
     from common.zenoh_config import free_port
 
-    port = port or free_port(span=2)
+    failed: list[str] = []
+    for k in range(PINGPONG_TRIES):
+        try:
+            res = _pingpong_once(seconds, lowlatency, (port if k == 0 and port else free_port(span=2)), spin_s, rt,
+                                 overrides)
+        except RuntimeError as e:
+            failed.append(str(e))
+            continue
+        res["tries"], res["failed"] = k + 1, failed
+        return res
+    raise RuntimeError(f"the ping-pong floor failed {PINGPONG_TRIES} times: " + " | ".join(failed))
+
+
+def _pingpong_once(seconds: float, lowlatency: bool, port: int, spin_s: float | None, rt: bool,
+                   overrides: dict | None) -> dict:
     spin = WallClock().spin_s if spin_s is None else spin_s
     low = (["--lowlatency"] if lowlatency else []) + (["--rt"] if rt else [])
     if overrides:
         low += ["--zenoh-json", json.dumps(overrides)]
     pong = _child(["--role", "pong", "--port", str(port), "--seconds", str(seconds + 90), *low])
+    ping = None
     try:
         ping = _child(["--role", "ping", "--port", str(port), "--seconds", str(seconds), "--spin-s", str(spin), *low])
-        res = _result(ping, seconds + 60)
-    finally:
-        if pong.poll() is None:
-            pong.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + seconds + 60
+        while ping.poll() is None and time.monotonic() < deadline:
+            if pong.poll() is not None:  # the ponger is gone: the pinger would wait 30 s for nothing
+                ping.kill()
+                ping.wait()
+                _, err = pong.communicate()
+                raise RuntimeError(f"floor child pong (port {port}) exited {pong.returncode} during the ping: "
+                                   f"{err.strip()[-400:]}")
+            time.sleep(0.05)
         try:
-            res_pong = _result(pong, 30)
-        except RuntimeError:
-            res_pong = {}
+            res = _result(ping, max(1.0, deadline - time.monotonic()))
+        except RuntimeError as e:
+            pong.send_signal(signal.SIGTERM)
+            try:
+                _, err = pong.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                pong.kill()
+                _, err = pong.communicate()
+            raise RuntimeError(f"{e}; the pong said: {err.strip()[-400:] or 'nothing'}") from None
+    finally:
+        if ping is not None and ping.poll() is None:
+            ping.kill()
+            ping.wait()
+    if pong.poll() is None:
+        pong.send_signal(signal.SIGTERM)
+    try:
+        res_pong = _result(pong, 30)
+    except RuntimeError:
+        res_pong = {}
     res["echoed"] = res_pong.get("echoed")
     return res
 
