@@ -210,34 +210,26 @@ class Node:
             self.bus.subscribe(topic, run_untimed)
             return
 
+        arrivals = None
         if period is not None:
             if self.arrivals is not None:
                 raise ValueError(f"{self.name}: only one message-triggered task may declare a period")
             arrivals = self.arrivals = Arrivals(period)
-            now = self.clock.now
-
-            def run_paced(msg: Message) -> None:
-                with lock:
-                    if self.stopping:
-                        return
-                    arrivals.t_last = now()
-                    t0 = time.perf_counter()
-                    fn(msg)
-                    stats.record(0.0, time.perf_counter() - t0)
-                    arrivals.n += 1
-                    if arrivals.waiting:
-                        arrivals.answered.set()
-
-            self.bus.subscribe(topic, run_paced)
-            return
+        now = self.clock.now
 
         def run(msg: Message) -> None:
             with lock:
                 if self.stopping:  # nothing may follow the final safe command of stop()
                     return
+                if arrivals is not None:
+                    arrivals.t_last = now()
                 t0 = time.perf_counter()
                 fn(msg)
                 stats.record(0.0, time.perf_counter() - t0)
+                if arrivals is not None:
+                    arrivals.n += 1
+                    if arrivals.waiting:
+                        arrivals.answered.set()
 
         self.bus.subscribe(topic, run)
 
