@@ -350,10 +350,11 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
                 now = clock.now()
                 collector.slack(now, t - now)
             clock.sleep_until(t)
-            if arrivals is not None:
-                _wait_for_answer(node, arrivals, task, clock)
+            waited = arrivals is not None and _wait_for_answer(arrivals, task, clock)
             start = clock.now()
             with lock:
+                if waited:
+                    node.count("answer_waits")
                 task.fn()
             end = clock.now()
             stats = task.stats
@@ -380,13 +381,13 @@ def _deadline(task: Task) -> float:
     return task.next_t
 
 
-def _wait_for_answer(node: Node, arrivals: Arrivals, task: Task, clock: WallClock) -> None:
+def _wait_for_answer(arrivals: Arrivals, task: Task, clock: WallClock) -> bool:
     """Hold ``task`` until the answer :func:`answer_wait` says it must not run across has ended (or its limit);
-    counted ``answer_waits`` in the node's health."""
+    whether it was held (run_wall counts it ``answer_waits`` in the node's health, under the task's lock)."""
     n0 = arrivals.n
     until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period)
     if until is None:
-        return
+        return False
     arrivals.answered.clear()
     arrivals.waiting = True
     try:
@@ -396,8 +397,7 @@ def _wait_for_answer(node: Node, arrivals: Arrivals, task: Task, clock: WallCloc
                 break
     finally:
         arrivals.waiting = False
-    with node.lock:
-        node.count("answer_waits")
+    return True
 
 
 #: [s] the fastest task is protected when its period is at most this (the 1 kHz plant step, a clocked PID)
