@@ -17,6 +17,9 @@ from common.scenario import Scenario
 from common.topics import cross_host_inputs
 
 KINDS = ("plant", "arm", "base")
+#: [s] a run (in-process or distributed) keeps going this long after the path is done, so the end state settles
+#: into the recording
+SETTLE_S = 1.0
 
 #: topics a node receives from the other host of the two-host profile (common.topics; rt: plant + arm; linux: base +
 #: telemetry); emulated link faults of the in-process simulation apply to these

@@ -19,11 +19,9 @@ from common.clock import VirtualClock
 from common.messages import GripperRef, Truth
 from common.node import Node, run_virtual
 from common.scenario import Scenario
-from deploy.factory import CROSS_HOST_TOPICS, KINDS, make_node
-from deploy.soak.progress import Progress
-
-#: [s] simulated time kept after the path is done, so the end state settles into the recording
-SETTLE_S = 1.0
+from deploy.factory import CROSS_HOST_TOPICS, KINDS, SETTLE_S, make_node
+from deploy.report.progress import Progress
+from deploy.report.summary import finish_recording
 
 
 @dataclass
@@ -37,7 +35,7 @@ class SimResult:
     completed: bool
     run_dir: Path | None = None
     summary: dict = field(default_factory=dict)
-    progress: Progress | None = None  #: s and the true gripper error over the run (deploy.soak.progress)
+    progress: Progress | None = None  #: s and the true gripper error over the run (deploy.report.progress)
 
     @property
     def realtime_factor(self) -> float:
@@ -96,14 +94,3 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
         result.summary = finish_recording(record, scenario, wall)
     return result
 
-
-def finish_recording(run_dir: Path, scenario: Scenario, wall_s: float) -> dict:
-    """Read the recording back, write summary.json and the scenario beside it; returns the summary."""
-    from deploy.report.summary import summarise, write_summary
-    from deploy.telemetry.bridge import save_run_metadata
-    from deploy.telemetry.recording import read_all
-
-    save_run_metadata(run_dir, scenario)
-    summary = summarise(read_all(run_dir / "telemetry.rrd"), scenario, wall_s)
-    write_summary(run_dir, summary)
-    return summary

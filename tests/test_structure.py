@@ -13,6 +13,17 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("common", "rt_arm", "base_host", "sim_plant", "deploy")
+#: deploy's layers, lowest first (docs/architecture.md, "Packages and imports"): a module of deploy imports from its
+#: own package, from a lower layer, and from the packages below deploy; never from a higher layer nor from another
+#: package of its own layer. A package's ``__main__`` is an entry point: it stands with the commands.
+DEPLOY_LAYERS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (("scenarios", "factory", "telemetry", "netsim"),
+     "the parts: the shipped scenarios, the nodes of a scenario, Rerun bridge and recordings, the emulated network"),
+    (("report",), "reads what a run recorded and judges it (summary.json, figures, tables, the progress check)"),
+    (("simulate", "run"), "the two ways to run a scenario: one process on a virtual clock, or supervised processes"),
+    (("compare", "soak", "faults", "bench", "introspect"), "experiments and tools, each built on runs, not on another"),
+    (("cli",), "the commands: the one place that may use all of the above"),
+)
 
 
 def modules(root: Path = ROOT) -> dict[str, Path]:
@@ -165,6 +176,58 @@ def test_the_layers():
     bad = [f"{a} -> {b} (line {where[a, b]})" for a, bs in edges.items() for b in sorted(bs)
            if b.split(".")[0] not in allowed[a.split(".")[0]]]
     assert not bad, "imports across the layers:\n" + "\n".join(bad)
+
+
+def deploy_package(mod: str) -> str:
+    """The package of deploy a module belongs to for :data:`DEPLOY_LAYERS` (``deploy.run.launcher`` -> ``run``;
+    ``deploy.simulate`` -> ``simulate``; any ``__main__`` -> ``cli``); "" for ``deploy`` itself and non-deploy."""
+    parts = mod.split(".")
+    if parts[0] != "deploy" or len(parts) < 2:
+        return ""
+    return "cli" if parts[-1] == "__main__" else parts[1]
+
+
+def layer_violations(edges: dict[str, set[str]], where: dict[tuple[str, str], int],
+                     layers=DEPLOY_LAYERS) -> list[str]:
+    """The imports between deploy's packages that :data:`DEPLOY_LAYERS` does not allow, and the deploy packages
+    it does not place, one line each."""
+    level = {pkg: k for k, (pkgs, _) in enumerate(layers) for pkg in pkgs}
+    bad = sorted(f"{p} (from {m}): not in DEPLOY_LAYERS" for m in edges
+                 if (p := deploy_package(m)) and p not in level)
+    for a, bs in sorted(edges.items()):
+        pa = deploy_package(a)
+        for b in sorted(bs):
+            pb = deploy_package(b)
+            if not pa or not pb or pa == pb or pa not in level or pb not in level:
+                continue
+            if level[pb] > level[pa]:
+                bad.append(f"{a} -> {b} (line {where[a, b]}): {pa} (layer {level[pa]}) imports the higher {pb} "
+                           f"(layer {level[pb]})")
+            elif level[pb] == level[pa]:
+                bad.append(f"{a} -> {b} (line {where[a, b]}): {pa} and {pb} share layer {level[pa]}")
+    return bad
+
+
+def test_the_layer_check_catches_an_upward_and_a_sideways_import():
+    """The detector itself, on made-up edges: up a layer, across one layer, an unplaced package; down is fine."""
+    edges = {"deploy.report.summary": {"deploy.simulate"}, "deploy.soak.runner": {"deploy.bench.loop",
+                                                                                 "deploy.run.process"},
+             "deploy.extra": {"deploy.factory"}, "deploy.soak.__main__": {"deploy.cli"}, "deploy.cli": set()}
+    where = {(a, b): 1 for a, bs in edges.items() for b in bs}
+    bad = layer_violations(edges, where)
+    assert bad == ["extra (from deploy.extra): not in DEPLOY_LAYERS",
+                   "deploy.report.summary -> deploy.simulate (line 1): report (layer 1) imports the higher simulate "
+                   "(layer 2)",
+                   "deploy.soak.runner -> deploy.bench.loop (line 1): soak and bench share layer 3"], bad
+
+
+def test_deploy_keeps_its_layers():
+    """Every package of deploy has a layer, and no import of deploy runs up a layer or across one."""
+    mods = modules()
+    assert {deploy_package(m) for m in mods} - {""} == {p for pkgs, _ in DEPLOY_LAYERS for p in pkgs}
+    edges, _, where = imports(mods)
+    bad = layer_violations(edges, where)
+    assert not bad, "imports against deploy's layers (DEPLOY_LAYERS):\n" + "\n".join(bad)
 
 
 def test_no_private_names_across_modules():

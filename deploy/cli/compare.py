@@ -1,5 +1,5 @@
 """``remanip compare``: paper mode against the tracking controller (or issue 10's compensation pair), one table and
-one figure (deploy/report/compare.py)."""
+one figure (deploy/compare.py)."""
 
 from __future__ import annotations
 
@@ -35,9 +35,9 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         OUT/comparison.png and prints the table."""
         import dataclasses
 
-        from deploy.report.compare import compare as run_compare
-        from deploy.report.compare import compensation_pair as pair
-        from deploy.report.compare import table
+        from deploy.compare import compare as run_compare
+        from deploy.compare import compensation_pair as pair
+        from deploy.compare import table
         from deploy.telemetry.recording import RecordingError, make_run_dir
 
         if duration is not None and not duration > 0:

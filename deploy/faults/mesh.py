@@ -376,10 +376,10 @@ def kill_arm(T: Trial) -> None:
 
 
 @fault("path completed after the faults", "mesh", "after every fault above, the system still completes the path "
-       "(s = 1) with no contact on the way, and makes progress all along (deploy.soak.progress: s never stands "
+       "(s = 1) with no contact on the way, and makes progress all along (deploy.report.progress: s never stands "
        "still, the true gripper error never stays large)", long=True)
 def completes(T: Trial) -> None:
-    from deploy.soak.progress import Progress
+    from deploy.report.progress import Progress
 
     t0 = T.mark()
     tl, truth = T.sys.probe_of("arm").timeline, T.truth

@@ -211,6 +211,17 @@ def write_summary(run_dir: str | Path, summary: dict[str, Any]) -> Path:
     return p
 
 
+def finish_recording(run_dir: Path, scenario: Scenario, wall_s: float) -> dict:
+    """Read the recording ``run_dir/telemetry.rrd`` back, write summary.json and the scenario beside it; returns the
+    summary (the end of every recorded run, in-process or distributed)."""
+    from deploy.telemetry.recording import read_all, save_run_metadata
+
+    save_run_metadata(run_dir, scenario)
+    summary = summarise(read_all(run_dir / "telemetry.rrd"), scenario, wall_s)
+    write_summary(run_dir, summary)
+    return summary
+
+
 def _finite(x: Any) -> Any:
     """JSON has no NaN or infinity: those become null."""
     if isinstance(x, dict):

@@ -1,5 +1,5 @@
 """A short human table of a run's summary, for the end of ``simulate`` and ``run`` (``compare`` prints its own,
-deploy/report/compare.py).
+deploy/compare.py).
 
 Values to 3 significant figures with their units; the full JSON stays in ``summary.json``
 (``--json`` prints it). A value the summary does not have is shown as "-".

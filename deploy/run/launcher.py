@@ -9,7 +9,7 @@ runs out, on Ctrl-C / SIGTERM, or when one of them dies (unless the restart poli
 Stop order: arm and base first (their final safe commands: brakes, zero velocity), then the plant
 (brakes, base to rest), then the telemetry bridge (it flushes and closes the .rrd), then routers.
 Each stage gets SIGTERM, then SIGKILL after ``stop_timeout``; leftovers in a child's process group
-are killed too. Then ``summary.json`` is written from the recording (:func:`deploy.simulate.finish_recording`).
+are killed too. Then ``summary.json`` is written from the recording (:func:`deploy.report.summary.finish_recording`).
 
 While it runs, the launcher keeps a run file (:mod:`deploy.run.runfile`) from which the tools that join a
 running system (``remanip telemetry``, ``topic``, ``top``, ``fault inject``) take its ports.
@@ -36,6 +36,7 @@ from pathlib import Path
 
 from common.clock import WallClock
 from common.scenario import Scenario
+from deploy.factory import SETTLE_S
 from deploy.run import runfile
 from deploy.run.child import describe_exit, group_alive, stop_stage
 from deploy.run.options import RunOptions
@@ -49,7 +50,6 @@ EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly"
               EXIT_CHILD: "a process died, did not come alive in time, or had to be killed",
               EXIT_FORCED: "a second Ctrl-C: children killed without a clean stop"}
 RESTART = ("never", "on-failure", "always")
-SETTLE_S = 1.0  #: [s] kept running after the path is done (as deploy.simulate.SETTLE_S)
 
 
 @dataclass
@@ -99,7 +99,7 @@ class Launcher:
             for sig, handler in old.items():
                 signal.signal(sig, handler)
         if self.opts.record is not None and (self.opts.record / "telemetry.rrd").is_file():
-            from deploy.simulate import finish_recording
+            from deploy.report.summary import finish_recording
 
             out.summary = finish_recording(self.opts.record, self.sc, out.wall_s)
         if any(c.killed for c in self.children) and out.code == EXIT_OK:

@@ -249,7 +249,7 @@ def verdict(checks: dict[str, dict]) -> bool | None:
 
 
 def progress_rows(watcher) -> dict:
-    """The progress check's figures: laps, the verdict of :class:`~deploy.soak.progress.Progress`, IK refusals per
+    """The progress check's figures: laps, the verdict of :class:`~deploy.report.progress.Progress`, IK refusals per
     lap, ik_blocked episodes and reseeds (arm), watchdog trips (plant), over the whole run (counters are cumulative).
     """
     p = getattr(watcher, "progress", None)

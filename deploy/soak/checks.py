@@ -4,7 +4,7 @@ as data: read by :mod:`deploy.soak.analysis`, printed by ``remanip soak``."""
 from __future__ import annotations
 
 from common.topics import TABLE, TELEMETRY, subscriptions
-from deploy.soak.progress import RULE as PROGRESS_RULE
+from deploy.report.progress import RULE as PROGRESS_RULE
 
 LOSS_MAX = 1e-3  #: [-] a check: messages missed by a receiver / messages sent, per topic and receiver
 RSS_GROWTH_MAX_MB = 20.0  #: [MB] a check: RSS at the end minus RSS at the end of warm-up, per process

@@ -18,7 +18,7 @@ sender published (``<topic>:sent``), both from health.
 
 Checks (pass/fail, :data:`deploy.soak.checks.CHECKS`) are only what holds on a shared, noisy machine: every
 process alive to the end with exit status 0, health and statistics from every node and task, loss below
-``LOSS_MAX``, RSS growth after warm-up below ``RSS_GROWTH_MAX_MB``, and *progress* (:mod:`deploy.soak.progress`): the
+``LOSS_MAX``, RSS growth after warm-up below ``RSS_GROWTH_MAX_MB``, and *progress* (:mod:`deploy.report.progress`): the
 path parameter s keeps advancing and the true gripper error does not stay large, sampled from ``arm/gripper_ref``
 and ``plant/truth`` with the CPU / RSS samples (laps of a repeating path counted). A check that could not be made
 is reported "not checked", never as a pass. Targets (:data:`deploy.soak.checks.TARGETS`,
@@ -39,8 +39,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from deploy.report.progress import Progress
 from deploy.soak.analysis import analyse
-from deploy.soak.progress import Progress
 
 #: [s] a gripper reference or ground truth older than this at a progress sample: the sample counts as faulted
 PROGRESS_STALE_S = 1.0

@@ -3,7 +3,7 @@
 The long-run deadlock: a reference that sweeps round the base winds joint 1 into a limit and ends up across the
 sector joint 1 cannot cross; the paper's translation-only base stands still (reference in its dead zone) and the
 IK fails for ever. These runs use the very nodes of ``remanip run`` (deploy.simulate) and judge them with the
-soak's progress check (deploy.soak.progress).
+soak's progress check (deploy.report.progress).
 
 Every shipped scenario runs for 3x its duration (a path that does not repeat ends when done); a repeating one, by
 default, for three laps' worth (3 arc lengths at v_ref, with 30 % slack), and for 3x its duration with

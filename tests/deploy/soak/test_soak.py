@@ -29,11 +29,11 @@ from common.scenario import load
 from common.stats import EDGES, Histogram
 from deploy.cli.exits import NOT_CHECKED
 from deploy.factory import make_node
+from deploy.report.progress import Progress
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
 from deploy.soak.analysis import analyse, table, window_hist
 from deploy.soak.checks import RSS_GROWTH_MAX_MB
-from deploy.soak.progress import Progress
 from deploy.soak.runner import SoakOptions, scenario_file, toml_dumps
 
 #: tasks every soak must report on (node/task); loop_latency is the plant's arm-plant histogram

@@ -1,7 +1,7 @@
-"""deploy.soak.progress: the progress check fails a stalled path or a lasting gripper error, counts laps, and says
+"""deploy.report.progress: the progress check fails a stalled path or a lasting gripper error, counts laps, and says
 'not checked' when the run is too short to tell."""
 
-from deploy.soak.progress import E_MAX_M, STALL_MAX_S, Progress
+from deploy.report.progress import E_MAX_M, STALL_MAX_S, Progress
 
 L = 3.6  #: [m] the loop rectangle
 

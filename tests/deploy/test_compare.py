@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from deploy.report.compare import compare, compensation_pair, table
+from deploy.compare import compare, compensation_pair, table
 from deploy.scenarios import resolve
 
 
