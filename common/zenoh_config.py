@@ -4,7 +4,7 @@ The default deployment (DESIGN.md, "Zenoh deployment") is a **loopback mesh of p
 
 - every process is a Zenoh peer, multicast scouting is off, nothing listens beyond 127.0.0.1;
 - each known node owns one port, ``port + k`` for the k-th name of :data:`MESH_NODES`
-  (plant 7447, arm 7448, base 7449, telemetry 7450 by default), listens on it and
+  (plant, arm, base, telemetry from :data:`DEFAULT_PORT` on, by default), listens on it and
   connects to the ports of all the others;
 - a process that is not in the mesh (a monitor, a fault injector, a test) listens on
   nothing and connects to every mesh port.
@@ -70,11 +70,12 @@ from typing import Any
 import zenoh
 
 from common.errors import BusError
+from common.topics import NODES, TELEMETRY
 
 DEFAULT_PORT = 7447  #: [-] TCP port of the first mesh node; node k listens on DEFAULT_PORT + k
 LOOPBACK = "127.0.0.1"
 #: the nodes of the default mesh, in port order
-MESH_NODES: tuple[str, ...] = ("plant", "arm", "base", "telemetry")
+MESH_NODES: tuple[str, ...] = (*NODES, TELEMETRY)  # (common.topics)
 
 #: the default profile (the same settings as deploy/run/zenoh/peer.json5, minus the endpoints)
 LOOPBACK_PEER: dict[str, Any] = {

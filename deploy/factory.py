@@ -14,9 +14,9 @@ from common.clock import Clock
 from common.frames import world_to_base
 from common.node import Node
 from common.scenario import Scenario
-from common.topics import cross_host_inputs
+from common.topics import NODES, cross_host_inputs
 
-KINDS = ("plant", "arm", "base")
+KINDS = NODES  #: the node kinds :func:`make_node` builds: the control nodes (common.topics)
 #: [s] a run (in-process or distributed) keeps going this long after the path is done, so the end state settles
 #: into the recording
 SETTLE_S = 1.0

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import typer
 
+from common.zenoh_config import DEFAULT_PORT
 from deploy.cli.exits import FAILED, NOT_CHECKED
 
 KINDS_HELP = ("bad payload (malformed, truncated, oversized, random, version, nonfinite, type, missing), range "
@@ -91,7 +92,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         kind: str = typer.Option(..., "--kind", help=f"What to send: {KINDS_HELP}."),
         count: int = typer.Option(5, "--count", "-n", help="How many messages."),
         port: int | None = typer.Option(None, "--port", help="First port of the loopback mesh.  [default: the "
-                                        "running system's, from its run file; else 7447]", show_default=False),
+                                        f"running system's, from its run file; else {DEFAULT_PORT}]",
+                                        show_default=False),
         zenoh: str | None = typer.Option(None, "--zenoh", help="Zenoh profile instead of the mesh (two_host/node)."),
         connect: list[str] | None = typer.Option(None, "--connect", help="Endpoint with --zenoh (repeatable)."),
         robot: str = typer.Option("xr4000", "--robot", help="Robot name in the key expressions."),

@@ -17,6 +17,8 @@ import typer
 from common.errors import RemanipError
 from common.zenoh_config import DEFAULT_PORT
 from deploy.cli import switches
+from deploy.run.options import LOOP_PRIORITY, RT_PRIORITY
+from deploy.telemetry import RERUN_PORT
 
 _SCENARIO = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file.")
 _ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile: a file or a shipped name (e.g. two_host/node). "
@@ -25,7 +27,7 @@ _PORT = typer.Option(DEFAULT_PORT, "--port", help="First port of the loopback me
                      "listen on PORT..PORT+3).")
 _JOIN_PORT = typer.Option(None, "--port", help="First port of the loopback mesh of the system to join.  [default: "
                           "the running system's, from the run file `remanip run` keeps (docs/messages.md, \"Joining "
-                          "from outside\"); else 7447]", show_default=False)
+                          f"from outside\"); else {DEFAULT_PORT}]", show_default=False)
 _LISTEN = typer.Option(None, "--listen", help="Zenoh endpoint to listen on (repeatable; replaces the profile's).")
 _CONNECT = typer.Option(None, "--connect", help="Zenoh endpoint to connect to (repeatable; replaces the profile's).")
 _ROBOT = typer.Option("xr4000", "--robot", help="Robot name in the key expressions remanip/<robot>/...")
@@ -75,7 +77,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             duration: float | None = _DURATION, wait_for: str = _WAIT, lowlatency: bool = _LOWLAT,
             rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO, CPU affinity, mlockall where permitted "
                                     "(a notice for each one that is not)."),
-            rt_priority: int = typer.Option(50, "--rt-priority", help="SCHED_FIFO priority with --rt (1..99)."),
+            rt_priority: int = typer.Option(LOOP_PRIORITY, "--rt-priority",
+                                            help="SCHED_FIFO priority with --rt (1..99)."),
             cpus: str = typer.Option("", "--cpus", help="Pin the process (every thread) to these CPUs, e.g. 1 or "
                                      "0,1, with or without --rt (default: any CPU)."),
             seed: int | None = _SEED, parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
@@ -110,14 +113,15 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         save: Path | None = typer.Option(None, "--save", help="Write the telemetry to this .rrd file."),
         serve: bool = typer.Option(False, "--serve", help="Serve gRPC for a remote viewer (rerun --connect ...)."),
         spawn: bool = typer.Option(False, "--spawn", help="Spawn a local Rerun viewer (needs a display)."),
-        rerun_port: int = typer.Option(9876, "--rerun-port", help="Port of the Rerun gRPC server / viewer."),
+        rerun_port: int = typer.Option(RERUN_PORT, "--rerun-port", help="Port of the Rerun gRPC server / viewer."),
         bind: str = typer.Option("127.0.0.1", "--bind", help="Address the --serve gRPC server binds to."),
         zenoh: str | None = _ZENOH, port: int | None = _JOIN_PORT, listen: list[str] | None = _LISTEN,
         connect: list[str] | None = _CONNECT, robot: str = _ROBOT, duration: float | None = _DURATION,
         lowlatency: bool = _LOWLAT,
         rt: bool = typer.Option(False, "--rt", help="SCHED_FIFO and mlockall where permitted, so a busy machine "
                                 "cannot starve the bridge's receive threads."),
-        rt_priority: int = typer.Option(20, "--rt-priority", help="SCHED_FIFO priority with --rt (1..99)."),
+        rt_priority: int = typer.Option(RT_PRIORITY["telemetry"], "--rt-priority",
+                                        help="SCHED_FIFO priority with --rt (1..99)."),
         parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
     ) -> None:
         """The bridge from the bus to Rerun (the same TelemetryBridge, entity paths and blueprint as `simulate`).
@@ -187,9 +191,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                               "logs/."),
         viewer: str = typer.Option("none", "--viewer", help="spawn (local viewer), serve (gRPC for a remote one) "
                                    "or none."),
-        rerun_port: int = typer.Option(9876, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
+        rerun_port: int = typer.Option(RERUN_PORT, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
         rt: bool = typer.Option(True, "--rt/--no-rt", help="Real-time set-up (SCHED_FIFO, mlockall) for plant, arm "
-                                "(priority 50) and base (40) where permitted, a notice where not."),
+                                f"(priority {RT_PRIORITY['arm']}) and base ({RT_PRIORITY['base']}) where permitted, "
+                                "a notice where not."),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
         robot: str = _ROBOT, seed: int | None = _SEED,
         two_host: bool = typer.Option(False, "--two-host", help="The two-host profile on loopback: a router per "

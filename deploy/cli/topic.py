@@ -1,7 +1,8 @@
 """``remanip topic list|echo|hz`` and ``remanip top``: look at a running system's bus (deploy/introspect.py).
 
 The system is found as every joining tool finds it (deploy/run/runfile.py): ``--port`` / ``--zenoh`` /
-``--connect`` when given, else the run file of ``--robot`` that ``remanip run`` keeps, else port 7447.
+``--connect`` when given, else the run file of ``--robot`` that ``remanip run`` keeps, else the default mesh port
+(:data:`common.zenoh_config.DEFAULT_PORT`).
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from collections.abc import Callable
 import typer
 
 from common.errors import RemanipError
+from common.zenoh_config import DEFAULT_PORT
 
 _ROBOT = typer.Option("xr4000", "--robot", help="Robot name in the key expressions remanip/<robot>/...  "
                       "[default: xr4000]", show_default=False)
 _PORT = typer.Option(None, "--port", help="First port of the system's loopback mesh.  [default: the running "
-                     "system's, from its run file; else 7447]", show_default=False)
+                     f"system's, from its run file; else {DEFAULT_PORT}]", show_default=False)
 _ZENOH = typer.Option(None, "--zenoh", help="Zenoh JSON5 profile instead of the mesh (e.g. two_host/node).")
 _CONNECT = typer.Option(None, "--connect", help="Zenoh endpoint to connect to (repeatable; with --zenoh).")
 

@@ -42,10 +42,12 @@ import zenoh
 
 from common.errors import MessageError
 from common.messages import decode, message_type
+from common.topics import NODES, TELEMETRY
 from common.zenoh_bus import key_expr
+from common.zenoh_config import DEFAULT_PORT
 
 OBSERVED = ("plant/truth", "arm/gripper_ref", "base/cmd_vel", "plant/odom", "plant/scan", "base/pose_est")
-HEALTH_OF = ("plant", "arm", "base", "telemetry")
+HEALTH_OF = (*NODES, TELEMETRY)  #: the processes whose health a probe watches (common.topics)
 RING = 16  #: real messages remembered per topic, for replay and forge
 FAST = ("plant/joint_state", "arm/joint_torque")  #: 1 kHz topics: subscribed to only for a replay or forge
 #: [s] a "fresh" replay follows the real message by this much: late enough that a receiver a little behind has
@@ -217,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m deploy.faults.probe", description="fault tool probe (see docstring)")
     p.add_argument("--robot", default="xr4000")
-    p.add_argument("--port", type=int, default=7447)
+    p.add_argument("--port", type=int, default=DEFAULT_PORT)
     p.add_argument("--zenoh", default=None)
     p.add_argument("--connect", action="append", default=None)
     p.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority where permitted (0: none)")

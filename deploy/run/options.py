@@ -6,6 +6,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from deploy.telemetry import RERUN_PORT
+
+#: SCHED_FIFO priority of the 1 kHz loops (plant, arm) with --rt: the highest of a run
+LOOP_PRIORITY = 50
+#: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
+#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
+#: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
+#: seconds later, and recorded a 0.1 m "error" the arm never had)
+RT_PRIORITY = {"plant": LOOP_PRIORITY, "arm": LOOP_PRIORITY, "base": 40, "telemetry": 20}
+
 
 @dataclass
 class RunOptions:
@@ -15,7 +25,7 @@ class RunOptions:
     duration: float | None = None  #: [s] wall time after every node is alive; None: the scenario's
     record: Path | None = None
     viewer: str = "none"  #: spawn | serve | none
-    rerun_port: int = 9876
+    rerun_port: int = RERUN_PORT
     rt: bool = False
     port: int | None = None  #: first mesh port; None: a random free run of ports
     robot: str = "xr4000"

@@ -38,6 +38,7 @@ from common.clock import WallClock
 from common.errors import BusError
 from common.node import Node, run_wall
 from common.zenoh_config import DEFAULT_PORT
+from deploy.run.options import LOOP_PRIORITY
 
 ZENOH_DIR = Path(__file__).parent / "zenoh"  #: the shipped JSON5 profiles
 LINGER_S = 0.1  #: [s] between the final safe command and closing the session
@@ -128,7 +129,7 @@ class BusOptions:
 class RtOptions:
     """``--rt``: SCHED_FIFO at ``priority``, pinned to ``cpus`` (None: any), memory locked."""
 
-    priority: int = 50
+    priority: int = LOOP_PRIORITY
     cpus: tuple[int, ...] | None = None
     lock_memory: bool = True
 

@@ -8,7 +8,7 @@ variable names a directory, else ``<tmp>/remanip-<uid>/runs``; ``REMANIP_RUN_DIR
 
 Tools that join a system (``remanip telemetry``, ``topic``, ``top``, ``fault inject``) take their bus from
 :func:`join_bus`: explicit ``--port`` / ``--zenoh`` / ``--connect`` win; otherwise the live run file of
-``--robot``; otherwise the default mesh port (:data:`common.zenoh_config.DEFAULT_PORT`, 7447), where
+``--robot``; otherwise the default mesh port (:data:`common.zenoh_config.DEFAULT_PORT`), where
 nodes started by hand (``remanip plant`` ...) listen.
 """
 

@@ -36,7 +36,7 @@ from common.topics import NODES as TOPIC_NODES
 from common.topics import TELEMETRY, subscriptions
 
 TEMPLATES = Path(__file__).parent / "zenoh" / "secure"
-NODES = ("plant", "arm", "base", "telemetry")  #: subjects of the access control (certificate common names)
+NODES = (*TOPIC_NODES, TELEMETRY)  #: subjects of the access control (certificate common names)
 LAUNCHER = "launcher"  #: the observer of ``remanip run --secure``: reads everything, publishes nothing
 ROUTER = "router"
 DEFAULT_PORT = 7446  #: [-] the router's TLS port in the templates

@@ -34,24 +34,18 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.topics import hosted
+from common.topics import NODES, hosted
 from common.zenoh_config import free_port, tcp
 from deploy.run.child import Supervised
-from deploy.run.options import RunOptions
+from deploy.run.options import RT_PRIORITY, RunOptions
 from deploy.run.process import BusOptions
 
-NODES = ("plant", "arm", "base")
 RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (common.topics.HOST)
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
 STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
 ROUTER_STAGE = 3
-#: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
-#: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
-#: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
-#: seconds later, and recorded a 0.1 m "error" the arm never had)
-RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
 #: SCHED_FIFO priority of the routers with --rt: they carry the 1 kHz loop in the two-host and secured profiles;
 #: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
 #: answered a fraction of the joint states (docs/reliability.md, "A late joiner got nothing"); below the loops

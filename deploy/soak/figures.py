@@ -7,6 +7,8 @@ Every key is flat, in SI units (seconds, cores) or a plain ratio, and None when 
 
 from __future__ import annotations
 
+from common.topics import NODES
+
 #: key -> what it is; the order is the order of the JSON map and of docs/performance.md
 FIGURES = {
     "plant_step_exec_p50_s": "[s] plant/step execution time, median of the window",
@@ -23,7 +25,7 @@ FIGURES = {
     "cpu_base_cores": "[cores] mean CPU of the base",
     "real_time_ratio": "[-] plant time / wall time over the window",
 }
-SYSTEM = ("plant", "arm", "base")  #: the processes of the system's CPU figure (not the soak, not telemetry)
+SYSTEM = NODES  #: the processes of the system's CPU figure (not the soak, not telemetry)
 
 #: issue 15's targets: key -> (figure, limit, scale to the printed unit, rule)
 TARGETS_15 = {

@@ -60,6 +60,7 @@ from common.frames import base_positions
 from common.messages import CmdVel, GripperRef, Health, Odom, PoseEst, Scan, Truth
 from common.node import Node
 from common.scenario import Scenario
+from common.topics import NODES
 from deploy.telemetry import scene
 from deploy.telemetry.blueprint import BASE_COLOUR, GRIPPER_COLOUR, LANDMARK_COLOUR, TIMELINE, log_static
 from deploy.telemetry.recording import load_run_metadata, save_run_metadata  # noqa: F401  (re-exported)
@@ -140,7 +141,7 @@ class TelemetryBridge(Node):
 
     def __init__(self, clock: Clock, bus: Bus, scenario: Scenario, sink: Sink | rr.RecordingStream | None = None,
                  flush_s: float | None = None, scene_hz: float = 10.0, scan_hz: float = 10.0,
-                 health_nodes: tuple[str, ...] = ("plant", "arm", "base"), trail_window_s: float = 10.0,
+                 health_nodes: tuple[str, ...] = NODES, trail_window_s: float = 10.0,
                  recording_id: str | None = None) -> None:
         super().__init__(clock, bus, health_hz=scenario.params.rates.health_hz)
         self.scenario = scenario

@@ -22,6 +22,7 @@ import rerun as rr
 
 from common.errors import BusError
 from common.scenario import Scenario
+from deploy.telemetry import RERUN_PORT
 from deploy.telemetry.blueprint import blueprint
 
 APP_ID = "remanip"
@@ -41,7 +42,7 @@ class Sink:
     serve: bool = False
     spawn: bool = False
     connect: str | None = None
-    port: int = 9876
+    port: int = RERUN_PORT
     bind: str = "127.0.0.1"
     server_memory: str = "1GiB"
 
