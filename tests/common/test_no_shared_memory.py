@@ -9,6 +9,7 @@ import json
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from common.zenoh_config import LOOPBACK, free_port, tcp, zenoh_config
@@ -65,6 +66,7 @@ def _received_in_shm(overrides: dict) -> int:
     return sum(got)
 
 
+@pytest.mark.integration
 def test_a_scan_sized_message_does_not_travel_in_shared_memory():
     assert _received_in_shm({}) == 0
     # the same with Zenoh's default (shared memory on): most do, so the check above can fail

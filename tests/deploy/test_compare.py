@@ -11,6 +11,8 @@ import pytest
 from deploy.compare import compare, compensation_pair, table
 from deploy.scenarios import resolve
 
+pytestmark = pytest.mark.long_sim  # two whole runs in-process per test
+
 
 @pytest.mark.timeout(900)
 def test_tracking_beats_paper_mode_in_its_own_figure(tmp_path):

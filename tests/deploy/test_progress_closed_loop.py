@@ -21,7 +21,7 @@ import pytest
 from deploy.scenarios import names, resolve
 from deploy.simulate import simulate
 
-pytestmark = pytest.mark.timeout(900)
+pytestmark = [pytest.mark.timeout(900), pytest.mark.long_sim]  # scenarios run 3x over, in-process
 
 
 def _long(config: pytest.Config) -> bool:

@@ -31,6 +31,7 @@ def _client(h: netns.TwoHosts, host: str, addr: str, timeout: float = 5.0) -> st
     return r.stdout.strip()
 
 
+@pytest.mark.integration
 @pytest.mark.timeout(60)
 def test_the_hosts_talk_over_the_link_only_and_a_partition_cuts_it():
     with netns.TwoHosts() as h:
@@ -55,6 +56,7 @@ def test_the_hosts_talk_over_the_link_only_and_a_partition_cuts_it():
     assert h.rt.ns not in _listed() and h.linux.ns not in _listed()
 
 
+@pytest.mark.integration
 @pytest.mark.timeout(60)
 def test_close_kills_what_still_runs_in_the_namespaces():
     h = netns.TwoHosts().create()

@@ -15,6 +15,8 @@ import pytest
 from common.zenoh_config import free_port
 from deploy.netsim.relay import RelayProcess
 
+pytestmark = pytest.mark.integration  # every test runs the relay as a real process over loopback sockets
+
 
 @pytest.fixture
 def echo_servers():

@@ -10,6 +10,7 @@ import threading
 import time
 
 import msgpack
+import pytest
 import zenoh
 
 from common.zenoh_config import LOOPBACK, free_port, tcp
@@ -49,6 +50,7 @@ def publish(port: int, robot: str, stop: threading.Event) -> None:
             time.sleep(1 / RATE_HZ)
 
 
+@pytest.mark.integration
 def test_holes_strays_and_callback_errors_are_reported():
     port, robot, stop = free_port(), "countjoin", threading.Event()
     th = threading.Thread(target=publish, args=(port, robot, stop), daemon=True)
