@@ -6,10 +6,11 @@ kernel if the launcher dies), watches them over its own Zenoh session (livelines
 gripper reference and the ground truth), and stops them when the path is done, when the duration
 runs out, on Ctrl-C / SIGTERM, or when one of them dies (unless the restart policy restarts it).
 
-Stop order: arm and base first (their final safe commands: brakes, zero velocity), then the plant
-(brakes, base to rest), then the telemetry bridge (it flushes and closes the .rrd), then routers.
-Each stage gets SIGTERM, then SIGKILL after ``stop_timeout``; leftovers in a child's process group
-are killed too. Then ``summary.json`` is written from the recording (:func:`deploy.report.summary.finish_recording`).
+Stop order, by the stages of :data:`deploy.run.topology.STAGE`: arm and base first (their final safe commands:
+brakes, zero velocity), then the plant (brakes, base to rest), then the telemetry bridge (it flushes and closes the
+.rrd), then routers. Each stage gets SIGTERM, then SIGKILL after ``stop_timeout``; leftovers in a child's process
+group are killed too. Then ``summary.json`` is written from the recording
+(:func:`deploy.report.summary.finish_recording`).
 
 While it runs, the launcher keeps a run file (:mod:`deploy.run.runfile`) from which the tools that join a
 running system (``remanip telemetry``, ``topic``, ``top``, ``fault inject``) take its ports.
