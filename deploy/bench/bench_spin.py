@@ -1,5 +1,5 @@
 """The sleep / spin split of :meth:`common.clock.WallClock.sleep_until`:
-``python -m deploy.bench.bench_spin [--spins 0,50,100,200] [--chunks 10] [--rt-priority 50]``.
+``python -m deploy.bench.bench_spin [--spins 0,50,100,200] [--chunks 10] [--rt-priority N]``.
 
 A bare 1 kHz loop (absolute deadlines, as :func:`common.node.run_wall`) in this process, at SCHED_FIFO where
 permitted, run in 1 s chunks that take the spin values in turn (so a load that comes and goes falls on every
@@ -17,6 +17,7 @@ import time
 import numpy as np
 
 from common.clock import WallClock
+from deploy.run.options import LOOP_PRIORITY
 
 
 def chunk(spin_s: float, ticks: int = 1000, period: float = 0.001) -> tuple[list[float], float, float]:
@@ -36,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m deploy.bench.bench_spin", description=__doc__.split("\n\n")[0])
     p.add_argument("--spins", default="0,50,100,200", help="spin values [us], comma-separated (default: %(default)s)")
     p.add_argument("--chunks", type=int, default=10, help="1 s chunks per value (default: %(default)s)")
-    p.add_argument("--rt-priority", type=int, default=50, help="SCHED_FIFO priority, 0 for none (default: 50)")
+    p.add_argument("--rt-priority", type=int, default=LOOP_PRIORITY,
+                   help="SCHED_FIFO priority, 0 for none (default: %(default)s, the 1 kHz loops')")
     a = p.parse_args(argv)
     try:
         spins = [float(s) * 1e-6 for s in a.spins.split(",")]
