@@ -1,4 +1,4 @@
-"""Arbitration of the two behaviours, with the paper's anti-deadlock rule (PAPER.md, "Arbitration").
+"""Arbitration of the two behaviours, with the paper's anti-deadlock rule (docs/method.md, "Arbitration").
 
 Pure functions; the only state is the side the base is following an obstacle boundary on,
 passed in and handed back (:class:`Arbitration.side`), so the node keeps one integer.

@@ -1,4 +1,4 @@
-"""The base's two reactive behaviours (PAPER.md, "Base control").
+"""The base's two reactive behaviours (docs/method.md, "Base control").
 
 Pure functions of the geometry and :class:`~common.params.PaperParams`; no I/O, no clock.
 Vectors are world-frame. Velocities are planar (vx, vy) [m/s]: the paper commands the
@@ -28,7 +28,7 @@ def sat(x: float) -> float:
 
 
 def arm_gain(d_sph: float, d_cyl: float, P: PaperParams) -> float:
-    """Signed gain [-] of the arm coordination, in [-1, 1] (PAPER.md, Figure 3).
+    """Signed gain [-] of the arm coordination, in [-1, 1] (docs/method.md, Figure 3).
 
     .. math::
 
@@ -63,7 +63,7 @@ def arm_coordination(r_dgb: np.ndarray, P: PaperParams) -> np.ndarray:
     direction is the horizontal projection r~_dgb (the base can only move in the plane).
     When d_cyl < MIN_DIST (r_dg on the joint-1 axis) u is undefined and v_ba = 0: there is no
     preferred way to back off. The arm never asks for it (its reference stops at d_cyl = R_min,
-    PAPER.md "Coordination factor"), and any base motion makes d_cyl > 0 again.
+    docs/method.md "Coordination factor"), and any base motion makes d_cyl > 0 again.
     ||v_ba|| <= V_max always.
     """
     x, y = float(r_dgb[0]), float(r_dgb[1])

@@ -36,7 +36,7 @@ The obstacle field is evaluated at the base centre (the
 laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
 v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
 
-Safety (DESIGN.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
+Safety (docs/design.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
 ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position is
 unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
 kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than

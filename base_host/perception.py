@@ -1,4 +1,4 @@
-"""Laser perception: from a planar scan to the closest point of each obstacle (PAPER.md, "Obstacle avoidance").
+"""Laser perception: from a planar scan to the closest point of each obstacle (docs/method.md, "Obstacle avoidance").
 
 A :class:`~common.messages.Scan` holds ``ranges`` [m] of rays at angles
 ``angle_min + i angle_step`` [rad] in the base frame (angle 0 along the base's x axis, counter-

@@ -1,4 +1,4 @@
 """remanip's common layer: parameters, paths, scenarios, messages, bus, clocks, the node pattern.
 
-It imports none of the process packages (DESIGN.md, "Layout").
+It imports none of the process packages (docs/design.md, "Layout").
 """

@@ -1,6 +1,6 @@
 """The bus: publish, latest-value slots and callbacks, on topics of ``common.messages``.
 
-Nodes cannot tell which implementation they have (STYLE.md, habit 5):
+Nodes cannot tell which implementation they have (docs/style.md, habit 5):
 
 - :class:`InMemoryBus`: one process, virtual or wall clock, deterministic; optional
   emulated link delay, jitter and loss from a seeded generator (:class:`Link`). It hands

@@ -1,4 +1,4 @@
-"""One exception tree for remanip (STYLE.md, habit 6).
+"""One exception tree for remanip (docs/style.md, habit 6).
 
 Every error the project raises on purpose derives from :class:`RemanipError`, so a
 CLI can catch user errors in one place and print them without a traceback.

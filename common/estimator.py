@@ -1,4 +1,4 @@
-"""Base pose between odometry samples (``ArmParams.odometry_compensation``; PAPER.md, Theorem 4.5 remark).
+"""Base pose between odometry samples (``ArmParams.odometry_compensation``; docs/method.md, Theorem 4.5 remark).
 
 One predictor for both processes, so that they act on the same estimate: the arm (``rt_arm.node``) for the
 gripper law and its error estimate, the base (``base_host.node``) for the arm coordination r_dgb = r_dg - r_b.

@@ -1,4 +1,4 @@
-"""The frames of the robot (PAPER.md, "Frames"): world, base, and the arm's shoulder frame on its mount.
+"""The frames of the robot (docs/method.md, "Frames and notation"): world, base, the arm's shoulder frame on its mount.
 
 The world frame has its origin at shoulder height, z up. The base pose from odometry (or ground truth) is
 (x, y, theta) [m, m, rad]. The base position r_b is the point on the arm's joint-1 axis at shoulder height::

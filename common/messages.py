@@ -1,4 +1,4 @@
-"""Bus messages (DESIGN.md, "Bus: key expressions and messages") and their msgpack codec.
+"""Bus messages (docs/design.md, "Bus: key expressions and messages") and their msgpack codec.
 
 On the wire every message is a msgpack map::
 

@@ -1,9 +1,9 @@
-"""The node pattern (DESIGN.md, "One node, two ways to run it").
+"""The node pattern (docs/design.md, "One node, two ways to run it").
 
 A node is a thin shell: typed inputs (latest-value :class:`~common.bus.Slot` objects),
 periodic tasks registered with :meth:`Node.every`, message-triggered tasks registered
 with :meth:`Node.on_message`, and publishers. It gets a clock and a bus and never
-touches time or transport itself. The scheduler owns the rate (STYLE.md, habit 3).
+touches time or transport itself. The scheduler owns the rate (docs/style.md, habit 3).
 
 Two runners execute the same node objects:
 

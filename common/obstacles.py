@@ -1,4 +1,4 @@
-"""Obstacles of the world: small round ones and walls (PAPER.md, "Obstacle avoidance").
+"""Obstacles of the world: small round ones and walls (docs/method.md, "Obstacle avoidance").
 
 The plant ray-casts against them and measures ground-truth clearance; telemetry draws
 them with their R_L / R_U field circles. Positions are world-frame [m], planar (x, y).

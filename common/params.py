@@ -41,7 +41,7 @@ def _length(obj: object, n: int, *names: str) -> None:
 
 @dataclass(frozen=True, slots=True)
 class PaperParams:
-    """The method's parameters (PAPER.md, "Parameters"); defaults are the experiment's values."""
+    """The method's parameters (docs/method.md, "Parameters"); defaults are the experiment's values."""
 
     R_min: float = 0.40  #: [m] cylindrical; below it the reference point stops and waits
     R_LA: float = 0.48  #: [m] cylindrical; below it the base backs off at full speed
@@ -75,13 +75,13 @@ class PaperParams:
 
     @property
     def z_max(self) -> float:
-        """[m] height restriction |z_dg| <= sqrt(R_UG^2 - R_LG^2) (PAPER.md)."""
+        """[m] height restriction |z_dg| <= sqrt(R_UG^2 - R_LG^2) (docs/method.md)."""
         return math.sqrt(self.R_UG**2 - self.R_LG**2)
 
 
 @dataclass(frozen=True, slots=True)
 class Rates:
-    """Loop rates [Hz] (DESIGN.md, "Rates and loops")."""
+    """Loop rates [Hz] (docs/design.md, "Rates and loops")."""
 
     plant_hz: float = 1000.0  #: [Hz] arm dynamics integration and joint encoders
     plant_substeps: int = 1  #: [-] integration sub-steps per plant tick
@@ -101,7 +101,7 @@ class Rates:
 
 @dataclass(frozen=True, slots=True)
 class Safety:
-    """Fault thresholds (DESIGN.md, "Safety behaviour")."""
+    """Fault thresholds (docs/design.md, "Safety behaviour")."""
 
     torque_timeout_s: float = 0.05  #: [s] plant: no torque for this long (on-time ticks) -> brakes
     base_cmd_timeout_periods: float = 3.0  #: [-] plant: base periods without cmd_vel -> decelerate to rest
@@ -119,7 +119,7 @@ class Safety:
 
 @dataclass(frozen=True, slots=True)
 class PlantParams:
-    """The simulated robot (PUMA560.md; XR4000 values are plausible choices, all parameters)."""
+    """The simulated robot (docs/robot.md; XR4000 values are plausible choices, all parameters)."""
 
     base_radius: float = 0.3  #: [m] base footprint radius (contact check)
     base_lag_s: float = 0.1  #: [s] first-order velocity lag of the base

@@ -1,7 +1,7 @@
-"""Reference paths p(s), s in [0, 1], with p'(s) = dp/ds and arc length (PAPER.md, virtual vehicle).
+"""Reference paths p(s), s in [0, 1], with p'(s) = dp/ds and arc length (docs/method.md, virtual vehicle).
 
 Every path is a small frozen class; ``p(s)`` [m] and ``dp(s)`` [m] (per unit s) are pure.
-Positions are world-frame with z measured from shoulder height (PAPER.md, "Frames").
+Positions are world-frame with z measured from shoulder height (docs/method.md, "Frames and notation").
 The height restriction |z| <= sqrt(R_UG^2 - R_LG^2) is checked by the scenario loader
 with :meth:`Path.max_abs_z`.
 """

@@ -1,4 +1,4 @@
-"""Plausibility of odometry beyond its freshness (DESIGN.md, "Safety behaviour"; docs/reliability.md).
+"""Plausibility of odometry beyond its freshness (docs/design.md, "Safety behaviour"; docs/reliability.md).
 
 A fresh stamp does not make fresh values: an odometry feed that keeps publishing one pose (a hung driver
 re-sending its last sample, a frozen encoder count) passes every age check. What gives it away is motion the

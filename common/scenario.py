@@ -189,7 +189,7 @@ def from_dict(d: dict[str, Any], name: str = "scenario", src: str = "") -> Scena
 
 
 def validate(sc: Scenario) -> None:
-    """The cross-field rules of DESIGN.md ("Scenarios"); raises ScenarioError."""
+    """The cross-field rules of docs/design.md ("Scenarios"); raises ScenarioError."""
     src, P = sc.source, sc.params.paper
     if sc.seed < 0:
         raise ScenarioError("seed", "must be >= 0", src)

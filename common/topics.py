@@ -1,6 +1,7 @@
-"""The topic table (DESIGN.md, "Bus"): for each topic its publisher, its receivers, its nominal rate and whether it
-crosses the inter-host link of the two-host profile. One table; the soak, the fault checks, the node factory,
-the secured profile's access control and the two-host profile derive from it (and
+"""The topic table (docs/design.md, "Bus: key expressions and messages"): for each topic its publisher, its
+receivers, its nominal rate and whether it crosses the inter-host link of the two-host profile. One table; the
+soak, the fault checks, the node factory, the secured profile's access control and the two-host profile derive
+from it (and
 ``tests/common/test_topics.py`` checks it against what the nodes really publish and subscribe to).
 
 Keys are after ``remanip/<robot>/``; message types are :data:`common.messages.TOPICS`'s.

@@ -1,4 +1,4 @@
-"""The Zenoh implementation of :class:`~common.bus.Bus` (DESIGN.md, "Bus", "Zenoh deployment").
+"""The Zenoh implementation of :class:`~common.bus.Bus` (docs/design.md, "Bus", "Zenoh deployment").
 
 Key expressions are ``remanip/<robot>/<topic>`` (topic ``plant/joint_state``, ``arm/health``...),
 payloads the msgpack maps of :mod:`common.messages`. Receiving goes through the shared

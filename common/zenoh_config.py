@@ -1,6 +1,6 @@
 """Zenoh session configuration: JSON5 profiles plus per-node endpoint overrides.
 
-The default deployment (DESIGN.md, "Zenoh deployment") is a **loopback mesh of peers**:
+The default deployment (docs/design.md, "Zenoh deployment") is a **loopback mesh of peers**:
 
 - every process is a Zenoh peer, multicast scouting is off, nothing listens beyond 127.0.0.1;
 - each known node owns one port, ``port + k`` for the k-th name of :data:`MESH_NODES`

@@ -1,4 +1,4 @@
-"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls (DESIGN.md, "Safety
+"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls (docs/design.md, "Safety
 behaviour"), and which joint states arrive too late to answer.
 
 - :class:`OwnStalls`: this node's own stalls, each the lateness of one of its ticks beyond tolerance, kept with

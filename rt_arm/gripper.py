@@ -1,4 +1,4 @@
-"""Gripper control: coordination factor, virtual vehicle, gripper update, frames (PAPER.md, "Gripper control").
+"""Gripper control: coordination factor, virtual vehicle, gripper update, frames (docs/method.md, "Gripper control").
 
 Pure functions, no I/O and no clock: the node (``rt_arm.node``) hands them the latest odometry,
 the path and ``dt``. Names are the paper's.
@@ -36,7 +36,7 @@ def _smoothstep(x: float) -> float:
 
 
 def coordination_factor(r_dgb: np.ndarray, P: PaperParams) -> float:
-    """Coordination factor C [-] (PAPER.md, Figure 4).
+    """Coordination factor C [-] (docs/method.md, Figure 4).
 
     .. math::  C = 1 \\text{ if } d_{cyl} > R_{min} \\text{ and } d_{sph} < R_{max}, \\text{ else } 0
 

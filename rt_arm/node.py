@@ -1,4 +1,4 @@
-"""ArmNode: the real-time arm process (PAPER.md, "The real system's split"; DESIGN.md, "Rates and loops").
+"""ArmNode: the real-time arm process (docs/method.md, "The real system's split"; docs/design.md, "Rates and loops").
 
 Declared interface (one place, for docs/ and ``--help``):
 
@@ -31,10 +31,10 @@ PID trigger. ``"joint_state"`` (default): the PID runs on every joint_state as i
 torque answers exactly that state (its js_seq) with the least plant -> arm -> plant latency, and two
 1 kHz clocks in two processes never beat against each other (with ``"clock"``, a tick that finds no new
 state sends nothing and the plant applies the previous torque for one more step). ``"clock"``: a periodic
-1 kHz task reading the latest joint state, the loop DESIGN.md names; it is what a servo with its own timer
+1 kHz task reading the latest joint state, the loop docs/design.md names; it is what a servo with its own timer
 does. Both use the fixed period 1 / Rates.pid_hz for the integral.
 
-Safety (DESIGN.md, "Safety behaviour"). Input silence is measured over this node's own on-time
+Safety (docs/design.md, "Safety behaviour"). Input silence is measured over this node's own on-time
 Cartesian ticks: time spent stalled itself (a tick later than its period plus
 ``Safety.ontime_tolerance_s``) is not blamed on the sender.
 

@@ -1,4 +1,4 @@
-"""Per-joint PID at 1 kHz on the joint set-points (PAPER.md, "The real system's split": 1 kHz joint PID).
+"""Per-joint PID at 1 kHz on the joint set-points (docs/method.md, "The real system's split": 1 kHz joint PID).
 
 For each joint j, at the fixed period dt [s] (the PID is a discrete controller: it always integrates
 with its nominal period, also after a late tick):

@@ -1,4 +1,4 @@
-"""Process set-up for the real-time arm loop (DESIGN.md, "Rates and loops").
+"""Process set-up for the real-time arm loop (docs/design.md, "Rates and loops").
 
 :func:`apply_realtime` asks the kernel, step by step, for what a 1 kHz loop in Python wants:
 

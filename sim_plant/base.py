@@ -9,7 +9,7 @@ Between two base steps the velocity is constant, so :meth:`Base.pose_at` is exac
 
 When no command arrives for ``cmd_timeout_s`` [s] (Safety.base_cmd_timeout_periods base
 periods) the target becomes zero and the base decelerates to rest through the same lag and
-limits (DESIGN.md, "Safety behaviour").
+limits (docs/design.md, "Safety behaviour").
 """
 
 from __future__ import annotations

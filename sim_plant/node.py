@@ -1,4 +1,4 @@
-"""The plant node: the simulated robot on the bus (DESIGN.md, "Bus" and "Safety behaviour").
+"""The plant node: the simulated robot on the bus (docs/design.md, "Bus" and "Safety behaviour").
 
 Inputs, outputs and rates, in one place:
 

@@ -1,4 +1,4 @@
-"""Torque watchdog of the plant: brakes when torque commands stop (DESIGN.md, "Safety behaviour").
+"""Torque watchdog of the plant: brakes when torque commands stop (docs/design.md, "Safety behaviour").
 
 A stock kernel on a shared machine stalls a process for tens of milliseconds now and then, the
 plant as often as the arm. Silence is therefore counted in the plant's own ticks, and only over

@@ -5,7 +5,7 @@ Plant time is ``t = k dt`` after ``k`` ticks of ``dt = 1 / Rates.plant_hz`` [s]:
 stretched. The arm steps every tick; the base (and the odometry it feeds) steps at
 ``PlantParams.base_sim_hz`` and is advanced on demand (see ``sim_plant.base``).
 
-Ground truth (PAPER.md, "Frames"; world z = 0 at shoulder height):
+Ground truth (docs/method.md, "Frames and notation"; world z = 0 at shoulder height):
 
 .. math:: r_b = (x, y, 0) + R_z(\\theta)\\,(m_x, m_y, 0),\\qquad
           r_g = r_b + R_z(\\theta + \\psi_m)\\,p_{wc}(q)

@@ -1,5 +1,5 @@
 """The import graph of the five packages, read from the source (ast; nothing is imported): no cycle, and no
-private name taken across modules (STYLE.md: "No import cycles, no private names imported across modules").
+private name taken across modules (docs/style.md, habit 9).
 
 Every import counts, wherever it stands (module level, inside a function, under ``TYPE_CHECKING``): a deferred
 import hides a cycle from the interpreter, not from the reader.

@@ -8,7 +8,7 @@ moment the first ground-truth sample in the safe state was *sent* (its sender's 
 probes' clock: ``Timeline.event_time``; a probe the machine keeps waiting does not make a safe state
 look late) minus the moment the fault was injected.
 
-Deadlines are DESIGN.md's ("Safety behaviour", :class:`Deadlines`, from the scenario's parameters)
+Deadlines are docs/design.md's ("Safety behaviour", :class:`Deadlines`, from the scenario's parameters)
 plus :data:`SLACK_S`: ground truth is sampled at 65 Hz and health at 1 Hz, and this machine stalls a
 process for 5 to 40 ms several times a second. Every figure in a row is measured, never assumed.
 """
@@ -48,7 +48,7 @@ SLOW_TOPICS = {t.key: rs for t in TABLE if t.nominal_hz < 1000.0
 
 @dataclass(frozen=True)
 class Deadlines:
-    """DESIGN.md's deadlines [s] for one scenario."""
+    """docs/design.md's deadlines [s] for one scenario."""
 
     brake: float  #: plant: no torque this long (on-time ticks) -> brakes
     base_timeout: float  #: plant: no base command for three base periods -> decelerate

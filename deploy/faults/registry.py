@@ -1,5 +1,5 @@
 """The fault registry: :func:`fault` registers a procedure in :data:`FAULTS` with its layout and the behaviour
-DESIGN.md expects ("Safety behaviour"), and :data:`SCENARIO_TOML` is the suite's workload.
+docs/design.md expects ("Safety behaviour"), and :data:`SCENARIO_TOML` is the suite's workload.
 
 The expectations:
 
@@ -87,7 +87,7 @@ def write_scenario(directory: Path) -> Path:
 
 @dataclass(frozen=True)
 class Fault:
-    """One fault: where it runs (``layout``), what DESIGN.md expects, and the procedure."""
+    """One fault: where it runs (``layout``), what docs/design.md expects, and the procedure."""
 
     name: str
     layout: str

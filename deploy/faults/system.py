@@ -4,7 +4,7 @@
 each in its own session and process group, ``--parent-pid`` so none outlives the tool) in one of three
 layouts, on random ports:
 
-- ``mesh``: the default loopback mesh of peers (DESIGN.md, "Zenoh deployment"); one probe.
+- ``mesh``: the default loopback mesh of peers (docs/design.md, "Zenoh deployment"); one probe.
 - ``tcp``: the two-host profile (``deploy/run/zenoh/two_host/``) with each host a network namespace
   (``deploy.netsim.netns``): rt = router_rt, plant, arm; linux = router_linux, base, telemetry. router_linux
   reaches router_rt through the TCP relay (``deploy.netsim.relay``) on the linux host; one probe per host.

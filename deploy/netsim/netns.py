@@ -1,4 +1,4 @@
-"""Two "hosts" on one machine: Linux network namespaces joined by a veth pair (DESIGN.md, "Zenoh deployment").
+"""Two "hosts" on one machine: Linux network namespaces joined by a veth pair (docs/design.md, "Zenoh deployment").
 
 :class:`TwoHosts` makes two namespaces, ``remanip-f<pid>-<n>-rt`` and ``remanip-f<pid>-<n>-linux``, each
 with its loopback up, joined by one veth pair: ``10.42.0.1/30`` on the rt side and ``10.42.0.2/30`` on the

@@ -1,4 +1,4 @@
-"""``remanip run``: the distributed system, supervised (DESIGN.md, "One node, two ways to run it").
+"""``remanip run``: the distributed system, supervised (docs/design.md, "One node, two ways to run it").
 
 The launcher starts the processes of :mod:`deploy.run.topology` (routers, the telemetry bridge, then
 plant, arm and base, each ``remanip <kind>`` in its own session and process group, killed by the

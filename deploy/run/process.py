@@ -1,6 +1,6 @@
 """One node as one OS process: ``remanip plant|arm|base|telemetry`` and ``remanip router``.
 
-The process shell around a node (DESIGN.md, "One node, two ways to run it"; "Safety behaviour"):
+The process shell around a node (docs/design.md, "One node, two ways to run it"; "Safety behaviour"):
 
 1. a :class:`~common.clock.WallClock` and a :class:`~common.zenoh_bus.ZenohBus` (which declares the
    liveliness token ``remanip/<robot>/alive/<node>`` as it opens);

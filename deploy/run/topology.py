@@ -1,4 +1,4 @@
-"""Which processes a ``remanip run`` starts (:class:`Spec`), with which Zenoh endpoints (DESIGN.md, "Zenoh
+"""Which processes a ``remanip run`` starts (:class:`Spec`), with which Zenoh endpoints (docs/design.md, "Zenoh
 deployment"), and one started process (:class:`Child`: its own session and process group, output to a log).
 
 Three topologies, all on this machine:

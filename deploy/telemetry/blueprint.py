@@ -1,4 +1,4 @@
-"""The Rerun blueprint: how a recording opens in the viewer (DESIGN.md, "Telemetry (Rerun)").
+"""The Rerun blueprint: how a recording opens in the viewer (docs/design.md, "Telemetry (Rerun)").
 
 Left, two thirds of the width: the 3-D scene (``world/...``: the robot model, gripper, reference,
 path, obstacles with their R_L / R_U circles, laser, the landmarks the localisation matched, trails). Right, a

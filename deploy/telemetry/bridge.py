@@ -1,4 +1,4 @@
-"""The telemetry bridge: bus -> Rerun (DESIGN.md, "Telemetry (Rerun)"), the one code path of
+"""The telemetry bridge: bus -> Rerun (docs/design.md, "Telemetry (Rerun)"), the one code path of
 ``simulate --record``, ``run --record`` and ``remanip telemetry``.
 
 Inputs and the fields used (common.messages, schema version 1):
@@ -29,7 +29,7 @@ at reception, last ``Truth.t`` + (now - its reception time); before the first Tr
 time on a wall clock (stamps are the host's monotonic clock): those messages are not logged, except
 on a virtual clock, whose time is plant time.
 
-Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
+Beyond the entities of docs/design.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
 its static ``footprint``), the robot model (deploy.telemetry.robot: the generated URDF's link geometry, static,
 under ``world/xr4000_puma560/``, posed by ``world/transforms`` at every ground-truth sample: the base pose as the
 root transform, the joint transforms at the true q), ``world/gripper``,
@@ -69,7 +69,7 @@ from deploy.telemetry.sink import Sink, have_display, open_recording  # noqa: F4
 METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_base_cyl", "metrics/ref_base_sph",
            "metrics/clearance", "metrics/base_speed", "metrics/s", "metrics/C")
 STATE = ("state/ref", "state/gripper", "state/base")
-ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
+ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (docs/design.md's table)
 #: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
 REF_QUEUE = 4096  #: [-] references kept waiting for their ground truth (about a minute at 65 Hz)
 HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")

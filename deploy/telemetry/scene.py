@@ -3,7 +3,7 @@
 Frames (:mod:`common.frames`): world z = 0 is shoulder height; r_b, the arm's joint-1 axis at shoulder height,
 is :func:`common.frames.base_positions` of the base poses, and the reference-base distances are
 :math:`\\|\\tilde r_{dgb}\\|` (cylindrical, xy only) and :math:`\\|r_{dgb}\\|` (spherical) with
-:math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is one pedestal height (0.672 m, PUMA560.md) below the
+:math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is one pedestal height (0.672 m, docs/robot.md) below the
 shoulder; obstacles, their field circles,
 the base footprint and the laser points are drawn on the floor.
 """
@@ -16,7 +16,7 @@ import numpy as np
 
 from common.obstacles import CircleObstacle, Obstacle, WallObstacle
 
-PEDESTAL = 0.672  #: [m] shoulder height above the floor (PUMA560.md, joint 1 "0.672 pedestal")
+PEDESTAL = 0.672  #: [m] shoulder height above the floor (docs/robot.md, joint 1 "0.672 pedestal")
 FLOOR_Z = -PEDESTAL  #: [m] world z of the floor
 
 
@@ -36,7 +36,7 @@ def circle(centre: tuple[float, float], radius: float, n: int = 96) -> np.ndarra
 def outline(obstacle: Obstacle, margin: float, n: int = 96) -> np.ndarray:
     """Closed planar contour [m], (m, 2), of the points at distance ``margin`` [m] from the obstacle's surface.
 
-    ``margin = 0`` is the obstacle itself; ``R_L`` and ``R_U`` give its field circles (PAPER.md,
+    ``margin = 0`` is the obstacle itself; ``R_L`` and ``R_U`` give its field circles (docs/method.md,
     "Obstacle avoidance": the field is measured from the closest point of the obstacle).
     A wall's contour is a stadium around its axis.
     """

@@ -2,7 +2,7 @@
 
 A :class:`Sink` says which (any combination); :func:`open_recording` turns it into a
 ``rerun.RecordingStream`` of its own (several can coexist in one process) carrying the remanip
-blueprint. Nothing listens beyond 127.0.0.1 unless ``bind`` says so (DESIGN.md, "Zenoh
+blueprint. Nothing listens beyond 127.0.0.1 unless ``bind`` says so (docs/design.md, "Zenoh
 deployment"): the gRPC server binds ``bind``, and a spawned viewer is started by us with
 ``--bind 127.0.0.1`` rather than by ``rr.spawn`` (which listens on every interface).
 """

@@ -1,7 +1,7 @@
 """The robot as a URDF, generated from the one model: common.puma560's DH table, inertials and limits, and
 the base's dimensions from :class:`common.params.PlantParams`. Nothing here restates the kinematics.
 
-Frames (the same as the simulation's, PAPER.md "Frames"): the root link ``base_link`` is the base frame,
+Frames (the simulation's, docs/method.md, "Frames and notation"): the root link ``base_link`` is the base frame,
 at the base centre, at shoulder height (world z = 0), x forward; the viewer places it from the ground-truth
 base pose (x, y, theta). A fixed joint ``mount`` puts ``shoulder`` (common.puma560's base frame: origin at
 the joint-1 / joint-2 axes' intersection, z up) at ``mount_xy`` [m], yawed by ``mount_yaw`` [rad].
@@ -16,7 +16,7 @@ identity. Inertials are given in DH frame i, so their ``<origin>`` is that same 
 
 Visual geometry (cylinders and boxes of the real sizes; radii and the body height are drawing choices,
 :data:`RADIUS`, :data:`BODY_HEIGHT`): the XR4000 body (a cylinder of ``base_radius`` from the floor,
-with a box at its front), the pedestal up to the shoulder (0.672 m, PUMA560.md), the shoulder, the
+with a box at its front), the pedestal up to the shoulder (0.672 m, docs/robot.md), the shoulder, the
 upper arm (a2), the elbow offset (d3), the forearm (d4, a3), the wrist and the flange.
 """
 

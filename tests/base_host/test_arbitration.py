@@ -1,4 +1,4 @@
-"""Arbitration and the anti-deadlock rule (PAPER.md, "Arbitration") against the paper's claims."""
+"""Arbitration and the anti-deadlock rule (docs/method.md, "Arbitration") against the paper's claims."""
 
 import math
 

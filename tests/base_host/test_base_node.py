@@ -2,7 +2,7 @@
 
 The closed loops use two small test doubles: a kinematic plant (integrates cmd_vel exactly, publishes
 exact odometry and a ray-cast scan) and a test arm (a virtual vehicle that moves the reference along a
-path at v_ref while C = 1, C from PAPER.md's bounds on the odometry it receives).
+path at v_ref while C = 1, C from docs/method.md's bounds on the odometry it receives).
 """
 
 import math

@@ -1,4 +1,4 @@
-"""The two base behaviours against the paper's statements (PAPER.md, "Base control", Figure 3)."""
+"""The two base behaviours against the paper's statements (docs/method.md, "Base control", Figure 3)."""
 
 import math
 

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from common import puma560 as P
 
-# The PUMA560.md table, typed in again (not imported) so a typo in the module shows up here.
+# The docs/robot.md table, typed in again (not imported) so a typo in the module shows up here.
 TABLE_D = [0.0, 0.0, 0.15005, 0.4318, 0.0, 0.0]
 TABLE_A = [0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0]
 TABLE_ALPHA = [math.pi / 2, 0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, 0.0]

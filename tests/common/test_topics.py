@@ -56,7 +56,7 @@ def test_every_topic_is_published_by_its_node_at_its_rate(run):
         assert abs(sent - hz * RUN_S) <= 0.05 * hz * RUN_S + 1, (t.key, sent / RUN_S, hz)
     assert {t.key: t.nominal_hz for t in T.TABLE} == {
         "plant/joint_state": 1000.0, "arm/joint_torque": 1000.0, "plant/odom": 5.0, "plant/scan": 10.0,
-        "arm/gripper_ref": 65.0, "base/cmd_vel": 2.0, "base/pose_est": 5.0, "plant/truth": 65.0}  # DESIGN.md's table
+        "arm/gripper_ref": 65.0, "base/cmd_vel": 2.0, "base/pose_est": 5.0, "plant/truth": 65.0}  # docs/design.md
 
 
 def test_what_crosses_the_inter_host_link():

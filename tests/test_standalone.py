@@ -1,0 +1,88 @@
+"""The repository stands on its own (docs/style.md, habits 11 and 13).
+
+- No tracked file cites the team's notes kept outside the repository (the design, paper, style and robot-data
+  notes, or their directory): what the code cites lives in docs/ (docs/design.md, docs/method.md, docs/style.md,
+  docs/robot.md) and is cited there.
+- Every ``docs/<page>.md`` a tracked file names exists.
+- No package module narrates history ("issue NN", "seen in CI"): comments and docstrings say what the code does
+  and why; the history is in git and docs/journal/.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("common", "rt_arm", "base_host", "sim_plant", "deploy")
+#: the notes' file names, spelled in pieces so that this file does not cite them itself
+OUTSIDE = tuple(n + ".md" for n in ("DESIGN", "PAPER", "STYLE", "PUMA" + "560")) + ("../" + "shared", "seed-paper-ocr")
+OUTSIDE_RE = re.compile("|".join(re.escape(n) for n in OUTSIDE))
+HISTORY_RE = re.compile(r"\bissues? #?\d+|\bseen in CI\b", re.IGNORECASE)
+DOC_RE = re.compile(r"\bdocs/([\w/-]+\.md)\b")
+
+
+def tracked() -> list[Path]:
+    """The repository's tracked text files (git's index; without git, every file outside .git and .venv)."""
+    try:
+        out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, check=True).stdout
+        paths = [ROOT / p for p in out.decode().split("\0") if p]
+    except (OSError, subprocess.CalledProcessError):
+        paths = [p for p in ROOT.rglob("*") if p.is_file() and not {".git", ".venv"} & set(p.parts)]
+    return [p for p in paths if p.is_file() and p.suffix not in {".png", ".rrd", ".mcap"}]
+
+
+def text(p: Path) -> str:
+    return p.read_text(encoding="utf-8", errors="replace")
+
+
+def hits(pattern: re.Pattern[str], files: list[Path]) -> list[str]:
+    """``path:line: text`` of every line of ``files`` that matches."""
+    found = []
+    for p in files:
+        for n, line in enumerate(text(p).splitlines(), 1):
+            if pattern.search(line):
+                found.append(f"{p.relative_to(ROOT)}:{n}: {line.strip()[:100]}")
+    return found
+
+
+@pytest.fixture(scope="module")
+def files() -> list[Path]:
+    fs = tracked()
+    assert len(fs) > 50, "the repository's files were not found"
+    return fs
+
+
+def test_nothing_cites_notes_outside_the_repository(files):
+    found = hits(OUTSIDE_RE, files)
+    assert not found, "cite docs/ instead (docs/design.md, method.md, style.md, robot.md):\n" + "\n".join(found)
+
+
+def test_cited_doc_pages_exist(files):
+    missing = set()
+    for p in files:
+        for m in DOC_RE.finditer(text(p)):
+            if not (ROOT / "docs" / m.group(1)).is_file():
+                missing.add(f"{p.relative_to(ROOT)}: docs/{m.group(1)}")
+    assert not missing, "cited pages that do not exist:\n" + "\n".join(sorted(missing))
+
+
+def test_no_history_notes_in_package_modules(files):
+    pkg = [p for p in files if p.relative_to(ROOT).parts[0] in PACKAGES]
+    assert any(p.name == "node.py" for p in pkg)
+    found = hits(HISTORY_RE, pkg)
+    assert not found, "say what the code does and why; history goes in git and docs/journal/:\n" + "\n".join(found)
+
+
+def test_the_patterns_catch_what_they_are_for():
+    """The checks can fail: each pattern matches the kind of line it exists to refuse."""
+    assert OUTSIDE_RE.search("(" + "DESIGN" + ".md, \"Safety behaviour\")")
+    assert OUTSIDE_RE.search("kept beside this repository as `../" + "shared/`")
+    assert not OUTSIDE_RE.search("(docs/design.md, \"Safety behaviour\")")
+    assert HISTORY_RE.search("# the laser localisation (" + "issue 14)")
+    assert HISTORY_RE.search("(seen in " + "CI: s = 0.438)")
+    assert HISTORY_RE.search("Issues 13 and 10")
+    assert not HISTORY_RE.search("an issue with the link")
