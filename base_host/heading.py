@@ -1,4 +1,4 @@
-"""Heading control: the base turns so the reference stays inside joint 1's sector (issue 19).
+"""Heading control: the base turns so the reference stays inside joint 1's sector.
 
 The paper's base translates only (omega = 0) and its coordination treats the arm's reach as an annulus
 round the joint-1 axis (R_min .. R_max). The Puma 560's joint 1 spans only q1 in [-160, +160] degrees, so

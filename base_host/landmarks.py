@@ -1,4 +1,4 @@
-"""Landmarks in a laser scan: segmentation, circle and line fits, matching to the scenario's map (issue 14).
+"""Landmarks in a laser scan: segmentation, circle and line fits, matching to the scenario's map.
 
 Pure functions, base frame (angle 0 along the base's x axis, counter-clockwise positive, origin at the base
 centre, where the laser is). The map is the scenario's obstacles (``common.obstacles``): a circle is a point

@@ -1,4 +1,4 @@
-"""Laser landmark localisation on the base host (issue 14): scans and odometry in, corrected pose out.
+"""Laser landmark localisation on the base host: scans and odometry in, corrected pose out.
 
 :class:`Localiser` pairs each scan with the odometry of the same instant and runs the filter of
 ``base_host.ekf`` with the landmark fits of ``base_host.landmarks``:

@@ -17,7 +17,7 @@ topic                      direction  use
 ``base/pose_est``          out        with ``[localisation] landmarks``: the laser-corrected pose (5 Hz)
 =========================  =========  ==========================================================
 
-``[localisation] landmarks`` (issue 14): :class:`~base_host.localisation.Localiser` fuses each scan with the
+``[localisation] landmarks``: :class:`~base_host.localisation.Localiser` fuses each scan with the
 odometry and publishes ``base/pose_est`` at every odometry sample. The deliveries of ``plant/odom`` and
 ``plant/scan`` are only stored, in arrival order (on the transport thread, without the node lock: a fusion in
 progress never holds up the link); the node's own task ``localise`` (``LOCALISE_PER_ODOM`` ticks per odometry

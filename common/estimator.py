@@ -16,7 +16,7 @@ tau_max [s] a bound on the extrapolation (the nodes use ``Safety.odom_stale_s``:
 reference and the base anyway). The arm also asks for the pose one Cartesian period ahead, tau = age + T, where
 the command it forms will be reached (``ArmParams.feedforward``).
 
-The arm's :class:`PosePredictor` adds continuity across samples (issue 13, docs/experiment.md "Error budget"):
+The arm's :class:`PosePredictor` adds continuity across samples (docs/experiment.md, "Error budget"):
 a new sample's innovation (the new prediction less the old one, at the moment the sample is taken) is not applied
 at once but blended in linearly over blend_s = b [s]:
 

@@ -196,7 +196,7 @@ class PoseEst(Message):
     SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "odom_x": F, "odom_y": F, "odom_theta": F,
                                       "std_x": F, "std_y": F, "std_theta": F, "landmarks": I,
                                       "matched": VV(MAX_LANDMARKS)}
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"matched"})  #: added with the telemetry of issue 14
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"matched"})  #: a PoseEst without it still decodes
 
 
 @dataclass(slots=True)

@@ -170,13 +170,13 @@ class ArmParams:
     i_max: tuple[float, ...] = (40.0, 75.0, 25.0, 3.0, 3.0, 2.0)  #: [N m] integral term clamp (anti-windup)
     gravity_ff: bool = False  #: add Pinocchio gravity torque as feed-forward (the paper used plain PID)
     odometry_compensation: bool = True  #: predict the base pose between odometry samples, in the arm and the base
-    #: (common.estimator; issue 10; paper.toml: off)
+    #: (common.estimator; paper.toml: off)
     odom_blend_s: float = 0.2  #: [s] with odometry_compensation, each new sample's innovation is blended into the
-    #: arm's base estimate over this long (0: at once; common.estimator.PosePredictor; issue 13)
+    #: arm's base estimate over this long (0: at once; common.estimator.PosePredictor)
     feedforward: bool = True  #: reference feed-forward in the gripper law, the command placed where the base will be
-    #: one Cartesian period on (rt_arm.gripper.gripper_update; issue 13; paper.toml: off)
+    #: one Cartesian period on (rt_arm.gripper.gripper_update; paper.toml: off)
     joint_ff: bool = True  #: PID set-points ramped at the PID rate between Cartesian steps, their velocity fed
-    #: forward through kd (rt_arm.pid.SetPointRamp; issue 13; paper.toml: off)
+    #: forward through kd (rt_arm.pid.SetPointRamp; paper.toml: off)
     pid_trigger: str = "joint_state"  #: "joint_state": PID on each joint_state (lowest latency); "clock": 1 kHz task
     js_brake_s: float = 0.1  #: [s] joint state silent this long (own on-time ticks) -> request brakes
     max_joint_step: float = 0.3  #: [rad] a set-point moving more than this in one Cartesian step is refused (held)
@@ -205,7 +205,7 @@ class BaseParams:
     boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise (when geometry ties)
     side_lean_tol: float = 0.005  #: [m/s] tangential lean of v_ba below which the side is boundary_side
     boundary_hold: bool = True  #: keep following the boundary while the obstacle blocks v_ba (False: paper's band only)
-    #: turn the base to keep the reference inside joint 1's sector (base_host.heading; issue 19; paper.toml: off)
+    #: turn the base to keep the reference inside joint 1's sector (base_host.heading; paper.toml: off)
     heading_control: bool = True
     omega_max: float = 0.3  #: [rad/s] bound of the heading behaviour's turn rate
     heading_margin: float = 0.5  #: [rad] (~29 deg) from joint 1's limit to the full turn rate
@@ -221,7 +221,7 @@ class BaseParams:
 
 @dataclass(frozen=True, slots=True)
 class LocalisationParams:
-    """Laser landmark localisation on the base (base_host.localisation; issue 14; paper.toml: off)."""
+    """Laser landmark localisation on the base (base_host.localisation; paper.toml: off)."""
 
     landmarks: bool = False  #: correct the odometry from the laser against the scenario's known obstacles
     range_noise: float = 0.005  #: [m] laser range noise std the fits assume (their residual std is floored at it)

@@ -1,4 +1,4 @@
-"""The laser localisation's correction of the odometry, as the arm and the base use it (issue 14).
+"""The laser localisation's correction of the odometry, as the arm and the base use it.
 
 ``base/pose_est`` carries the filtered pose est = (x, y, theta) together with the odometry pose o it belongs to.
 The correction is the rigid transform T = est * o^-1 (the map frame seen from the odometry frame):

@@ -66,7 +66,7 @@ TABLE: tuple[Topic, ...] = (
     Topic("plant/scan", "plant", ("base",), "scan_hz"),
     Topic("arm/gripper_ref", "arm", ("base",), "cart_hz"),
     Topic("base/cmd_vel", "base", ("plant",), "base_hz"),
-    Topic("base/pose_est", "base", ("arm",), "odom_hz", switch="localisation.landmarks"),  # issue 14
+    Topic("base/pose_est", "base", ("arm",), "odom_hz", switch="localisation.landmarks"),
     Topic("plant/truth", "plant", (), "truth_hz"),
 )
 TOPICS: dict[str, Topic] = {t.key: t for t in TABLE}

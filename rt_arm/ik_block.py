@@ -1,4 +1,4 @@
-"""When the IK keeps refusing the reference: reseed once, then hold C = 0 (``ik_blocked``; issue 19).
+"""When the IK keeps refusing the reference: reseed once, then hold C = 0 (``ik_blocked``).
 
 The arm's Cartesian step asks the IK for set-points each 1/65 s (``rt_arm.gripper.joint_setpoints``). A refusal
 (no solution within joint limits, or a branch switch larger than ``ArmParams.max_joint_step``) keeps the previous

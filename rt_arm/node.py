@@ -52,11 +52,11 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
 - a (re)started arm takes the path up where its gripper stands: at its first step with a pose, s is the point of
   the path nearest the measured gripper on the first stretch within ``RESUME_TOL`` (``Path.resume_at``; 0 for a
   gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
-  base that has moved on (seen: the reference then fell behind the base, where joint 1's limits keep the arm
-  from reaching, and the IK failed at 65 Hz for good);
+  base that has moved on (a reference left behind the base is where joint 1's limits keep the arm from
+  reaching, and the IK would refuse it at 65 Hz for good);
 - so does the arm when the *plant* restarts (a joint state of a newer incarnation of its sender, ``plant_restart``):
   the robot is back at its start pose, its gripper near p(0), and the reference it held stands metres away
-  (seen in CI: s = 0.438, the base crawling towards it at 0.15 m/s, the IK refusing for over 10 s);
+  (kept, it would leave the base crawling towards it and the IK refusing for seconds);
 - resuming to track after the brakes, and once after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
   measured pose (set-points = measured q), counted as ``reseed``; refused for ``BLOCKED_AFTER_S``, the arm is
@@ -64,7 +64,7 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   (``rt_arm.ik_block``).
 - ``stop()``: a final JointTorque with brake = True and zero torque.
 
-The tracking controller (issue 13; each an ``[arm]`` switch, on by default, off in ``paper.toml``; docs/experiment.md):
+The tracking controller (each an ``[arm]`` switch, on by default, off in ``paper.toml``; docs/experiment.md):
 
 - ``odometry_compensation``: the base pose is predicted between odometry samples (``common.estimator``), each new
   sample's innovation blended in over ``odom_blend_s``;
@@ -74,7 +74,7 @@ The tracking controller (issue 13; each an ``[arm]`` switch, on by default, off 
 - ``joint_ff``: the PID follows the set-points as a ramp over each Cartesian period with its velocity fed forward
   (``rt_arm.pid.SetPointRamp``) instead of a 65 Hz staircase.
 
-``[localisation] landmarks`` (issue 14): the base pose is the odometry (predicted as above) corrected by the
+``[localisation] landmarks``: the base pose is the odometry (predicted as above) corrected by the
 base's laser localisation (``base/pose_est``, ``common.pose_correction``): gripper law, C and the gripper
 estimate all use it. Missing or stale corrections: the raw odometry, counted per Cartesian step
 ``pose_est_raw``; a correction jumping more than the gate: refused, ``pose_est_refused``.

@@ -19,7 +19,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("common", "rt_arm", "base_host", "sim_plant", "deploy")
 #: the notes' file names, spelled in pieces so that this file does not cite them itself
-OUTSIDE = tuple(n + ".md" for n in ("DESIGN", "PAPER", "STYLE", "PUMA" + "560")) + ("../" + "shared", "seed-paper-ocr")
+OUTSIDE = (*(n + ".md" for n in ("DESIGN", "PAPER", "STYLE", "PUMA" + "560")), "../" + "shared",
+           "seed-paper" + "-ocr")
 OUTSIDE_RE = re.compile("|".join(re.escape(n) for n in OUTSIDE))
 HISTORY_RE = re.compile(r"\bissues? #?\d+|\bseen in CI\b", re.IGNORECASE)
 DOC_RE = re.compile(r"\bdocs/([\w/-]+\.md)\b")

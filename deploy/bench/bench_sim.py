@@ -1,6 +1,6 @@
 """In-process speed: ``python -m deploy.bench.bench_sim [--scenario paper] [--repeat N] [--profile]``.
 
-The real-time factor (simulated seconds per wall second) of ``remanip simulate`` (issue 6: target >= 30x
+The real-time factor (simulated seconds per wall second) of ``remanip simulate`` (target >= 30x
 with the 1 kHz arm dynamics and the PID in the loop), next to a floor measured in the same run (figures,
 never assertions: the VM is shared and noisy):
 
@@ -32,8 +32,8 @@ from common import puma560
 from common.params import ArmParams, PlantParams
 from rt_arm.pid import JointPID
 
-TARGET_RTF = 30.0  #: [-] issue 6: the paper scenario at >= 30x real time
-TARGET_RTF_CPU = 50.0  #: [-] issue 15: the paper scenario at >= 50x real time on CPU time
+TARGET_RTF = 30.0  #: [-] the paper scenario at >= 30x real time (wall)
+TARGET_RTF_CPU = 50.0  #: [-] the paper scenario at >= 50x real time on CPU time
 
 
 def floor(seconds: float = 10.0, hz: float = 1000.0) -> tuple[float, float]:
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> None:
     met = "met" if best["sim_wall"] >= TARGET_RTF else "NOT met"
     print(f"  target: sim >= {TARGET_RTF:g}x real time (wall) -> {met}")
     met = "met" if best["sim_cpu"] >= TARGET_RTF_CPU else "NOT met"
-    print(f"  target (issue 15): sim >= {TARGET_RTF_CPU:g}x real time (cpu) -> {met}")
+    print(f"  target: sim >= {TARGET_RTF_CPU:g}x real time (cpu) -> {met}")
     if a.profile:
         print(profile(a.scenario, a.duration))
 

@@ -107,12 +107,12 @@ class TopicResult:
     #: the system's own receivers of this topic over about the same window, from their health (the counters
     #: ``<topic>:missed`` / ``:received``, first health after the window opened to the last one within a second
     #: of its end): node -> [missed, received]. Where the joiner lost messages that a receiver behind the same
-    #: links did not, the loss was on the joiner's own link (docs/reliability.md, issue 20)
+    #: links did not, the loss was on the joiner's own link (docs/reliability.md, "A late joiner got nothing")
     receivers: dict[str, list[int]] = field(default_factory=dict)
     #: [s] the longest interval between two messages of the window received from one sender (sender clock): one
     #: period when nothing was lost; scattered losses keep it short, a hole in the stream shows as a long one
     gap: float = 0.0
-    #: where the window's lost messages were (issue 20's scan losses): the missing seq ranges [first, last] of
+    #: where the window's lost messages were (a joiner's scan losses): the missing seq ranges [first, last] of
     #: each sender (up to 20), ...
     holes: list[list[int]] = field(default_factory=list)
     #: ... how many of them arrived anyway, outside the window's stamps (a counting artefact, not a loss), ...
@@ -306,7 +306,7 @@ def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None
                 processes: bool = False) -> list[list[TopicResult]]:
     """Run the joiner process against a running system; one list of :class:`TopicResult` per join
     (``processes``: one joiner process per join, started ``stagger`` apart, instead of every join's session in
-    one process: to tell the joiner process's own share of a loss from the router's, issue 20)."""
+    one process: to tell the joiner process's own share of a loss from the router's)."""
     def argv(n: int, st: float) -> list[str]:
         return [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
                 "--joins", str(n), "--stagger", str(st), "--window", str(window), "--priority", str(priority),

@@ -1,4 +1,4 @@
-"""``remanip compare``: paper mode against the tracking controller (or issue 10's compensation pair), one table and
+"""``remanip compare``: paper mode against the tracking controller (or the odometry-compensation pair), one table and
 one figure (deploy/report/compare.py)."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
                                      "a TOML file (default: paper, the paper's controller)."),
         scenario: str = typer.Option("tracking", "--scenario", "-s", help="The second run: a shipped scenario "
                                      "name or a TOML file (default: tracking); the switch flags below apply to it."),
-        compensation_pair: bool = typer.Option(False, "--compensation-pair", help="Issue 10's comparison instead: "
+        compensation_pair: bool = typer.Option(False, "--compensation-pair", help="The compensation pair instead: "
                                                "the --baseline scenario with odometry compensation off and on."),
         out: Path = typer.Option(Path("runs/compare"), help="Directory for both recordings and the comparison."),
         duration: float | None = typer.Option(None, help="Longest simulated time [s] of each run (default: the "

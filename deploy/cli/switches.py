@@ -1,4 +1,4 @@
-"""The controllers' switches as command-line flags (``simulate``, ``run``, ``compare``; issues 13, 14 and 19).
+"""The controllers' switches as command-line flags (``simulate``, ``run``, ``compare``).
 
 Each flag overrides one field of a scenario section (``[arm]``: ``common.params.ArmParams``; ``[base]``:
 ``BaseParams``; ``[localisation]``: ``LocalisationParams``); not given, the scenario's value stands (on in every
@@ -36,7 +36,7 @@ HEADING = typer.Option(None, "--heading/--no-heading",
 
 LANDMARKS = typer.Option(None, "--landmarks/--no-landmarks",
                          help="[localisation] landmarks: correct the odometry from the laser against the scenario's "
-                         "known obstacles (issue 14; default: the scenario's; paper, wall: off).")
+                         "known obstacles (default: the scenario's; paper, wall: off).")
 
 #: flag name (the keyword of the command function) -> (scenario section, field)
 FIELDS = {"compensation": ("arm", "odometry_compensation"), "feedforward": ("arm", "feedforward"),

@@ -74,7 +74,7 @@ R_L = 0.4
 R_U = 0.7
 
 [localisation]
-landmarks = true  # the laser localisation against the three obstacles, as in the shipped scenarios (issue 14)
+landmarks = true  # the laser localisation against the three obstacles, as in the shipped scenarios
 """
 
 

@@ -170,13 +170,12 @@ class System:
         (1 Hz), and the node receives the probe's messages (:meth:`_unreached`). Alive tokens and ground truth
         alone prove neither, and in the mesh a peer forwards no data between two others. A probe that fails either
         test is started again, then also the nodes it cannot reach, up to ``LINK_ATTEMPTS`` tries in all, before any
-        fault is injected (seen in CI, twice, both times with the arm: a probe
-        that received the arm's health while nothing it sent reached the arm, so every injection towards the arm
-        went nowhere; docs/reliability.md, finding 12). Kept after issue 20 with a measured reason: the stalled
-        links found there (a joiner on Zenoh's default transport) cannot occur here, the probe opening its session
-        with the system's own transport; but at load 20 to 86 on the 2 cores the reach test still failed for the
-        telemetry bridge (unprioritised: its health did not show the probe's replays within REACH_WAIT_S) in 4 of
-        18 starts, and the retry brought 2 of them up (docs/reliability.md, "A late joiner got nothing")."""
+        fault is injected: a probe can receive a node's health while nothing it sends reaches that node, and then
+        every injection towards the node goes nowhere (docs/reliability.md, finding 12). The probe opens its session
+        with the system's own transport, so the stalled links of a joiner on Zenoh's default transport cannot occur
+        here; under heavy load the reach test can still fail for the unprioritised telemetry bridge (its health not
+        showing the probe's replays within REACH_WAIT_S), and a retry brings it up (docs/reliability.md, "A late
+        joiner got nothing")."""
         for attempt in range(1, LINK_ATTEMPTS + 1):
             t_try = time.monotonic()
             end = min(deadline, t_try + LINK_WAIT_S * (1 if attempt <= 2 else 3))  # a restarted node takes longer
@@ -203,9 +202,9 @@ class System:
 
     def _unreached(self) -> list[str]:
         """Nodes that the probes' own messages do not reach: one replayed copy of the latest odometry and base
-        command (a duplicate, which every receiver drops and counts) must show in each node's health. Seen in CI:
-        a probe that received a node's health while nothing it sent reached that node (nor its later
-        subscriptions), so every injection towards it went nowhere."""
+        command (a duplicate, which every receiver drops and counts) must show in each node's health. A probe
+        can receive a node's health while nothing it sends reaches that node (nor its later subscriptions), and
+        then every injection towards it goes nowhere."""
         t0 = time.monotonic()
         before = {n: self.health(n) for n in self.members()}
         for pr in self.probes.values():

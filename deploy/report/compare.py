@@ -1,8 +1,8 @@
-"""``remanip compare``: two controllers on the paper's experiment, same seed, side by side (issues 13 and 10).
+"""``remanip compare``: two controllers on the paper's experiment, same seed, side by side.
 
 The default pair is paper mode (``paper.toml``: the paper's controller bit for bit) against ``tracking``
-(``tracking.toml``: the same path, obstacle, start, rates and constants with the improved controller). The old
-comparison of issue 10, one scenario with odometry compensation off and on, is :func:`compensation_pair`.
+(``tracking.toml``: the same path, obstacle, start, rates and constants with the improved controller). The other
+comparison, one scenario with odometry compensation off and on, is :func:`compensation_pair`.
 
 Both runs are ordinary recorded in-process runs (``DIR/<label>``); every figure is read back from their
 recordings. For each run: the arm's own error estimate ||r_dg - r_g,est|| (``metrics/gripper_error_est``, what the
@@ -33,7 +33,7 @@ EST, TRUE = "metrics/gripper_error_est", "metrics/gripper_error"
 
 
 def compensation_pair(sc: Scenario) -> tuple[Scenario, Scenario]:
-    """Issue 10's pair: ``sc`` with odometry compensation off and on (labels ``off``, ``on``)."""
+    """The compensation pair: ``sc`` with odometry compensation off and on (labels ``off``, ``on``)."""
     off, on = (sc.with_params(arm=dataclasses.replace(sc.params.arm, odometry_compensation=v)) for v in (False, True))
     return off, on
 

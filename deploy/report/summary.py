@@ -188,7 +188,7 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
     else:
         out["dead_zone_s"], out["dead_zone_still_s"] = None, None
 
-    # the raw odometry and the laser-corrected pose (issue 14) against the truth
+    # the raw odometry and the laser-corrected pose against the truth
     for name, entity in (("odom", "state/odom"), ("pose_est", "state/base_est")):
         pe = pose_error(data, entity)
         e = pe[1] if pe is not None else None

@@ -1,4 +1,4 @@
-"""The secured two-host profile (issue 18; docs/security.md, "Two hosts"): mutual TLS on every link, the inter-host
+"""The secured two-host profile (docs/security.md, "Two hosts"): mutual TLS on every link, the inter-host
 router-to-router link included, and access control on both routers, derived from the topic table.
 
 ``python -m deploy.run.secure_two_host DIR --link-addr ADDR [--port P]`` (or ``remanip run --two-host --secure DIR``,

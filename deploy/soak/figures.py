@@ -1,5 +1,5 @@
 """The soak's headline figures under stable keys (``report["figures"]`` of ``remanip soak --json``), and the
-targets of issue 15 on them (docs/performance.md, "The soak's figures").
+performance targets on them (docs/performance.md, "The soak's figures").
 
 Every key is flat, in SI units (seconds, cores) or a plain ratio, and None when the run did not measure it
 (no floors, no such task). Tools comparing soaks read these keys, not the nested task rows, which may grow.
@@ -25,7 +25,7 @@ FIGURES = {
 }
 SYSTEM = ("plant", "arm", "base")  #: the processes of the system's CPU figure (not the soak, not telemetry)
 
-#: issue 15's targets: key -> (figure, limit, scale to the printed unit, rule)
+#: the performance targets: key -> (figure, limit, scale to the printed unit, rule)
 TARGETS_15 = {
     "exec:plant/step": ("plant_step_exec_p50_s", 40.0, 1e6, "plant step exec p50 <= 40 us"),
     "exec:arm/pid": ("arm_answer_exec_p50_s", 30.0, 1e6, "arm answer exec p50 <= 30 us"),

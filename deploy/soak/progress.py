@@ -1,4 +1,4 @@
-"""Does the path advance? The ``progress`` check of the soak and of the fault matrix (issue 19).
+"""Does the path advance? The ``progress`` check of the soak and of the fault matrix.
 
 A system can keep every process alive, every message flowing and every histogram healthy while doing nothing
 useful: seen, the reference lay in joint 1's blocked sector and the arm's IK refused it at 65 Hz for good, with the

@@ -1,4 +1,4 @@
-"""``remanip soak``: the distributed system on a repeating path, measured against the platform's floors (issue 8).
+"""``remanip soak``: the distributed system on a repeating path, measured against the platform's floors.
 
 One soak, in this order, all in one invocation on one machine:
 
