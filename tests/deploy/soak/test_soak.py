@@ -277,8 +277,9 @@ def test_a_two_host_soak_runs_through_both_routers_and_loses_nothing(tmp_path):
     status 0, a loop-latency histogram beside the ping-pong floor, and the loss check held (at most 0.1 % per topic
     and receiver). With the profile's old files (every message express on the queued transport) one 30 s soak lost
     137 of 30002 joint states (load 1.5) and another 2 (load 4.9): it varies, so this test need not fail on them;
-    ``test_nothing_the_two_host_profile_sends_or_forwards_is_express`` does (docs/reliability.md, issue 20, third
-    pass). Only the health check's freshness may fail, and only on a starved machine (as in the mesh soak's test)."""
+    ``test_nothing_the_two_host_profile_sends_or_forwards_is_express`` does (docs/reliability.md, "A late joiner
+    got nothing"; the runs: docs/journal/reliability-log.md, its third pass). Only the health check's freshness may
+    fail, and only on a starved machine (as in the mesh soak's test)."""
     out = tmp_path / "soak.json"
     p = subprocess.run(CLI + ["soak", "--two-host", "--duration", "15", "--floor-seconds", "2",
                               "--warmup", "5", "--json", str(out)], capture_output=True, text=True, timeout=190,
