@@ -17,7 +17,7 @@ measured from the joint angle q1_g of the arm's own gripper estimate (``GripperR
 
     q1_ref = phi_ref + asin(d3 / rho_ref),   q1_g = phi_g + asin(d3 / rho_g),   q = q1_g + wrap(q1_ref - q1_g)
 
-A reference across the blocked sector from a wound arm (seen: bearing +149 deg, arm at q1 = -160 deg) so reads
+A reference across the blocked sector from a wound arm (say bearing +149 deg, arm at q1 = -160 deg) so reads
 q = -199 deg, beyond the limit the arm is wound towards, and the base turns the way that brings it back round
 the *front* (the arm's side), not the short way across the sector.
 

@@ -442,8 +442,8 @@ def pick(tasks: list[Task], fast: Task | None, now: float) -> Task:
     ``SLACK_GUARD_S`` before the protected task's next tick (``max(t_d, now) + e > t_fast - guard``) lets the
     protected task go first, and runs in the slack after it. A task is deferred so at most once per deadline, so
     one longer than the slack still runs, right after the fast tick. Without this, a 0.5 ms laser scan started
-    0.7 ms after a plant step delays the next step by 0.2 ms: the plant's step lateness p99 was 1 ms (one step in
-    a hundred, in the 30-minute soak) with scan, truth and odometry run wherever they fell due."""
+    0.7 ms after a plant step delays the next step by 0.2 ms: with scan, truth and odometry run wherever they fall
+    due, the plant's step lateness p99 is about 1 ms (one step in a hundred, over a 30-minute soak)."""
     task = min(tasks, key=_deadline)
     if fast is None or task is fast or task.deferred:
         return task

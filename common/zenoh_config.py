@@ -198,8 +198,8 @@ def check_overrides(overrides: Mapping[str, Any], secured: bool, source: str = "
 
 
 #: ports free_port() picks from: below the kernel's ephemeral range (32768-60999 here), which any outgoing
-#: connection on the machine may take as its source port between our check and a node's bind (seen: a
-#: soak's arm failed with "address already in use" on a port free_port had just found)
+#: connection on the machine may take as its source port between our check and a node's bind (the
+#: node then fails with "address already in use" on a port free_port has just found)
 PORT_RANGE = (20000, 32767)
 
 

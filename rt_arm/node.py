@@ -110,7 +110,7 @@ from rt_arm.pid import JointPID, SetPointRamp
 
 _ZERO6 = (0.0,) * 6
 #: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
-#: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
+#: about the gripper's own lag behind a reference recovering from a wait (up to about 0.19 m)
 RESUME_TOL = 0.25
 
 

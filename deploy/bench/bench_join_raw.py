@@ -10,7 +10,7 @@ on; ``deliv`` is what arrived over the counter's span from the first to the last
 (losses before a stall; a stall itself shows in the bins). The pairings:
 
 - ``lowlatency -> default``: the mesh's transport (low-latency, so QoS off) and Zenoh's default (QoS on): the
-  link is negotiated down to the universal transport without QoS; what docs/messages.md's example used to get;
+  link is negotiated down to the universal transport without QoS, what a joiner on Zenoh's defaults gets;
 - ``lowlatency -> lowlatency``: the mesh's transport at both ends (the low-latency transport);
 - ``qos off -> qos off``: the universal transport without QoS at both ends, no low-latency anywhere;
 - ``default -> default``: Zenoh's default at both ends (universal, QoS on).

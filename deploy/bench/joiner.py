@@ -27,7 +27,7 @@ for where the window falls between two messages of a slow topic: a 1 Hz topic ha
 
 Why seq counts rather than wall counts: the VM stalls 5-40 ms at random, and a 1 kHz stream delayed by a
 stall arrives in a burst; counted by arrival over a wall window its rate moves by several % for no loss at
-all (seen: 6071 joint states in a 5 s window, every one in sequence). Seq gaps count losses exactly, and
+all (a 5 s window can hold 6071 joint states, every one in sequence). Seq gaps count losses exactly, and
 the seq span counts what the sender published. Why not the stamps' rate: over 4 intervals of a 1 Hz topic,
 one health message 70 ms late (a node at SCHED_FIFO 40 behind others' FIFO 50 loops) moves it by 2.3 %
 though not one message was missing; the plant's step catches up after a stall, so its seq span keeps the
