@@ -3,7 +3,8 @@
 - No tracked file cites the team's notes kept outside the repository (the design, paper, style and robot-data
   notes, or their directory): what the code cites lives in docs/ (docs/design.md, docs/method.md, docs/style.md,
   docs/robot.md) and is cited there.
-- Every ``docs/<page>.md`` a tracked file names exists.
+- Every ``docs/<page>.md`` a tracked file names exists, and so does every source path (``deploy/run/topology.py``,
+  ``deploy/run/zenoh/``) the docs and the packages name (the dated logs of docs/journal/ are history: exempt).
 - No package module narrates history ("issue NN", "seen in CI"): comments and docstrings say what the code does
   and why; the history is in git and docs/journal/.
 """
@@ -24,6 +25,9 @@ OUTSIDE = (*(n + ".md" for n in ("DESIGN", "PAPER", "STYLE", "PUMA" + "560")), "
 OUTSIDE_RE = re.compile("|".join(re.escape(n) for n in OUTSIDE))
 HISTORY_RE = re.compile(r"\bissues? #?\d+|\bseen in CI\b", re.IGNORECASE)
 DOC_RE = re.compile(r"\bdocs/([\w/-]+\.md)\b")
+#: a path into the tree, e.g. ``deploy/run/topology.py`` or ``deploy/run/zenoh/``
+SOURCE_RE = re.compile(r"(?<![\w/.])((?:" + "|".join(PACKAGES + ("tests",)) + r")/[\w/.-]*\w/?)")
+SOURCE_EXT = {".py", ".md", ".toml", ".json5", ".json", ".txt"}
 
 
 def tracked() -> list[Path]:
@@ -71,6 +75,27 @@ def test_cited_doc_pages_exist(files):
     assert not missing, "cited pages that do not exist:\n" + "\n".join(sorted(missing))
 
 
+def cited_sources(text_: str) -> set[str]:
+    """The file and directory paths into the tree that ``text_`` names (module attributes like
+    ``deploy/soak/runner.CHECKS`` and globs are not paths)."""
+    out = set()
+    for m in SOURCE_RE.finditer(text_):
+        path = m.group(1)
+        last = path.rstrip("/").rsplit("/", 1)[-1]
+        if "." in last and Path(last).suffix not in SOURCE_EXT:
+            continue
+        out.add(path)
+    return out
+
+
+def test_cited_source_paths_exist(files):
+    citing = [p for p in files if p.relative_to(ROOT).parts[0] in (*PACKAGES, "docs", "README.md")
+              and "journal" not in p.relative_to(ROOT).parts]
+    missing = sorted(f"{p.relative_to(ROOT)}: {s}" for p in citing for s in cited_sources(text(p))
+                     if not (ROOT / s).exists())
+    assert not missing, "cited paths that do not exist (moved? cite the new place):\n" + "\n".join(missing)
+
+
 def test_no_history_notes_in_package_modules(files):
     pkg = [p for p in files if p.relative_to(ROOT).parts[0] in PACKAGES]
     assert any(p.name == "node.py" for p in pkg)
@@ -87,3 +112,5 @@ def test_the_patterns_catch_what_they_are_for():
     assert HISTORY_RE.search("(seen in " + "CI: s = 0.438)")
     assert HISTORY_RE.search("Issues 13 and 10")
     assert not HISTORY_RE.search("an issue with the link")
+    assert cited_sources("see `deploy/run/topology.py`, deploy/run/zenoh/ and deploy/soak/runner.CHECKS") == {
+        "deploy/run/topology.py", "deploy/run/zenoh/"}
