@@ -5,6 +5,8 @@
   docs/robot.md) and is cited there.
 - Every ``docs/<page>.md`` a tracked file names exists, and so does every source path (``deploy/run/topology.py``,
   ``deploy/run/zenoh/``) the docs and the packages name (the dated logs of docs/journal/ are history: exempt).
+- Every section cited as ``docs/<page>.md, "Section"`` (or ``docs/<page>.md ("Section"``) is a heading of that page
+  (its heading starts with the words cited), so renaming a heading shows every citation to fix.
 - No package module narrates history ("issue NN", "seen in CI"): comments and docstrings say what the code does
   and why; the history is in git and docs/journal/.
 """
@@ -27,6 +29,8 @@ HISTORY_RE = re.compile(r"\bissues? #?\d+|\bseen in CI\b", re.IGNORECASE)
 DOC_RE = re.compile(r"\bdocs/([\w/-]+\.md)\b")
 #: a path into the tree, e.g. ``deploy/run/topology.py`` or ``deploy/run/zenoh/``
 SOURCE_RE = re.compile(r"(?<![\w/.])((?:" + "|".join(PACKAGES + ("tests",)) + r")/[\w/.-]*\w/?)")
+#: ``docs/<page>.md, "Section"`` or ``docs/<page>.md ("Section"``, across line breaks and comment markers
+SECTION_RE = re.compile(r'docs/([\w/-]+\.md)[,:]?\s*\(?"([A-Z`][^"]{2,80})"')
 SOURCE_EXT = {".py", ".md", ".toml", ".json5", ".json", ".txt"}
 
 
@@ -96,6 +100,30 @@ def test_cited_source_paths_exist(files):
     assert not missing, "cited paths that do not exist (moved? cite the new place):\n" + "\n".join(missing)
 
 
+def headings(page: Path) -> list[str]:
+    return [line.lstrip("#").strip() for line in text(page).splitlines() if line.startswith("#")]
+
+
+def cited_sections(text_: str) -> set[tuple[str, str]]:
+    """(page, section) of every ``docs/<page>.md, "Section"`` in ``text_``, line breaks and comment markers
+    (``#``, ``#:``, ``//``) between the words taken out."""
+    flat = re.sub(r"\s*\n\s*(?:#:?|//)?\s*", " ", text_)
+    return {(m.group(1), m.group(2)) for m in SECTION_RE.finditer(flat)}
+
+
+def test_cited_sections_exist(files):
+    citing = [p for p in files if p.relative_to(ROOT).parts[0] in (*PACKAGES, "tests", "docs", "README.md")
+              and "journal" not in p.relative_to(ROOT).parts and p.suffix in SOURCE_EXT
+              and p != Path(__file__).resolve()]  # this file's examples are not citations
+    missing = []
+    for p in citing:
+        for page, section in sorted(cited_sections(text(p))):
+            target = ROOT / "docs" / page
+            if target.is_file() and not any(h.startswith(section) for h in headings(target)):
+                missing.append(f"{p.relative_to(ROOT)}: docs/{page}, \"{section}\"")
+    assert not missing, "cited sections that are no heading of their page:\n" + "\n".join(missing)
+
+
 def test_no_history_notes_in_package_modules(files):
     pkg = [p for p in files if p.relative_to(ROOT).parts[0] in PACKAGES]
     assert any(p.name == "node.py" for p in pkg)
@@ -114,3 +142,5 @@ def test_the_patterns_catch_what_they_are_for():
     assert not HISTORY_RE.search("an issue with the link")
     assert cited_sources("see `deploy/run/topology.py`, deploy/run/zenoh/ and deploy/soak/runner.CHECKS") == {
         "deploy/run/topology.py", "deploy/run/zenoh/"}
+    assert cited_sections('(docs/design.md, "Safety\n    #: behaviour"; docs/method.md ("Frames and notation")') == {
+        ("design.md", "Safety behaviour"), ("method.md", "Frames and notation")}
