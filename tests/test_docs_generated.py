@@ -6,10 +6,13 @@ A page marks each block a command prints:
     ...the command's exact stdout...
     <!-- end generated -->
 
-Every such block of ``docs/*.md`` is rerun here (the command's ``remanip`` is this tree's CLI, run with
-``PYTHONPATH`` at the tree's root, in a scratch directory so that its files land there) and must equal the
-command's stdout; a difference fails with a unified diff. The same command in several blocks runs once.
-To refresh a block: run the command and paste its stdout between the markers.
+Every such block of ``docs/*.md`` is rerun here and must equal the command's stdout; a difference fails with a
+unified diff. The command's ``remanip`` is this tree's CLI, run with ``PYTHONPATH`` at the tree's root, from a
+scratch directory that holds a copy of the tree's ``docs/``: a command is written as it is run from the repository's
+root (``--out runs/...``, or committed data it reads under ``docs/``), and whatever it writes lands in the copy,
+never in the tree. The same command in several blocks runs once. A block's command runs in CI: keep it to seconds
+(a table over committed data, a few simulations). To refresh a block: run the command from the repository's root
+and paste its stdout between the markers.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import difflib
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -91,8 +95,10 @@ _RUNS: dict[str, str] = {}
 
 
 def run(command: str, scratch: Path) -> str:
-    """The stdout of ``command`` (``remanip ...``) with this tree's CLI; fails the test on a non-zero exit."""
+    """The stdout of ``command`` (``remanip ...``) with this tree's CLI, run from ``scratch`` (an empty directory,
+    given a copy of docs/); fails the test on a non-zero exit."""
     if command not in _RUNS:
+        shutil.copytree(DOCS, scratch / "docs")
         argv = shlex.split(command)[1:]
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         res = subprocess.run([sys.executable, "-c", "from deploy.cli import main; main()", *argv], cwd=scratch,
