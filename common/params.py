@@ -75,7 +75,7 @@ class PaperParams:
 
     @property
     def z_max(self) -> float:
-        """[m] height restriction |z_dg| <= sqrt(R_UG^2 - R_LG^2) (docs/method.md)."""
+        """[m] height restriction |z_dg| <= sqrt(R_UG^2 - R_LG^2) (docs/method.md, "Parameters")."""
         return math.sqrt(self.R_UG**2 - self.R_LG**2)
 
 
@@ -119,7 +119,7 @@ class Safety:
 
 @dataclass(frozen=True, slots=True)
 class PlantParams:
-    """The simulated robot (docs/robot.md; XR4000 values are plausible choices, all parameters)."""
+    """The simulated robot (docs/robot.md; the XR4000 values are plausible choices, all parameters)."""
 
     base_radius: float = 0.3  #: [m] base footprint radius (contact check)
     base_lag_s: float = 0.1  #: [s] first-order velocity lag of the base

@@ -1,4 +1,4 @@
-"""Reference paths p(s), s in [0, 1], with p'(s) = dp/ds and arc length (docs/method.md, virtual vehicle).
+"""Reference paths p(s), s in [0, 1], with p'(s) = dp/ds and arc length (docs/method.md, "Gripper control").
 
 Every path is a small frozen class; ``p(s)`` [m] and ``dp(s)`` [m] (per unit s) are pure.
 Positions are world-frame with z measured from shoulder height (docs/method.md, "Frames and notation").

@@ -1,4 +1,4 @@
-"""The Puma 560: standard DH kinematics, a Pinocchio model and the drive constants (docs/robot.md).
+"""The Puma 560: standard DH kinematics, a Pinocchio model and the drive constants (docs/robot.md, "Puma 560").
 
 Corke and Armstrong-Helouvry's consensus model (Armstrong, Khatib and Burdick 1986), SI units,
 standard Denavit-Hartenberg convention. The base frame is the *shoulder frame*: origin at the

@@ -1,4 +1,4 @@
-"""Fixed-memory timing histograms for loop statistics (docs/design.md: every periodic task).
+"""Fixed-memory timing histograms for loop statistics (docs/design.md, "Rates and loops").
 
 Log-spaced bins from 1 us to 10 s, ten per decade. Recording is a ``bisect`` and an
 increment: no allocation, so it is safe inside the 1 kHz loop.

@@ -15,7 +15,7 @@ Private keys are written mode 0600 and live only in DIR and the CA directory, ch
 ever committed (the tests make theirs in a temporary directory). This is a *test* CA: for real use,
 issue the certificates from your own CA with the same common names and extensions.
 
-:data:`ACCESS` is what the router's access control grants each subject (docs/design.md's topic table);
+:data:`ACCESS` is what the router's access control grants each subject (the topic table of docs/design.md, "Bus");
 ``tests/deploy/run/test_secure.py`` checks the template grants exactly that, and that it holds on the wire.
 """
 

@@ -3,8 +3,8 @@
 Frames (:mod:`common.frames`): world z = 0 is shoulder height; r_b, the arm's joint-1 axis at shoulder height,
 is :func:`common.frames.base_positions` of the base poses, and the reference-base distances are
 :math:`\\|\\tilde r_{dgb}\\|` (cylindrical, xy only) and :math:`\\|r_{dgb}\\|` (spherical) with
-:math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is one pedestal height (0.672 m, docs/robot.md) below the
-shoulder; obstacles, their field circles,
+:math:`r_{dgb} = r_{dg} - r_b`. For drawing, the floor is one pedestal height (0.672 m, docs/robot.md, "Puma 560")
+below the shoulder; obstacles, their field circles,
 the base footprint and the laser points are drawn on the floor.
 """
 

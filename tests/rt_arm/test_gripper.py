@@ -185,4 +185,4 @@ def test_tracking_bound_is_reached_by_a_steady_reference():
         r_dg = r_dg + np.array([step, 0.0, 0.0])
     lag = float(np.linalg.norm(r_dg - r_g))
     assert lag == pytest.approx(step / gamma, rel=1e-6)
-    assert lag == pytest.approx(0.0154, abs=5e-4)  # docs/method.md: about 1.5 cm at 0.05 m/s
+    assert lag == pytest.approx(0.0154, abs=5e-4)  # docs/method.md, "Properties claimed": about 1.5 cm
