@@ -319,30 +319,49 @@ def test_the_guard_and_an_unknown_execution_time():
 @pytest.mark.parametrize("protect", [True, False])
 def test_run_wall_protects_the_fast_task_only_when_asked(protect):
     """A 0.6 ms task due 0.5 ms after each 1 kHz tick would overrun the next: protected, it waits for that tick
-    (deferred); with ``protect=False`` (``--tune '{"protect": false}'``) plain earliest deadline first, never."""
+    (deferred) and runs right after it; with ``protect=False`` (``--tune '{"protect": false}'``) plain earliest
+    deadline first: never deferred, it runs before that tick.
+
+    Judged on what the runner decided (the order of the runs), not on wall-clock luck: the run ends itself after
+    RUNS runs of the task, however late a loaded machine makes them (run_wall's start-up ``gc.collect()`` alone
+    takes about 0.3 s on the heap of the whole suite, after ``t0``: a fixed 0.3 s run then saw one run)."""
     clock = WallClock()
     node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
-    seen: list[bool] = []
+    tick = next(t for t in node.tasks if t.name == "t1000")
+    stop = threading.Event()
+    runs = 8
+    seen: list[tuple[bool, float]] = []  # per run: deferred, and [ms] from its deadline to the next 1 kHz deadline
 
     def work() -> None:
-        seen.append(slow.deferred)
+        seen.append((slow.deferred, round(1e3 * (tick.next_t - slow.next_t), 3)))
         time.sleep(0.0006)
+        if len(seen) == runs:
+            stop.set()
 
     slow = node.every(50.0, work, name="work", phase=0.0005)
-    run_wall(node, clock, threading.Event(), duration=0.3, protect=protect)
-    assert len(seen) >= 5
-    assert any(seen[1:]) is protect  # from the second run on, its execution time is known
+    run_wall(node, clock, stop, duration=10.0, protect=protect)
+    assert len(seen) == runs
+    first = seen[0]  # its execution time not known yet: deferred only if it started late
+    assert first in ((True, 1.5), (False, 0.5)), seen
+    # from the second run on, its execution time is known; the tick due 0.5 ms after its deadline ran first
+    # (the next one is 1.5 ms away) exactly when it was deferred
+    assert seen[1:] == [(True, 1.5) if protect else (False, 0.5)] * (runs - 1), seen
 
 
 @pytest.mark.timeout(20)
 def test_run_wall_learns_the_execution_time_and_runs_every_task():
+    """A 0.4 ms task at 50 Hz, due with each 20th tick of a 1 kHz one. The run ends 1.5 ms after the task's last
+    deadline: where a loaded machine makes its start late or one of its runs long (0.95 ms together), :func:`pick`
+    defers it behind the tick due 1 ms after its deadline, and that tick and the deferred run must still fall
+    inside the run (ending 0.5 ms after the deadline, before that tick, it would end with the task left deferred)."""
     clock = WallClock()
     node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
     work = node.every(50.0, lambda: time.sleep(0.0004), name="work")
-    run_wall(node, clock, threading.Event(), duration=0.2005)
+    duration = 0.2015
+    run_wall(node, clock, threading.Event(), duration=duration)
     assert work.exec_est >= 0.0004 and not work.deferred  # measured; nothing left deferred
-    assert work.stats.exec.n + work.stats.skipped >= 10  # every deadline ran or was counted
-    assert node.ticks[1000.0] == expected_ticks(0.2005, 1000)
+    assert work.stats.exec.n + work.stats.skipped >= expected_ticks(duration, 50)  # every deadline ran or was counted
+    assert node.ticks[1000.0] == expected_ticks(duration, 1000)
 
 
 # ---------------------------------------------------------------- a message-triggered fast task (the arm's PID)
