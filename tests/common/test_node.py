@@ -323,8 +323,8 @@ def test_run_wall_protects_the_fast_task_only_when_asked(protect):
     deadline first: never deferred, it runs before that tick.
 
     Judged on what the runner decided (the order of the runs), not on wall-clock luck: the run ends itself after
-    RUNS runs of the task, however late a loaded machine makes them (run_wall's start-up ``gc.collect()`` alone
-    takes about 0.3 s on the heap of the whole suite, after ``t0``: a fixed 0.3 s run then saw one run)."""
+    8 runs of the task, however late a loaded machine makes them (run_wall's start-up ``gc.collect()`` alone takes
+    about 0.3 s on the heap of the whole suite, after ``t0``: a fixed 0.3 s run then saw a single run)."""
     clock = WallClock()
     node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
     tick = next(t for t in node.tasks if t.name == "t1000")
@@ -353,7 +353,9 @@ def test_run_wall_learns_the_execution_time_and_runs_every_task():
     """A 0.4 ms task at 50 Hz, due with each 20th tick of a 1 kHz one. The run ends 1.5 ms after the task's last
     deadline: where a loaded machine makes its start late or one of its runs long (0.95 ms together), :func:`pick`
     defers it behind the tick due 1 ms after its deadline, and that tick and the deferred run must still fall
-    inside the run (ending 0.5 ms after the deadline, before that tick, it would end with the task left deferred)."""
+    inside the run (ending 0.5 ms after the deadline, before that tick, it would end with the task left deferred).
+    Which of the two goes first at their shared deadline depends on the rounding of the summed deadlines, so on
+    the clock's magnitude (the machine's uptime): on a machine up about 25 minutes, the tick."""
     clock = WallClock()
     node = Probe(clock, InMemoryBus(clock).view("probe"), rates=(1000.0,), catch_up=True)
     work = node.every(50.0, lambda: time.sleep(0.0004), name="work")
