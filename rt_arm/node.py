@@ -83,6 +83,7 @@ estimate all use it. Missing or stale corrections: the raw odometry, counted per
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 
 import numpy as np
 
@@ -109,6 +110,23 @@ from rt_arm.ik_block import BLOCKED_AFTER_S, RESEED_AFTER_S, IkBlock
 from rt_arm.pid import JointPID, SetPointRamp
 
 _ZERO6 = (0.0,) * 6
+
+
+class Mode(StrEnum):
+    """The arm's modes, picked at every Cartesian step by :meth:`ArmNode._gate` (module docstring, "Safety")."""
+
+    WAIT = "wait"  #: no joint state (or none answered) yet: brake requests; the mode is not changed
+    BRAKE = "brake"  #: joint state silent over ArmParams.js_brake_s: brake requests
+    HOLD_JOINT_STATE = "hold_joint_state"  #: joint state older than Safety.joint_state_stale_s: C = 0, hold
+    WAIT_ODOM = "wait_odom"  #: no odometry yet: nothing sent; the mode is not changed
+    HOLD_ODOM = "hold_odom"  #: odometry older than Safety.odom_stale_s: C = 0, hold
+    HOLD_FROZEN_ODOM = "hold_frozen_odom"  #: fresh odometry whose pose does not move while the base does: hold
+    RUN = "run"  #: the Cartesian law
+
+
+#: the counter of each mode's entry ("" none)
+ENTRY_REASON = {Mode.WAIT: "", Mode.BRAKE: "joint_state_lost", Mode.HOLD_JOINT_STATE: "joint_state_stale",
+                Mode.WAIT_ODOM: "", Mode.HOLD_ODOM: "odom_stale", Mode.HOLD_FROZEN_ODOM: "odom_frozen", Mode.RUN: ""}
 #: [m] a (re)started arm whose gripper is this near the path takes it up there (Path.resume_at), else at s = 0;
 #: about the gripper's own lag behind a reference recovering from a wait (seen 0.19 m)
 RESUME_TOL = 0.25
@@ -150,8 +168,7 @@ class ArmNode(Node):
         #: the PID's set-points between Cartesian steps (``ArmParams.joint_ff``; None: q_set as a 65 Hz staircase)
         self.ramp = SetPointRamp(self.dt_cart) if self.arm.joint_ff else None
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
-        #: wait (no joint state yet) | run | hold_joint_state | hold_odom | hold_frozen_odom | brake
-        self.mode = "wait"
+        self.mode = Mode.WAIT  #: the mode of the last Cartesian step that changed it (:meth:`_gate`)
         self._last_js_seq = 0
         self._pid_seen = 0  # slot.count of the last joint state the PID answered
         self._t_cart: float | None = None
@@ -225,73 +242,101 @@ class ArmNode(Node):
         self._t_cart = now
 
     def cart_step(self) -> None:
+        """One Cartesian tick: the gate picks the mode (:meth:`_gate`), the mode's method acts (:data:`Mode`)."""
         now = self.clock.now()
         self._own_stall(now)
         js: JointState | None = self.js.value  # type: ignore[assignment]
-        if js is None or self.q_set is None:
+        mode = self._gate(js, now)
+        if mode is Mode.WAIT:
             self.count("wait_joint_state")  # Cartesian ticks spent waiting for the first joint state
             self._brake()
             return
+        assert js is not None
         self._plant_restart(js)
+        if mode is Mode.WAIT_ODOM:
+            self.count("waiting_odom")  # no mode change: the first odometry decides
+            return
+        was = self.mode
+        self._enter(mode)
+        if mode is Mode.BRAKE:
+            self._brake()
+        elif mode is Mode.RUN:
+            self._run(js, now, resumed=was is Mode.BRAKE)
+        else:  # the three holds
+            self.C = 0.0
+            self._publish_ref(js)
+
+    def _gate(self, js: JointState | None, now: float) -> Mode:
+        """The mode of this Cartesian step: the first of these that applies (module docstring, "Safety")."""
+        if js is None or self.q_set is None:
+            return Mode.WAIT
         js_age = self._js_fresh.age(now)
         if js_age > self.arm.js_brake_s:
-            self._enter("brake", "joint_state_lost")
-            self._brake()
-            return
+            return Mode.BRAKE
         if js_age > self.safety.joint_state_stale_s:
-            self._enter("hold_joint_state", "joint_state_stale")
-            self.C = 0.0
-            self._publish_ref(js)
-            return
+            return Mode.HOLD_JOINT_STATE
         odom: Odom | None = self.odom.value  # type: ignore[assignment]
         if odom is None:
-            self.count("waiting_odom")
-            return
+            return Mode.WAIT_ODOM
         if self._odom_fresh.age(now) > self.safety.odom_stale_s:
-            self._enter("hold_odom", "odom_stale")
-            self.C = 0.0
-            self._publish_ref(js)
-            return
+            return Mode.HOLD_ODOM
         if self._frozen.update(now, (odom.x, odom.y, odom.theta), math.hypot(odom.vx, odom.vy) >= V_MOVING):
-            self._enter("hold_frozen_odom", "odom_frozen")
-            self.C = 0.0
-            self._publish_ref(js)
-            return
-        if self.mode == "brake":
+            return Mode.HOLD_FROZEN_ODOM
+        return Mode.RUN
+
+    def _run(self, js: JointState, now: float, resumed: bool) -> None:
+        """Mode RUN: the Cartesian law (:meth:`_law`) on the latest odometry, then the IK (:meth:`_command`)."""
+        if resumed:
             self.ik_block.reset()
             self._reseed(js)  # resuming after the brakes: from where the arm is, not where it was told to be
-        self._enter("run", "")
         if self.correction is not None and self.correction.raw(now):
             self.count("pose_est_raw")
+        odom: Odom = self.odom.value  # type: ignore[assignment]
         pose = self._base_pose(odom, now)
         pp = self.plant_p
+        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)  #: the arm's gripper estimate
         if not self._taken_up:  # the first step with a pose: where on the path the gripper stands (restart)
             self._taken_up = True
-            self.s = self.path.resume_at(base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw),
-                                         RESUME_TOL)
+            self.s = self.path.resume_at(r_g, RESUME_TOL)
             if self.s > 0.0:
                 self.count("resumed")
-        r_b = base_position(pose, pp.mount_xy)
-        r_dg = self.path.p(self.s)
-        r_dgb = r_dg - r_b
-        self.C = 0.0 if self.ik_block.blocked else coordination_factor(r_dgb, self.P)  # blocked: the reference waits
         if self.r_g_cmd is None:  # the first command is the measured pose: no jump
             self.r_g_cmd = base_to_world(wrist_centre(self.q_set), pose, pp.mount_xy, pp.mount_yaw)
+        s_used, r_dg, r_b = self.s, self.path.p(self.s), base_position(pose, pp.mount_xy)
+        r_gb, pose_cmd = self._law(r_dg, r_b, r_g, odom, pose, now)
+        self._command(js, rotate_to_base(r_gb, pose_cmd[2], pp.mount_yaw), pose_cmd, now)
+        done = s_used >= 1.0
+        if self.wrap and self.s >= 1.0:
+            self.s -= 1.0
+            self.count("laps")
+        self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap,
+                                    t_plant=js.stamp))
+
+    def _law(self, r_dg: np.ndarray, r_b: np.ndarray, r_g: np.ndarray, odom: Odom,
+             pose: tuple[float, float, float], now: float) -> tuple[np.ndarray, tuple[float, float, float]]:
+        """The paper's Cartesian law, in one place (module docstring): C = C(r_dgb); s <- virtual vehicle(s, C,
+        ||r_dg - r_g,est||); r_gb <- r_gb + gamma (r_dgb - r_gb) (+ r_dg[k+1] - r_dg[k] with ``feedforward``).
+        Returns the commanded r_gb [m] and the base pose it is meant for (the predicted one with ``feedforward``)."""
+        pp = self.plant_p
+        r_dgb = r_dg - r_b
+        self.C = 0.0 if self.ik_block.blocked else coordination_factor(r_dgb, self.P)  # blocked: the reference waits
         # virtual vehicle on the arm's own error estimate (it needs nothing of this step's command: s[k+1] is
         # known before the command is formed, which the reference feed-forward uses)
-        r_g = base_to_world(wrist_centre(js.q), pose, pp.mount_xy, pp.mount_yaw)
         self.e_norm = float(np.linalg.norm(r_dg - r_g))
-        s_used = self.s
         self.s = virtual_vehicle(self.s, self.C, self.e_norm, self.path, self.P, self.dt_cart)
+        assert self.r_g_cmd is not None
         # gripper update relative to the latest r_b (see the module docstring) -> shoulder frame -> IK
-        if self.arm.feedforward:  # r_dg[k+1] - r_dg[k], and the base where it will be when the command is reached
-            r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma, self.path.p(self.s) - r_dg)
-            pose_cmd = self._base_pose(odom, now + self.dt_cart)
-            r_gb = r_gb + r_b - base_position(pose_cmd, pp.mount_xy)
-        else:
-            r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma)
-            pose_cmd = pose
-        target = rotate_to_base(r_gb, pose_cmd[2], pp.mount_yaw)
+        if not self.arm.feedforward:
+            return gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma), pose
+        # r_dg[k+1] - r_dg[k], and the base where it will be when the command is reached
+        r_gb = gripper_update(self.r_g_cmd - r_b, r_dgb, self.P.gamma, self.path.p(self.s) - r_dg)
+        pose_cmd = self._base_pose(odom, now + self.dt_cart)
+        return r_gb + r_b - base_position(pose_cmd, pp.mount_xy), pose_cmd
+
+    def _command(self, js: JointState, target: np.ndarray, pose_cmd: tuple[float, float, float], now: float) -> None:
+        """The IK of the shoulder-frame ``target`` [m]: new set-points, or the refusal's consequences
+        (``rt_arm.ik_block``: reseed, then blocked with C = 0)."""
+        pp = self.plant_p
         sp = joint_setpoints(target, self.q_set, self.arm.max_joint_step, self.arm.ws_margin)
         if sp.status != OK:
             self.count(f"ik_{sp.status}")
@@ -307,12 +352,6 @@ class ArmNode(Node):
             self.count("ik_blocked_steps")
             if v.entered:
                 self.count("ik_blocked")
-        done = s_used >= 1.0
-        if self.wrap and self.s >= 1.0:
-            self.s -= 1.0
-            self.count("laps")
-        self.pub_ref.put(GripperRef(r_dg=r_dg, s=s_used, C=self.C, r_g=r_g, r_b=r_b, done=done and not self.wrap,
-                                    t_plant=js.stamp))
 
     def _plant_restart(self, js: JointState) -> None:
         """A joint state from a newer incarnation of a sender already heard (the bus's judgement, ``Slot.restarts``):
@@ -334,11 +373,12 @@ class ArmNode(Node):
         self._update_ff()
         self.count("reseed")
 
-    def _enter(self, mode: str, reason: str) -> None:
-        if self.mode != mode:
+    def _enter(self, mode: Mode) -> None:
+        """Switch to ``mode``, counting the entry under its reason (:data:`ENTRY_REASON`)."""
+        if self.mode is not mode:
             self.mode = mode
-            if reason:
-                self.count(reason)
+            if ENTRY_REASON[mode]:
+                self.count(ENTRY_REASON[mode])
 
     def _base_pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
         """(x, y, theta) of the base: the last odometry, extrapolated when ``odometry_compensation``, corrected
