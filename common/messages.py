@@ -76,16 +76,19 @@ class Message:
 
 @dataclass(slots=True)
 class JointState(Message):
-    """plant -> arm, 1 kHz: joint positions q [rad] and velocities dq [rad/s]; braked: brakes engaged."""
+    """plant -> arm, 1 kHz: joint positions q [rad] and velocities dq [rad/s]; braked: brakes engaged; t [s]: the
+    plant time of q and dq (optional: 0 from an older sender, whose states then never look fresh)."""
 
     q: np.ndarray
     dq: np.ndarray
     braked: bool = False
+    t: float = 0.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     inc: int = 0
-    SPEC: ClassVar[dict[str, Any]] = {"q": V(6), "dq": V(6), "braked": B}
+    SPEC: ClassVar[dict[str, Any]] = {"q": V(6), "dq": V(6), "braked": B, "t": F}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"t"})  #: added with the plant-time safety rules
 
 
 @dataclass(slots=True)
@@ -104,7 +107,8 @@ class JointTorque(Message):
 
 @dataclass(slots=True)
 class Odom(Message):
-    """plant -> arm, base, 5 Hz: base pose x, y [m], theta [rad] and velocity vx, vy [m/s], omega [rad/s] (world)."""
+    """plant -> arm, base, 5 Hz: base pose x, y [m], theta [rad] and velocity vx, vy [m/s], omega [rad/s] (world);
+    t [s]: the plant time of the sample (optional, 0 from an older sender)."""
 
     x: float
     y: float
@@ -112,26 +116,32 @@ class Odom(Message):
     vx: float = 0.0
     vy: float = 0.0
     omega: float = 0.0
+    t: float = 0.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     inc: int = 0
-    SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "vx": F, "vy": F, "omega": F}
+    SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "vx": F, "vy": F, "omega": F, "t": F}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"t"})  #: added with the plant-time safety rules
 
 
 @dataclass(slots=True)
 class Scan(Message):
-    """plant -> base, 10 Hz: planar laser in the base frame; ranges [m], range_max means no return."""
+    """plant -> base, 10 Hz: planar laser in the base frame; ranges [m], range_max means no return; t [s]: the plant
+    time of the scan (optional, 0 from an older sender)."""
 
     angle_min: float
     angle_step: float
     ranges: np.ndarray
     range_max: float = 8.0
+    t: float = 0.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     inc: int = 0
-    SPEC: ClassVar[dict[str, Any]] = {"angle_min": F, "angle_step": F, "ranges": VV(MAX_SCAN), "range_max": F}
+    SPEC: ClassVar[dict[str, Any]] = {"angle_min": F, "angle_step": F, "ranges": VV(MAX_SCAN), "range_max": F,
+                                      "t": F}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"t"})  #: added with the plant-time safety rules
 
 
 @dataclass(slots=True)
@@ -157,16 +167,19 @@ class GripperRef(Message):
 
 @dataclass(slots=True)
 class CmdVel(Message):
-    """base -> plant, 2 Hz: base velocity vx, vy [m/s], omega [rad/s] (world frame)."""
+    """base -> plant, 2 Hz: base velocity vx, vy [m/s], omega [rad/s] (world frame); t_odom [s]: the plant time of
+    the odometry the command was computed from (optional; -1: none), which the plant judges the command's age by."""
 
     vx: float
     vy: float
     omega: float = 0.0
+    t_odom: float = -1.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
     inc: int = 0
-    SPEC: ClassVar[dict[str, Any]] = {"vx": F, "vy": F, "omega": F}
+    SPEC: ClassVar[dict[str, Any]] = {"vx": F, "vy": F, "omega": F, "t_odom": F}
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"t_odom"})  #: added with the plant-time safety rules
 
 
 @dataclass(slots=True)
