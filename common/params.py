@@ -99,11 +99,19 @@ class Rates:
             raise ParamError(f"Rates.plant_substeps must be an integer, got {self.plant_substeps}")
 
 
+#: [s] the largest loop delay the PID's tuning is specified for (ArmParams): torque_age_max_s may not exceed it
+TORQUE_AGE_LIMIT_S = 0.005
+
+
 @dataclass(frozen=True, slots=True)
 class Safety:
     """Fault thresholds (DESIGN.md, "Safety behaviour")."""
 
-    torque_timeout_s: float = 0.05  #: [s] plant: no torque for this long (on-time ticks) -> brakes
+    torque_timeout_s: float = 0.05  #: [s] plant: no accepted torque for this long (plant time, every tick) -> brakes
+    #: [s] plant: a torque answering a joint state older than this (plant time, whole ticks: K) is refused; the arm
+    #: does not answer a state arriving this late. At most half the PID's delay margin (8 to 9 ms: stable with 8
+    #: ticks of delay, a limit cycle with 9; docs/safety.md, tests/rt_arm/test_pid.py), and at most 5 ms
+    torque_age_max_s: float = 0.004
     base_cmd_timeout_periods: float = 3.0  #: [-] plant: base periods without cmd_vel -> decelerate to rest
     odom_stale_s: float = 0.5  #: [s] arm: odometry older -> C = 0 and hold
     odom_frozen_s: float = 1.0  #: [s] arm, base: pose unchanged this long while the base moves -> frozen odometry
@@ -115,6 +123,14 @@ class Safety:
 
     def __post_init__(self) -> None:
         _positive(self, *(f.name for f in fields(self)))
+        if self.torque_age_max_s > TORQUE_AGE_LIMIT_S:
+            raise ParamError(f"Safety.torque_age_max_s must be at most {TORQUE_AGE_LIMIT_S} s (the PID's gains hold "
+                             f"their margin up to that loop delay), got {self.torque_age_max_s}")
+
+    def torque_age_ticks(self, plant_hz: float) -> int:
+        """K: the oldest joint state [plant ticks] a torque may answer and still be applied."""
+        return int(self.torque_age_max_s * plant_hz + 1e-9)
+
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,13 +156,11 @@ class PlantParams:
     base_sim_hz: float = 100.0  #: [Hz] base kinematics and odometry integration rate (a divisor of plant_hz)
     base_speed_max: float = 1.0  #: [m/s] commands above this translational speed are scaled down (counted)
     base_omega_max: float = 1.0  #: [rad/s] commands above this turn rate are clipped (counted)
-    torque_silence_max_s: float = 1.0  #: [s] backstop: brakes after this much raw torque silence even if
-    #: every plant tick was late (the on-time watchdog, Safety.torque_timeout_s, never trips then)
 
     def __post_init__(self) -> None:
         _positive(self, "base_radius", "base_lag_s", "base_accel_max", "base_alpha_max", "laser_rays",
                   "laser_range_max", "tau_max", "coulomb_smoothing", "base_sim_hz",
-                  "base_speed_max", "base_omega_max", "torque_silence_max_s")
+                  "base_speed_max", "base_omega_max")
         _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise")
         _length(self, 6, "tau_max")
         _length(self, 2, "mount_xy")

@@ -7,9 +7,9 @@ topic                  direction  rate                content
 =====================  =========  ==================  ============================================
 ``arm/joint_torque``   in         1 kHz               tau [N m], js_seq, brake (message-triggered)
 ``base/cmd_vel``       in         2 Hz                vx, vy [m/s], omega [rad/s] (latest value)
-``plant/joint_state``  out        ``Rates.plant_hz``  q [rad], dq [rad/s], braked
-``plant/odom``         out        ``Rates.odom_hz``   noisy, drifting base pose and velocity
-``plant/scan``         out        ``Rates.scan_hz``   360-degree laser ranges, base frame
+``plant/joint_state``  out        ``Rates.plant_hz``  q [rad], dq [rad/s], braked, t = plant time
+``plant/odom``         out        ``Rates.odom_hz``   noisy, drifting base pose and velocity, t = plant time
+``plant/scan``         out        ``Rates.scan_hz``   360-degree laser ranges, base frame, t = plant time
 ``plant/truth``        out        ``Rates.truth_hz``  ground truth, t = plant time
 ``plant/health``       out        ``Rates.health_hz`` tasks + pseudo-tasks loop_latency,
                                                       torque_gap_raw, torque_gap_ontime; counters
@@ -18,11 +18,15 @@ topic                  direction  rate                content
 Tick n of the step task (nominal clock time t0 + n dt) integrates the world from (n - 1) dt to
 n dt with the latest torque, then publishes the joint state, so plant time equals the nominal
 tick time. The step runs with ``catch_up=True``: after a stall the runner calls it back to back,
-fixed steps, and the watchdog counts those late ticks apart (``sim_plant.watchdog``).
+fixed steps, as the robot's time does not stop.
 
-Sensor and truth tasks read the world at its plant time (``Truth.t``); message stamps are clock time.
+The plant is the robot, judged in its own time (docs/safety.md): every output carries the plant time of its
+content (``t``; message stamps are clock time); a torque answering a joint state (``js_seq``) more than K plant
+ticks old is refused (``torque_stale``), as is a base command to move computed from odometry older than
+``Safety.odom_stale_s`` of plant time (``cmd_stale``); refused commands feed no watchdog and release no brakes,
+and the watchdog counts silence on every tick, the catch-up ticks included (``sim_plant.watchdog``).
 In a virtual run a task that shares a deadline with the step may run just before it and so report the
-state of the previous tick (1 ms earlier): ``Truth.t`` says which.
+state of the previous tick (1 ms earlier): ``t`` says which.
 
 ``loop_latency``: time from publishing the joint state with seq N to receiving the first torque
 command that answers it (js_seq = N), on this node's clock.
@@ -79,6 +83,8 @@ class PlantNode(Node):
         self.loop_latency = Histogram()  #: [s] joint_state seq N published -> torque with js_seq N received
         self._ring_seq = [-1] * RING
         self._ring_t = [0.0] * RING
+        self._ring_js = [-1] * RING  #: the seq of each joint state remembered with its plant tick (never cleared)
+        self._ring_k = [0] * RING  #: [ticks] world.k of that joint state
         self._n = 0  #: step ticks done
         self._t0: float | None = None  #: [s] clock time of tick 0
         self._virtual = clock.virtual
@@ -114,9 +120,11 @@ class PlantNode(Node):
     # ---- inputs
     def _on_torque(self, msg: Message) -> None:
         assert isinstance(msg, JointTorque)
-        self.world.command_torque(msg.tau, msg.brake)
         js = msg.js_seq
         i = js & (RING - 1)
+        # [ticks] since the state it answers; a state not remembered (older than RING, or another plant's) is too old
+        age = self.world.k - self._ring_k[i] if self._ring_js[i] == js else RING
+        self.world.command_torque(msg.tau, msg.brake, age)
         if self._ring_seq[i] == js:
             self._ring_seq[i] = -1  # only the first answer counts
             self.loop_latency.add(self.clock.now() - self._ring_t[i])
@@ -126,7 +134,7 @@ class PlantNode(Node):
         self._cmd_count = slot.count
         m = slot.value
         if m is not None:
-            self.world.command_base(m.vx, m.vy, m.omega)  # type: ignore[attr-defined]
+            self.world.command_base(m.vx, m.vy, m.omega, m.t_odom)  # type: ignore[attr-defined]
 
     # ---- periodic tasks
     def step(self) -> None:
@@ -143,10 +151,12 @@ class PlantNode(Node):
         self._publish_joint_state()
 
     def _publish_joint_state(self) -> None:
-        arm = self.world.arm
-        msg = self._js_pub.put(JointState(arm.q.copy(), arm.dq.copy(), arm.braked))
+        w = self.world
+        arm = w.arm
+        msg = self._js_pub.put(JointState(arm.q.copy(), arm.dq.copy(), arm.braked, w.t))
         seq = msg.seq  # type: ignore[attr-defined]
         i = seq & (RING - 1)
+        self._ring_js[i], self._ring_k[i] = seq, w.k
         self._ring_seq[i] = seq
         self._ring_t[i] = msg.stamp  # type: ignore[attr-defined]
 
@@ -161,14 +171,14 @@ class PlantNode(Node):
             self.count("odom_frozen_sent")
         else:
             self._frozen_odom = None
-        self._odom_pub.put(Odom(*values))
+        self._odom_pub.put(Odom(*values, t=self.world.t))
 
     def publish_scan(self) -> None:
         if self.withheld["scan"]:
             self.count("scan_withheld")
             return
         laser = self.world.laser
-        self._scan_pub.put(Scan(laser.angle_min, laser.angle_step, self.world.scan(), laser.range_max))
+        self._scan_pub.put(Scan(laser.angle_min, laser.angle_step, self.world.scan(), laser.range_max, self.world.t))
 
     def publish_truth(self) -> None:
         w = self.world

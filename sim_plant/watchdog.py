@@ -1,15 +1,13 @@
-"""Torque watchdog of the plant: brakes when torque commands stop (DESIGN.md, "Safety behaviour").
+"""Torque watchdog of the plant: brakes when accepted torque commands stop (docs/safety.md).
 
-A stock kernel on a shared machine stalls a process for tens of milliseconds now and then, the
-plant as often as the arm. Silence is therefore counted in the plant's own ticks, and only over
-its *on-time* ticks (lateness below ``tolerance_s``): the back-to-back catch-up ticks after a
-plant stall are not blamed on the sender. Both counts are kept and reported:
+The plant is the robot: its drives judge commands in plant time, whatever the host's scheduler did. Silence is
+counted on *every* plant tick, the back-to-back catch-up ticks after a plant stall included, and only an
+accepted torque (``PlantWorld.command_torque``: one answering a joint state at most K ticks old) or a brake
+request ends it. Brakes are due when the silence reaches ``timeout_s``. The ticks that started ``tolerance_s`` or
+more late are counted apart, for the statistics only:
 
-- raw silence: plant ticks since the latest torque command, whatever their lateness;
-- on-time silence: the on-time ones among them.
-
-Brakes are due when on-time silence reaches ``timeout_s``, or (backstop, for a plant that is late
-on every tick) when raw silence reaches ``raw_timeout_s``.
+- raw silence: plant ticks since the latest command, whatever their lateness (the trip rule);
+- on-time silence: the on-time ones among them (what a sender can be blamed for: the receiver's own stall is not).
 """
 
 from __future__ import annotations
@@ -24,14 +22,13 @@ from common.stats import EDGES, Histogram
 class TorqueWatchdog:
     """Counts torque silence in ticks of ``dt`` [s]; :meth:`tick` says when the brakes are due."""
 
-    def __init__(self, timeout_s: float, tolerance_s: float, dt: float, raw_timeout_s: float) -> None:
-        if not (dt > 0 and timeout_s > 0 and tolerance_s > 0 and raw_timeout_s >= timeout_s):
-            raise ParamError(f"TorqueWatchdog: need dt, timeout_s, tolerance_s > 0 and raw_timeout_s >= timeout_s, "
-                             f"got {dt}, {timeout_s}, {tolerance_s}, {raw_timeout_s}")
+    def __init__(self, timeout_s: float, tolerance_s: float, dt: float) -> None:
+        if not (dt > 0 and timeout_s > 0 and tolerance_s > 0):
+            raise ParamError(f"TorqueWatchdog: need dt, timeout_s, tolerance_s > 0, "
+                             f"got {dt}, {timeout_s}, {tolerance_s}")
         self.dt = dt
         self.tolerance_s = tolerance_s
-        self.timeout_ticks = max(1, math.ceil(timeout_s / dt - 1e-9))  #: on-time silent ticks that trip
-        self.raw_timeout_ticks = max(1, math.ceil(raw_timeout_s / dt - 1e-9))  #: raw silent ticks that trip
+        self.timeout_ticks = max(1, math.ceil(timeout_s / dt - 1e-9))  #: silent ticks (any lateness) that trip
         self.silence_raw = 0  #: [ticks] since the latest command
         self.silence_ontime = 0  #: [ticks] on-time ticks since the latest command
         self.late_ticks = 0  #: ticks whose lateness was >= tolerance_s (since start)
@@ -72,13 +69,14 @@ class TorqueWatchdog:
             self.max_ontime = max(self.max_ontime, 1)
 
     def tick(self, lateness: float) -> bool:
-        """Count one plant tick that started ``lateness`` [s] after its nominal time; True: brakes are due."""
+        """Count one plant tick that started ``lateness`` [s] after its nominal time; True: brakes are due (silence
+        of timeout_ticks plant ticks, late ones included)."""
         self.silence_raw += 1
         if lateness < self.tolerance_s:
             self.silence_ontime += 1
         else:
             self.late_ticks += 1
-        return self.silence_ontime >= self.timeout_ticks or self.silence_raw >= self.raw_timeout_ticks
+        return self.silence_raw >= self.timeout_ticks
 
     def counters(self) -> dict[str, int]:
         """Health counters: silences [ms] (current and longest completed) and late ticks."""

@@ -58,8 +58,9 @@ class PlantWorld:
         self.dt = 1.0 / rates.plant_hz
         self.k = 0  #: plant ticks done; plant time t = k dt
         self.arm = Arm(q0, pp, self.dt, int(rates.plant_substeps))
-        self.watchdog = TorqueWatchdog(safety.torque_timeout_s, safety.ontime_tolerance_s, self.dt,
-                                       max(pp.torque_silence_max_s, safety.torque_timeout_s))
+        self.watchdog = TorqueWatchdog(safety.torque_timeout_s, safety.ontime_tolerance_s, self.dt)
+        self.torque_age_max = safety.torque_age_ticks(rates.plant_hz)  #: K [ticks]: older answers are refused
+        self.cmd_age_max = safety.odom_stale_s  #: [s] plant time: a command to move on older odometry is refused
         rngs = noise_streams(scenario.seed)
         self.odometry = Odometry(scenario.base_start, pp.odom_drift_scale, pp.odom_drift_theta_rate,
                                  pp.odom_noise_pos, pp.odom_noise_theta, rngs[ODOM])
@@ -74,7 +75,9 @@ class PlantWorld:
         self.watchdog_trips = 0  #: times the watchdog engaged the brakes
         self.brake_requests = 0  #: torque commands asking for brakes
         self.torque_rejected = 0  #: torque commands refused (not 6 finite numbers)
+        self.torque_stale = 0  #: torque commands refused: answering a joint state more than K ticks old
         self.cmd_rejected = 0  #: base commands refused (not finite)
+        self.cmd_stale = 0  #: base commands to move refused: computed from odometry older than cmd_age_max
         self.cmd_limited = 0  #: base commands scaled down to base_speed_max / base_omega_max
 
     @property
@@ -83,16 +86,22 @@ class PlantWorld:
         return self.k * self.dt
 
     # ---- inputs
-    def command_torque(self, tau: np.ndarray, brake: bool = False) -> bool:
-        """A torque command [N m] arrives: feed the watchdog; brake or (re)lease the brakes.
+    def command_torque(self, tau: np.ndarray, brake: bool = False, age: int = 0) -> bool:
+        """A torque command [N m] arrives, answering the joint state of ``age`` plant ticks ago: feed the watchdog;
+        brake or (re)lease the brakes. A brake request is always obeyed.
 
-        Returns False (and changes nothing) when ``tau`` is not 6 finite numbers.
+        Returns False (and changes nothing: no watchdog feed, the brakes stay as they are) when ``tau`` is not 6
+        finite numbers (``torque_rejected``) or ``age`` exceeds K = ``torque_age_max`` ticks (``torque_stale``: a
+        loop closed with more delay than that is outside the PID's margin, docs/safety.md).
         """
         if brake:
             self.watchdog.feed()
             self.brake_requests += 1
             self.arm.engage_brakes()
             return True
+        if age > self.torque_age_max:
+            self.torque_stale += 1
+            return False
         if not self.arm.set_torque(tau):
             self.torque_rejected += 1
             return False
@@ -101,10 +110,17 @@ class PlantWorld:
             self.arm.release_brakes()
         return True
 
-    def command_base(self, vx: float, vy: float, omega: float) -> bool:
-        """A world-frame base command (vx, vy [m/s], omega [rad/s]) arrives at the current plant time."""
+    def command_base(self, vx: float, vy: float, omega: float, t_odom: float | None = None) -> bool:
+        """A world-frame base command (vx, vy [m/s], omega [rad/s]) arrives at the current plant time, computed from
+        the odometry of plant time ``t_odom`` [s] (None: not judged). A command to move on odometry older than
+        ``cmd_age_max`` [s] of plant time (or on odometry from after now: another plant's) is refused (``cmd_stale``:
+        it does not reset the base's command timeout); a command to rest is always obeyed."""
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
             self.cmd_rejected += 1
+            return False
+        moving = vx != 0.0 or vy != 0.0 or omega != 0.0
+        if moving and t_odom is not None and not -self.dt <= self.t - t_odom <= self.cmd_age_max:
+            self.cmd_stale += 1
             return False
         v, v_max, w_max = math.hypot(vx, vy), self.params.base_speed_max, self.params.base_omega_max
         if v > v_max or abs(omega) > w_max:
@@ -166,10 +182,10 @@ class PlantWorld:
         """Fault and event counters for health."""
         d = self.watchdog.counters()
         d.update(watchdog_trips=self.watchdog_trips, brake_requests=self.brake_requests,
-                 torque_rejected=self.torque_rejected, tau_clipped=self.arm.tau_clipped,
+                 torque_rejected=self.torque_rejected, torque_stale=self.torque_stale, tau_clipped=self.arm.tau_clipped,
                  limit_hits=self.arm.limit_hits, numeric_faults=self.arm.numeric_faults,
                  braked=int(self.arm.braked),
-                 cmd_rejected=self.cmd_rejected, cmd_limited=self.cmd_limited,
+                 cmd_rejected=self.cmd_rejected, cmd_stale=self.cmd_stale, cmd_limited=self.cmd_limited,
                  base_cmd_timeouts=self.base.timeouts)
         return d
 

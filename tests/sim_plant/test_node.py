@@ -124,7 +124,7 @@ def test_cmd_vel_moves_the_base_and_silence_brings_it_to_rest():
     clock, hub, plant, rec = rig()
     base_pub = hub.view("base").publisher("base/cmd_vel")
     for k in range(4):  # 2 Hz commands for 2 s
-        clock.call_at(0.5 * k, lambda: base_pub.put(CmdVel(0.1, 0.0, 0.0)))
+        clock.call_at(0.5 * k, lambda k=k: base_pub.put(CmdVel(0.1, 0.0, 0.0, t_odom=0.5 * k)))
     run_virtual(clock, [plant, rec], 2.95)
     tr = rec.got["plant/truth"][-1]
     assert tr.v_b[0] == pytest.approx(0.1, rel=1e-3)  # last command at 1.5 s, timeout 3 periods = 1.5 s
@@ -145,7 +145,10 @@ class ManualClock(Clock):
         return self.t
 
 
-def test_a_plant_stall_is_not_blamed_on_the_arm():
+def test_a_plant_stall_is_plant_time_the_burst_answers_are_refused_and_fresh_ones_release():
+    """The plant process stalls 120 ms; the runner catches up back to back, and the arm answers each state of the
+    burst 10 ticks late (its answers reach the plant in the middle of the burst): refused (torque_stale), so the
+    silence runs on, the watchdog brakes during the catch-up and keeps the brakes until the first fresh answer."""
     clock = ManualClock()
     hub = InMemoryBus(clock)
     plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
@@ -159,19 +162,22 @@ def test_a_plant_stall_is_not_blamed_on_the_arm():
         plant.step()
         n += 1
 
+    def answer(seq):
+        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=seq))
+
     for _ in range(100):  # on time, answered
         tick(n * dt)
-        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=plant._js_pub.seq))
-    t_stall = n * dt + 0.12  # the plant process stalls 120 ms: the runner catches up back to back
+        answer(plant._js_pub.seq)
+    t_stall = n * dt + 0.12
     for _ in range(120):
         tick(t_stall)
-    assert not plant.world.arm.braked
+        answer(plant._js_pub.seq - 10)  # the answer to the state of 10 ticks ago
     c = plant.health().counters
-    # lateness 120 ms down to 1 ms: only the last few (< 5 ms late) count as on time
-    assert c["late_ticks"] >= 110 and c["torque_silence_raw_ms"] == 120 and c["torque_silence_ontime_ms"] <= 5
-    for _ in range(60):  # on time again, still no torque: now it is the arm's silence
-        tick(n * dt)
-    assert plant.world.arm.braked and plant.world.watchdog_trips == 1
+    assert c["torque_stale"] == 120 and c["watchdog_trips"] == 1 and plant.world.arm.braked
+    assert c["late_ticks"] >= 110
+    tick(n * dt)
+    answer(plant._js_pub.seq)  # on time again: a fresh answer
+    assert not plant.world.arm.braked
 
 
 def test_stop_brakes_and_says_so():
@@ -189,8 +195,8 @@ def test_bad_torque_objects_are_counted_not_applied():
     pub = hub.view("arm").publisher("arm/joint_torque")
     plant.start()
     plant.step()
-    pub.put(JointTorque(np.array([np.nan] * 6)))
-    pub.put(JointTorque(np.zeros(4)))
+    pub.put(JointTorque(np.array([np.nan] * 6), js_seq=plant._js_pub.seq))
+    pub.put(JointTorque(np.zeros(4), js_seq=plant._js_pub.seq))
     assert plant.world.arm.braked and plant.health().counters["torque_rejected"] == 2
     assert np.all(np.isfinite(plant.world.arm.tau))
 

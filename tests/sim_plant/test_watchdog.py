@@ -3,11 +3,11 @@ import pytest
 from common.errors import ParamError
 from sim_plant.watchdog import TorqueWatchdog
 
-DT, TIMEOUT, TOL, RAW = 0.001, 0.05, 0.005, 1.0
+DT, TIMEOUT, TOL = 0.001, 0.05, 0.005
 
 
 def wd():
-    return TorqueWatchdog(TIMEOUT, TOL, DT, RAW)
+    return TorqueWatchdog(TIMEOUT, TOL, DT)
 
 
 def ticks_until_due(w, lateness=0.0, limit=10_000):
@@ -44,35 +44,29 @@ def test_feeding_keeps_it_quiet_and_records_the_gaps():
     assert c["torque_silence_raw_max_ms"] == 30 and c["torque_silence_raw_ms"] == 0
 
 
-def test_late_ticks_are_not_blamed_on_the_sender():
-    """A plant stall: 100 late catch-up ticks in a row, no torque among them. Raw silence reaches 100 ms,
-    on-time silence does not grow, so no brakes; on-time ticks after it count again."""
+def test_catch_up_ticks_count_as_silence():
+    """A plant stall: late catch-up ticks in a row, no torque among them. The robot's time ran on: the silence is
+    counted on every tick and trips after the timeout; the late ticks are counted apart (statistics)."""
     w = wd()
     w.feed()
+    due = None
     for n in range(100):
         lateness = 0.1 - n * DT * 0.9  # the catch-up ticks run back to back, getting less late
-        assert not w.tick(lateness)
+        if w.tick(lateness) and due is None:
+            due = n + 1
+    assert due == round(TIMEOUT / DT)
     assert w.silence_raw == 100 and w.silence_ontime == 0 and w.late_ticks == 100
-    assert ticks_until_due(w) == round(TIMEOUT / DT)
 
 
-def test_lateness_just_below_the_tolerance_counts():
+@pytest.mark.parametrize("lateness", [0.0, TOL * 0.99, TOL, 0.2])
+def test_any_lateness_trips_after_the_timeout(lateness):
     w = wd()
     w.feed()
-    assert ticks_until_due(w, lateness=TOL * 0.99) == 50
-    w = wd()
-    w.feed()
-    assert ticks_until_due(w, lateness=TOL) == round(RAW / DT)  # only the raw backstop
-
-
-def test_a_plant_late_on_every_tick_still_brakes_by_the_raw_backstop():
-    w = wd()
-    w.feed()
-    assert ticks_until_due(w, lateness=0.2) == round(RAW / DT)
+    assert ticks_until_due(w, lateness=lateness) == 50
 
 
 def test_bad_thresholds_are_refused():
     with pytest.raises(ParamError):
-        TorqueWatchdog(0.05, 0.005, 0.001, raw_timeout_s=0.01)
+        TorqueWatchdog(0.0, 0.005, 0.001)
     with pytest.raises(ParamError):
-        TorqueWatchdog(0.0, 0.005, 0.001, 1.0)
+        TorqueWatchdog(0.05, 0.005, 0.0)

@@ -80,17 +80,48 @@ def test_torque_silence_brakes_within_the_timeout_and_fresh_torque_releases():
     assert not w.arm.braked
 
 
-def test_late_ticks_do_not_trip_the_brakes():
-    """The plant's own stall (late ticks) is not the sender's silence."""
+def test_catch_up_ticks_are_silence_and_the_trip_latches_until_a_fresh_torque():
+    """The plant's own stall (late ticks) is plant time all the same: the brakes come after 50 silent ticks, late
+    or not, and stay until a torque answering a fresh state arrives: a stale one neither releases nor feeds."""
     w = PlantWorld(scenario(), Q0)
     g = puma560.gravity(Q0)
     w.command_torque(g)
-    w.run(0.2, lateness=0.08)  # 200 late catch-up ticks, no torque in between
-    assert not w.arm.braked and w.watchdog_trips == 0
-    c = w.counters()
-    assert c["torque_silence_raw_ms"] == 200 and c["torque_silence_ontime_ms"] == 0 and c["late_ticks"] == 200
-    w.run(0.05)  # then 50 on-time silent ticks: brakes
+    w.run(0.049, lateness=0.08)  # 49 late catch-up ticks, no torque in between
+    assert not w.arm.braked
+    w.run(0.001, lateness=0.08)
     assert w.arm.braked and w.watchdog_trips == 1
+    c = w.counters()
+    assert c["torque_silence_raw_ms"] == 50 and c["torque_silence_ontime_ms"] == 0 and c["late_ticks"] == 50
+    K = w.torque_age_max
+    assert not w.command_torque(g, age=K + 1)  # the answer to a state K + 1 ticks old: refused
+    assert w.arm.braked and w.torque_stale == 1 and w.watchdog.silence_raw == 50  # not fed
+    w.run(0.01)
+    assert w.arm.braked and w.watchdog_trips == 1  # latched: one trip per silence
+    assert w.command_torque(g, age=K)  # K ticks old: accepted
+    assert not w.arm.braked and w.watchdog.silence_raw == 0
+
+
+def test_a_stale_torque_keeps_the_last_fresh_one():
+    w = PlantWorld(scenario(), Q0)
+    g = puma560.gravity(Q0)
+    w.command_torque(g)
+    w.command_torque(np.zeros(6), age=w.torque_age_max + 1)
+    np.testing.assert_allclose(w.arm.tau, g)
+
+
+def test_a_base_command_on_stale_odometry_is_refused_a_stop_never():
+    """cmd_vel by plant time: a command to move computed from odometry older than odom_stale_s (or from after now:
+    another plant's) is refused and does not reset the command timeout; a command to rest is always obeyed."""
+    w = PlantWorld(scenario(), Q0)
+    w.run(1.0)
+    assert w.command_base(0.2, 0.0, 0.0, t_odom=0.6)
+    assert w.base.cmd == (0.2, 0.0, 0.0)
+    assert not w.command_base(0.1, 0.0, 0.0, t_odom=0.4) and w.cmd_stale == 1
+    assert not w.command_base(0.1, 0.0, 0.0, t_odom=5.0) and w.cmd_stale == 2
+    assert not w.command_base(0.1, 0.0, 0.0, t_odom=-1.0) and w.cmd_stale == 3  # none yet
+    assert w.base.cmd == (0.2, 0.0, 0.0)
+    assert w.command_base(0.0, 0.0, 0.0, t_odom=-1.0) and w.base.cmd == (0.0, 0.0, 0.0)
+    assert w.counters()["cmd_stale"] == 3
 
 
 def test_brake_requests_and_bad_commands():
