@@ -36,13 +36,17 @@ The obstacle field is evaluated at the base centre (the
 laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
 v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
 
-Safety (DESIGN.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
-``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position is
-unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
+Safety (DESIGN.md, "Safety behaviour"; every check with its time base: docs/safety.md); each case publishes v_b = 0
+and counts a reason: ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position
+is unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
 kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
 Safety.ref_stale_s), ``scan_stale`` (scan missing or older than Safety.scan_stale_s), ``scan_<fault>``
 (a malformed scan is a sensor fault, not free space) and ``nonfinite`` (never NaN to the actuator). A
-well-formed scan without returns is free space.
+well-formed scan without returns is free space. The odometry's and the scan's age is judged in plant time: the
+lateness of their content (``t``) against this node's estimate of plant time (``common.clock.PlantTime``) is added
+to their reception age, so a stale sample stamped fresh (the plant's catch-up burst after its own stall) gets no
+credit. Each command carries the plant time of the odometry it was computed from (``CmdVel.t_odom``), by which the
+plant refuses a command to move on stale odometry.
 
 Path finished (``gripper_ref.done``): the behaviours keep running. The reference then stands still
 at p(1), so the arm coordination brings the base into the dead zone, where its command is exactly
@@ -68,8 +72,8 @@ from base_host.heading import heading_rate, reference_joint1
 from base_host.landmarks import landmark_map
 from base_host.localisation import Localiser
 from base_host.perception import perceive
-from common.bus import Bus
-from common.clock import Clock
+from common.bus import Bus, Slot
+from common.clock import Clock, PlantTime
 from common.estimator import predict_pose
 from common.frames import base_position
 from common.messages import CmdVel, GripperRef, Health, Odom, Scan
@@ -121,6 +125,8 @@ class BaseNode(Node):
         # judged at the 2 Hz steps: half a period of slack, or a step a hair early by jitter costs a whole period
         self._frozen = FrozenPose(self.safety.odom_frozen_s - 0.5 / p.rates.base_hz, self.safety.odom_frozen_retry_s)
         self._v_cmd = 0.0  #: [m/s] speed of the last command sent: the evidence that the base should move
+        self.plant_time = PlantTime()  #: this node's estimate of plant time, from the odometry's and scans' t
+        self._t_odom = -1.0  #: [s] plant time of the odometry the last command was computed from (-1: none)
         self.side = 0  #: boundary-following side handed from one arbitration to the next (0: none)
         self.last: BaseStep | None = None
         self.every(p.rates.base_hz, self.step, name="step")
@@ -174,7 +180,7 @@ class BaseNode(Node):
             self.count(st.reason)
         self.last = st
         self._v_cmd = math.hypot(float(st.v_b[0]), float(st.v_b[1]))
-        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=st.omega))
+        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=st.omega, t_odom=self._t_odom))
 
     def compute(self, now: float) -> BaseStep:
         """The command at time ``now`` [s] from the latest inputs (updates the boundary side)."""
@@ -182,13 +188,14 @@ class BaseNode(Node):
         sf = self.safety
         if not isinstance(odom, Odom):
             return BaseStep(now, ZERO2, "no_odom")
-        if self._odom.age(now) > sf.odom_stale_s:
+        self._t_odom = odom.t
+        if self._age(self._odom, now) > sf.odom_stale_s:
             return BaseStep(now, ZERO2, "odom_stale")
         if self._frozen.update(now, (odom.x, odom.y, odom.theta), self._v_cmd >= V_MOVING):
             return BaseStep(now, ZERO2, "odom_frozen")
         if not isinstance(ref, GripperRef) or self._ref.age(now) > sf.ref_stale_s:
             return BaseStep(now, ZERO2, "ref_stale")
-        if not isinstance(scan, Scan) or self._scan.age(now) > sf.scan_stale_s:
+        if not isinstance(scan, Scan) or self._age(self._scan, now) > sf.scan_stale_s:
             return BaseStep(now, ZERO2, "scan_stale")
         seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
         if seen.fault:
@@ -214,6 +221,13 @@ class BaseNode(Node):
                 self.count("boundary_entries")
         self.side = arb.side
         return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d, omega, q1_ref)
+
+    def _age(self, slot: Slot, now: float) -> float:
+        """[s] age of the latest odometry or scan at ``now``: since its reception, plus its content's lateness in plant
+        time (observed here, so the estimate of plant time learns from every sample this node looks at)."""
+        msg = slot.value
+        assert isinstance(msg, (Odom, Scan))
+        return slot.age(now) + self.plant_time.late(slot.t_rx, msg.t)
 
     def _pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
         """The base pose (x, y, theta) [m, m, rad] for the arm coordination and the heading law: the last odometry,

@@ -98,3 +98,52 @@ class VirtualClock(Clock):
                     return self.t
         self.t = max(self.t, t_end) if not q or q[0][0] > t_end else self.t
         return self.t
+
+
+#: [s/s] how fast a receiver's least transit is let creep up (clock drift between two hosts, 100 ppm)
+DRIFT = 1e-4
+
+
+class PlantTime:
+    """A receiver's estimate of the plant's time, from the plant time ``t`` its messages carry (docs/safety.md).
+
+        d_k = t_rx,k - t_k                  (receive time on this clock minus the content's plant time)
+        d_min = min over k of d_k           (the quickest delivery seen; let creep up at DRIFT)
+        late_k = d_k - d_min >= 0           (how much later than the quickest a message's content arrives)
+        plant time at now ~ now - d_min
+
+    Only differences count: the receiver's clock need not be the plant host's, and plant time starts at 0. A
+    message stamped fresh by the plant's host clock but holding an old state (the catch-up burst after a plant stall,
+    a backlog queued while the receiver was frozen) is late by this measure, by as much as its content is old. A
+    plant time going backwards is a new plant (restarted, its time from 0 again): the estimate starts over. A message
+    that states no plant time (``t`` < 0: an older sender's) is not judged: lateness 0.
+    """
+
+    __slots__ = ("d_min", "_t_min", "_t")
+
+    def __init__(self) -> None:
+        self.d_min = float("inf")  #: [s] the least t_rx - t seen (inf: none yet)
+        self._t_min = 0.0  #: [s] receive time of that least one
+        self._t = float("-inf")  #: [s] the latest plant time seen
+
+    def late(self, t_rx: float, t: float) -> float:
+        """Observe a message of plant time ``t`` [s] received at ``t_rx`` [s]; its lateness [s] (0: on time)."""
+        if t < 0.0:
+            return 0.0  # not stated
+        if t < self._t:
+            self.d_min = float("inf")  # a new plant
+        self._t = t
+        d = t_rx - t
+        bound = self.d_min + DRIFT * (t_rx - self._t_min)
+        if d <= bound:
+            self.d_min, self._t_min = d, t_rx
+            return 0.0
+        return d - bound
+
+    def lateness(self, t_rx: float, t: float) -> float:
+        """The lateness [s] of a message already observed (or not), without changing the estimate."""
+        if t < 0.0:
+            return 0.0
+        d = t_rx - t
+        bound = self.d_min + DRIFT * (t_rx - self._t_min)
+        return d - bound if d > bound else 0.0

@@ -77,12 +77,12 @@ class Message:
 @dataclass(slots=True)
 class JointState(Message):
     """plant -> arm, 1 kHz: joint positions q [rad] and velocities dq [rad/s]; braked: brakes engaged; t [s]: the
-    plant time of q and dq (optional: 0 from an older sender, whose states then never look fresh)."""
+    plant time of q and dq (optional; -1: not stated, an older sender's: judged by reception alone)."""
 
     q: np.ndarray
     dq: np.ndarray
     braked: bool = False
-    t: float = 0.0
+    t: float = -1.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
@@ -108,7 +108,7 @@ class JointTorque(Message):
 @dataclass(slots=True)
 class Odom(Message):
     """plant -> arm, base, 5 Hz: base pose x, y [m], theta [rad] and velocity vx, vy [m/s], omega [rad/s] (world);
-    t [s]: the plant time of the sample (optional, 0 from an older sender)."""
+    t [s]: the plant time of the sample (optional; -1: not stated, judged by reception alone)."""
 
     x: float
     y: float
@@ -116,7 +116,7 @@ class Odom(Message):
     vx: float = 0.0
     vy: float = 0.0
     omega: float = 0.0
-    t: float = 0.0
+    t: float = -1.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
@@ -128,13 +128,13 @@ class Odom(Message):
 @dataclass(slots=True)
 class Scan(Message):
     """plant -> base, 10 Hz: planar laser in the base frame; ranges [m], range_max means no return; t [s]: the plant
-    time of the scan (optional, 0 from an older sender)."""
+    time of the scan (optional; -1: not stated, judged by reception alone)."""
 
     angle_min: float
     angle_step: float
     ranges: np.ndarray
     range_max: float = 8.0
-    t: float = 0.0
+    t: float = -1.0
     seq: int = 0
     stamp: float = 0.0
     sender: str = ""
@@ -168,7 +168,8 @@ class GripperRef(Message):
 @dataclass(slots=True)
 class CmdVel(Message):
     """base -> plant, 2 Hz: base velocity vx, vy [m/s], omega [rad/s] (world frame); t_odom [s]: the plant time of
-    the odometry the command was computed from (optional; -1: none), which the plant judges the command's age by."""
+    the odometry the command was computed from, which the plant judges the command's age by (optional; -1: not
+    stated, an older sender's: judged by the command timeout alone)."""
 
     vx: float
     vy: float

@@ -1,16 +1,14 @@
-"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls (DESIGN.md, "Safety
-behaviour"), and which joint states arrive too late to answer.
+"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls, and judged in plant time
+(docs/safety.md).
 
 - :class:`OwnStalls`: this node's own stalls, each the lateness of one of its ticks beyond tolerance, kept with
   the time it was detected.
-- :class:`Freshness`: the age of an input slot minus the own stall time detected after that input was received.
-  Crediting by *reception time* matters: a joint state received just before the process froze (SIGSTOP, a
-  scheduler stall) is as old as the freeze when the first tick after it looks, and the freeze is the receiver's
-  own; one received after the stall was detected gets no credit.
-- :class:`Transit`: how late a message arrives relative to the quickest transit seen from its sender
-  (``t_rx - stamp`` minus the least such value): the backlog a frozen receiver finds queued when it resumes is
-  seconds late although it arrives now, and a torque computed for a state that old is wrong for the arm's present
-  motion (the plant's watchdog braked meanwhile).
+- :class:`Freshness`: the age of an input slot minus the own stall time detected after that input was received, plus
+  how late its content arrived in plant time (``common.clock.PlantTime``). Crediting by *reception time* matters:
+  a joint state received just before the process froze (SIGSTOP, a scheduler stall) is as old as the freeze when
+  the first tick after it looks, and the freeze is the receiver's own; one received after the stall was detected gets
+  no credit. Lateness in plant time matters as much: a state of the plant's catch-up burst after its own stall is
+  stamped fresh and arrives now, but holds a state of up to the stall's length ago: it gets no credit either.
 """
 
 from __future__ import annotations
@@ -18,9 +16,7 @@ from __future__ import annotations
 import collections
 
 from common.bus import Slot
-
-#: [s/s] how fast the least transit is let creep up (clock drift between two hosts, 100 ppm)
-DRIFT = 1e-4
+from common.clock import PlantTime
 
 
 class OwnStalls:
@@ -47,47 +43,23 @@ class OwnStalls:
 
 
 class Freshness:
-    """Age [s] of an input slot: ``now - t_rx`` minus the own stall time detected since ``t_rx``.
+    """Age [s] of an input slot whose messages carry plant time ``t``: ``now - t_rx`` minus the own stall time
+    detected since ``t_rx``, plus the content's lateness in plant time (``plant``; None: not judged).
 
-    age = (now - t_rx) - sum of own stalls detected in (t_rx, now]
+    age = (now - t_rx) - sum of own stalls detected in (t_rx, now] + late(t_rx, t)
     """
 
-    __slots__ = ("slot", "stalls")
+    __slots__ = ("slot", "stalls", "plant")
 
-    def __init__(self, slot: Slot, stalls: OwnStalls) -> None:
+    def __init__(self, slot: Slot, stalls: OwnStalls, plant: PlantTime | None = None) -> None:
         self.slot = slot
         self.stalls = stalls
+        self.plant = plant
 
     def age(self, now: float) -> float:
         t_rx = self.slot.t_rx
-        return now - t_rx - self.stalls.since(t_rx)
-
-
-class Transit:
-    """Lateness [s] of each message of one stream beyond the quickest transit seen.
-
-    late_k = (t_rx,k - stamp_k) - d_min,   d_min = min over k of (t_rx,k - stamp_k), let creep up at DRIFT
-
-    The sender's clock need not be the receiver's (``stamp`` is the sender's: its host's monotonic clock): only
-    differences count. A sender restarted on the same host stamps on the same clock, so the least transit holds
-    across its restart; a stamp that goes backwards is a sender on a new clock (a rebooted host, or another one):
-    the least transit starts over.
-    """
-
-    __slots__ = ("d_min", "_t_min", "_stamp")
-
-    def __init__(self) -> None:
-        self.d_min = float("inf")
-        self._t_min = 0.0
-        self._stamp = float("-inf")
-
-    def late(self, t_rx: float, stamp: float) -> float:
-        if stamp < self._stamp:
-            self.d_min = float("inf")  # a new clock
-        self._stamp = stamp
-        d = t_rx - stamp
-        bound = self.d_min + DRIFT * (t_rx - self._t_min)
-        if d <= bound:
-            self.d_min, self._t_min = d, t_rx
-            return 0.0
-        return d - bound
+        age = now - t_rx - self.stalls.since(t_rx)
+        msg = self.slot.value
+        if self.plant is not None and msg is not None:
+            age += self.plant.lateness(t_rx, msg.t)  # type: ignore[attr-defined]
+        return age

@@ -34,9 +34,11 @@ state sends nothing and the plant applies the previous torque for one more step)
 1 kHz task reading the latest joint state, the loop DESIGN.md names; it is what a servo with its own timer
 does. Both use the fixed period 1 / Rates.pid_hz for the integral.
 
-Safety (DESIGN.md, "Safety behaviour"). Input silence is measured over this node's own on-time
-Cartesian ticks: time spent stalled itself (a tick later than its period plus
-``Safety.ontime_tolerance_s``) is not blamed on the sender.
+Safety (DESIGN.md, "Safety behaviour"; every check with its time base: docs/safety.md). Input silence is measured
+over this node's own on-time Cartesian ticks: time spent stalled itself (a tick later than its period plus
+``Safety.ontime_tolerance_s``) is not blamed on the sender. And an input's age is judged in plant time: its content's
+lateness against this node's estimate of plant time (``common.clock.PlantTime``, from the joint states' ``t``) is
+added, so a stale state stamped fresh (the plant's catch-up burst after its own stall) gets no credit.
 
 - before the first joint_state: brake requests (tau = 0, brake = True) at the Cartesian rate, no torques;
 - odometry older than ``Safety.odom_stale_s`` (or none yet): C = 0, s and the commanded gripper frozen:
@@ -47,8 +49,9 @@ Cartesian ticks: time spent stalled itself (a tick later than its period plus
   (the plant keeps the last one; its own 50 ms watchdog brakes); older than ``ArmParams.js_brake_s``:
   brake requests at the Cartesian rate until joint states return, then the PID resumes on the kept
   set-points (the integral is frozen while the plant reports its brakes engaged);
-- a joint state arriving more than ``Safety.torque_timeout_s`` later than the quickest transit seen (the
-  backlog queued while this process was frozen) is not answered, counted as ``joint_state_late``;
+- a joint state whose content arrives more than ``Safety.torque_age_max_s`` later than the quickest seen (the
+  backlog queued while this process was frozen, the plant's catch-up burst) is not answered, counted as
+  ``joint_state_late``: the plant would refuse the answer;
 - a (re)started arm takes the path up where its gripper stands: at its first step with a pose, s is the point of
   the path nearest the measured gripper on the first stretch within ``RESUME_TOL`` (``Path.resume_at``; 0 for a
   gripper put at p(0), or far from the path), counted ``resumed`` when > 0: a restart does not start over behind a
@@ -88,7 +91,7 @@ from enum import StrEnum
 import numpy as np
 
 from common.bus import Bus
-from common.clock import Clock
+from common.clock import Clock, PlantTime
 from common.estimator import PosePredictor
 from common.frames import base_position, base_to_world, rotate_to_base
 from common.messages import GripperRef, Health, JointState, JointTorque, Odom, PoseEst
@@ -97,7 +100,7 @@ from common.plausibility import V_MOVING, FrozenPose
 from common.pose_correction import Correction
 from common.puma560 import gravity, wrist_centre
 from common.scenario import Scenario
-from rt_arm.freshness import Freshness, OwnStalls, Transit
+from rt_arm.freshness import Freshness, OwnStalls
 from rt_arm.gripper import (
     CLAMPED,
     OK,
@@ -149,8 +152,10 @@ class ArmNode(Node):
         self.js = self.latest("plant/joint_state")
         self.odom = self.latest("plant/odom")
         self.stalls = OwnStalls()  #: this node's own lateness beyond tolerance (not blamed on its inputs)
-        self._js_fresh, self._odom_fresh = Freshness(self.js, self.stalls), Freshness(self.odom, self.stalls)
-        self._js_transit = Transit()
+        #: this node's estimate of plant time, from the joint states' t (their lateness; docs/safety.md)
+        self.plant_time = PlantTime()
+        self._js_fresh = Freshness(self.js, self.stalls, self.plant_time)
+        self._odom_fresh = Freshness(self.odom, self.stalls, self.plant_time)
         self._frozen = FrozenPose(self.safety.odom_frozen_s, self.safety.odom_frozen_retry_s)
         #: the base pose between odometry samples (ArmParams.odometry_compensation and odom_blend_s)
         self._predictor = PosePredictor(self.safety.odom_stale_s, self.arm.odom_blend_s)
@@ -208,8 +213,10 @@ class ArmNode(Node):
         if not math.isfinite(sum(q) + sum(dq)):
             self.count("joint_state_nonfinite")
             return
-        if self._js_transit.late(self.js.t_rx, msg.stamp) > self.safety.torque_timeout_s:
-            self.count("joint_state_late")  # queued while this process stalled: not answered (see freshness.py)
+        if self.plant_time.late(self.js.t_rx, msg.t) > self.safety.torque_age_max_s:
+            # its content is older than the plant accepts an answer to (a backlog queued while this process
+            # stalled, the plant's catch-up burst after its own): not answered (docs/safety.md)
+            self.count("joint_state_late")
             return
         self._last_js_seq = msg.seq
         if self.q_set is None:

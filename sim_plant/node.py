@@ -134,7 +134,8 @@ class PlantNode(Node):
         self._cmd_count = slot.count
         m = slot.value
         if m is not None:
-            self.world.command_base(m.vx, m.vy, m.omega, m.t_odom)  # type: ignore[attr-defined]
+            t_odom = m.t_odom  # type: ignore[attr-defined]
+            self.world.command_base(m.vx, m.vy, m.omega, t_odom if t_odom >= 0.0 else None)  # type: ignore
 
     # ---- periodic tasks
     def step(self) -> None:
@@ -153,10 +154,12 @@ class PlantNode(Node):
     def _publish_joint_state(self) -> None:
         w = self.world
         arm = w.arm
+        nxt = self._js_pub.seq + 1  # its seq: remembered before the put, which may deliver the answer at once
+        j = nxt & (RING - 1)
+        self._ring_js[j], self._ring_k[j] = nxt, w.k
         msg = self._js_pub.put(JointState(arm.q.copy(), arm.dq.copy(), arm.braked, w.t))
         seq = msg.seq  # type: ignore[attr-defined]
         i = seq & (RING - 1)
-        self._ring_js[i], self._ring_k[i] = seq, w.k
         self._ring_seq[i] = seq
         self._ring_t[i] = msg.stamp  # type: ignore[attr-defined]
 

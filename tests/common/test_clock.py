@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from common.clock import Clock, VirtualClock, WallClock
+from common.clock import DRIFT, Clock, PlantTime, VirtualClock, WallClock
 
 
 def test_events_run_in_time_order_and_ties_in_scheduling_order():
@@ -123,3 +123,55 @@ def test_sleep_until_never_returns_early():
     past = clock.now() - 1.0
     clock.sleep_until(past)  # a deadline in the past returns at once (no error, no wait for it)
     assert clock.now() >= past
+
+
+# ---------------------------------------------------------------- PlantTime: a receiver's estimate of plant time
+
+def test_plant_time_lateness_is_relative_to_the_quickest_delivery_whatever_the_clock_offset():
+    pt = PlantTime()
+    offset = 1234.5  # the receiver's clock is not the plant's time line
+    assert pt.late(0.0 + offset + 0.0003, 0.0) == 0.0
+    assert pt.late(0.001 + offset + 0.0002, 0.001) == 0.0  # quicker: the new least transit
+    assert pt.late(0.002 + offset + 0.0052, 0.002) == pytest.approx(0.005, abs=1e-6)
+    assert pt.lateness(0.002 + offset + 0.0052, 0.002) == pytest.approx(0.005, abs=1e-6)  # (no update)
+
+
+def test_the_catch_up_burst_after_a_plant_stall_is_late_by_the_age_of_its_content():
+    """A plant stalled 1 s and caught up: its states arrive back to back, stamped fresh, holding the lost second."""
+    pt = PlantTime()
+    for k in range(100):  # 1 kHz, 0.3 ms transit
+        assert pt.late(k * 1e-3 + 3e-4, k * 1e-3) == 0.0
+    late = [pt.late(1.1 + j * 3e-5, 0.1 + j * 1e-3) for j in range(1000)]  # the burst, 30 us a tick
+    assert late[0] == pytest.approx(1.0, abs=1e-3)
+    assert all(x > 0.1 for x in late[:800])
+    assert pt.late(1.2 + 3e-4, 1.2) == 0.0  # caught up: live again
+
+
+def test_a_backlog_found_after_the_receivers_own_freeze_is_late_although_it_arrives_now():
+    pt = PlantTime()
+    for k in range(100):
+        pt.late(k * 1e-3 + 3e-4, k * 1e-3)
+    late = [pt.late(2.1 + j * 1e-5, 0.1 + j * 1e-3) for j in range(2000)]  # sent during a 2 s freeze
+    assert late[0] == pytest.approx(2.0, abs=1e-3) and all(x > 0.05 for x in late[:1900])
+
+
+def test_a_restarted_plant_whose_time_starts_over_starts_the_estimate_over():
+    pt = PlantTime()
+    pt.late(100.0, 99.9997)
+    assert pt.late(100.1, 0.0003) == 0.0  # plant time went backwards: a new plant, not a late message
+    assert pt.late(100.101, 0.0013) == 0.0
+
+
+def test_the_least_transit_may_creep_up_with_clock_drift():
+    pt = PlantTime()
+    pt.late(0.0, 0.0)
+    t = 1000.0
+    assert pt.late(t + DRIFT * t * 0.5, t) == 0.0  # drift within 100 ppm is no lateness
+    assert pt.late(t + 1.0 + 0.2, t + 1.0) > 0.1
+
+
+def test_a_message_stating_no_plant_time_is_not_judged():
+    pt = PlantTime()
+    pt.late(1.0, 1.0)
+    assert pt.late(5.0, -1.0) == 0.0 and pt.lateness(5.0, -1.0) == 0.0
+    assert pt.late(5.0, 4.9) == pytest.approx(0.1, abs=1e-3)  # the estimate was left as it was

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from common.bus import Slot
-from rt_arm.freshness import DRIFT, Freshness, OwnStalls, Transit
+from common.clock import PlantTime
+from common.messages import JointState
+from rt_arm.freshness import Freshness, OwnStalls
 
 
 def _fresh() -> tuple[Slot, OwnStalls, Freshness]:
@@ -54,33 +57,17 @@ def test_only_the_last_stalls_are_remembered_and_forgetting_only_makes_inputs_ol
     assert stalls.since(0.0) == pytest.approx(0.2)  # the two stalls at 1 s and 2 s are forgotten
 
 
-def test_transit_lateness_is_relative_to_the_quickest_transit_whatever_the_clock_offset():
-    tr = Transit()
-    offset = 1234.5  # the sender's clock is not the receiver's
-    assert tr.late(0.0 + offset + 0.0003, 0.0) == 0.0
-    assert tr.late(0.001 + offset + 0.0002, 0.001) == 0.0  # quicker: the new least transit
-    assert tr.late(0.002 + offset + 0.0052, 0.002) == pytest.approx(0.005, abs=1e-6)
-
-
-def test_a_backlog_found_after_a_freeze_is_seconds_late_although_it_arrives_now():
-    tr = Transit()
-    for k in range(100):  # 1 kHz, 0.3 ms transit
-        assert tr.late(k * 1e-3 + 3e-4, k * 1e-3) == 0.0
-    late = [tr.late(2.1 + j * 1e-5, 0.1 + j * 1e-3) for j in range(2000)]  # sent during the 2 s freeze
-    assert late[0] == pytest.approx(2.0, abs=1e-3)
-    assert all(x > 0.05 for x in late[:1900])  # the plant's watchdog has braked long before these
-    assert tr.late(2.2 + 3e-4, 2.2) == 0.0  # live again
-
-
-def test_a_restarted_sender_with_an_older_clock_starts_the_least_transit_over():
-    tr = Transit()
-    tr.late(100.0, 99.9997)
-    assert tr.late(100.1, 0.0003) == 0.0  # stamps went backwards: a new clock, not a late message
-    assert tr.late(100.101, 0.0013) == 0.0
-
-
-def test_the_least_transit_may_creep_up_with_clock_drift():
-    tr = Transit()
-    tr.late(0.0, 0.0)
-    t = 1000.0
-    assert tr.late(t + DRIFT * t * 0.5, t) == 0.0  # drift within 100 ppm is no lateness
+def test_a_stale_state_stamped_fresh_gets_no_credit():
+    """Judged in plant time: a state received now whose content is 0.5 s older than the quickest delivery seen is
+    0.5 s old, however fresh its reception; a fresh one is as old as its reception."""
+    slot, stalls = Slot("plant/joint_state"), OwnStalls()
+    plant = PlantTime()
+    f = Freshness(slot, stalls, plant)
+    for k in range(10):
+        slot.t_rx, slot.value = k * 1e-3, JointState(np.zeros(6), np.zeros(6), t=k * 1e-3)
+        plant.late(slot.t_rx, k * 1e-3)
+    assert f.age(0.0095) == pytest.approx(0.0005)
+    slot.t_rx, slot.value = 1.0, JointState(np.zeros(6), np.zeros(6), t=0.5)
+    plant.late(1.0, 0.5)
+    assert f.age(1.0) == pytest.approx(0.5, abs=1e-3)
+    assert Freshness(slot, stalls).age(1.0) == 0.0  # without plant time: the old verdict

@@ -440,7 +440,9 @@ def test_an_arm_holding_before_it_has_taken_the_path_up_publishes_no_reference()
     clock.run_until(0.001 + 2 * arm.safety.joint_state_stale_s)  # the joint state goes stale, the odometry not
     arm.cart_step()
     assert arm.mode == "hold_joint_state" and rig.ref.count == 0
-    plant.step()
+    plant.world.arm.engage_brakes()  # the plant's time ran on meanwhile, the arm held where it stands
+    plant.world.run(clock.now() - plant.world.t - plant.dt)
+    plant.step()  # a fresh joint state, in plant time too
     clock.run_until(clock.now() + 0.001)
     arm.cart_step()
     assert rig.ref.count == 1 and 0.4 <= rig.ref.value.s < 0.45  # taken up where the gripper stands

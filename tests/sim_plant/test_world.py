@@ -118,9 +118,9 @@ def test_a_base_command_on_stale_odometry_is_refused_a_stop_never():
     assert w.base.cmd == (0.2, 0.0, 0.0)
     assert not w.command_base(0.1, 0.0, 0.0, t_odom=0.4) and w.cmd_stale == 1
     assert not w.command_base(0.1, 0.0, 0.0, t_odom=5.0) and w.cmd_stale == 2
-    assert not w.command_base(0.1, 0.0, 0.0, t_odom=-1.0) and w.cmd_stale == 3  # none yet
+    assert not w.command_base(0.1, 0.0, 0.0, t_odom=-0.01) and w.cmd_stale == 3
     assert w.base.cmd == (0.2, 0.0, 0.0)
-    assert w.command_base(0.0, 0.0, 0.0, t_odom=-1.0) and w.base.cmd == (0.0, 0.0, 0.0)
+    assert w.command_base(0.0, 0.0, 0.0, t_odom=-0.01) and w.base.cmd == (0.0, 0.0, 0.0)
     assert w.counters()["cmd_stale"] == 3
 
 
