@@ -270,9 +270,32 @@ class Node:
 
 # ---------------------------------------------------------------- runners
 
+@dataclass(frozen=True)
+class Stall:
+    """An emulated stall of one node's process in a virtual run (SIGSTOP and SIGCONT, a scheduler hold-up): from
+    ``at`` [s] for ``duration`` [s] none of its tasks runs and what arrives for it waits (as in its socket). Then the
+    waiting messages are delivered, and its ``catch_up`` tasks run their missed ticks back to back, one every
+    ``burst_tick_s`` [s] of clock time (a process catching up runs many times faster than real time, not infinitely
+    fast: 30 us a plant tick is 33 times real time), until they are on time again; its other tasks skip the ticks
+    they missed, as :func:`run_wall` does."""
+
+    at: float
+    duration: float
+    burst_tick_s: float = 3e-5
+
+    def __post_init__(self) -> None:
+        if not (self.duration > 0 and self.burst_tick_s > 0):
+            raise ValueError(f"a stall needs duration and burst_tick_s > 0 s, got {self.duration}, {self.burst_tick_s}")
+
+    @property
+    def end(self) -> float:
+        return self.at + self.duration
+
+
 def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
                 stop: Callable[[], bool] | None = None, poll_every: float = 0.1,
-                on_progress: Callable[[float], None] | None = None) -> float:
+                on_progress: Callable[[float], None] | None = None,
+                stalls: dict[str, list[Stall]] | None = None) -> float:
     """Run ``nodes`` on ``clock`` until ``t_end`` [s] or ``stop()``; returns the time reached.
 
     Nodes are started in the order given and their first ticks run in node, then registration
@@ -280,14 +303,84 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
     scheduled when the previous tick of its task runs, so at a shared deadline a slow task (last
     run long ago) runs before a fast one, and a message delivered by the link at that instant
     runs before the tick of a task that ran after it was sent. Deterministic either way.
+
+    ``stalls``: node name -> the :class:`Stall` periods of that node (an in-process run never stalls otherwise).
     """
     for node in nodes:
         node.start()
     t0 = clock.now()
     for node in nodes:
+        periods = sorted((stalls or {}).get(node.name, ()), key=lambda st: st.at)
+        if periods:
+            _stall_inbox(clock, node, periods)
         for task in node.tasks:
-            _schedule_virtual(clock, node, task, t0 + task.phase)
+            if periods:
+                _schedule_stalling(clock, node, task, t0 + task.phase, periods)
+            else:
+                _schedule_virtual(clock, node, task, t0 + task.phase)
     return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+
+
+def _stalled(periods: list[Stall], t: float) -> Stall | None:
+    for st in periods:
+        if st.at <= t < st.end:
+            return st
+    return None
+
+
+def _stall_inbox(clock: VirtualClock, node: Node, periods: list[Stall]) -> None:
+    """While ``node`` is stalled, what its bus delivers waits; at each stall's end the backlog is delivered (before
+    the node's first tick after it: the resume event is scheduled first)."""
+    deliver = node.bus._deliver
+    inbox: list[tuple[str, Message]] = []
+
+    def held(topic: str, msg: Message) -> None:
+        if _stalled(periods, clock.now()) is not None:
+            inbox.append((topic, msg))
+        else:
+            deliver(topic, msg)
+
+    def resume() -> None:
+        backlog = inbox[:]
+        inbox.clear()
+        for topic, msg in backlog:
+            deliver(topic, msg)
+
+    node.bus._deliver = held  # type: ignore[method-assign]
+    for st in periods:
+        clock.call_at(st.end, resume)
+
+
+def _schedule_stalling(clock: VirtualClock, node: Node, task: Task, t: float, periods: list[Stall]) -> None:
+    """:func:`_schedule_virtual` for a node with stalls: a tick due in a stall waits for its end; after it a
+    ``catch_up`` task runs its missed ticks ``burst_tick_s`` apart, any other skips them (counted)."""
+    fn, stats, period, lock = task.fn, task.stats, task.period, node.lock
+    assert stats is not None
+    k = 0
+    burst = periods[0].burst_tick_s
+
+    def tick() -> None:
+        nonlocal k, burst
+        now = clock.now()
+        st = _stalled(periods, now)
+        if st is not None:
+            burst = st.burst_tick_s
+            clock.call_at(st.end, tick)  # the process is stopped: the tick waits
+            return
+        with lock:
+            fn()
+        stats.lateness.n += 1
+        k += 1
+        due = t + k * period
+        if due < now and task.catch_up:  # behind, resumed from a stall: the next lost tick, back to back
+            due = now + burst
+        while due <= now and not task.catch_up:  # the deadlines lost in the stall are skipped
+            stats.skipped += 1
+            k += 1
+            due = t + k * period
+        clock.call_at(due, tick)
+
+    clock.call_at(t, tick)
 
 
 def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> None:

@@ -21,7 +21,7 @@ import pytest
 from common.bus import InMemoryBus, Link
 from common.clock import VirtualClock, WallClock
 from common.messages import Health, JointState
-from common.node import SLACK_GUARD_S, Node, Task, answer_wait, pick, protected, run_virtual, run_wall
+from common.node import SLACK_GUARD_S, Node, Stall, Task, answer_wait, pick, protected, run_virtual, run_wall
 
 JS = "plant/joint_state"
 
@@ -431,3 +431,46 @@ def test_only_one_message_triggered_task_may_declare_a_period():
         node.on_message("plant/odom", lambda m: None, name="b", period=0.2)
     with pytest.raises(ValueError, match="period must be > 0"):
         Probe(clock, InMemoryBus(clock).view("p2"), rates=(10.0,)).on_message(JS, lambda m: None, period=0.0)
+
+
+# ---------------------------------------------------------------- an emulated stall in a virtual run
+
+class _Stalling(Node):
+    """A 1 kHz catch-up task, a 10 Hz ordinary one, and a message-triggered one, each logging clock times."""
+
+    name = "stalling"
+
+    def __init__(self, clock, bus):
+        super().__init__(clock, bus)
+        self.fast: list[float] = []
+        self.slow: list[float] = []
+        self.got: list[tuple[float, int]] = []
+        self.every(1000.0, lambda: self.fast.append(self.clock.now()), name="fast", catch_up=True)
+        self.every(10.0, lambda: self.slow.append(self.clock.now()), name="slow")
+        self.on_message("plant/joint_state", lambda m: self.got.append((self.clock.now(), m.seq)))
+
+
+def test_a_stalled_node_runs_nothing_then_catches_up_back_to_back_and_gets_what_waited():
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    node = _Stalling(clock, hub.view("stalling"))
+    pub = hub.view("plant").publisher("plant/joint_state")
+    for k in range(20):  # one message every 0.1 s
+        clock.call_at(0.1 * k + 0.05, lambda: pub.put(JointState(q=np.zeros(6), dq=np.zeros(6))))
+    run_virtual(clock, [node], 2.0, stalls={"stalling": [Stall(0.5, 0.5, burst_tick_s=1e-4)]})
+    fast = np.array(node.fast)
+    assert not np.any((fast > 0.5) & (fast < 1.0))  # stopped
+    burst = fast[(fast >= 1.0) & (fast < 1.055)]  # 500 lost ticks, caught up at 0.9 ms a tick: 555 ticks
+    assert len(burst) > 500 and np.allclose(np.diff(burst), 1e-4)  # the lost ticks, back to back
+    assert len(fast) == 2001  # every tick of 2 s ran, none lost
+    slow = np.array(node.slow)
+    assert not np.any((slow > 0.5) & (slow < 1.0)) and np.isclose(slow, 1.0).sum() == 1  # the missed ones skipped
+    assert node.tasks[2].stats.skipped == 5  # 0.6 to 1.0 s (the tick of 0.5 s ran late, at 1.0 s)
+    waited = [seq for t, seq in node.got if t == 1.0]
+    assert waited == [6, 7, 8, 9, 10]  # sent during the stall, delivered at its end, in order
+    assert all(t == pytest.approx(0.1 * (seq - 1) + 0.05) for t, seq in node.got if seq not in waited)
+
+
+def test_a_stall_needs_a_duration():
+    with pytest.raises(ValueError, match="duration"):
+        Stall(1.0, 0.0)
