@@ -1,3 +1,5 @@
+import collections
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -8,11 +10,12 @@ from common.clock import VirtualClock
 from common.errors import ParamError
 from common.messages import JointState, JointTorque
 from common.node import Node, run_virtual
-from common.params import ArmParams, PlantParams
+from common.params import TORQUE_AGE_LIMIT_S, ArmParams, PlantParams, Rates, Safety
 from common.paths import Line
 from common.scenario import Scenario
 from rt_arm import ik
 from rt_arm.pid import JointPID
+from sim_plant.arm import Arm
 from sim_plant.node import PlantNode
 
 TAU_MAX = PlantParams().tau_max
@@ -189,3 +192,44 @@ def test_velocity_feedforward_cancels_the_derivative_drag_and_none_is_the_paper_
     assert pid_b.step([1.0], [1.0], [2.0], dq_set=[2.0]) == pytest.approx([0.0])
     assert JointPID([100.0], [5.0], [10.0], [1.0], [1e3], 0.001).step([0.3], [0.1], [0.7]) == \
         JointPID([100.0], [5.0], [10.0], [1.0], [1e3], 0.001).step([0.3], [0.1], [0.7], dq_set=None)
+
+
+# ---------------------------------------------------------------- the delay margin, and K (docs/safety.md)
+
+def _delayed_loop(delay: int, step: float = 0.02, t_end: float = 2.0) -> np.ndarray:
+    """The plant's arm under the PID, each torque applied ``delay`` plant ticks after the state it answers (0: in the
+    tick of that state, the in-process loop), after a ``step`` [rad] of every set-point from rest at home; the
+    largest |error| [rad] per joint over the last 0.5 s."""
+    pp, ap = PlantParams(), ArmParams()
+    arm = Arm(np.array(ik.Q_HOME), pp, 0.001)
+    arm.release_brakes()
+    pid = JointPID.from_params(ap, pp, 1000.0)
+    q_set = list(ik.Q_HOME)
+    for _ in range(1500):  # settled under gravity, no delay
+        arm.set_torque(np.array(pid.step(q_set, arm.q.tolist(), arm.dq.tolist())))
+        arm.step()
+    q_set = [x + step for x in q_set]
+    held = collections.deque([arm.tau] * delay)
+    n = round(t_end / 0.001)
+    err = np.zeros((n, 6))
+    for k in range(n):
+        held.append(np.array(pid.step(q_set, arm.q.tolist(), arm.dq.tolist())))
+        arm.set_torque(held.popleft())
+        arm.step()
+        err[k] = np.abs(np.array(q_set) - arm.q)
+    return err[-500:].max(axis=0)
+
+
+@pytest.mark.timeout(60)
+def test_the_delay_margin_is_8_to_9_ticks_and_K_is_at_most_half_of_it():
+    """The PID's delay margin on the plant's arm, measured: with 8 ticks (8 ms) between a state and the torque
+    answering it the loop settles; with 9 it keeps oscillating (a limit cycle held by the torque limits). K, the
+    oldest state a torque may answer, is half the margin or less, and at most 5 ms. A retune that moves the margin
+    fails here: derive K again (common/params.py, docs/safety.md)."""
+    assert _delayed_loop(8).max() < 1e-4  # settled
+    assert _delayed_loop(9).max() > 1e-3  # still oscillating after 1.5 s
+    s = Safety()
+    K = s.torque_age_ticks(Rates().plant_hz)
+    assert 2 * K <= 8 and K * 0.001 <= TORQUE_AGE_LIMIT_S
+    with pytest.raises(ParamError, match="torque_age_max_s"):
+        Safety(torque_age_max_s=0.006)
