@@ -119,7 +119,8 @@ class Safety:
     joint_state_stale_s: float = 0.01  #: [s] arm: joint state older -> hold policy
     ref_stale_s: float = 0.5  #: [s] base: gripper reference older -> zero velocity
     scan_stale_s: float = 0.5  #: [s] base: scan older -> zero velocity
-    ontime_tolerance_s: float = 0.005  #: [s] a receiver tick later than this is its own stall, not counted as silence
+    ontime_tolerance_s: float = 0.005  #: [s] arm: a tick later than this is its own stall, not its inputs' silence
+    #: (the plant counts its late ticks apart, for the statistics only: its watchdog counts every tick)
 
     def __post_init__(self) -> None:
         _positive(self, *(f.name for f in fields(self)))

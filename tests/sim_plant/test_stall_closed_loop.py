@@ -105,7 +105,7 @@ def test_a_plant_stalled_one_second_and_caught_up_keeps_the_gripper_near_its_ref
     assert counters["braked"] == 0  # and tracks again
 
 
-if __name__ == "__main__":  # the figures of docs/safety.md: PYTHONPATH=. python tests/sim_plant/test_stall_closed_loop.py
+if __name__ == "__main__":  # docs/safety.md: PYTHONPATH=. python tests/sim_plant/test_stall_closed_loop.py
     for case in [("paper", 20, False), ("paper", 30, True), ("tracking", 50, False), ("tracking", 50, True)]:
         ex, ex_z, steady_z = excursion(run_stalled(*case[:2], arm_trusts_stamps=case[2])[0])
         print(f"{case[0]:9s} {case[1]:3d} ticks  arm trusts stamps: {case[2]!s:5s}  excursion {ex * 1000:5.1f} mm  "
