@@ -23,8 +23,9 @@ fixed steps, as the robot's time does not stop.
 The plant is the robot, judged in its own time (docs/safety.md): every output carries the plant time of its
 content (``t``; message stamps are clock time); a torque answering a joint state (``js_seq``) more than K plant
 ticks old is refused (``torque_stale``), as is a base command to move computed from odometry older than
-``Safety.odom_stale_s`` of plant time (``cmd_stale``); refused commands feed no watchdog and release no brakes,
-and the watchdog counts silence on every tick, the catch-up ticks included (``sim_plant.watchdog``).
+``Safety.odom_stale_s`` plus a base period of plant time (``cmd_stale``); refused commands feed no watchdog and
+release no brakes, and the watchdog counts silence on every tick, the catch-up ticks included
+(``sim_plant.watchdog``).
 In a virtual run a task that shares a deadline with the step may run just before it and so report the
 state of the previous tick (1 ms earlier): ``t`` says which.
 

@@ -60,7 +60,9 @@ class PlantWorld:
         self.arm = Arm(q0, pp, self.dt, int(rates.plant_substeps))
         self.watchdog = TorqueWatchdog(safety.torque_timeout_s, safety.ontime_tolerance_s, self.dt)
         self.torque_age_max = safety.torque_age_ticks(rates.plant_hz)  #: K [ticks]: older answers are refused
-        self.cmd_age_max = safety.odom_stale_s  #: [s] plant time: a command to move on older odometry is refused
+        #: [s] plant time: a command to move on older odometry is refused: the odometry the base may act on
+        #: (Safety.odom_stale_s), plus one base period for the command to reach the plant
+        self.cmd_age_max = safety.odom_stale_s + 1.0 / rates.base_hz
         rngs = noise_streams(scenario.seed)
         self.odometry = Odometry(scenario.base_start, pp.odom_drift_scale, pp.odom_drift_theta_rate,
                                  pp.odom_noise_pos, pp.odom_noise_theta, rngs[ODOM])

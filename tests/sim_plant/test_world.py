@@ -110,13 +110,15 @@ def test_a_stale_torque_keeps_the_last_fresh_one():
 
 
 def test_a_base_command_on_stale_odometry_is_refused_a_stop_never():
-    """cmd_vel by plant time: a command to move computed from odometry older than odom_stale_s (or from after now:
-    another plant's) is refused and does not reset the command timeout; a command to rest is always obeyed."""
+    """cmd_vel by plant time: a command to move computed from odometry older than odom_stale_s + a base period (1 s;
+    or from after now: another plant's) is refused and does not reset the command timeout; a command to rest is
+    always obeyed."""
     w = PlantWorld(scenario(), Q0)
-    w.run(1.0)
-    assert w.command_base(0.2, 0.0, 0.0, t_odom=0.6)
+    w.run(2.0)
+    assert w.cmd_age_max == pytest.approx(1.0)
+    assert w.command_base(0.2, 0.0, 0.0, t_odom=1.01)
     assert w.base.cmd == (0.2, 0.0, 0.0)
-    assert not w.command_base(0.1, 0.0, 0.0, t_odom=0.4) and w.cmd_stale == 1
+    assert not w.command_base(0.1, 0.0, 0.0, t_odom=0.99) and w.cmd_stale == 1
     assert not w.command_base(0.1, 0.0, 0.0, t_odom=5.0) and w.cmd_stale == 2
     assert not w.command_base(0.1, 0.0, 0.0, t_odom=-0.01) and w.cmd_stale == 3
     assert w.base.cmd == (0.2, 0.0, 0.0)
