@@ -443,7 +443,7 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
                 now = clock.now()
                 collector.slack(now, t - now)
             clock.sleep_until(t)
-            waited = arrivals is not None and _wait_for_answer(arrivals, task, clock)
+            waited = arrivals is not None and task is not fast and _wait_for_answer(arrivals, task, clock, fast)
             start = clock.now()
             with lock:
                 if waited:
@@ -474,11 +474,13 @@ def _deadline(task: Task) -> float:
     return task.next_t
 
 
-def _wait_for_answer(arrivals: Arrivals, task: Task, clock: WallClock) -> bool:
+def _wait_for_answer(arrivals: Arrivals, task: Task, clock: WallClock, fast: Task | None) -> bool:
     """Hold ``task`` until the answer :func:`answer_wait` says it must not run across has ended (or its limit);
-    whether it was held (run_wall counts it ``answer_waits`` in the node's health, under the task's lock)."""
+    whether it was held (run_wall counts it ``answer_waits`` in the node's health, under the task's lock). With a
+    protected fast task (the plant's step), never so long that ``task`` would then run into its next tick."""
     n0 = arrivals.n
-    until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period)
+    until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period,
+                        t_fast=fast.next_t if fast is not None else None)
     if until is None:
         return False
     arrivals.answered.clear()
@@ -501,14 +503,18 @@ SLACK_GUARD_S = 50e-6
 EXEC_DECAY = 0.95
 
 
-def answer_wait(now: float, e: float, t_last: float, period: float, guard: float = SLACK_GUARD_S) -> float | None:
+def answer_wait(now: float, e: float, t_last: float, period: float, guard: float = SLACK_GUARD_S,
+                t_fast: float | None = None) -> float | None:
     """When a slower task of expected run ``e`` [s], due at ``now``, must wait for the next answer of a
     message-triggered task whose last answer started at ``t_last`` and whose messages come every ``period``:
 
         t_next = t_last + period                        (the next arrival, predicted)
         run now          if now + e <= t_next - guard   (it ends before the next arrival)
                          or now - t_last > 2 period     (no stream: a plant that is down must not hold the arm)
-        else wait for the answer, at most until t_next + period
+        else wait for the answer, at most until
+            limit = min(t_next + period, t_fast - e - guard)   (t_fast: a protected task's next tick, the
+                                                              plant's step, that the task must not run into)
+        and run now if limit <= now
 
     Returns None (run now) or the limit [s]. Run right after an answer, a 0.6 ms Cartesian step fits in the
     1 ms before the next joint state; run across it, that joint state waits for the node lock (and the GIL)
@@ -516,7 +522,8 @@ def answer_wait(now: float, e: float, t_last: float, period: float, guard: float
     t_next = t_last + period
     if now + e <= t_next - guard or now - t_last > 2.0 * period:
         return None
-    return t_next + period
+    limit = t_next + period if t_fast is None else min(t_next + period, t_fast - e - guard)
+    return limit if limit > now else None
 
 
 def protected(tasks: list[Task]) -> Task | None:

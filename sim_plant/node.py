@@ -93,7 +93,8 @@ class PlantNode(Node):
         self.every(rates.odom_hz, self.publish_odom, name="odom")
         self.every(rates.scan_hz, self.publish_scan, name="scan")
         self.every(rates.truth_hz, self.publish_truth, name="truth")
-        self.on_message("arm/joint_torque", self._on_torque, name="joint_torque")
+        # a torque answers each joint state: the slower tasks run after it, not across it (run_wall)
+        self.on_message("arm/joint_torque", self._on_torque, name="joint_torque", period=1.0 / rates.plant_hz)
         self.withheld = dict.fromkeys(DROPOUT_SIGNALS, False)  #: sensors switched off by a dropout signal
         self.freeze_odom = False  #: re-send the odometry values of the moment this was set (FREEZE_ODOM_SIGNAL)
         self._frozen_odom: tuple[float, ...] | None = None

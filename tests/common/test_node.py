@@ -355,6 +355,11 @@ def test_answer_wait_runs_a_task_now_when_it_ends_before_the_next_arrival_or_the
     assert answer_wait(1.0021, e, t_last=1.0, period=period) is None  # two periods without one: no stream
     assert answer_wait(5.0, e, t_last=float("-inf"), period=period) is None  # never an arrival: never waits
     assert answer_wait(1.0004, 0.0, t_last=1.0, period=period) is None  # no execution time known yet
+    # with a protected fast task (the plant's step at t_fast): never waited for so long that it runs into it
+    assert answer_wait(1.0004, e, t_last=1.0, period=period, t_fast=1.003) == pytest.approx(1.002)
+    assert answer_wait(1.0004, e, t_last=1.0, period=period, t_fast=1.0015) == pytest.approx(
+        1.0015 - e - SLACK_GUARD_S)
+    assert answer_wait(1.0004, e, t_last=1.0, period=period, t_fast=1.001) is None  # no room: run now (pick's call)
 
 
 class Answering(Node):

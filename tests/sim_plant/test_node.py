@@ -242,6 +242,9 @@ def test_runs_on_the_wall_clock():
     np.testing.assert_array_equal(js[-1].q, Q0)
     c = plant.health().counters
     assert c["late_ticks"] >= 0 and c["braked"] == 1
+    # the torques are declared periodic (its slower tasks run after one, run_wall); no arm: nothing held up
+    assert plant.arrivals is not None and plant.arrivals.period == pytest.approx(1e-3)
+    assert "answer_waits" not in c
 
 
 def test_substeps_are_honoured():
