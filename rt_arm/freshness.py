@@ -20,33 +20,41 @@ from common.clock import PlantTime
 
 
 class OwnStalls:
-    """The receiver's own stalls [s]: ``total`` so far, and ``since(t)``, the part detected after ``t``."""
+    """The receiver's own stalls [s]: ``total`` so far, and ``since(t)``, the part of them that lies after ``t``."""
 
     __slots__ = ("total", "_hist")
 
     def __init__(self, keep: int = 64) -> None:
         self.total = 0.0
-        self._hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=keep)  # (t detected, before)
+        self._hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=keep)  # (t detected, excess)
 
     def add(self, t_detected: float, excess: float) -> None:
-        """One stall of ``excess`` [s], found by the tick at ``t_detected`` (the stall lies just before it)."""
-        self._hist.append((t_detected, self.total))
+        """One stall of ``excess`` [s], found by the tick at ``t_detected``: it lies in (t_detected - excess,
+        t_detected]."""
+        self._hist.append((t_detected, excess))
         self.total += excess
 
     def since(self, t: float) -> float:
-        """Stall time [s] detected after ``t`` (only the last ``keep`` stalls are remembered: older ones count
-        for nothing, which can only make an input look older, never fresher)."""
-        for t_det, before in self._hist:
+        """Stall time [s] after ``t``: of each stall detected after ``t``, the part after ``t`` (all of it for a
+        ``t`` before the stall; only the last ``keep`` stalls are remembered: older ones count for nothing, which can
+        only make an input look older, never fresher)."""
+        total = 0.0
+        for t_det, excess in self._hist:
             if t_det > t:
-                return self.total - before
-        return 0.0
+                total += min(excess, t_det - t)
+        return total
 
 
 class Freshness:
-    """Age [s] of an input slot whose messages carry plant time ``t``: ``now - t_rx`` minus the own stall time
-    detected since ``t_rx``, plus the content's lateness in plant time (``plant``; None: not judged).
+    """Age [s] of an input slot whose messages carry plant time ``t``, net of the receiver's own stalls since.
 
-    age = (now - t_rx) - sum of own stalls detected in (t_rx, now] + late(t_rx, t)
+        t_0 = t_rx - late(t_rx, t)        (when the content would have arrived by the quickest delivery seen)
+        age = (now - t_0) - own stall time after t_0
+
+    A content late in plant time (``plant``; None: not judged) is older by its lateness, unless the lateness is the
+    receiver's own stall: the backlog of joint states found after the arm's own freeze was produced during the freeze,
+    so its age is credited the part of the freeze after it; the plant's catch-up burst after *its* stall gets no
+    credit, the receiver did not stall.
     """
 
     __slots__ = ("slot", "stalls", "plant")
@@ -57,9 +65,8 @@ class Freshness:
         self.plant = plant
 
     def age(self, now: float) -> float:
-        t_rx = self.slot.t_rx
-        age = now - t_rx - self.stalls.since(t_rx)
+        t0 = self.slot.t_rx
         msg = self.slot.value
         if self.plant is not None and msg is not None:
-            age += self.plant.lateness(t_rx, msg.t)  # type: ignore[attr-defined]
-        return age
+            t0 -= self.plant.lateness(t0, msg.t)  # type: ignore[attr-defined]
+        return now - t0 - self.stalls.since(t0)

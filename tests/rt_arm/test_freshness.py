@@ -71,3 +71,18 @@ def test_a_stale_state_stamped_fresh_gets_no_credit():
     plant.late(1.0, 0.5)
     assert f.age(1.0) == pytest.approx(0.5, abs=1e-3)
     assert Freshness(slot, stalls).age(1.0) == 0.0  # without plant time: the old verdict
+
+
+def test_the_backlog_found_after_the_receivers_own_freeze_is_credited_the_freeze_after_its_content():
+    """The arm frozen 2 s (detected at 3 s: the freeze lies in (1, 3] s); a joint state of its backlog, produced 1 s
+    into the freeze, arrives just after it: late by 1 s in plant time, all of it the arm's own freeze."""
+    slot, stalls = Slot("plant/joint_state"), OwnStalls()
+    plant = PlantTime()
+    f = Freshness(slot, stalls, plant)
+    for k in range(1000):  # 1 kHz, on time
+        plant.late(k * 1e-3, k * 1e-3)
+    stalls.add(3.0, 2.0)
+    slot.t_rx, slot.value = 3.001, JointState(np.zeros(6), np.zeros(6), t=2.0)
+    plant.late(3.001, 2.0)
+    assert f.age(3.01) == pytest.approx(0.01, abs=1e-3)  # not 1 s: the freeze was the arm's
+    assert stalls.since(2.0) == pytest.approx(1.0) and stalls.since(0.5) == pytest.approx(2.0)

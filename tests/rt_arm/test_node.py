@@ -53,8 +53,10 @@ class FreezableArm(ArmNode):
         if not self.frozen:
             super().cart_step()
 
-    def backlog(self):
-        queued, self.queued = self.queued, []
+    def backlog(self, n=None):
+        """Deliver the first ``n`` queued messages (None: all); how many."""
+        n = len(self.queued) if n is None else n
+        queued, self.queued = self.queued[:n], self.queued[n:]
         for topic, msg in queued:
             self._deliver_now(topic, msg)
         return len(queued)
@@ -267,12 +269,14 @@ def test_after_its_own_freeze_the_arm_neither_brakes_nor_answers_the_queued_join
     arm.frozen = False
     with arm.lock:
         arm.cart_step()
-        n = arm.backlog()
+        n = arm.backlog(len(arm.queued) // 2)  # the backlog read while its ticks run: a tick amid it
+        arm.cart_step()
+        n += arm.backlog()
     assert n > 1900  # 2 s of 1 kHz joint states (and odometry)
     assert arm.counters.get("joint_state_lost", 0) == 0, "the arm took its own freeze for silent joint states"
     late = arm.counters.get("joint_state_late", 0)
     answered = [m for m in rig.torques[n_tau:] if not m.brake]
-    assert late > 1900 and len(answered) <= 60  # only the states of the last 50 ms (the torque timeout)
+    assert late > 1900 and len(answered) <= 10  # only the last few (within torque_age_max_s)
     rig.run(6.0)
     assert not rig.plant.world.arm.braked and arm.counters.get("joint_state_lost", 0) == 0
     assert rig.ref.value.C > 0 and rig.ref.value.s > 0.0
