@@ -17,7 +17,7 @@ topic                      direction  use
 ``base/pose_est``          out        with ``[localisation] landmarks``: the laser-corrected pose (5 Hz)
 =========================  =========  ==========================================================
 
-``[localisation] landmarks`` (issue 14): :class:`~base_host.localisation.Localiser` fuses each scan with the
+``[localisation] landmarks``: :class:`~base_host.localisation.Localiser` fuses each scan with the
 odometry and publishes ``base/pose_est`` at every odometry sample. The deliveries of ``plant/odom`` and
 ``plant/scan`` are only stored, in arrival order (on the transport thread, without the node lock: a fusion in
 progress never holds up the link); the node's own task ``localise`` (``LOCALISE_PER_ODOM`` ticks per odometry
@@ -36,10 +36,10 @@ The obstacle field is evaluated at the base centre (the
 laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
 v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
 
-Safety (DESIGN.md, "Safety behaviour"; every check with its time base: docs/safety.md); each case publishes v_b = 0
-and counts a reason: ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position
-is unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
-kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
+Safety (docs/design.md, "Safety behaviour"; every check with its time base: docs/safety.md); each case publishes
+v_b = 0 and counts a reason: ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own
+position is unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this
+node kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
 Safety.ref_stale_s), ``scan_stale`` (scan missing or older than Safety.scan_stale_s), ``scan_<fault>``
 (a malformed scan is a sensor fault, not free space) and ``nonfinite`` (never NaN to the actuator). A
 well-formed scan without returns is free space. The odometry's and the scan's age is judged in plant time: the

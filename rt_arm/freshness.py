@@ -1,5 +1,5 @@
 """How old the arm's inputs are, without blaming the sender for the receiver's own stalls, and judged in plant time
-(docs/safety.md).
+(docs/safety.md; docs/design.md, "Safety behaviour").
 
 - :class:`OwnStalls`: this node's own stalls, each the lateness of one of its ticks beyond tolerance, kept with
   the time it was detected.

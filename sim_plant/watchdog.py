@@ -1,4 +1,5 @@
-"""Torque watchdog of the plant: brakes when accepted torque commands stop (docs/safety.md).
+"""Torque watchdog of the plant: brakes when accepted torque commands stop (docs/safety.md; docs/design.md,
+"Safety behaviour").
 
 The plant is the robot: its drives judge commands in plant time, whatever the host's scheduler did. Silence is
 counted on *every* plant tick, the back-to-back catch-up ticks after a plant stall included, and only an
