@@ -22,6 +22,7 @@ from typing import Any
 
 from common.scenario import Scenario
 from common.topics import HEALTH, TABLE
+from deploy.report import excursion as ex
 
 SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
 REST_SPEED = 0.005  #: [m/s] the base is at rest below this
@@ -79,11 +80,15 @@ class Row:
     ok: bool = True  #: the row holds (a skipped row does not)
     problems: list[str] = field(default_factory=list)
     skipped: str = ""  #: why the fault was not run (then the row neither holds nor fails)
+    excursion: str = "not checked"  #: the gripper's excursion and its bound (:meth:`Trial.excursion`)
+    unchecked: list[str] = field(default_factory=list)  #: checks that could not be made (then the row is no pass)
 
     @property
     def status(self) -> str:
-        """``"skipped"``, ``"holds"`` or ``"fails"``."""
-        return "skipped" if self.skipped else "holds" if self.ok else "fails"
+        """``"skipped"``, ``"fails"``, ``"not checked"`` (nothing failed, but a check could not be made) or
+        ``"holds"``."""
+        return ("skipped" if self.skipped else "fails" if not self.ok else "not checked" if self.unchecked
+                else "holds")
 
 
 def now() -> float:
@@ -120,6 +125,9 @@ class Trial:
         self.problems: list[str] = []
         self.safe: dict[str, float] = {}
         self.recovery = "n/a"
+        self.t_recovered: float | None = None  #: [s] when the system had resumed (:meth:`recovered`)
+        self.excursion_text = "not checked"
+        self.unchecked: list[str] = []
         self.t0 = now()
 
     # ---------------------------------------------------------------- bookkeeping
@@ -139,7 +147,7 @@ class Trial:
     def row(self) -> Row:
         t_safe = ", ".join(f"{k} {v:.2f} s" for k, v in self.safe.items()) or "n/a"
         return Row(self.name, self.expected, "; ".join(self.notes), t_safe, self.recovery, not self.problems,
-                   list(self.problems))
+                   list(self.problems), excursion=self.excursion_text, unchecked=list(self.unchecked))
 
     # ---------------------------------------------------------------- preconditions
     def steady(self, moving: bool = True, timeout: float = 10.0) -> None:
@@ -259,6 +267,51 @@ class Trial:
             self.note(f"plant time {1e3 * lag:.0f} ms behind its clock a second after the stall")
             self.require(abs(lag) < 0.1, f"plant time did not catch up: {lag:.2f} s behind its clock")
 
+    # ---------------------------------------------------------------- the gripper's excursion
+    def excursion(self, t_end: float, params) -> None:
+        """The gripper's excursion (:mod:`deploy.report.excursion`) from ``BEFORE_S`` before the injection to
+        ``AFTER_S`` after the recovery (``t_end`` when the row judged none: the end of its procedure), against its
+        bound, with the steady error of the second before the injection and the base's speed then (its truth, or
+        the command it was on, whichever is larger). Beyond the bound (or its z part) the row fails; without the
+        samples to judge it, it is not checked (never a pass)."""
+        t_from, t_to = self.t0 - ex.BEFORE_S, (self.t_recovered or t_end) + ex.AFTER_S
+        wait = t_to + SLACK_S - now()  # the last samples of the window are in by then
+        if wait > 0:
+            time.sleep(wait)
+        samples = self.samples(t_from - 1.0, t_to + 1.0)
+        st = ex.steady(samples, t_from, self.t0)
+        x = ex.excursion(samples, t_from, t_to)
+        if st is None or x is None:
+            what = "no gripper reference paired with ground truth " + ("before the fault" if st is None else
+                                                                        "in the window")
+            self.excursion_text = f"not checked: {what}"
+            self.unchecked.append(f"excursion: {what}")
+            return
+        v0 = self.base_speed(t_from, self.t0)
+        b = ex.bound(params, *st, v0)
+        self.excursion_text = (f"{x.e:.3f} m (z {x.e_z:.3f} m) at {x.t_max - self.t0:+.1f} s; bound {b.total:.3f} m "
+                               f"(z {b.z:.3f} m)")
+        self.require(x.e <= b.total, f"gripper excursion {x.e:.3f} m > bound {b.formula()} (base {v0:.3f} m/s)")
+        self.require(x.e_z <= b.z, f"gripper excursion in z {x.e_z:.3f} m > steady z error {b.steady_z:.3f} + "
+                                   f"{ex.DZ:g} m")
+
+    def samples(self, t_from: float, t_to: float) -> list[ex.Sample]:
+        """Ground truth sent in [t_from, t_to] paired with the arm's references
+        (:func:`deploy.report.excursion.pair`)."""
+        near = [r for r in self.truth.get("truth", since=t_from - 5.0, until=t_to + 5.0) if "rg" in r]
+        truth = [(t, r["st"], r.get("inc", 0), r["rg"]) for r, t in zip(near, sent_times(near)) if t_from <= t <= t_to]
+        refs = [(r["tp"], r["rdg"]) for r in self.sys.probe_of("arm").timeline.get(
+            "ref", since=t_from - 5.0, until=t_to + 5.0, snd="arm") if "tp" in r]
+        return ex.pair(truth, refs)
+
+    def base_speed(self, t_from: float, t_to: float) -> float:
+        """The base's speed [m/s] over [t_from, t_to]: the largest true speed or commanded speed (the latest command
+        before ``t_to`` included)."""
+        v = [r["v"] for r in self.truth.get("truth", since=t_from, until=t_to)]
+        cmds = self.sys.probe_of("base").timeline.get("cmd", since=t_from - 1.0, until=t_to, snd="base")
+        v += [math.hypot(c["vx"], c["vy"]) for c in cmds]
+        return max(v, default=0.0)
+
     # ---------------------------------------------------------------- health counters
     def checkpoint(self, settle: float = 0.5) -> float:
         """Counter deltas from here on compare the injection with the first health message sent ``settle`` [s]
@@ -316,7 +369,8 @@ class Trial:
         while now() < end:
             missing = [c for c in need if not self._holds(c, since)]
             if not missing:
-                dt = now() - since
+                self.t_recovered = now()
+                dt = self.t_recovered - since
                 self.recovery = f"yes, {dt:.1f} s"
                 return dt
             if "tracking" in missing and now() - since > 10.0 and self._arm_stuck():

@@ -287,19 +287,40 @@ def _arm_gone(T: Trial, t1: float) -> None:
     T.rose("base", "ref_stale")
 
 
-@fault("SIGSTOP plant 1 s", "mesh", "frozen robot: arm holds then asks for brakes (joint state lost); base: odometry "
-       "stale -> zero velocity; after SIGCONT the plant catches up in fixed steps and control resumes")
-def freeze_plant(T: Trial) -> None:
-    t0, t1 = freeze(T, "plant", 1.0)
-    T.base_zero()
+#: [s] the plant's stalls of the matrix: shorter than the base's staleness threshold (0.5 s), past it, past the
+#: plant's own base-command timeout (1.5 s)
+PLANT_STALLS = (0.2, 1.0, 3.0)
+
+
+def freeze_plant(T: Trial, seconds: float) -> None:
+    """SIGSTOP the plant for ``seconds``, then SIGCONT: the arm asks for brakes on the lost joint state; from 0.5 s
+    on the base stops on its stale odometry; the plant catches up in fixed steps, and control resumes."""
+    t0, t1 = freeze(T, "plant", seconds)
+    stale = seconds > load(T.sys.scenario).params.safety.odom_stale_s
+    if stale:
+        T.base_zero()
     T.checkpoint()
     T.rose("arm", "joint_state_lost")
-    T.rose("base", STALE, label="stale inputs")
+    if stale:
+        T.rose("base", STALE, label="stale inputs")
     trips = T.deltas("plant", ("watchdog_trips",))["watchdog_trips"]  # reported: the arm may lag the catch-up burst
     T.note(f"plant watchdog trips after its own stall: {trips}")
     T.recovered(t1, ("released", "tracking", "active"))
     T.plant_time(t0, t1)
     T.ground_truth_safe(t0, now())
+
+
+def plant_stall(seconds: float) -> str:
+    """The row's expectation for a plant stall of ``seconds``."""
+    base = ("base: odometry stale -> zero velocity" if seconds > 0.5 else
+            "the base carries on (no input 0.5 s stale)")
+    return (f"frozen robot for {seconds:g} s: arm holds then asks for brakes (joint state lost); {base}; after "
+            "SIGCONT the plant catches up in fixed steps and control resumes; the gripper stays within its "
+            "excursion bound")
+
+
+for _s in PLANT_STALLS:
+    fault(f"SIGSTOP plant {_s:g} s", "mesh", plant_stall(_s))(lambda T, s=_s: freeze_plant(T, s))
 
 
 @fault("SIGSTOP base 2.5 s", "mesh", "frozen base: no command for 3 base periods (1.5 s) -> the plant decelerates the "

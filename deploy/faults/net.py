@@ -14,6 +14,7 @@ import time
 
 from deploy.faults.actions import down, freeze
 from deploy.faults.check import BACKGROUND_STOPS, STALE, Trial, now
+from deploy.faults.mesh import PLANT_STALLS, freeze_plant, plant_stall
 from deploy.faults.registry import fault
 
 
@@ -167,3 +168,9 @@ def loss_heavy(T: Trial) -> None:
 @fault("loss 30 % for 30 s (UDP)", "udp", "as loss 30 %, held 30 s", long=True)
 def loss_long(T: Trial) -> None:
     _loss(T, 0.3, 30.0)
+
+
+# the plant's stalls of the mesh, with the plant and the arm on the rt host's router (long: run them by name or --long)
+for _s in PLANT_STALLS:
+    fault(f"SIGSTOP plant {_s:g} s (two hosts)", "tcp", plant_stall(_s), long=True)(
+        lambda T, s=_s: freeze_plant(T, s))

@@ -6,10 +6,10 @@ profile) and
 
 - **observes**: one JSON object per line on stdout, ``t`` its arrival on ``time.monotonic()`` (one
   clock for every namespace of the machine, so two probes' records compare directly): ``truth``
-  (plant time ``pt``, base pose, speed ``v``, clearance ``clr``, ``contact``, ``braked``, ``q``),
-  ``ref`` (s, C, done), ``cmd`` (vx, vy), ``odom``, ``est`` (``base/pose_est``: x, y, th, landmarks ``n``,
-  standard deviations ``sd``), ``health`` (node, counters ``c``), ``alive``
-  (liveliness token up or down). Each carries the message's sender ``snd``, ``seq`` and incarnation ``inc``
+  (plant time ``pt``, base pose, speed ``v``, clearance ``clr``, ``contact``, ``braked``, ``q``, gripper
+  ``rg``), ``ref`` (s, C, done, r_dg ``rdg``, t_plant ``tp``), ``cmd`` (vx, vy), ``odom``, ``est``
+  (``base/pose_est``: x, y, th, landmarks ``n``, standard deviations ``sd``), ``health`` (node, counters ``c``),
+  ``alive`` (liveliness token up or down). Each carries the message's sender ``snd``, ``seq`` and incarnation ``inc``
   (one per process of the sender). It reads the
   raw payloads, so it sees each message as sent, before any receive rule (duplicates included);
   payloads that do not decode are counted, not shown. ``st`` is the sender's stamp: with the sender's
@@ -62,7 +62,8 @@ def _record(topic: str, m: Any, t: float) -> dict | None:
                 "q": [round(x, 5) for x in m.q.tolist()], "lim": m.limit_hits, "ca": m.cmd_age,
                 "rg": [round(x, 5) for x in m.r_g.tolist()]}
     if topic == "arm/gripper_ref":
-        return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done, "rdg": [round(x, 5) for x in m.r_dg.tolist()]}
+        return {"k": "ref", **h, "s": m.s, "C": m.C, "done": m.done, "rdg": [round(x, 5) for x in m.r_dg.tolist()],
+                "tp": m.t_plant}
     if topic == "base/cmd_vel":
         return {"k": "cmd", **h, "vx": m.vx, "vy": m.vy}
     if topic == "plant/odom":

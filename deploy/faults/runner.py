@@ -16,7 +16,7 @@ from pathlib import Path
 
 from common.scenario import Scenario, load
 from deploy.faults import mesh, net  # noqa: F401  the catalogue: importing it registers its faults
-from deploy.faults.check import Deadlines, Row, Trial
+from deploy.faults.check import Deadlines, Row, Trial, now
 from deploy.faults.registry import FAULTS, LAYOUTS, Fault
 from deploy.faults.system import System
 from deploy.netsim import netns
@@ -60,6 +60,11 @@ def run_one(S, f: Fault, dl: Deadlines, echo: Callable[[str], None] = lambda s: 
                   f"{[n for n, p in S.procs.items() if not p.running()]}")
     except Exception as e:  # the row says what went wrong; the system is healed for the next fault
         T.require(False, f"{type(e).__name__}: {e}")
+    try:
+        T.excursion(now(), load(S.scenario).params)  # also of a row that failed: how far the gripper went
+    except Exception as e:
+        T.unchecked.append(f"excursion: {type(e).__name__}: {e}")
+        T.excursion_text = "not checked: " + T.unchecked[-1]
     finally:
         try:
             heal(S)
@@ -68,8 +73,9 @@ def run_one(S, f: Fault, dl: Deadlines, echo: Callable[[str], None] = lambda s: 
     row = T.row()
     if f.known and not row.ok:
         row.problems.append(f"known defect: {f.known}")
-    echo(f"  {'holds' if row.ok else 'FAILS'}: {row.observed}; safe {row.t_safe}; recovered {row.recovered}"
-         + ("" if row.ok else f"\n  problems: {'; '.join(row.problems)}"))
+    echo(f"  {'FAILS' if not row.ok else row.status}: {row.observed}; safe {row.t_safe}; recovered {row.recovered}; "
+         f"excursion {row.excursion}" + ("" if row.ok else f"\n  problems: {'; '.join(row.problems)}")
+         + (f"\n  not checked: {'; '.join(row.unchecked)}" if row.unchecked else ""))
     return row
 
 
@@ -77,7 +83,8 @@ def recording_row(recordings: list[Path], sc: Scenario) -> Row:
     """The whole run, judged from the telemetry recordings (.rrd): no contact anywhere."""
     from deploy.telemetry.recording import RecordingError, read_scalars
 
-    row = Row("whole run (recording)", "no contact with an obstacle at any time, from the .rrd ground truth")
+    row = Row("whole run (recording)", "no contact with an obstacle at any time, from the .rrd ground truth",
+              excursion="n/a (the rows judge it)")
     r0 = sc.params.plant.base_radius
     mins, span = [], 0.0
     for rrd in recordings:
@@ -109,7 +116,8 @@ def run_faults(faults: list[Fault], workdir: Path | None = None, scenario: Path 
             continue
         why = netns.unavailable() if layout != "mesh" else None
         if why:
-            rows += [Row(f.name, f.expected, f"skipped: {why}", ok=False, skipped=why) for f in group]
+            rows += [Row(f.name, f.expected, f"skipped: {why}", ok=False, skipped=why, excursion="skipped")
+                     for f in group]
             continue
         wd = Path(workdir) / layout if workdir else None
         S = System(layout, scenario=scenario, workdir=wd, echo=echo)
@@ -123,23 +131,29 @@ def run_faults(faults: list[Fault], workdir: Path | None = None, scenario: Path 
 
 
 def matrix(rows: list[Row]) -> str:
-    """The fault matrix as a Markdown table (fault, expected, observed, time to safe state, recovered, holds:
-    yes, skipped, or **NO** with the problems)."""
+    """The fault matrix as a Markdown table (fault, expected, observed, time to safe state, recovered, the
+    gripper's excursion and its bound, holds: yes, skipped, not checked (what), or **NO** with the problems)."""
     def cell(s: str) -> str:
         return s.replace("|", "\\|").replace("\n", " ")
 
-    out = ["| fault | expected | observed | time to safe state | recovered | holds |", "|---|---|---|---|---|---|"]
+    out = ["| fault | expected | observed | time to safe state | recovered | gripper excursion (bound) | holds |",
+           "|---|---|---|---|---|---|---|"]
     for r in rows:
-        holds = {"skipped": "skipped", "holds": "yes"}.get(r.status) or "**NO**: " + "; ".join(r.problems)
+        holds = {"skipped": "skipped", "holds": "yes"}.get(r.status) or (
+            "not checked: " + "; ".join(r.unchecked) if r.status == "not checked"
+            else "**NO**: " + "; ".join(r.problems))
         out.append(f"| {cell(r.fault)} | {cell(r.expected)} | {cell(r.observed)} | {cell(r.t_safe)} | "
-                   f"{cell(r.recovered)} | {cell(holds)} |")
+                   f"{cell(r.recovered)} | {cell(r.excursion)} | {cell(holds)} |")
     return "\n".join(out)
 
 
 def summary(rows: list[Row]) -> str:
-    """``"H hold, F fail, S skipped"``, then the rows that fail (a known defect says so)."""
-    n = {k: sum(r.status == k for r in rows) for k in ("holds", "fails", "skipped")}
+    """``"H hold, F fail, N not checked, S skipped"``, then the rows that fail (a known defect says so) and those
+    not checked."""
+    n = {k: sum(r.status == k for r in rows) for k in ("holds", "fails", "not checked", "skipped")}
     bad = [r.fault + (" (known defect)" if any(p.startswith("known defect") for p in r.problems) else "")
            for r in rows if r.status == "fails"]
-    return (f"{n['holds']} hold, {n['fails']} fail, {n['skipped']} skipped"
-            + (f"; NOT holding: {', '.join(bad)}" if bad else ""))
+    unchecked = [r.fault for r in rows if r.status == "not checked"]
+    return (f"{n['holds']} hold, {n['fails']} fail, {n['not checked']} not checked, {n['skipped']} skipped"
+            + (f"; NOT holding: {', '.join(bad)}" if bad else "")
+            + (f"; not checked: {', '.join(unchecked)}" if unchecked else ""))
