@@ -98,13 +98,14 @@ class Sample:
 
 
 def pair(truth: Sequence[tuple[float, float, int, Sequence[float]]],
-         refs: Sequence[tuple[float, Sequence[float]]]) -> list[Sample]:
+         refs: Sequence[tuple[float, Sequence[float]]], first: dict[int, float] | None = None) -> list[Sample]:
     """Truth samples ``(t_sent, stamp, plant incarnation, r_g)`` (in order) paired with references ``(t_plant,
     r_dg)``: the newest reference whose ``t_plant`` is at most the truth's stamp and not older than the first truth
-    of that plant process (less ``FIRST_TRUTH_SLACK_S``). A truth sample without one is left out."""
+    of that plant process (less ``FIRST_TRUTH_SLACK_S``). A truth sample without one is left out. ``first``
+    (incarnation -> stamp of its first truth) is kept across calls by a caller that pairs a stream in pieces."""
     order = sorted(range(len(refs)), key=lambda i: refs[i][0])
     tps = [refs[i][0] for i in order]
-    first: dict[int, float] = {}
+    first = {} if first is None else first
     out = []
     for t, stamp, inc, rg in truth:
         first.setdefault(inc, stamp)

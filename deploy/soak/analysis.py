@@ -14,6 +14,7 @@ from bisect import bisect_left
 from common.stats import EDGES, Histogram
 from common.topics import in_use
 from deploy.bench.bench_loop import merge
+from deploy.report import excursion as ex
 from deploy.soak.checks import (
     CHECKS,
     HEALTH_GAP_MAX_S,
@@ -205,6 +206,8 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
 
     prog = progress_rows(watcher)
     checks["progress"] = {"passed": prog["passed"], "rule": CHECKS["progress"], "detail": prog["detail"]}
+    exc = excursion_rows(watcher, sc.params)
+    checks["excursion"] = {"passed": exc["passed"], "rule": CHECKS["excursion"], "detail": exc["detail"]}
 
     targets: dict[str, dict] = {}
 
@@ -228,7 +231,7 @@ def analyse(opts, sc, watcher, outcome, children: dict, floors: dict, t_end: flo
             "outcome": {"code": outcome.code, "reason": outcome.reason, "wall_s": outcome.wall_s},
             "children": children, "tasks": tasks, "loss": loss, "processes": procs, "cpu_total": cpu_total,
             "real_time_ratio": rtr, "floors": fl, "checks": checks, "targets": targets,
-            "counters": {n: h["counters"] for n, h in watcher.last.items()}, "progress": prog,
+            "counters": {n: h["counters"] for n, h in watcher.last.items()}, "progress": prog, "excursion": exc,
             "gc_old": gc_rows(watcher),
             "passed": verdict(checks),
             "not_checked": [k for k, c in checks.items() if c["passed"] is None],
@@ -263,6 +266,38 @@ def progress_rows(watcher) -> dict:
                else None, ik_blocked=arm.get("ik_blocked"), reseed=arm.get("reseed"), arm_laps=arm.get("laps"),
                watchdog_trips=plant.get("watchdog_trips"), series=getattr(watcher, "progress_series", []))
     return out
+
+
+def excursion_rows(watcher, params) -> dict:
+    """The excursion check: per minute of the run, the gripper's largest excursion and its z part against the bound
+    (:func:`deploy.report.excursion.bound`: the steady error is the median error of the whole window, the base's
+    speed the largest true speed of that minute). A minute beyond its bound fails the check; a minute of the window
+    without one paired sample, or a soak that did not watch the gripper, is not checked."""
+    m = getattr(watcher, "excursion", None)
+    if m is None:
+        return {"passed": None, "detail": "not checked: the soak did not watch the gripper", "minutes": []}
+    if not m.errors:
+        return {"passed": None, "detail": "not checked: no ground truth paired with a gripper reference",
+                "minutes": []}
+    e_ss, e_ss_z = ex.median(m.errors), ex.median(m.errors_z)
+    rows, bad = [], []
+    for k in sorted(m.minutes):
+        mk = m.minutes[k]
+        b = ex.bound(params, e_ss, e_ss_z, mk["v"])
+        ok = mk["e"] <= b.total and mk["e_z"] <= b.z
+        rows.append({"minute": k, "e": mk["e"], "e_z": mk["e_z"], "v": mk["v"], "n": mk["n"], "bound": b.total,
+                     "bound_z": b.z, "passed": ok})
+        if not ok:
+            bad.append(f"minute {k}: {mk['e']:.3f} m (z {mk['e_z']:.3f} m) > bound {b.total:.3f} m (z {b.z:.3f} m)")
+    seen = {r["minute"] for r in rows}
+    gaps = [k for k in range(min(seen), max(seen) + 1) if k not in seen]
+    worst = max(rows, key=lambda r: r["e"])
+    detail = "; ".join(bad) or (f"largest {worst['e']:.3f} m (z {max(r['e_z'] for r in rows):.3f} m) in minute "
+                                f"{worst['minute']}, bound {worst['bound']:.3f} m; steady {e_ss:.4f} m")
+    if gaps and not bad:
+        detail = f"not checked: no paired sample in minute(s) {gaps}; {detail}"
+    return {"passed": False if bad else None if gaps else True, "detail": detail, "steady": e_ss,
+            "steady_z": e_ss_z, "minutes": rows}
 
 
 def gc_rows(watcher) -> dict[str, dict]:
@@ -353,6 +388,11 @@ def table(rep: dict) -> str:
         L.append(f"\nprogress: {pr['laps']} laps (arm counts {pr.get('arm_laps')}), IK refusals "
                  f"{pr.get('ik_refused')} ({f'{per:.1f}' if per is not None else '-'} per lap), ik_blocked "
                  f"{pr.get('ik_blocked')}, reseed {pr.get('reseed')}, watchdog trips {pr.get('watchdog_trips')}")
+    exc = rep.get("excursion") or {}
+    if exc.get("minutes"):
+        L.append("gripper excursion per minute [m] (bound): " + ", ".join(
+            f"{r['minute']}: {r['e']:.3f} z {r['e_z']:.3f} ({r['bound']:.3f}, z {r['bound_z']:.3f})"
+            + ("" if r["passed"] else " FAIL") for r in exc["minutes"]))
     gco = rep.get("gc_old") or {}
     if gco:
         L.append("gc old generations [objects, warm-up end -> end]: " + ", ".join(

@@ -14,7 +14,10 @@ CHECKS = {"processes": "every process alive to the end, exit status 0, none rest
           "statistics": "lateness and execution statistics for every task, a loop-latency histogram",
           "loss": f"per topic and receiver: missed / sent <= {LOSS_MAX:g}, and accepted at >= 80 % of the rate sent",
           "rss": f"per process: RSS growth after warm-up <= {RSS_GROWTH_MAX_MB:g} MB",
-          "progress": PROGRESS_RULE}
+          "progress": PROGRESS_RULE,
+          "excursion": "every minute: the largest distance of the true gripper from its reference within the steady "
+                       "error (the window's median) + the base's travel while the arm holds + braking, its z part "
+                       "within the steady z error + 0.02 m (deploy/report/excursion.py)"}
 TARGETS = {"lateness": "each 1 kHz task: lateness p99 <= 1.5 x the bare loop's p99",
            "loop_latency": "arm-plant loop latency p50 <= 1.5 x the ping-pong round trip p50",
            "cpu": "plant + arm + base (+ telemetry): mean CPU < 1 core in total",

@@ -39,11 +39,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
+from deploy.report import excursion as ex
 from deploy.soak.analysis import analyse
 from deploy.soak.progress import Progress
 
 #: [s] a gripper reference or ground truth older than this at a progress sample: the sample counts as faulted
 PROGRESS_STALE_S = 1.0
+PAIR_AFTER_S = 0.5  #: [s] ground truth is paired with the references this long after it arrived
 
 
 @dataclass
@@ -122,6 +126,11 @@ class Watcher:
         self.progress_series: list = []  #: [t, s, e_true, C, faulted] per sample
         self._ref = bus.latest("arm/gripper_ref") if progress is not None else None
         self._truth = bus.latest("plant/truth") if progress is not None else None
+        #: the gripper's excursion, every truth sample against its reference (None: not watched)
+        self.excursion = ExcursionMeter() if progress is not None else None
+        if self.excursion is not None:
+            bus.subscribe("plant/truth", lambda m: self.excursion.truth(self.t(), m))
+            bus.subscribe("arm/gripper_ref", self.excursion.ref)
         self.lock = threading.Lock()
         self.t_alive: float | None = None  #: [s, monotonic] every node's first health seen
         self.seen: dict[str, float] = {}
@@ -168,10 +177,12 @@ class Watcher:
                                      faulted])
 
     def sample(self, procs: dict[str, int]) -> None:
-        """One CPU / RSS sample of ``procs`` (name -> pid), and one progress sample."""
+        """One CPU / RSS sample of ``procs`` (name -> pid), one progress sample, the excursion of what came since."""
         import psutil
 
         self.sample_progress()
+        if self.excursion is not None and self.t_alive is not None:
+            self.excursion.pair(self.t() - PAIR_AFTER_S, self.warmup_s)
         now = time.monotonic()
         for name, pid in procs.items():
             try:
@@ -202,6 +213,55 @@ class Watcher:
 
     def stop(self) -> None:
         self._stop.set()
+        if self.excursion is not None and self.t_alive is not None:
+            self.excursion.pair(self.t(), self.warmup_s)
+
+
+class ExcursionMeter:
+    """The gripper's excursion over a soak (:mod:`deploy.report.excursion`): every ground-truth sample paired with
+    the newest reference computed before it, kept per minute of the run (``t``: seconds since every node was
+    alive) as the largest error, its largest z part and the base's largest true speed, and every error of the
+    steady window for its median (the steady error of the bound). Fed from the bus's callbacks, paired from the
+    sampler's thread: what arrived up to ``PAIR_AFTER_S`` ago, so a reference a little behind its truth is in."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self._truth: list[tuple[float, float, int, list[float], float]] = []  #: t, stamp, inc, r_g, |v_b|
+        self._refs: list[tuple[float, list[float]]] = []  #: t_plant, r_dg
+        self._first: dict[int, float] = {}
+        self.minutes: dict[int, dict] = {}  #: minute -> {"e", "e_z", "v", "n"}
+        self.errors: list[float] = []  #: every error of the steady window [m]
+        self.errors_z: list[float] = []
+
+    def truth(self, t: float, m) -> None:
+        with self.lock:
+            self._truth.append((t, m.stamp, m.inc, m.r_g.tolist(), float(np.hypot(*m.v_b))))
+
+    def ref(self, m) -> None:
+        with self.lock:
+            self._refs.append((m.t_plant, m.r_dg.tolist()))
+
+    def pair(self, until: float, warmup_s: float) -> None:
+        """Pair the truth received up to ``until`` [s of the run]; keep the references a later truth may need."""
+        with self.lock:
+            k = next((i for i, r in enumerate(self._truth) if r[0] > until), len(self._truth))
+            done, self._truth = self._truth[:k], self._truth[k:]
+            refs = list(self._refs)
+        if not done:
+            return
+        speed = {r[0]: r[4] for r in done}
+        for smp in ex.pair([r[:4] for r in done], refs, self._first):
+            if smp.t < warmup_s:
+                continue
+            mk = self.minutes.setdefault(int(smp.t // 60.0), {"e": 0.0, "e_z": 0.0, "v": 0.0, "n": 0})
+            mk["e"], mk["e_z"] = max(mk["e"], smp.e), max(mk["e_z"], smp.e_z)
+            mk["v"], mk["n"] = max(mk["v"], speed[smp.t]), mk["n"] + 1
+            self.errors.append(smp.e)
+            self.errors_z.append(smp.e_z)
+        last = done[-1][1]
+        with self.lock:  # the newest reference before the last truth paired stays: the next truth may pair with it
+            keep = next((i for i in range(len(self._refs) - 1, -1, -1) if self._refs[i][0] <= last), 0)
+            self._refs = self._refs[keep:]
 
 
 # ---------------------------------------------------------------- the run

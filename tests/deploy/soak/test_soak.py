@@ -20,6 +20,7 @@ import subprocess
 import tomllib
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from common.bus import InMemoryBus, Link
@@ -29,12 +30,13 @@ from common.scenario import load
 from common.stats import EDGES, Histogram
 from deploy.cli.exits import NOT_CHECKED
 from deploy.factory import make_node
+from deploy.report.excursion import DZ, bound
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
 from deploy.soak.analysis import analyse, table, window_hist
 from deploy.soak.checks import RSS_GROWTH_MAX_MB
 from deploy.soak.progress import Progress
-from deploy.soak.runner import SoakOptions, scenario_file, toml_dumps
+from deploy.soak.runner import ExcursionMeter, SoakOptions, scenario_file, toml_dumps
 
 #: tasks every soak must report on (node/task); loop_latency is the plant's arm-plant histogram
 TASKS = ("plant/step", "plant/odom", "plant/scan", "plant/truth", "plant/joint_torque", "arm/cart", "arm/pid",
@@ -153,12 +155,40 @@ def _analyse(w):
     return rep
 
 
-def _progressing(w, span_s: float = 40.0):
-    """Give the fake watcher a gripper reference that advances (the progress check needs 30 s of it)."""
+def _progressing(w, span_s: float = 40.0, fling_at: float | None = None):
+    """Give the fake watcher a gripper reference that advances (the progress check needs 30 s of it), and the
+    excursion meter ground truth and references at 65 Hz over ``span_s``: the gripper 5 mm off its reference (z 1 mm),
+    and, from ``fling_at`` [s] for 0.3 s, 0.5 m off it, 0.3 m of that in z."""
     w.progress = Progress(arc_length=4.0, repeat=True)
     for k in range(int(span_s) + 1):
         w.progress.add(float(k), (0.01 * k) % 1.0, 0.01)
+    w.excursion = m = ExcursionMeter()
+    for k in range(int(span_s * 65)):
+        t = k / 65.0
+        rdg = np.array([0.1 * t, 0.0, 0.5])
+        off = [0.4, 0.0, 0.3] if fling_at is not None and fling_at <= t < fling_at + 0.3 else [0.005, 0.0, 0.001]
+        m.ref(SimpleNamespace(t_plant=100.0 + t - 0.002, r_dg=rdg))
+        m.truth(t, SimpleNamespace(stamp=100.0 + t, inc=1, r_g=rdg + off, v_b=np.array([0.1, 0.0])))
+        if k % 65 == 0:
+            m.pair(t - 0.5, w.warmup_s)  # as the sampler does, once a second
+    m.pair(span_s, w.warmup_s)
     return w
+
+
+def test_the_soak_reports_the_excursion_every_minute_and_fails_the_minute_beyond_its_bound():
+    rep = _analyse(_progressing(_watcher(missed=0, rss_end=101.0), span_s=130.0, fling_at=70.0))
+    exc = rep["excursion"]
+    assert [r["minute"] for r in exc["minutes"]] == [0, 1, 2]
+    assert exc["steady"] == pytest.approx(0.0051, abs=1e-4)  # the median: the fling does not raise its own bound
+    m0, m1, m2 = exc["minutes"]
+    assert m0["passed"] and m2["passed"] and not m1["passed"]
+    assert m0["e"] == pytest.approx(0.0051, abs=1e-4)
+    assert m1["e"] == pytest.approx(0.5) and m1["e_z"] == pytest.approx(0.3)
+    prm = resolve("loop").params  # the base's speed of the minute (0.1 m/s) in the bound, the window's steady error
+    assert m1["bound"] == pytest.approx(bound(prm, exc["steady"], exc["steady_z"], 0.1).total)
+    assert m1["bound_z"] == pytest.approx(exc["steady_z"] + DZ)
+    assert rep["checks"]["excursion"]["passed"] is False and "minute 1: 0.500 m" in rep["checks"]["excursion"]["detail"]
+    assert rep["passed"] is False and "1: 0.500 z 0.300" in table(rep)
 
 
 def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
@@ -176,9 +206,9 @@ def test_analysis_passes_a_clean_run_and_fails_loss_and_rss_growth():
 
 def test_a_clean_run_whose_progress_was_not_checked_is_not_a_pass():
     rep = _analyse(_watcher(missed=0, rss_end=101.0))  # no gripper reference watched: progress not checked
-    assert rep["checks"]["progress"]["passed"] is None and rep["not_checked"] == ["progress"]
+    assert rep["checks"]["progress"]["passed"] is None and rep["not_checked"] == ["progress", "excursion"]
     assert rep["passed"] is None
-    assert "soak NOT PASSED: no check failed, but not checked: progress" in table(rep)
+    assert "soak NOT PASSED: no check failed, but not checked: progress, excursion" in table(rep)
     assert "soak PASSED" not in table(rep)
 
 
@@ -246,8 +276,12 @@ def test_short_soak_runs_every_process_to_the_end_with_statistics_and_bounded_lo
     assert progress["passed"] is None and "not checked" in progress["detail"], progress
     rtr = rep["real_time_ratio"]
     starved = rtr is None or rtr < REAL_TIME_MIN
-    print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}")
-    assert failed <= ({"health"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
+    print(f"soak: exit {p.returncode}, failed checks {sorted(failed) or 'none'}, real-time ratio {rtr}, "
+          f"excursion {rep['checks']['excursion']['detail']}")
+    assert rep["excursion"]["minutes"], rep["checks"]["excursion"]  # measured, every minute of the window
+    # a starved plant catches up in bursts: the gripper's excursion then is the plant's defect (docs/reliability.md,
+    # finding 17), reported by this check; with the plant keeping real time it must hold
+    assert failed <= ({"health", "excursion"} if starved else set()), {k: rep["checks"][k]["detail"] for k in failed}
     assert p.returncode == (1 if failed else NOT_CHECKED), p.stderr[-3000:]  # progress not checked: no pass
     if "health" in failed:  # late, never missing
         assert {"plant", "arm", "base"} <= set(rep["counters"]), rep["checks"]["health"]
