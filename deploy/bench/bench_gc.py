@@ -3,7 +3,7 @@
 
 Two 1 kHz loops, each in a child process of its own, one after the other in the same run:
 
-- **floor**: the bare loop of :mod:`deploy.bench.bench_loop` (run_wall's timing code, an empty body, the
+- **floor**: the bare loop of :mod:`deploy.run.floors` (run_wall's timing code, an empty body, the
   collector frozen and off);
 - **node**: a :class:`~common.node.Node` run by :func:`~common.node.run_wall` as the plant, arm and base are
   (``gc_in_slack``: the start-up heap frozen, :class:`~common.node.SlackCollector` collecting every
@@ -33,7 +33,7 @@ from common.clock import WallClock
 from common.messages import JointState, encode
 from common.node import Node, run_wall
 from common.stats import TaskStats
-from deploy.bench.bench_loop import WARMUP_S, run_loop
+from deploy.run.floors import WARMUP_S, run_loop
 
 
 class _Cycle:

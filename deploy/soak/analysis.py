@@ -13,8 +13,8 @@ from bisect import bisect_left
 
 from common.stats import EDGES, Histogram
 from common.topics import in_use
-from deploy.bench.bench_loop import merge
 from deploy.report import excursion as ex
+from deploy.run.floors import merge
 from deploy.soak.checks import (
     CHECKS,
     HEALTH_GAP_MAX_S,

@@ -2,7 +2,7 @@
 
 One soak, in this order, all in one invocation on one machine:
 
-1. the floors (:mod:`deploy.bench.bench_loop`): a bare 1 kHz loop with the product's timing code, and a bare
+1. the floors (:mod:`deploy.run.floors`): a bare 1 kHz loop with the product's timing code, and a bare
    zenoh-python ping-pong between two processes with the product's Zenoh configuration, ``floor_s`` each;
 2. the system, started and stopped by the launcher of ``remanip run`` (:class:`deploy.run.launcher.Launcher`:
    the real ``remanip plant|arm|base`` processes over Zenoh) on a scenario that repeats (``loop``: a circle)
@@ -268,7 +268,7 @@ class ExcursionMeter:
 
 def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     """Floors, the system, floors; returns the report (:func:`analyse`), with ``report["passed"]``."""
-    from deploy.bench import bench_loop
+    from deploy.run import floors as fl
     from deploy.run.launcher import Launcher, RunOptions
     from deploy.run.process import TUNING_ENV
     from deploy.run.topology import accepts
@@ -292,9 +292,9 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
         if not opts.floors:
             return
         echo(f"soak: floors {side} the run ({fs:g} s bare 1 kHz loop, {fs:g} s zenoh ping-pong)")
-        floors["loop"].append(bench_loop.run_loop(fs, spin, opts.rt))
-        floors["pingpong"].append(bench_loop.run_pingpong(fs, opts.lowlatency, spin_s=spin, rt=opts.rt,
-                                                          overrides=(opts.tune or {}).get("zenoh")))
+        floors["loop"].append(fl.run_loop(fs, spin, opts.rt))
+        floors["pingpong"].append(fl.run_pingpong(fs, opts.lowlatency, spin_s=spin, rt=opts.rt,
+                                                  overrides=(opts.tune or {}).get("zenoh")))
 
     run_floors("before")
     old_env = os.environ.get(TUNING_ENV)

@@ -1,4 +1,4 @@
-"""The soak's ping-pong floor (deploy/bench/bench_loop.py): two real processes over a real Zenoh mesh. A pair
+"""The soak's ping-pong floor (deploy/run/floors.py): two real processes over a real Zenoh mesh. A pair
 that cannot run (here: its ports taken since they were chosen) is tried again on fresh ports, and says why; one
 that keeps failing raises with every try's reason."""
 
@@ -9,7 +9,7 @@ import socket
 import pytest
 
 from common.zenoh_config import LOOPBACK, free_port
-from deploy.bench import bench_loop
+from deploy.run import floors
 
 pytestmark = pytest.mark.integration
 
@@ -29,7 +29,7 @@ def test_a_pair_whose_ports_were_taken_is_tried_again_on_fresh_ones_and_says_why
     port = free_port(span=2)
     held = _hold(port, 2)
     try:
-        res = bench_loop.run_pingpong(1.0, port=port)
+        res = floors.run_pingpong(1.0, port=port)
     finally:
         for s in held:
             s.close()
@@ -44,9 +44,9 @@ def test_a_floor_that_keeps_failing_raises_with_every_reason(monkeypatch):
     held = _hold(port, 2)
     monkeypatch.setattr("common.zenoh_config.free_port", lambda host=LOOPBACK, span=1: port)  # every try: taken
     try:
-        with pytest.raises(RuntimeError, match=f"failed {bench_loop.PINGPONG_TRIES} times") as e:
-            bench_loop.run_pingpong(1.0, port=port)
+        with pytest.raises(RuntimeError, match=f"failed {floors.PINGPONG_TRIES} times") as e:
+            floors.run_pingpong(1.0, port=port)
     finally:
         for s in held:
             s.close()
-    assert str(e.value).count("Address already in use") >= bench_loop.PINGPONG_TRIES
+    assert str(e.value).count("Address already in use") >= floors.PINGPONG_TRIES
