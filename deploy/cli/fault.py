@@ -37,17 +37,19 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
 
     @group.command("list")
     def list_faults(long: bool = typer.Option(False, "--long", help="Include the long variants.")) -> None:
-        """The faults, their layout (mesh, tcp, udp) and the safe behaviour expected of each."""
+        """The faults, their layout (mesh, tcp, udp, secure) and the safe behaviour expected of each."""
         from deploy.faults.runner import select
 
         for f in select(long=long):
-            typer.echo(f"{f.name:30s} {f.layout:4s} {'(long) ' if f.long else ''}{f.expected}")
+            typer.echo(f"{f.name:30s} {f.layout:6s} {'(long) ' if f.long else ''}{f.expected}")
 
     @group.command("run")
     def run(
         names: list[str] | None = typer.Argument(None, help="Faults to run (default: all but the long ones); "
                                                  "see `remanip fault list`."),
-        layout: str | None = typer.Option(None, "--layout", help="Only the faults of this layout: mesh, tcp, udp."),
+        layout: str | None = typer.Option(
+            None, "--layout", help="Only the faults of this layout: mesh (loopback mesh), tcp (two hosts in network "
+            "namespaces), udp (the same, a UDP link), secure (the secured profile: TLS, access control)."),
         long: bool = typer.Option(False, "--long", help="Include the long variants."),
         scenario: Path | None = typer.Option(None, "--scenario", "-s", help="Scenario TOML (default: the fault "
                                              "suite's own, deploy/faults/registry.py)."),

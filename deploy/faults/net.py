@@ -170,7 +170,10 @@ def loss_long(T: Trial) -> None:
     _loss(T, 0.3, 30.0)
 
 
-# the plant's stalls of the mesh, with the plant and the arm on the rt host's router (long: run them by name or --long)
+# the plant's stalls of the mesh, with the plant and the arm on the rt host's router, and in the secured profile
+# (every link TLS through its router): long variants, run by name or with --long
 for _s in PLANT_STALLS:
     fault(f"SIGSTOP plant {_s:g} s (two hosts)", "tcp", plant_stall(_s), long=True)(
+        lambda T, s=_s: freeze_plant(T, s))
+    fault(f"SIGSTOP plant {_s:g} s (secured)", "secure", plant_stall(_s), long=True)(
         lambda T, s=_s: freeze_plant(T, s))

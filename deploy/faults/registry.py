@@ -33,7 +33,7 @@ from pathlib import Path
 
 from deploy.faults.check import Trial
 
-LAYOUTS = ("mesh", "tcp", "udp")
+LAYOUTS = ("mesh", "tcp", "udp", "secure")
 
 #: the fault suite's scenario: a 10 m line past three small obstacles near the base's track, a brisk
 #: reference (the base moves at 0.07 to 0.1 m/s most of the way), about 130 s to complete

@@ -114,7 +114,7 @@ def run_faults(faults: list[Fault], workdir: Path | None = None, scenario: Path 
         group = [f for f in faults if f.layout == layout]
         if not group:
             continue
-        why = netns.unavailable() if layout != "mesh" else None
+        why = netns.unavailable() if layout in ("tcp", "udp") else None
         if why:
             rows += [Row(f.name, f.expected, f"skipped: {why}", ok=False, skipped=why, excursion="skipped")
                      for f in group]

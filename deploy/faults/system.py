@@ -1,18 +1,21 @@
 """The real distributed system under fault: processes, probes, and (two hosts) namespaces and relay.
 
-:class:`System` starts the same processes ``remanip run`` starts (``remanip plant|arm|base|telemetry|router``,
-each in its own session and process group, ``--parent-pid`` so none outlives the tool) in one of three
-layouts, on random ports:
+:class:`System` starts the processes ``remanip run`` starts, from its topology (:class:`deploy.run.topology.Topology`:
+``remanip plant|arm|base|telemetry|router``, each in its own session and process group, ``--parent-pid`` so none
+outlives the tool), in one of four layouts, on random ports:
 
-- ``mesh``: the default loopback mesh of peers (DESIGN.md, "Zenoh deployment"); one probe.
+- ``mesh``: the default loopback mesh of peers (docs/design.md, "Zenoh deployment"); one probe.
 - ``tcp``: the two-host profile (``deploy/run/zenoh/two_host/``) with each host a network namespace
   (``deploy.netsim.netns``): rt = router_rt, plant, arm; linux = router_linux, base, telemetry. router_linux
   reaches router_rt through the TCP relay (``deploy.netsim.relay``) on the linux host; one probe per host.
 - ``udp``: the same, the routers linked by a UDP Zenoh endpoint through the relay (datagram loss).
+- ``secure``: the secured profile of ``remanip run --secure`` (docs/security.md: one router, mutual TLS, access
+  control), certificates made in the work directory; one probe, joined as the launcher's subject, which reads
+  everything and may publish nothing: only faults made by signals run here (no injection, no reach test).
 
 Unlike the launcher, the system does not stop when a process dies: the fault tool kills, freezes
 (SIGSTOP), thaws (SIGCONT) and restarts processes by name, sets the link down (a partition) and
-shapes the relay. :meth:`System.close` stops everything in stages (controllers, plant, telemetry,
+shapes the relay. :meth:`System.close` stops everything in the topology's stages (controllers, plant, telemetry,
 routers; SIGTERM then SIGKILL), then the relay, the probes and the namespaces; it runs on exit from
 ``with`` whatever happened, and at interpreter exit.
 """
@@ -28,19 +31,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 from common.bus import STREAM_DROPS
-from common.topics import HOST
-from common.zenoh_config import free_port, tcp
+from common.zenoh_config import free_port
 from deploy.faults.check import RECEIVERS
 from deploy.faults.timeline import Probe
 from deploy.netsim.netns import RT_ADDR, TwoHosts
 from deploy.netsim.relay import RelayProcess
 from deploy.run.child import Supervised, stop_stage
-from deploy.run.topology import CLI, RT_PRIORITY
+from deploy.run.options import RunOptions
+from deploy.run.topology import HOST_OF, NODES, Spec, Topology, two_host
 
-KINDS = ("mesh", "tcp", "udp")
-NODES = ("plant", "arm", "base")
-HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux"}  #: the two-host profile (common.topics.HOST)
-STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "router_rt": 3, "router_linux": 3}
+KINDS = ("mesh", "tcp", "udp", "secure")
 STOP_TIMEOUT_S = 5.0
 #: SCHED_FIFO priority of the relay (it stands for the network): above the base (40), below the 1 kHz loops (50)
 RELAY_PRIORITY = 45
@@ -54,12 +54,12 @@ REACH_WAIT_S = 6.0  #: [s] for the copies to show in every receiver's health (1 
 LINK_ATTEMPTS = 3  #: probe starts at the most before the system counts as not started
 
 class Proc(Supervised):
-    """One process of the system (:class:`deploy.run.child.Supervised`): name, host, argv (with its namespace
-    prefix), log file."""
+    """One process of the system (:class:`deploy.run.child.Supervised`): its topology's :class:`Spec`, host, argv
+    (with its namespace prefix), log file."""
 
-    def __init__(self, name: str, host: str, argv: list[str], log: Path) -> None:
-        super().__init__(name, argv, log)
-        self.host = host
+    def __init__(self, spec: Spec, host: str, argv: list[str], log: Path) -> None:
+        super().__init__(spec.name, argv, log)
+        self.spec, self.host = spec, host
 
 
 class System:
@@ -84,57 +84,63 @@ class System:
         self.net: TwoHosts | None = None
         self.relay: RelayProcess | None = None
         self.recordings: list[Path] = []
-        self._bus_args: dict[str, list[str]] = {}
+        self.topo: Topology | None = None
         self._logs: list = []
         self._closed = False
 
     # ---------------------------------------------------------------- layout
     def host(self, name: str) -> str:
-        return "local" if self.kind == "mesh" else HOST_OF[name]
+        return HOST_OF[name] if self.kind in ("tcp", "udp") else "local"
 
     def _prefix(self, host: str) -> list[str]:
         return [] if self.net is None else self.net.argv(host, [])
 
-    def _add(self, name: str, argv: list[str]) -> Proc:
-        host = self.host(name)
-        p = Proc(name, host, self._prefix(host) + argv, self.workdir / f"{name}.log")
-        self.procs[name] = p
+    def _add(self, spec: Spec) -> Proc:
+        host = self.host(spec.name)
+        p = Proc(spec, host, self._argv(spec), self.workdir / f"{spec.name}.log")
+        self.procs[spec.name] = p
         return p
 
     def members(self) -> list[str]:
         return [*NODES, *(["telemetry"] if self.telemetry else [])]
 
-    def _node_argv(self, name: str, wait: bool = True) -> list[str]:
-        common = ["--scenario", str(self.scenario), "--robot", self.robot, *self._bus_args[self.host(name)]]
-        if name == "telemetry":
+    def _argv(self, spec: Spec, wait: bool = True) -> list[str]:
+        """The topology's argv of ``spec`` in its host's namespace; the telemetry bridge records each start in a file
+        of its own; ``wait=False`` (a restart): no waiting for the others."""
+        argv = list(spec.argv)
+        if spec.name == "telemetry":
             rrd = self.workdir / f"telemetry-{len(self.recordings) + 1}.rrd"
             self.recordings.append(rrd)
-            return CLI + ["telemetry", *common, "--save", str(rrd)]
-        rt = ["--rt", "--rt-priority", str(RT_PRIORITY[name])] if self.rt and name in RT_PRIORITY else []
-        return CLI + [name, *common, *rt, *(["--wait-for", ",".join(self.members())] if wait else [])]
+            argv[argv.index("--save") + 1] = str(rrd)
+        if not wait and "--wait-for" in argv:
+            i = argv.index("--wait-for")
+            del argv[i:i + 2]
+        return self._prefix(self.host(spec.name)) + argv
 
     def _layout(self) -> None:
+        """The topology of ``remanip run`` for this kind (:class:`Topology`); two hosts: in network namespaces,
+        router_rt's link on the rt host's address, router_linux reaching it through the relay on its own host."""
+        opts = RunOptions(scenario_arg=str(self.scenario), robot=self.robot, rt=self.rt,
+                          record=self.workdir if self.telemetry else None)
         if self.kind == "mesh":
-            port = free_port(span=4)
-            self.ports = {"mesh": port}
-            self._bus_args = {"local": ["--port", str(port)]}
-            return
-        self.net = TwoHosts().create()
-        p_rt, p_link, p_lx, p_relay = (free_port() for _ in range(4))
-        self.ports = {"rt router": p_rt, "inter-host link": p_link, "linux router": p_lx, "relay": p_relay}
-        proto = "udp" if self.kind == "udp" else "tcp"
-        link = f"{proto}/{RT_ADDR}:{p_link}"
-        relayed = f"{proto}/127.0.0.1:{p_relay}"
-        fwd = [(f"127.0.0.1:{p_relay}", f"{RT_ADDR}:{p_link}")]
-        self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
-                                  prefix=self._prefix("linux"), log=self._log("relay.log"),
-                                  rt_priority=RELAY_PRIORITY if self.rt else 0)
-        self._add("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", tcp("127.0.0.1", p_rt),
-                                      "--listen", link])
-        self._add("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen",
-                                         tcp("127.0.0.1", p_lx), "--connect", relayed])
-        self._bus_args = {h: ["--zenoh", "two_host/node", "--connect", tcp("127.0.0.1", p)]
-                          for h, p in (("rt", p_rt), ("linux", p_lx))}
+            self.topo = Topology.make(opts)
+        elif self.kind == "secure":
+            opts.secure = self.workdir / "pki"
+            self.topo = Topology.make(opts)
+        else:
+            self.net = TwoHosts().create()
+            # each namespace has its own ports: rt router, the link (on RT_ADDR), linux router, relay (linux host)
+            opts.port = port = free_port(span=4)
+            proto = "udp" if self.kind == "udp" else "tcp"
+            self.topo = two_host(opts, link=f"{proto}/{RT_ADDR}:{port + 1}", via=f"{proto}/127.0.0.1:{port + 3}")
+            self.topo.ports["relay"] = port + 3
+            fwd = [(f"127.0.0.1:{port + 3}", f"{RT_ADDR}:{port + 1}")]
+            self.relay = RelayProcess(tcp=fwd if proto == "tcp" else [], udp=fwd if proto == "udp" else [],
+                                      prefix=self._prefix("linux"), log=self._log("relay.log"),
+                                      rt_priority=RELAY_PRIORITY if self.rt else 0)
+        self.ports = self.topo.ports
+        for spec in self.topo.specs:
+            self._add(spec)
 
     # ---------------------------------------------------------------- life cycle
     def start(self, timeout: float = 90.0) -> System:
@@ -152,13 +158,13 @@ class System:
     def _start(self, timeout: float) -> None:
         self._layout()
         deadline = time.monotonic() + timeout
-        for r in [p for n, p in self.procs.items() if n.startswith("router")]:
+        for r in [p for p in self.procs.values() if p.spec.role == "router"]:
             r.start()
             self._wait(lambda r=r: "routing (zid" in r.text(), deadline, f"{r.name} routing")
-        for host in self._bus_args:
+        for host in self.topo.host_bus:
             self.probes[host] = self._probe(host)
         for name in self.members():
-            self._add(name, self._node_argv(name)).start()
+            self.procs[name].start()
         self._wait(lambda: all(self.alive(n) for n in self.members()), deadline, "every node alive")
         self._wait(lambda: self.truth_probe.timeline.last("truth") is not None, deadline, "ground truth")
         self._wait_links(deadline)
@@ -184,7 +190,7 @@ class System:
             while missing and time.monotonic() < end:
                 time.sleep(0.1)
                 missing = self._unlinked(t_try)
-            if not missing:
+            if not missing and self.kind != "secure":  # there the probe may not publish: it observes only
                 missing = self._unreached()
             if not missing:
                 return
@@ -234,7 +240,7 @@ class System:
 
     def _probe(self, host: str) -> Probe:
         rt = ["--rt-priority", str(PROBE_PRIORITY)] if self.rt else []
-        return Probe(host, [*self._bus_args[host], "--robot", self.robot, *rt], prefix=self._prefix(host),
+        return Probe(host, [*self.topo.host_bus[host].argv(), *rt], prefix=self._prefix(host),
                      log=self._log(f"probe-{host}.log"))
 
     def _log(self, name: str):
@@ -258,8 +264,8 @@ class System:
         self._closed = True
         for p in self.procs.values():
             p.signal(signal.SIGCONT)  # a frozen process cannot handle SIGTERM
-        for stage in sorted(set(STAGE.values())):
-            stop_stage([p for n, p in self.procs.items() if STAGE[n] == stage], STOP_TIMEOUT_S)
+        for stage in sorted({p.spec.stage for p in self.procs.values()}):
+            stop_stage([p for p in self.procs.values() if p.spec.stage == stage], STOP_TIMEOUT_S)
         for p in self.procs.values():
             for po in p.history:
                 if po.poll() is None:
@@ -332,7 +338,7 @@ class System:
         if p.running():
             raise RuntimeError(f"{name} is still running")
         if name in self.members():  # no waiting for the others; the bridge starts a new recording (the old one stays)
-            p.argv = self._prefix(p.host) + self._node_argv(name, wait=False)
+            p.argv = self._argv(p.spec, wait=False)
         t = time.monotonic()
         p.start()
         return t

@@ -34,7 +34,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from common.topics import hosted
+from common.topics import HOST, hosted
 from common.zenoh_config import free_port, tcp
 from deploy.run.child import Supervised
 from deploy.run.options import RunOptions
@@ -42,6 +42,7 @@ from deploy.run.process import BusOptions
 
 NODES = ("plant", "arm", "base")
 RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (common.topics.HOST)
+HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux"}  #: every process of the two-host profile: its host
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
@@ -79,12 +80,14 @@ class Topology:
     kind: str
     ports: dict[str, int] = field(default_factory=dict)
     attach_bus: BusOptions | None = None  #: a second telemetry bridge's bus, where it is not the launcher's
+    #: the bus of an observer joining on each host ("local" on one host; "rt", "linux" in the two-host profile)
+    host_bus: dict[str, BusOptions] = field(default_factory=dict)
 
     @classmethod
     def make(cls, opts: RunOptions) -> Topology:
         if opts.secure is not None:
             return _secure_two_host(opts) if opts.two_host else _secure(opts)
-        return _two_host(opts) if opts.two_host else _mesh(opts)
+        return two_host(opts) if opts.two_host else _mesh(opts)
 
     def describe(self) -> str:
         ports = ", ".join(f"{k} {v}" for k, v in self.ports.items())
@@ -167,12 +170,16 @@ def _mesh(opts: RunOptions) -> Topology:
     bus = BusOptions(robot=opts.robot, port=port, lowlatency=opts.lowlatency)
     specs = _children(opts, {n: bus for n in (*NODES, "telemetry")})
     return Topology(specs, bus, "loopback mesh", {"plant": port, "arm": port + 1, "base": port + 2,
-                                                   "telemetry": port + 3})
+                                                   "telemetry": port + 3}, host_bus={"local": bus})
 
 
-def _two_host(opts: RunOptions) -> Topology:
+def two_host(opts: RunOptions, link: str | None = None, via: str | None = None) -> Topology:
+    """The two-host profile: router_rt listens on ``<port>`` for its host and on ``link`` for the inter-host link
+    (default ``tcp/127.0.0.1:<port + 1>``), router_linux on ``<port> + 2`` for its host, connecting to ``via``
+    (default: ``link``; the fault tool's relay in between, deploy/faults/system.py)."""
     port = opts.port if opts.port else free_port(span=3)
-    rt_local, link, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 1), tcp("127.0.0.1", port + 2)
+    rt_local, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 2)
+    link = link or tcp("127.0.0.1", port + 1)
 
     def client(ep: str) -> BusOptions:
         return BusOptions(robot=opts.robot, profile="two_host/node", connect=(ep,), lowlatency=opts.lowlatency)
@@ -184,10 +191,11 @@ def _two_host(opts: RunOptions) -> Topology:
         Spec("router_rt", CLI + ["router", "--profile", "two_host/router_rt", "--listen", rt_local, "--listen", link,
                                  *low], "router", ROUTER_STAGE, ready_port=port),
         Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
-                                    "--connect", link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
+                                    "--connect", via or link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
     ]
     return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
-                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
+                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2},
+                    host_bus={"rt": client(rt_local), "linux": client(linux_local)})
 
 
 def _secure(opts: RunOptions) -> Topology:
@@ -208,7 +216,7 @@ def _secure(opts: RunOptions) -> Topology:
                   "router", ROUTER_STAGE, ready_port=port)
     return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
                     client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
-                    attach_bus=client("telemetry"))
+                    attach_bus=client("telemetry"), host_bus={"local": client(secure.LAUNCHER)})
 
 
 def _secure_two_host(opts: RunOptions) -> Topology:

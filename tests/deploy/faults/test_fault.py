@@ -57,7 +57,7 @@ class Systems:
         self.close()
         if layout in self.failed:
             pytest.fail(f"the {layout} system did not start: {self.failed[layout]}")
-        if layout != "mesh":
+        if layout in ("tcp", "udp"):
             why = netns.unavailable()
             if why:
                 pytest.skip(f"two-host faults need network namespaces: {why}")
@@ -90,16 +90,18 @@ def _params(layout: str) -> list:
             for f in FAULTS.values() if f.layout == layout]
 
 
-def _check(S: System, name: str, config: pytest.Config) -> None:
+def _check(systems: Systems, name: str, config: pytest.Config) -> None:
     f = FAULTS[name]
-    if f.long and not _long(config):
+    if f.long and not _long(config):  # before a system of its layout is started for it
         pytest.skip("long variant: run with --runslow or REMANIP_LONG=1")
+    S = systems.get(f.layout)
     row = run_one(S, f, Deadlines.of(load(S.scenario)))
     ROWS.append(row)
     assert all(p.running() for p in S.procs.values()), "the runner did not leave the system running"
     if f.known and not row.ok:
         pytest.xfail(f"known defect (reported): {f.known}; {'; '.join(row.problems[:-1])}")
     assert row.ok, f"{name}: {'; '.join(row.problems)}\n  observed: {row.observed}\n  logs: {S.workdir}\n{_tails(S)}"
+    assert row.status == "holds", f"{name}: not checked: {'; '.join(row.unchecked)} (excursion {row.excursion})"
 
 
 def _tails(S: System, n: int = 12) -> str:
@@ -114,7 +116,7 @@ def _tails(S: System, n: int = 12) -> str:
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("mesh"))
 def test_mesh_fault(systems, name, request):
-    _check(systems.get("mesh"), name, request.config)
+    _check(systems, name, request.config)
 
 
 @pytest.mark.timeout(120)
@@ -136,13 +138,19 @@ def test_mesh_recording_shows_no_contact(systems):
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("tcp"))
 def test_two_host_fault(systems, name, request):
-    _check(systems.get("tcp"), name, request.config)
+    _check(systems, name, request.config)
 
 
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize("name", _params("udp"))
 def test_lossy_link_fault(systems, name, request):
-    _check(systems.get("udp"), name, request.config)
+    _check(systems, name, request.config)
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.parametrize("name", _params("secure"))
+def test_secured_fault(systems, name, request):
+    _check(systems, name, request.config)
 
 
 @pytest.mark.timeout(120)

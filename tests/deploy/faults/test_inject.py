@@ -173,11 +173,12 @@ def test_the_catalogue_covers_every_layout_and_selection_names_the_unknown():
 
 
 def test_the_matrix_is_one_markdown_row_per_fault_with_failures_spelled_out():
-    rows = [Row("a | b", "x", "seen", "brake 0.06 s", "yes, 1.0 s"),
+    rows = [Row("a | b", "x", "seen", "brake 0.06 s", "yes, 1.0 s", excursion="0.012 m (z 0.003 m); bound 0.2 m"),
             Row("c", "y", "seen", ok=False, problems=["late", "no rest"])]
     lines = matrix(rows).splitlines()
-    assert lines[0].startswith("| fault | expected | observed | time to safe state | recovered | holds |")
-    assert len(lines) == 4 and "a \\| b" in lines[2] and lines[2].endswith("| yes |")
+    assert lines[0].startswith("| fault | expected | observed | time to safe state | recovered | gripper excursion "
+                               "(bound) | holds |")
+    assert len(lines) == 4 and "a \\| b" in lines[2] and lines[2].endswith("| 0.012 m (z 0.003 m); bound 0.2 m | yes |")
     assert "**NO**: late; no rest" in lines[3]
 
 
@@ -198,16 +199,19 @@ def test_a_skipped_layout_is_reported_as_skipped_never_as_holding(monkeypatch, t
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and "| fault |" not in ln]
     assert len(rows) == n > 0
     assert all(ln.endswith("| skipped |") and "no network namespaces (test)" in ln for ln in rows), rows
-    assert f"0 hold, 0 fail, {n} skipped" in res.stdout
+    assert f"0 hold, 0 fail, 0 not checked, {n} skipped" in res.stdout
     assert "rows hold" not in res.stdout
-    assert f"0 hold, 0 fail, {n} skipped" in (tmp_path / "m.md").read_text()
+    assert f"0 hold, 0 fail, 0 not checked, {n} skipped" in (tmp_path / "m.md").read_text()
 
 
 def test_the_summary_counts_holding_failing_and_skipped_rows_apart():
     from deploy.faults.runner import summary
 
     rows = [Row("a", "x"), Row("b", "y", ok=False, problems=["late"]),
-            Row("c", "z", ok=False, problems=["known defect: d"]), Row("d", "w", ok=False, skipped="no root")]
-    assert [r.status for r in rows] == ["holds", "fails", "fails", "skipped"]
-    assert summary(rows) == "1 hold, 2 fail, 1 skipped; NOT holding: b, c (known defect)"
-    assert matrix(rows).splitlines()[-1].endswith("| skipped |")
+            Row("c", "z", ok=False, problems=["known defect: d"]), Row("d", "w", ok=False, skipped="no root"),
+            Row("e", "v", unchecked=["excursion: no ground truth"])]
+    assert [r.status for r in rows] == ["holds", "fails", "fails", "skipped", "not checked"]
+    assert summary(rows) == ("1 hold, 2 fail, 1 not checked, 1 skipped; NOT holding: b, c (known defect); "
+                             "not checked: e")
+    assert matrix(rows).splitlines()[-2].endswith("| skipped |")
+    assert matrix(rows).splitlines()[-1].endswith("| not checked: excursion: no ground truth |")
