@@ -1,5 +1,6 @@
 """The fault catalogue of the two-host profile in network namespaces: partitions, delay and jitter, stalls,
-router crashes (``tcp`` layout) and datagram loss (``udp`` layout); registered in :data:`deploy.faults.registry.FAULTS`.
+router crashes (``tcp`` layout) and datagram loss (``udp`` layout), and the plant's stalls of the mesh in the two-host
+and the secured profile (``tcp``, ``secure``: long variants); registered in :data:`deploy.faults.registry.FAULTS`.
 
 The rt host (router_rt, plant, arm) keeps its ground truth observable throughout (its own probe); the
 linux host (router_linux, base, telemetry) is seen by a second probe, so the base's own commands are

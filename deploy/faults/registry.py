@@ -10,12 +10,15 @@ The expectations:
 - every node: bad input is a counted drop with a rate-limited warning naming topic and reason,
   never a crash; valid input is not lost.
 
-And, after every fault, from ground truth: no contact with an obstacle, and the base never moves on
-a base command older than the plant's timeout plus the time to decelerate ("never blind").
+And, after every fault, from ground truth: no contact with an obstacle, the base never moves on
+a base command older than the plant's timeout plus the time to decelerate ("never blind"), and the true gripper stays
+within its excursion bound of the arm's reference (deploy/report/excursion.py) from 1 s before the fault to 2 s after
+the recovery.
 
 The catalogue registers itself here: :mod:`deploy.faults.mesh` (loopback mesh: bad input, duplicates, stamps,
 out-of-range values, stale odometry, SIGSTOP and kill -9 of every process) and :mod:`deploy.faults.net` (two hosts
-in network namespaces: partitions, delay and jitter, stalls, router crashes; loss over UDP). The runner
+in network namespaces: partitions, delay and jitter, stalls, router crashes; loss over UDP; and the plant's stalls
+there and in the secured profile). Every row also judges the gripper's excursion (:meth:`Trial.excursion`). The runner
 (:mod:`deploy.faults.runner`) imports the catalogue and runs it; this module imports none of it.
 
 The workload (:data:`SCENARIO_TOML`): a 10 m line past three small obstacles with a brisk reference, so the
