@@ -15,7 +15,7 @@ def signalled(T: Trial, name: str, on: int, seconds: float, off: int | None = No
     returns the two times."""
     t0 = T.mark(T.sys.signal(name, on))
     time.sleep(seconds)
-    return t0, T.sys.signal(name, on if off is None else off)
+    return t0, T.cleared(T.sys.signal(name, on if off is None else off))
 
 
 def freeze(T: Trial, name: str, seconds: float) -> tuple[float, float]:
@@ -27,4 +27,4 @@ def down(T: Trial, name: str, seconds: float) -> tuple[float, float]:
     """Kill ``name`` (kill -9), wait ``seconds``, restart it."""
     t0 = T.mark(T.sys.kill(name))
     time.sleep(seconds)
-    return t0, T.sys.restart(name)
+    return t0, T.cleared(T.sys.restart(name))

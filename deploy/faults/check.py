@@ -126,6 +126,7 @@ class Trial:
         self.safe: dict[str, float] = {}
         self.recovery = "n/a"
         self.t_recovered: float | None = None  #: [s] when the system had resumed (:meth:`recovered`)
+        self.t_cleared: float | None = None  #: [s] when the fault ended (:meth:`cleared`)
         self.excursion_text = "not checked"
         self.unchecked: list[str] = []
         self.t0 = now()
@@ -143,6 +144,11 @@ class Trial:
         """The moment of injection (deadlines count from it)."""
         self.t0 = now() if t is None else t
         return self.t0
+
+    def cleared(self, t: float | None = None) -> float:
+        """The moment the fault ended (the excursion's window ends ``AFTER_S`` after it, or after the recovery)."""
+        self.t_cleared = now() if t is None else t
+        return self.t_cleared
 
     def row(self) -> Row:
         t_safe = ", ".join(f"{k} {v:.2f} s" for k, v in self.safe.items()) or "n/a"
@@ -270,11 +276,12 @@ class Trial:
     # ---------------------------------------------------------------- the gripper's excursion
     def excursion(self, t_end: float, params) -> None:
         """The gripper's excursion (:mod:`deploy.report.excursion`) from ``BEFORE_S`` before the injection to
-        ``AFTER_S`` after the recovery (``t_end`` when the row judged none: the end of its procedure), against its
+        ``AFTER_S`` after the recovery (a row that judged none: after the fault :meth:`cleared`, else after ``t_end``,
+        the end of its procedure), against its
         bound, with the steady error of the second before the injection and the base's speed then (its truth, or
         the command it was on, whichever is larger). Beyond the bound (or its z part) the row fails; without the
         samples to judge it, it is not checked (never a pass)."""
-        t_from, t_to = self.t0 - ex.BEFORE_S, (self.t_recovered or t_end) + ex.AFTER_S
+        t_from, t_to = self.t0 - ex.BEFORE_S, (self.t_recovered or self.t_cleared or t_end) + ex.AFTER_S
         wait = t_to + SLACK_S - now()  # the last samples of the window are in by then
         if wait > 0:
             time.sleep(wait)

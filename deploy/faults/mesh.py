@@ -46,7 +46,7 @@ def bad_input(T: Trial) -> None:
     log0 = {n: len(S.procs[n].text()) for n in S.members()}
     t0 = T.mark()
     pr.command("bad", topics=topics, kinds=list(BAD_KINDS), n=N_BAD, gap=0.002)
-    t1 = now()
+    t1 = T.cleared()
     T.note(f"{len(topics)} topics x {len(BAD_KINDS)} kinds x {N_BAD} in {t1 - t0:.1f} s")
     time.sleep(0.3)
     T.checkpoint()
@@ -97,6 +97,7 @@ def _replay(T: Trial, back: int) -> None:
     pr = S.probe_of("plant")
     T.mark()
     pr.command("replay", topics=list(REPLAYED), back=back, n=N_REPLAY, fresh=True)
+    T.cleared()
     _counted_by_every_receiver(T, ("duplicate", "reordered"), "dup/reord")
 
 
@@ -118,6 +119,7 @@ def old_incarnation(T: Trial) -> None:
     pr = S.probe_of("plant")
     T.mark()
     pr.command("forge", topics=list(REPLAYED), seq_offset=1000, inc_offset=-1, n=N_REPLAY, gap=0.002)
+    T.cleared()
     T.note("copies of the latest real messages, incarnation - 1, seq + 1000")
     _counted_by_every_receiver(T, ("old_incarnation",), "old_incarnation")
 
@@ -132,6 +134,7 @@ def clock_stamp(T: Trial) -> None:
     for k, offset in enumerate((-3600.0, 3600.0)):
         pr.command("forge", topics=list(topics), seq=k + 1, sender="clockstep", stamp_offset=offset)
         time.sleep(0.3)
+    T.cleared()
     T.note("copies of the latest real messages, sender clockstep, stamps -1 h then +1 h")
     time.sleep(0.8)
     T.checkpoint()
@@ -152,6 +155,7 @@ def out_of_range(T: Trial) -> None:
     for topic in OUT_OF_RANGE:
         scan = topic == "plant/scan"
         pr.command("range", topic=topic, n=100 if scan else 3, gap=0.01)
+    T.cleared()
     time.sleep(0.3)
     T.checkpoint()
     for topic, (_fields, (node, counter)) in OUT_OF_RANGE.items():
@@ -319,8 +323,8 @@ def plant_stall(seconds: float) -> str:
             "excursion bound")
 
 
-for _s in PLANT_STALLS:
-    fault(f"SIGSTOP plant {_s:g} s", "mesh", plant_stall(_s))(lambda T, s=_s: freeze_plant(T, s))
+for _s in PLANT_STALLS:  # the 3 s stall is a long variant: run it by name or with --long
+    fault(f"SIGSTOP plant {_s:g} s", "mesh", plant_stall(_s), long=_s > 1.0)(lambda T, s=_s: freeze_plant(T, s))
 
 
 @fault("SIGSTOP base 2.5 s", "mesh", "frozen base: no command for 3 base periods (1.5 s) -> the plant decelerates the "
