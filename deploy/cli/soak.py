@@ -50,7 +50,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         """Soak the distributed system (plant, arm, base over Zenoh) on a repeating path and report per task
         lateness, loop latency, loss per topic, CPU and RSS per process, each against its floor measured in the
         same run (a bare 1 kHz loop, a bare zenoh ping-pong); pass/fail on checks that hold on a shared machine
-        (docs/performance.md)."""
+        (docs/performance.md), among them the gripper's excursion every minute: the largest distance [m] of the true
+        gripper from the arm's reference, within the steady error + the base's travel while the arm holds + braking,
+        its z part within the steady z error + 0.02 m (deploy/report/excursion.py)."""
         from common.errors import RemanipError
         from deploy.run.process import TUNING_KEYS
         from deploy.soak.analysis import table
