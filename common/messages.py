@@ -1,4 +1,4 @@
-"""Bus messages (DESIGN.md, "Bus: key expressions and messages") and their msgpack codec.
+"""Bus messages (docs/design.md, "Bus: key expressions and messages") and their msgpack codec.
 
 On the wire every message is a msgpack map::
 
@@ -196,7 +196,7 @@ class PoseEst(Message):
     SPEC: ClassVar[dict[str, Any]] = {"x": F, "y": F, "theta": F, "odom_x": F, "odom_y": F, "odom_theta": F,
                                       "std_x": F, "std_y": F, "std_theta": F, "landmarks": I,
                                       "matched": VV(MAX_LANDMARKS)}
-    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"matched"})  #: added with the telemetry of issue 14
+    OPTIONAL: ClassVar[frozenset[str]] = frozenset({"matched"})  #: a PoseEst without it still decodes
 
 
 @dataclass(slots=True)
