@@ -276,12 +276,16 @@ class Trial:
     # ---------------------------------------------------------------- the gripper's excursion
     def excursion(self, t_end: float, params) -> None:
         """The gripper's excursion (:mod:`deploy.report.excursion`) from ``BEFORE_S`` before the injection to
-        ``AFTER_S`` after the recovery (a row that judged none: after the fault :meth:`cleared`, else after ``t_end``,
-        the end of its procedure), against its
+        ``AFTER_S`` after the recovery (a row that judged none: after the fault :meth:`cleared`; a recovery that
+        failed, or no moment of clearing: after ``t_end``, the end of its procedure), against its
         bound, with the steady error of the second before the injection and the base's speed then (its truth, or
         the command it was on, whichever is larger). Beyond the bound (or its z part) the row fails; without the
         samples to judge it, it is not checked (never a pass)."""
-        t_from, t_to = self.t0 - ex.BEFORE_S, (self.t_recovered or self.t_cleared or t_end) + ex.AFTER_S
+        if self.t_recovered is not None:
+            end = self.t_recovered
+        else:  # no recovery judged: after the fault cleared; a recovery that failed: all the row watched
+            end = t_end if self.recovery == "no" or self.t_cleared is None else self.t_cleared
+        t_from, t_to = self.t0 - ex.BEFORE_S, end + ex.AFTER_S
         wait = t_to + SLACK_S - now()  # the last samples of the window are in by then
         if wait > 0:
             time.sleep(wait)
@@ -292,6 +296,11 @@ class Trial:
             what = "no gripper reference paired with ground truth " + ("before the fault" if st is None else
                                                                         "in the window")
             self.excursion_text = f"not checked: {what}"
+            self.unchecked.append(f"excursion: {what}")
+            return
+        if st[0] > ex.STEADY_MAX:
+            what = f"the gripper was {st[0]:.3f} m off its reference before the fault (not steady: > {ex.STEADY_MAX} m)"
+            self.excursion_text = f"{x.e:.3f} m (z {x.e_z:.3f} m), not checked: {what}"
             self.unchecked.append(f"excursion: {what}")
             return
         v0 = self.base_speed(t_from, self.t0)

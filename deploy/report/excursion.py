@@ -44,6 +44,9 @@ AFTER_S = 2.0  #: [s] and ends this long after the recovery
 #: [s] a reference belongs to a plant process whose first truth was stamped at most this much after the joint
 #: state the reference was computed from (the plant publishes its first joint state and truth within a tick or two)
 FIRST_TRUTH_SLACK_S = 0.1
+#: [m] a gripper farther than this from its reference before the fault is not steady: no bound can be derived from
+#: it (the progress check's bound on the true gripper error, E_MAX_M of the progress module)
+STEADY_MAX = 0.10
 
 
 @dataclass(frozen=True)

@@ -150,3 +150,13 @@ def test_a_row_without_ground_truth_in_its_window_is_not_checked_never_a_pass():
     assert row.status == "not checked" and row.ok
     assert row.excursion.startswith("not checked")
     assert "1 not checked" in summary([row]) and "0 hold" in summary([row])
+
+
+def test_a_gripper_already_off_its_path_before_the_fault_gives_no_bound_and_no_pass():
+    """A row after one that left the arm stuck 0.7 m off its reference: a bound from that "steady" error would pass
+    anything; the row is not checked instead (never a pass)."""
+    T = _trial(lambda t: [x + d for x, d in zip(_line(t), (0.0, 0.7, 0.0))], time.monotonic() - 50.0)
+    T.excursion(0.0, P)
+    row = T.row()
+    assert row.status == "not checked" and "0.700 m off its reference before the fault" in row.unchecked[0]
+    assert row.excursion.startswith("0.700 m (z 0.000 m), not checked")
