@@ -31,6 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from common.bus import STREAM_DROPS
+from common.topics import NODES
 from common.zenoh_config import free_port
 from deploy.faults.check import RECEIVERS
 from deploy.faults.timeline import Probe
@@ -38,7 +39,7 @@ from deploy.netsim.netns import RT_ADDR, TwoHosts
 from deploy.netsim.relay import RelayProcess
 from deploy.run.child import Supervised, stop_stage
 from deploy.run.options import RunOptions
-from deploy.run.topology import HOST_OF, NODES, Spec, Topology, two_host
+from deploy.run.topology import HOST_OF, Spec, Topology, two_host
 
 KINDS = ("mesh", "tcp", "udp", "secure")
 STOP_TIMEOUT_S = 5.0

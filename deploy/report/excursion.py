@@ -38,6 +38,8 @@ from bisect import bisect_right
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from deploy.report.progress import E_MAX_M
+
 DZ = 0.02  #: [m] the z part may exceed the steady z error by this much
 BEFORE_S = 1.0  #: [s] the window starts this long before the fault
 AFTER_S = 2.0  #: [s] and ends this long after the recovery
@@ -45,8 +47,8 @@ AFTER_S = 2.0  #: [s] and ends this long after the recovery
 #: state the reference was computed from (the plant publishes its first joint state and truth within a tick or two)
 FIRST_TRUTH_SLACK_S = 0.1
 #: [m] a gripper farther than this from its reference before the fault is not steady: no bound can be derived from
-#: it (the progress check's bound on the true gripper error, E_MAX_M of the progress module)
-STEADY_MAX = 0.10
+#: it (the progress check's bound on the true gripper error)
+STEADY_MAX = E_MAX_M
 
 
 @dataclass(frozen=True)
