@@ -42,7 +42,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         from deploy.faults.runner import select
 
         for f in select(long=long):
-            typer.echo(f"{f.name:30s} {f.layout:6s} {'(long) ' if f.long else ''}{f.expected}")
+            typer.echo(f"{f.name:32s} {f.layout:6s} {'(long) ' if f.long else ''}{f.expected}")
 
     @group.command("run")
     def run(
