@@ -134,6 +134,18 @@ class PlantParams:
     laser_rays: int = 720  #: [-] rays over 360 degrees (0.5 degree steps)
     laser_range_max: float = 8.0  #: [m] maximum range; no return -> range_max
     laser_noise: float = 0.005  #: [m] range noise std
+    # sensor realism (sim_plant.sensors, docs/sensors.md: the model, typical values and their sources); all off
+    # here and in paper.toml, on in tracking-realistic
+    laser_dropout: float = 0.0  #: [-] share of rays with no return (they read laser_range_max)
+    laser_spurious: float = 0.0  #: [-] share of rays with a spurious short return, uniform in [0, true range)
+    laser_mixed: float = 0.0  #: [-] chance that a ray at a range edge reads between the near and the far range
+    odom_noise_v: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m/s, m/s, rad/s] white noise std on the
+    #: odometry's body-frame velocity (x, y, omega), drawn per base step (PlantParams.base_sim_hz)
+    odom_slip_rate: float = 0.0  #: [1/s] wheel-slip bursts per second of motion (Poisson)
+    odom_slip_size: float = 0.0  #: [-] std of a burst's over-read: odometry motion / true motion - 1 during it
+    odom_slip_s: float = 0.3  #: [s] duration of a wheel-slip burst
+    odom_scale_xy: tuple[float, float] = (0.0, 0.0)  #: [-] scale errors of the body x and y axes on top of
+    #: odom_drift_scale (separate x and y wheel scale errors)
     friction: bool = True  #: viscous and Coulomb joint friction on/off
     coulomb_smoothing: float = 0.01  #: [rad/s] tanh smoothing width of Coulomb friction near zero velocity
     tau_max: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)  #: [N m] joint torque limits
@@ -147,8 +159,23 @@ class PlantParams:
         _positive(self, "base_radius", "base_lag_s", "base_accel_max", "base_alpha_max", "laser_rays",
                   "laser_range_max", "tau_max", "coulomb_smoothing", "base_sim_hz",
                   "base_speed_max", "base_omega_max", "torque_silence_max_s")
-        _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise")
+        _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise",
+                      "laser_dropout", "laser_spurious", "laser_mixed", "odom_noise_v", "odom_slip_rate",
+                      "odom_slip_size")
+        _positive(self, "odom_slip_s")
+        for n in ("laser_dropout", "laser_spurious", "laser_mixed"):
+            if getattr(self, n) > 1.0:
+                raise ParamError(f"PlantParams.{n} is a share and must be in [0, 1], got {getattr(self, n)}")
+        if self.laser_dropout + self.laser_spurious > 1.0:
+            raise ParamError("PlantParams: laser_dropout + laser_spurious must be at most 1, got "
+                             f"{self.laser_dropout + self.laser_spurious}")
+        for v in self.odom_scale_xy:
+            if not (math.isfinite(v) and abs(v) < 0.5):
+                raise ParamError(f"PlantParams.odom_scale_xy must be finite and within (-0.5, 0.5), got "
+                                 f"{self.odom_scale_xy}")
         _length(self, 6, "tau_max")
+        _length(self, 3, "odom_noise_v")
+        _length(self, 2, "odom_scale_xy")
         _length(self, 2, "mount_xy")
 
 

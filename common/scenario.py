@@ -12,6 +12,13 @@ Layout of a file (every table optional except ``path``; defaults are the paper's
     [[obstacles]]             # type = "circle" (centre, radius) | "wall" (a, b, thickness)
     [start]                   # base = [x, y, theta]; q = [6 joint angles] (optional: IK of the path start)
     [paper] [rates] [safety] [plant] [arm] [base] [localisation]   # fields of common.params, same names
+    [world]                   # the world apart from the map (optional; default: the world is the map)
+    start_error = [dx, dy, dtheta]   # [m, m, rad] the odometry's start (all the robot believes) minus the truth
+    [[world.obstacles]]       # what the plant ray-casts and collides with, same syntax as [[obstacles]]
+
+The top-level ``[[obstacles]]`` are the map the robot knows (its landmarks); ``[[world.obstacles]]`` the real
+room. Without them the world is the map. The map's field-overlap rule applies to the map only: a world may hold
+an unmapped post beside a landmark.
 
 A bad file raises one :class:`~common.errors.ScenarioError` naming the field and the rule:
 unknown key, wrong type or length, overlapping obstacle fields (R_U), path above the height
@@ -62,6 +69,19 @@ class Scenario:
     repeat: bool = False
     description: str = ""
     source: str = ""
+    world_obstacles: tuple[Obstacle, ...] | None = None  #: ``[world] obstacles``; None: the world is the map
+    start_error: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m, m, rad] ``[world] start_error``
+
+    @property
+    def world(self) -> tuple[Obstacle, ...]:
+        """The obstacles of the real room (what the plant's laser sees and its base collides with)."""
+        return self.obstacles if self.world_obstacles is None else self.world_obstacles
+
+    @property
+    def odom_start(self) -> tuple[float, float, float]:
+        """[m, m, rad] the pose the odometry starts from: the true start plus ``start_error``."""
+        return (self.base_start[0] + self.start_error[0], self.base_start[1] + self.start_error[1],
+                self.base_start[2] + self.start_error[2])
 
     def with_params(self, **sections: Any) -> "Scenario":
         """A copy with parameter sections replaced, e.g. ``with_params(arm=ArmParams(...))``."""
@@ -71,7 +91,8 @@ class Scenario:
 #: the parameter sections of a scenario file, by name
 SECTIONS = {"paper": PaperParams, "rates": Rates, "safety": Safety, "plant": PlantParams, "arm": ArmParams,
              "base": BaseParams, "localisation": LocalisationParams}
-_TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", *SECTIONS}
+_TOP = {"name", "description", "seed", "duration", "repeat", "path", "obstacles", "start", "world", *SECTIONS}
+WORLD_KEYS = {"obstacles", "start_error"}  #: keys of ``[world]``
 #: path types of a scenario file: type name -> (class, field -> kind)
 PATH_TYPES: dict[str, tuple[type, dict[str, Any]]] = {
     "line": (paths.Line, {"start": (float, 3), "end": (float, 3)}),
@@ -129,6 +150,9 @@ def _field_kind(tp: Any) -> Any:
     raise TypeError(f"unsupported parameter type {tp!r}")  # pragma: no cover - programming error
 
 
+START_ERROR_MAX_M = 1.0  #: [m] largest ``[world] start_error`` offset (a start the robot is lost at is no scenario)
+START_ERROR_MAX_RAD = 0.5  #: [rad] largest ``[world] start_error`` heading offset
+
 #: keys that older files (a run directory's saved scenario) may hold and that no longer exist: accepted, ignored
 RETIRED: dict[str, tuple[str, ...]] = {"plant": ("brake_gain",)}
 
@@ -161,16 +185,22 @@ def _build(where: str, table: Any, kinds: dict[str, tuple[type, dict[str, Any]]]
         raise ScenarioError(where, str(e), src) from None
 
 
+def _obstacles(where: str, raw: Any, src: str) -> tuple[Obstacle, ...]:
+    if not isinstance(raw, list):
+        raise ScenarioError(where, f"must be an array of tables ([[{where}]])", src)
+    return tuple(_build(f"{where}[{i}]", o, OBSTACLE_TYPES, src) for i, o in enumerate(raw))
+
+
 def from_dict(d: dict[str, Any], name: str = "scenario", src: str = "") -> Scenario:
     """Build and validate a scenario from a parsed TOML mapping."""
     _known("", d, _TOP, src)
     if "path" not in d:
         raise ScenarioError("path", "is required", src)
     path = _build("path", d["path"], PATH_TYPES, src)
-    obstacles_raw = d.get("obstacles", [])
-    if not isinstance(obstacles_raw, list):
-        raise ScenarioError("obstacles", "must be an array of tables ([[obstacles]])", src)
-    obstacles = tuple(_build(f"obstacles[{i}]", o, OBSTACLE_TYPES, src) for i, o in enumerate(obstacles_raw))
+    obstacles = _obstacles("obstacles", d.get("obstacles", []), src)
+    world = _known("world", d.get("world", {}), WORLD_KEYS, src)
+    world_obstacles = _obstacles("world.obstacles", world["obstacles"], src) if "obstacles" in world else None
+    start_error = _typed("world.start_error", world.get("start_error", [0.0, 0.0, 0.0]), (float, 3), src)
     params = Params(**{k: _section(k, cls, d[k], src) for k, cls in SECTIONS.items() if k in d})
     start = _known("start", d.get("start", {}), {"base", "q"}, src)
     base_start = _typed("start.base", start.get("base", [0.0, 0.0, 0.0]), (float, 3), src)
@@ -182,7 +212,7 @@ def from_dict(d: dict[str, Any], name: str = "scenario", src: str = "") -> Scena
         seed=_typed("seed", d.get("seed", 0), int, src),
         duration=_typed("duration", d.get("duration", 120.0), float, src),
         repeat=_typed("repeat", d.get("repeat", False), bool, src),
-        source=src,
+        source=src, world_obstacles=world_obstacles, start_error=start_error,
     )
     validate(sc)
     return sc
@@ -208,9 +238,15 @@ def validate(sc: Scenario) -> None:
                                     "(at most one obstacle may influence any base position)", src)
     x, y, th = sc.base_start
     rb = np.array([x, y, 0.0])
-    for i, o in enumerate(sc.obstacles):
-        if o.distance(rb) < sc.params.plant.base_radius:
-            raise ScenarioError("start.base", f"the base footprint overlaps obstacles[{i}]", src)
+    for where, obs in (("obstacles", sc.obstacles), ("world.obstacles", sc.world_obstacles or ())):
+        for i, o in enumerate(obs):
+            if o.distance(rb) < sc.params.plant.base_radius:
+                raise ScenarioError("start.base", f"the base footprint overlaps {where}[{i}]", src)
+    dx, dy, dth = sc.start_error
+    if math.hypot(dx, dy) > START_ERROR_MAX_M or abs(dth) > START_ERROR_MAX_RAD:
+        raise ScenarioError("world.start_error", f"|(dx, dy)| = {math.hypot(dx, dy):.3f} m and |dtheta| = "
+                            f"{abs(dth):.3f} rad must be at most {START_ERROR_MAX_M} m and {START_ERROR_MAX_RAD} rad",
+                            src)
     r_dgb = sc.path.p(0.0) - base_position(sc.base_start, sc.params.plant.mount_xy)
     d_sph, d_cyl = float(np.linalg.norm(r_dgb)), float(np.hypot(r_dgb[0], r_dgb[1]))
     if d_sph > REACH_MAX or d_cyl < REACH_MIN_CYL:

@@ -27,7 +27,17 @@ from common.frames import base_position, base_to_world
 from common.scenario import Scenario
 from sim_plant.arm import Arm
 from sim_plant.base import Base, BaseDynamics
-from sim_plant.sensors import LASER, ODOM, Laser, Odometry, noise_streams
+from sim_plant.sensors import (
+    LASER,
+    LASER_REAL,
+    ODOM,
+    ODOM_REAL,
+    Laser,
+    LaserRealism,
+    Odometry,
+    OdomRealism,
+    noise_streams,
+)
 from sim_plant.watchdog import TorqueWatchdog
 
 #: [m] clearance reported when the world has no obstacle (messages carry finite numbers only)
@@ -61,14 +71,21 @@ class PlantWorld:
         self.watchdog = TorqueWatchdog(safety.torque_timeout_s, safety.ontime_tolerance_s, self.dt,
                                        max(pp.torque_silence_max_s, safety.torque_timeout_s))
         rngs = noise_streams(scenario.seed)
-        self.odometry = Odometry(scenario.base_start, pp.odom_drift_scale, pp.odom_drift_theta_rate,
-                                 pp.odom_noise_pos, pp.odom_noise_theta, rngs[ODOM])
+        # the odometry starts where the robot believes it is ([world] start_error off the truth)
+        self.odometry = Odometry(scenario.odom_start, pp.odom_drift_scale, pp.odom_drift_theta_rate,
+                                 pp.odom_noise_pos, pp.odom_noise_theta, rngs[ODOM],
+                                 OdomRealism(np.asarray(pp.odom_noise_v, dtype=float), pp.odom_slip_rate,
+                                             pp.odom_slip_size, pp.odom_slip_s,
+                                             (float(pp.odom_scale_xy[0]), float(pp.odom_scale_xy[1])),
+                                             rngs[ODOM_REAL]))
         base_every = max(1, round(rates.plant_hz / pp.base_sim_hz))
         self.base = Base(scenario.base_start,
                          BaseDynamics(pp.base_lag_s, pp.base_accel_max, pp.base_alpha_max, base_every * self.dt),
                          safety.base_cmd_timeout_periods / rates.base_hz, on_step=self.odometry.integrate)
-        self.laser = Laser(scenario.obstacles, pp.laser_rays, pp.laser_range_max, pp.laser_noise, rngs[LASER])
-        self.obstacles = scenario.obstacles
+        # the plant's laser and contact check see the world ([world] obstacles), which need not be the map
+        self.laser = Laser(scenario.world, pp.laser_rays, pp.laser_range_max, pp.laser_noise, rngs[LASER],
+                           LaserRealism(pp.laser_dropout, pp.laser_spurious, pp.laser_mixed, rngs[LASER_REAL]))
+        self.obstacles = scenario.world
         self.mount_xy = (float(pp.mount_xy[0]), float(pp.mount_xy[1]))
         self.mount_yaw = float(pp.mount_yaw)
         self.watchdog_trips = 0  #: times the watchdog engaged the brakes

@@ -149,6 +149,10 @@ def scenario_to_dict(sc: Scenario) -> dict[str, Any]:
                          "start": {"base": list(sc.base_start)}}
     if sc.q_start is not None:
         d["start"]["q"] = list(sc.q_start)
+    world: dict[str, Any] = {"start_error": list(sc.start_error)}
+    if sc.world_obstacles is not None:
+        world["obstacles"] = [typed(o, scenario_mod.OBSTACLE_TYPES) for o in sc.world_obstacles]
+    d["world"] = world
     for section in scenario_mod.SECTIONS:
         obj = getattr(sc.params, section)
         d[section] = {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}

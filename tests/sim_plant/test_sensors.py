@@ -132,8 +132,12 @@ def test_odometry_without_errors_is_exact_and_noise_is_white():
 
 
 def test_noise_streams_are_independent_and_deterministic():
-    a1, b1 = noise_streams(7)
-    a2, _ = noise_streams(7)
+    a1, b1, c1, d1 = noise_streams(7)
+    a2, *_ = noise_streams(7)
     x, y = a1.standard_normal(100), b1.standard_normal(100)
     assert np.array_equal(x, a2.standard_normal(100))
     assert not np.allclose(x, y)
+    assert not np.allclose(c1.standard_normal(100), d1.standard_normal(100))
+    # the realism streams are extra children: the first two draw as they did with two streams
+    two = noise_streams(7, 2)
+    assert np.array_equal(two[1].standard_normal(100), noise_streams(7)[1].standard_normal(100))
