@@ -82,8 +82,8 @@ class Odometry:
 
     Realism (:class:`OdomRealism`, docs/sensors.md), when given: the body displacement is read as
 
-    .. math:: \tilde d_b = (1 + b)\,\mathrm{diag}(1 + k_x, 1 + k_y)\,d_b + n_v\,dt,\quad
-              \tilde\omega = \omega + n_\omega
+    .. math:: \tilde d_b = (1 + b)\\,\\mathrm{diag}(1 + k_x, 1 + k_y)\\,d_b + n_v\\,dt,\\quad
+              \tilde\\omega = \\omega + n_\\omega
 
     with (k_x, k_y) = ``scale_xy`` [-] on top of k_s, n_v, n_omega white noise of std ``noise_v``
     [m/s, m/s, rad/s] per step, and b [-] a wheel-slip burst's over-read (|N(0, slip_size^2)|, drawn at

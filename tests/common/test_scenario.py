@@ -74,6 +74,20 @@ def test_the_reach_check_takes_the_arm_mount_into_account():
     ({"path": {"type": "line", "start": [0.3, 0.0, 0.0], "end": [2.0, 0.0, 0.0]}}, "start", "R_min"),
     ({"path": LINE, "start": {"base": [0.0, 0.0]}}, "start.base", "3 values"),
     ({"path": LINE, "start": {"q": [0.0] * 5}}, "start.q", "6 values"),
+    ({"path": LINE, "world": {"walls": []}}, "world.walls", "unknown key"),
+    ({"path": LINE, "world": []}, "world", "table"),
+    ({"path": LINE, "world": {"start_error": [0.1, 0.0]}}, "world.start_error", "3 values"),
+    ({"path": LINE, "world": {"start_error": [0.1, "x", 0.0]}}, "world.start_error[1]", "number"),
+    ({"path": LINE, "world": {"start_error": [2.0, 0.0, 0.0]}}, "world.start_error", "at most"),
+    ({"path": LINE, "world": {"obstacles": {"type": "circle"}}}, "world.obstacles", "array of tables"),
+    ({"path": LINE, "world": {"obstacles": [{"type": "post"}]}}, "world.obstacles[0].type", "one of"),
+    ({"path": LINE, "world": {"obstacles": [{"type": "circle", "centre": [0.1, 0.0], "radius": 0.1}]}},
+     "start.base", "overlaps world.obstacles[0]"),
+    ({"path": LINE, "plant": {"laser_dropout": 1.5}}, "plant", "laser_dropout"),
+    ({"path": LINE, "plant": {"laser_dropout": 0.6, "laser_spurious": 0.6}}, "plant", "at most 1"),
+    ({"path": LINE, "plant": {"odom_noise_v": [0.01, 0.01]}}, "plant.odom_noise_v", "3 values"),
+    ({"path": LINE, "plant": {"odom_slip_rate": -1.0}}, "plant", "odom_slip_rate"),
+    ({"path": LINE, "plant": {"odom_scale_xy": [0.0, 0.7]}}, "plant", "odom_scale_xy"),
 ])
 def test_bad_scenarios_name_the_field_and_rule(d, field, rule):
     with pytest.raises(ScenarioError) as e:
@@ -92,3 +106,30 @@ def test_bad_files(tmp_path):
     ok = tmp_path / "mine.toml"
     ok.write_text('[path]\ntype = "line"\nstart = [0.6, 0.0, 0.0]\nend = [1.0, 0.0, 0.0]\n')
     assert load(ok).name == "mine"
+
+
+def test_the_world_defaults_to_the_map_and_may_differ_from_it():
+    post = {"type": "circle", "centre": [2.0, 1.0], "radius": 0.1}
+    sc = from_dict({"path": LINE, "obstacles": [post]})
+    assert sc.world == sc.obstacles and sc.start_error == (0.0, 0.0, 0.0) and sc.odom_start == sc.base_start
+    # the world may hold obstacles closer than the map's field rule allows (an unmapped post beside a landmark)
+    beside = {**post, "centre": [2.3, 1.0]}
+    sc = from_dict({"path": LINE, "obstacles": [post], "start": {"base": [0.1, 0.2, 0.3]},
+                    "world": {"obstacles": [post, beside], "start_error": [0.2, -0.1, 0.05]}})
+    assert len(sc.obstacles) == 1 and len(sc.world) == 2
+    assert sc.world[1] == CircleObstacle((2.3, 1.0), 0.1)
+    assert sc.odom_start == pytest.approx((0.3, 0.1, 0.35))
+    # an empty world: nothing for the laser, while the map keeps its landmark
+    assert from_dict({"path": LINE, "obstacles": [post], "world": {"obstacles": []}}).world == ()
+
+
+def test_the_world_survives_a_run_directorys_round_trip():
+    from deploy.telemetry.recording import scenario_to_dict
+
+    post = {"type": "circle", "centre": [2.0, 1.0], "radius": 0.1}
+    plant = {"laser_dropout": 0.1, "odom_noise_v": [0.01, 0.0, 0.0]}
+    sc = from_dict({"path": LINE, "obstacles": [post], "plant": plant,
+                    "world": {"obstacles": [{**post, "centre": [2.03, 1.0]}], "start_error": [0.2, 0.0, 0.1]}})
+    assert from_dict(scenario_to_dict(sc), name=sc.name) == sc
+    plain = from_dict({"path": LINE, "obstacles": [post]})
+    assert from_dict(scenario_to_dict(plain), name=plain.name) == plain

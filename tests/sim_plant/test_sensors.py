@@ -141,3 +141,92 @@ def test_noise_streams_are_independent_and_deterministic():
     # the realism streams are extra children: the first two draw as they did with two streams
     two = noise_streams(7, 2)
     assert np.array_equal(two[1].standard_normal(100), noise_streams(7)[1].standard_normal(100))
+
+
+# ---- realism (docs/sensors.md)
+
+def _laser(real, noise=0.0, seed=3):
+    from sim_plant.sensors import LaserRealism
+
+    obstacles = (CircleObstacle((1.5, 0.0), 0.2), WallObstacle((-3.0, -2.0), (3.0, -2.0), 0.1))
+    rngs = noise_streams(seed)
+    return Laser(obstacles, 720, 8.0, noise, rngs[1], LaserRealism(*real, rngs[3]) if real else None)
+
+
+def test_laser_dropouts_and_spurious_returns_take_their_share():
+    clean = _laser(None).scan(0.0, 0.0, 0.0)
+    hit = clean < 8.0
+    n = 0
+    drop = short = 0.0
+    las = _laser((0.1, 0.02, 0.0))
+    for _ in range(50):
+        r = las.scan(0.0, 0.0, 0.0)
+        n += int(hit.sum())
+        drop += int(((r == 8.0) & hit).sum())
+        short += int((r < clean - 1e-9).sum())
+    assert drop / n == pytest.approx(0.1, abs=0.015)
+    assert short / (50 * 720) == pytest.approx(0.02, abs=0.005)  # short returns also where nothing is hit
+    r = las.scan(0.0, 0.0, 0.0)
+    assert np.all((r >= 0) & (r <= 8.0))
+
+
+def test_mixed_pixels_fall_between_the_near_and_the_far_range_at_edges_only():
+    clean = _laser(None).scan(0.0, 0.0, 0.0)
+    r = _laser((0.0, 0.0, 1.0)).scan(0.0, 0.0, 0.0)
+    changed = np.flatnonzero(np.abs(r - clean) > 1e-9)
+    assert changed.size >= 2  # the circle's two edges, at least
+    for i in changed:
+        lo = min(clean[i - 1], clean[(i + 1) % 720], clean[i])
+        hi = max(clean[i - 1], clean[(i + 1) % 720], clean[i])
+        assert lo <= r[i] <= hi
+        assert max(abs(clean[i] - clean[i - 1]), abs(clean[i] - clean[(i + 1) % 720])) > 0.1
+
+
+def test_realism_off_draws_nothing_extra():
+    """All shares zero: the scan is the one without realism, draw for draw (paper.toml's figures stand)."""
+    a, b = _laser((0.0, 0.0, 0.0), noise=0.005), _laser(None, noise=0.005)
+    for _ in range(3):
+        assert np.array_equal(a.scan(0.1, 0.0, 0.2), b.scan(0.1, 0.0, 0.2))
+
+
+def _odom(real=None, scale=0.0):
+    from sim_plant.sensors import OdomRealism
+
+    rngs = noise_streams(5)
+    r = OdomRealism(np.asarray(real[0], dtype=float), *real[1:], rngs[2]) if real else None
+    return Odometry((0.0, 0.0, 0.0), scale, 0.0, 0.0, 0.0, rngs[0], r)
+
+
+def test_odometry_x_and_y_scale_errors_are_separate():
+    o = _odom(((0.0, 0.0, 0.0), 0.0, 0.0, 0.3, (0.02, -0.01)), scale=0.01)
+    for _ in range(100):
+        o.integrate(0.1, 0.0, 0.0, 0.0, 0.01)
+    for _ in range(100):
+        o.integrate(0.0, 0.1, 0.0, 0.0, 0.01)
+    assert o.x == pytest.approx(0.1 * 1.03, rel=1e-9) and o.y == pytest.approx(0.1 * 1.00, rel=1e-9)
+
+
+def test_odometry_velocity_noise_is_a_random_walk_of_the_stated_size():
+    sig, dt, n = 0.01, 0.01, 400
+    ends = []
+    for seed in range(40):
+        from sim_plant.sensors import OdomRealism
+
+        o = Odometry((0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0, np.random.default_rng(seed),
+                     OdomRealism(np.array([sig, sig, 0.0]), 0.0, 0.0, 0.3, (0.0, 0.0),
+                                 np.random.default_rng(100 + seed)))
+        for _ in range(n):
+            o.integrate(0.0, 0.0, 0.0, 0.0, dt)
+        ends.append(o.x)
+    assert np.std(ends) == pytest.approx(sig * dt * math.sqrt(n), rel=0.35)
+
+
+def test_wheel_slip_bursts_over_read_the_motion_while_moving_only():
+    o = _odom(((0.0, 0.0, 0.0), 2.0, 0.1, 0.3, (0.0, 0.0)))
+    for _ in range(1000):
+        o.integrate(0.0, 0.0, 0.0, 0.0, 0.01)  # standing: no slip
+    assert o.slips == 0 and o.x == 0.0
+    for _ in range(1000):
+        o.integrate(0.2, 0.0, 0.0, 0.0, 0.01)
+    assert 10 <= o.slips <= 35  # about 2 per second over 10 s (a burst lasts 0.3 s)
+    assert o.x > 2.0 * 1.001  # slip only ever over-reads

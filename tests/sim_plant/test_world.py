@@ -132,3 +132,19 @@ def test_sensors_are_deterministic_per_seed():
         runs.append((w.odom(), w.scan().copy()))
     assert runs[0][0] == runs[1][0]
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_the_plant_senses_and_collides_with_the_world_not_the_map():
+    import dataclasses
+
+    mapped = CircleObstacle((1.0, 0.0), 0.1)
+    moved = CircleObstacle((1.1, 0.0), 0.1)
+    sc = dataclasses.replace(scenario([mapped], laser_noise=0.0), world_obstacles=(moved,),
+                             start_error=(0.2, -0.1, 0.05))
+    w = PlantWorld(sc, Q0)
+    r = w.scan()
+    assert r[360] == pytest.approx(1.0, abs=1e-9)  # straight ahead: the moved post's surface at 1.0 m
+    assert w.truth().clearance == pytest.approx(1.0)
+    x, y, th, *_ = w.odom()
+    assert (x, y, th) == pytest.approx((0.2, -0.1, 0.05), abs=0.003)  # the odometry starts off the truth
+    assert w.truth().base == pytest.approx((0.0, 0.0, 0.0))
