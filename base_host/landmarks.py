@@ -294,12 +294,24 @@ def _innovation(z: np.ndarray, h: np.ndarray, kind: str) -> np.ndarray:
     return nu
 
 
+def _associated(nu: np.ndarray, kind: str, d2: float, gate: float, assoc: tuple[float, float] | None) -> bool:
+    if assoc is None:
+        return d2 <= gate
+    if kind == "circle":
+        return math.hypot(float(nu[0]), float(nu[1])) <= assoc[0]
+    return abs(float(nu[0])) <= assoc[0] and abs(float(nu[1])) <= assoc[1]
+
+
 def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: np.ndarray, lmap: Map,
                sigma: float, gate: float, rms_max: float, range_max: float,
-               min_wall_len: float = 0.2) -> list[Match]:
+               min_wall_len: float = 0.2, assoc: tuple[float, float] | None = None) -> list[Match]:
     """The landmarks seen in a scan's segments from the predicted ``pose`` (x, y, theta) with covariance ``P``
     (3x3, the pose block) (module docstring, 5). ``sigma`` [m]: range noise; ``gate``: chi-square bound on
-    d^2 (2 degrees of freedom); ``rms_max`` [m]: largest fit residual RMS."""
+    d^2 (2 degrees of freedom); ``rms_max`` [m]: largest fit residual RMS.
+
+    ``assoc`` = (metres, radians): associate by distance instead: a fit whose innovation is within it (a circle's
+    centre within ``assoc[0]`` of its prediction; a wall's rho and alpha within both) is the landmark's
+    measurement whatever its d^2 (the least d^2 still wins), for the caller to test for consistency."""
     taken: set[tuple[str, int]] = set()
     out: list[Match] = []
     cands = []
@@ -321,7 +333,7 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
             nu = _innovation(fit.centre, h, "circle")
             S = HPH + fit.cov
             d2 = float(nu @ np.linalg.solve(S, nu))
-            if d2 <= gate and (best is None or d2 < best.d2):
+            if _associated(nu, "circle", d2, gate, assoc) and (best is None or d2 < best.d2):
                 best = Match("circle", j, fit.centre, h, H, fit.cov, d2)
         if lmap.walls:
             fit = fit_line(p, sigma)
@@ -332,7 +344,7 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
                     nu = _innovation(z, h, "wall")
                     S = H @ P @ H.T + fit.cov
                     d2 = float(nu @ np.linalg.solve(S, nu))
-                    if d2 <= gate and (best is None or d2 < best.d2):
+                    if _associated(nu, "wall", d2, gate, assoc) and (best is None or d2 < best.d2):
                         best = Match("wall", j, z, h, H, fit.cov, d2)
         if best is not None:
             cands.append(best)

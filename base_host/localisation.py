@@ -15,6 +15,21 @@
 - ``PoseEst.matched`` names the landmarks fused since the previous estimate (scenario obstacle indices, for
   the telemetry's 3-D view), at most ``MAX_LANDMARKS`` of them.
 
+Consistency: knowing when not to trust the map. Each scan's fits are associated with the landmarks by distance
+(``assoc_m``, ``assoc_rad``: a fit within it is that landmark's measurement, however unlikely), then tested:
+
+- the innovation gate: d^2 = nu^T S^-1 nu with S = H P H^T + r_inflate R must be at most ``gate`` (chi-square,
+  2 dof), else the measurement is refused (``gate_refused``);
+- NIS over a window: the mean of the landmark's last ``nis_window`` d^2 (each clipped at ``gate``, so one wild fit
+  cannot tip it alone) above ``nis_max`` is a map mismatch: the landmark disagrees with the map beyond what the
+  filter's own uncertainty explains. Its measurements are refused from then on (``mismatch_refused``), and the
+  alarm ``map_mismatch`` stands (``mismatch`` is True; ``map_mismatch`` counts its raises). Its window is then
+  judged against the pose covariance at the alarm, frozen, so the test does not grow lenient as the filter
+  coasts; once a full window is consistent again the landmark is trusted again (``map_mismatch_cleared``).
+
+A refused measurement never reaches the filter, so no drift term (b_s, b_theta) is learned from it; with every
+landmark refused the filter coasts: the estimate follows the odometry from the last trusted estimate.
+
 Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``estimates`` published,
 ``estimates_coast`` those with no landmark fused since the previous one (the filter coasted over that odometry
 period: scans without a landmark, or no scan at all, a silent laser), ``matched`` landmark measurements fused,
@@ -26,7 +41,8 @@ last odometry sample, ``scan_unpaired`` scans dropped for want of odometry
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -53,6 +69,19 @@ def interpolate(a: tuple[float, float, float], b: tuple[float, float, float], f:
     return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * wrap(b[2] - a[2]))
 
 
+@dataclass
+class LandmarkCheck:
+    """The consistency record of one landmark (module docstring, "Consistency")."""
+
+    d2: deque[float]  #: its last d^2, each clipped at the gate
+    mismatch: bool = False  #: it disagrees with the map: its measurements are refused
+    P_frozen: np.ndarray | None = field(default=None)  #: (3, 3) pose covariance at the alarm
+
+    def nis(self) -> float:
+        """[-] mean d^2 over the window."""
+        return sum(self.d2) / len(self.d2) if self.d2 else 0.0
+
+
 class Localiser:
     """Scans and odometry -> the filtered pose (module docstring). ``lmap``: the landmark map."""
 
@@ -66,6 +95,49 @@ class Localiser:
         self._seen = 0  #: landmarks fused since the last estimate
         self._ids: set[int] = set()  #: scenario obstacle indices of those landmarks
         self.last_matches: list[Match] = []  #: the landmarks of the last fused scan (telemetry, tests)
+        self.checks: dict[tuple[str, int], LandmarkCheck] = {}  #: consistency per landmark (kind, index)
+
+    @property
+    def mismatch(self) -> bool:
+        """The alarm ``map_mismatch``: some landmark disagrees with the map (module docstring, "Consistency")."""
+        return any(c.mismatch for c in self.checks.values())
+
+    def _check(self, m: Match, nu: np.ndarray, H: np.ndarray, R: np.ndarray) -> bool:
+        """Test the measurement ``m`` (innovation ``nu``, Jacobian ``H``, inflated noise ``R``) for consistency and
+        update its landmark's record; True when it may be fused."""
+        assert self.ekf is not None
+        L = self.L
+        c = self.checks.get((m.kind, m.index))
+        if c is None:
+            c = self.checks[(m.kind, m.index)] = LandmarkCheck(deque(maxlen=int(L.nis_window)))
+        P = c.P_frozen if c.mismatch and c.P_frozen is not None else self.ekf.P[:3, :3]
+        try:
+            d2 = float(nu @ np.linalg.solve(H @ P @ H.T + R, nu))
+        except np.linalg.LinAlgError:
+            d2 = math.inf
+        if not math.isfinite(d2):
+            d2 = math.inf
+        c.d2.append(min(d2, L.gate))
+        full = len(c.d2) == c.d2.maxlen
+        if c.mismatch:
+            if full and c.nis() <= L.nis_max:
+                c.mismatch, c.P_frozen = False, None
+                c.d2.clear()
+                self.counts["map_mismatch_cleared"] += 1
+            else:
+                self.counts["mismatch_refused"] += 1
+                return False
+        elif len(c.d2) >= max(2, c.d2.maxlen // 2) and c.nis() > L.nis_max:
+            if not self.mismatch:
+                self.counts["map_mismatch"] += 1
+            c.mismatch, c.P_frozen = True, self.ekf.P[:3, :3].copy()
+            c.d2.clear()
+            self.counts["mismatch_refused"] += 1
+            return False
+        if d2 > L.gate:
+            self.counts["gate_refused"] += 1
+            return False
+        return True
 
     def scan(self, scan: Scan, stamp: float) -> None:
         """A scan taken at plant time ``stamp`` [s]: held until the odometry after it arrives."""
@@ -120,7 +192,7 @@ class Localiser:
             full = abs(float(sc.angle_step)) * len(sc.ranges) >= 2 * math.pi - 0.5 * abs(float(sc.angle_step))
             segs = segments(pts, L.segment_gap, L.min_points, full)
             matches = match_scan(pts, segs, self.ekf.pose, self.ekf.P[:3, :3], self.lmap, L.range_noise, L.gate,
-                                 L.rms_max, float(sc.range_max))
+                                 L.rms_max, float(sc.range_max), assoc=(L.assoc_m, L.assoc_rad))
         fused = []
         for m in matches:
             # re-linearised at the current estimate: earlier matches of this scan have moved it
@@ -131,7 +203,10 @@ class Localiser:
                 h, H, _ = predict_wall(self.ekf.pose, self.lmap.walls[m.index])
                 nu = m.z - h
                 nu[1] = wrap(float(nu[1]))
-            if self.ekf.update(nu, H, m.R * L.r_inflate):
+            R = m.R * L.r_inflate
+            if not self._check(m, nu, H, R):
+                continue
+            if self.ekf.update(nu, H, R):
                 fused.append(m)
             else:
                 self.counts["update_refused"] += 1

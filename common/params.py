@@ -260,12 +260,20 @@ class LocalisationParams:
     stale_s: float = 1.0  #: [s] arm, base: a correction older than this -> raw odometry (counted)
     jump_m: float = 0.05  #: [m] arm, base: a correction moving the pose more than this at once is refused
     jump_rad: float = 0.05  #: [rad] the same for the heading
+    # knowing when not to trust the map (base_host.localisation, "Consistency")
+    assoc_m: float = 0.15  #: [m] a fit this near its landmark's prediction is that landmark's measurement (tested)
+    assoc_rad: float = 0.15  #: [rad] the same for a wall's direction
+    nis_window: int = 10  #: [-] a landmark's consistency is judged over its last this many measurements (1 s)
+    nis_max: float = 4.5  #: [-] map_mismatch when the window's mean d^2 (each clipped at the gate) exceeds this
+    #: (chi-square of 2 x 10 dof, 99.9 %, over 10)
 
     def __post_init__(self) -> None:
         _positive(self, "range_noise", "segment_gap", "min_points", "rms_max", "gate", "r_inflate", "stale_s",
-                  "jump_m", "jump_rad")
+                  "jump_m", "jump_rad", "assoc_m", "assoc_rad", "nis_window", "nis_max")
         if int(self.min_points) != self.min_points or self.min_points < 3:
             raise ParamError(f"LocalisationParams.min_points must be an integer >= 3, got {self.min_points}")
+        if int(self.nis_window) != self.nis_window or self.nis_window < 2:
+            raise ParamError(f"LocalisationParams.nis_window must be an integer >= 2, got {self.nis_window}")
 
 
 @dataclass(frozen=True, slots=True)
