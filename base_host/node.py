@@ -27,7 +27,8 @@ then the corrected pose (``common.pose_correction``; raw odometry while the corr
 ``pose_est_raw``; a correction jumping more than the gate is refused, ``pose_est_refused``). The filter's own
 counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark; ``loc_estimates_coast``:
 estimates with none fused since the previous one, a silent laser included; ``loc_inbox_dropped``: inputs
-pushed out of the full inbox unfused, a stalled node).
+pushed out of the full inbox unfused, a stalled node; ``loc_map_mismatch``: raises of the alarm that the laser
+disagrees with the map, ``loc_map_mismatch_active``: 1 while it stands, base_host.localisation "Consistency").
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
@@ -234,6 +235,7 @@ class BaseNode(Node):
         if self.loc is not None:
             h.counters.update({f"loc_{k}": v for k, v in self.loc.counts.items()})
             h.counters["loc_inbox_dropped"] = self.inbox_dropped
+            h.counters["loc_map_mismatch_active"] = int(self.loc.mismatch)  # the alarm now (0 / 1): summary, viewer
         return h
 
     def stop(self) -> None:

@@ -119,6 +119,22 @@ def pose_error(data: Data, entity: str) -> tuple[np.ndarray, np.ndarray] | None:
     return t, np.hypot(v[:, 0] - np.interp(t, tb, b[:, 0]), v[:, 1] - np.interp(t, tb, b[:, 1]))
 
 
+#: the base's health gauge of the localisation's map_mismatch alarm (base_host.node, 1 Hz)
+MISMATCH_ENTITY = "health/base/counters/loc_map_mismatch_active"
+
+
+def map_mismatch_s(data: Data, scenario: Scenario) -> float | None:
+    """[s] how long the base's localisation raised ``map_mismatch`` (the laser disagreeing with the map), from its
+    1 Hz health gauge, time-weighted; 0.0 when it never did; None without ``[localisation] landmarks`` (not checked).
+    The gauge is recorded from its first raise on, so a run without one has no such entity."""
+    if not scenario.params.localisation.landmarks:
+        return None
+    got = _series(data, MISMATCH_ENTITY)
+    if got is None:
+        return 0.0
+    return float(weights(got[0])[got[1] > 0].sum())
+
+
 def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, Any]:
     """Headline figures of a run; a figure whose entity is missing from ``data`` is None."""
     P = scenario.params.paper
@@ -195,6 +211,8 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
         out[f"{name}_error_rms"] = float(np.sqrt(np.mean(e**2))) if e is not None else None
         out[f"{name}_error_max"] = float(e.max()) if e is not None else None
         out[f"{name}_error_final"] = float(e[-1]) if e is not None else None
+
+    out["map_mismatch_s"] = map_mismatch_s(data, scenario)
 
     C = _series(data, "metrics/C")
     out["C_zero_s"] = float(weights(C[0])[C[1] == 0].sum()) if C else None

@@ -41,7 +41,9 @@ obstacle of the scenario is left out, counted ``pose_est:bad_landmark``), ``worl
 ``state/odom``,
 ``state/cmd_vel``, ``state/base_est`` (with ``[localisation] landmarks``); ``bounds/{distance,clearance,speed}``
 (R_min R_LG R_UG R_max; R_L R_U; V_max) for the plots; ``events`` (TextLog: the reference waits / moves again,
-path completed); and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
+path completed; the alarm ``map_mismatch`` raised and cleared, WARN), ``world/alarms/map_mismatch`` (a red marker
+over the base's estimated position while the base's localisation distrusts the map, cleared with the alarm: from
+the base's health counter ``loc_map_mismatch_active``); and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
 pseudo-tasks such as the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from its first
 non-zero value on.
 """
@@ -70,6 +72,8 @@ METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_ba
            "metrics/clearance", "metrics/base_speed", "metrics/s", "metrics/C")
 STATE = ("state/ref", "state/gripper", "state/base")
 ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
+ALARM_COLOUR = (230, 30, 30)  #: the map_mismatch marker (world/alarms/map_mismatch)
+ALARM_Z = 0.8  #: [m] height of the marker above the shoulder plane (above the arm, visible from the top)
 #: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
 REF_QUEUE = 4096  #: [-] references kept waiting for their ground truth (about a minute at 65 Hz)
 HEALTH_KEYS = ("late_p50", "late_p99", "late_max", "exec_p99", "overruns", "skipped")
@@ -156,6 +160,9 @@ class TelemetryBridge(Node):
         self._outlines = [scene.on_floor(scene.outline(o, 0.0), scene.FLOOR_Z + LANDMARK_LIFT)
                           for o in scenario.obstacles]
         self._matched: list[tuple[float, list[int]]] = []  #: (t, obstacle indices) per PoseEst
+        self._alarm = 0  #: the base's map_mismatch alarm as last heard (0: clear)
+        self._alarms: list[tuple[float, int, float, float]] = []  #: (t, raised, x, y) changes to log
+        self._est_xy = (0.0, 0.0)  #: [m] the last estimated base position (where the alarm's marker goes)
         self._health: dict[str, list[tuple[float, list[float]]]] = {}
         self._health_keys: dict[str, tuple[str, ...]] = {}  # task series -> the keys of its columns
         self._named: set[str] = set()  # health entities logged so far (from their first non-zero value)
@@ -259,6 +266,7 @@ class TelemetryBridge(Node):
             return
         row = self._est.row()
         row[0], row[1], row[2], row[3] = t, m.x, m.y, m.theta
+        self._est_xy = (float(m.x), float(m.y))
         n = len(self._outlines)
         ids = [int(i) for i in m.matched if i == int(i) and 0 <= i < n]
         if len(ids) != len(m.matched):
@@ -282,6 +290,10 @@ class TelemetryBridge(Node):
                 path = f"health/{m.node}/{task}"
                 self._health.setdefault(path, []).append((t, vals))
                 self._health_keys.setdefault(path, keys)
+        a = m.counters.get("loc_map_mismatch_active") if m.node == "base" else None
+        if isinstance(a, int) and not isinstance(a, bool) and int(a != 0) != self._alarm:
+            self._alarm = int(a != 0)
+            self._alarms.append((t, self._alarm, *self._est_xy))
         for name, v in m.counters.items():
             if isinstance(v, (int, float)) and not isinstance(v, bool):
                 key = f"health/{m.node}/counters/{name.replace('/', '.').replace(':', '.')}"
@@ -312,6 +324,17 @@ class TelemetryBridge(Node):
         if self._matched:
             self._send_landmarks(self._matched)
             self._matched = []
+        for ta, raised, x, y in self._alarms:
+            self.rec.set_time(TIMELINE, duration=ta)
+            if raised:
+                self.rec.log("world/alarms/map_mismatch", rr.Points3D([[x, y, ALARM_Z]], colors=[ALARM_COLOUR],
+                                                                      radii=0.06, labels=["map_mismatch"]))
+                self.rec.log("events", rr.TextLog("map_mismatch: the laser disagrees with the map; on odometry",
+                                                  level="WARN"))
+            else:
+                self.rec.log("world/alarms/map_mismatch", rr.Clear(recursive=False))
+                self.rec.log("events", rr.TextLog("map_mismatch cleared: the landmarks agree again", level="INFO"))
+        self._alarms = []
         for path, vals in self._health.items():
             if path not in self._named:  # a health series starts at its first non-zero value: quiet costs nothing
                 first = next((i for i, v in enumerate(vals) if any(v[1])), None)
