@@ -43,7 +43,8 @@ obstacle of the scenario is left out, counted ``pose_est:bad_landmark``), ``worl
 (R_min R_LG R_UG R_max; R_L R_U; V_max) for the plots; ``events`` (TextLog: the reference waits / moves again,
 path completed; the alarm ``map_mismatch`` raised and cleared, WARN), ``world/alarms/map_mismatch`` (a red marker
 over the base's estimated position while the base's localisation distrusts the map, cleared with the alarm: from
-the base's health counter ``loc_map_mismatch_active``); and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
+the base's health counter ``loc_map_mismatch_active``);
+and ``health/<node>/<task>`` (:data:`HEALTH_KEYS`; :data:`HIST_KEYS` for the histogram
 pseudo-tasks such as the plant's ``loop_latency``) and ``health/<node>/counters/<name>``, each from its first
 non-zero value on.
 """

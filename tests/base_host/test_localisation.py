@@ -379,6 +379,7 @@ def test_the_filter_removes_the_drift_of_a_circle_landmark_with_noise_and_outlie
     assert errs.max() < 0.01 and errs[-1] < 0.005, (errs.max(), errs[-1])
     assert loc.counts["matched"] > 150
     assert loc.counts["estimates_coast"] <= 2 < loc.counts["estimates"], "fused estimates are not counted coasting"
+    assert loc.counts["map_mismatch"] == 0 and not loc.mismatch, "a false alarm on a world that is the map"
     assert all(math.isfinite(v) for _, e in ests for v in (e.x, e.y, e.theta, e.std_x, e.std_theta))
 
 
@@ -463,3 +464,61 @@ def test_scans_wait_for_the_odometry_after_them_and_late_ones_are_dropped(cast):
     assert loc.counts["scans"] == 1  # the one stamped 0.2; 0.3 .. 0.5 wait for the next sample
     loc.scan(sc, 0.1)
     assert loc.counts["scan_late"] == 1
+
+
+# ---------------------------------------------------------------- knowing when not to trust the map
+
+def run_world(cast, world_at, mapped, truth, odom, noise=0.005):
+    """run_filter with a world that may change with time: ``world_at(t)`` -> the obstacles the laser sees."""
+    loc = Localiser(landmark_map(tuple(mapped)), L, 0.05, 0.5)
+    rng = np.random.default_rng(11)
+    ests, alarm = [], []
+    for k in range(len(truth)):
+        t = 0.1 * k
+        if k % 2 == 0:
+            ests.append((k, loc.odometry(tuple(odom[k]), t)))
+        loc.scan(cast(tuple(truth[k]), world_at(t), noise=noise, rng=rng), t)
+        alarm.append(loc.mismatch)
+    return loc, ests, np.array(alarm)
+
+
+@pytest.mark.parametrize("offset", [0.03, 0.10])
+def test_a_landmark_off_its_mapped_place_raises_map_mismatch_and_teaches_the_filter_nothing(cast, offset):
+    """The real disc 3 cm and 10 cm from its mapped place: the alarm within the first second, no measurement fused,
+    no drift term learned, and the estimate is the odometry (the fallback), never pulled towards the wrong map."""
+    truth = straight_past()
+    odom = drifting_odometry(truth)
+    world = [CircleObstacle((4.0 + offset, 0.0), 0.1)]
+    loc, ests, alarm = run_world(cast, lambda t: world, [CircleObstacle((4.0, 0.0), 0.1)], truth, odom)
+    assert alarm[10:].all() and loc.mismatch
+    assert loc.counts["map_mismatch"] == 1 and loc.counts["matched"] == 0
+    assert loc.counts["mismatch_refused"] > 100  # every scan that associates it (the drift may carry it out)
+    assert loc.ekf is not None and np.all(loc.ekf.x[3:] == 0.0), "drift terms learned from refused data"
+    k, e = ests[-1]
+    assert (e.x, e.y, e.theta) == pytest.approx(tuple(odom[k]), abs=1e-9)
+
+
+def test_the_alarm_clears_and_the_landmark_is_fused_again_when_the_world_agrees_again(cast):
+    """The disc pushed 5 cm aside for 2 s (t in [6, 8) s, someone moved it and put it back): the alarm is raised
+    within that time and cleared after it; the landmark is fused again and the estimate ends within 5 mm."""
+    truth = straight_past()
+    odom = drifting_odometry(truth)
+    home, pushed = [CircleObstacle((4.0, 0.0), 0.1)], [CircleObstacle((4.05, 0.0), 0.1)]
+    loc, ests, alarm = run_world(cast, lambda t: pushed if 6.0 <= t < 8.0 else home, home, truth, odom)
+    assert not alarm[:60].any() and alarm[60:80].any() and not alarm[-50:].any()
+    assert loc.counts["map_mismatch"] == 1 and loc.counts["map_mismatch_cleared"] == 1
+    k, e = ests[-1]
+    assert e.landmarks > 0
+    assert math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]) < 0.005
+
+
+def test_an_unmapped_post_beside_the_landmark_raises_no_alarm_and_the_landmark_still_corrects(cast):
+    """A second disc of the landmark's radius 0.3 m beside it, not on the map: never taken for it."""
+    truth = straight_past()
+    odom = drifting_odometry(truth)
+    landmark = CircleObstacle((4.0, 0.0), 0.1)
+    world = [landmark, CircleObstacle((4.0, 0.3), 0.1)]
+    loc, ests, alarm = run_world(cast, lambda t: world, [landmark], truth, odom)
+    assert not alarm.any() and loc.counts["map_mismatch"] == 0
+    errs = np.array([math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]) for k, e in ests])
+    assert errs.max() < 0.01 and errs[-1] < 0.005
