@@ -69,6 +69,15 @@ class PoseEkf:
         """(x, y, theta) [m, m, rad]."""
         return self.x[:3].copy()
 
+    def reset_pose(self, pose: np.ndarray, std: tuple[float, float]) -> None:
+        """Set the pose (x, y, theta) from a global localisation, with std (``std[0]`` [m] per axis, ``std[1]``
+        [rad]) and no correlation with the drift terms, which keep their estimate and uncertainty."""
+        self.x[:3] = np.asarray(pose, dtype=float)[:3]
+        self.x[2] = wrap(float(self.x[2]))
+        self.P[:3, :] = 0.0
+        self.P[:, :3] = 0.0
+        self.P[:3, :3] = np.diag([std[0], std[0], std[1]]) ** 2
+
     def predict(self, u: tuple[float, float, float]) -> None:
         """Motion by the odometry increment ``u`` = (dx, dy, dtheta) [m, m, rad] (module docstring)."""
         dx, dy, dth = (float(v) for v in u)

@@ -353,3 +353,101 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
             taken.add((m.kind, m.index))
             out.append(m)
     return out
+
+
+# ---------------------------------------------------------------- global localisation: the scan against the map
+
+class GlobalMatch(NamedTuple):
+    """The pose (x, y, theta) [m, m, rad] whose scan fits the map best, its score (the mean robust squared distance
+    [m^2] of the scan's points from the map's surfaces) and the share of the points within ``inlier_m`` of a
+    surface; ``unique``: no pose far from it (beyond twice the grid step) scores nearly as well, and the landmarks
+    its points lie on pin all three degrees of freedom (:func:`pins_pose`)."""
+
+    pose: np.ndarray
+    score: float
+    inliers: float
+    unique: bool
+
+
+def map_distance(q: np.ndarray, lmap: Map) -> np.ndarray:
+    """[m] distance of the world points ``q`` (..., 2) to the nearest landmark surface of ``lmap`` (a circle's rim,
+    a wall's faces and caps: the capsule of ``common.obstacles.WallObstacle``); inf for an empty map."""
+    d = np.full(q.shape[:-1], np.inf)
+    for cx, cy, R in lmap.circles:
+        d = np.minimum(d, np.abs(np.hypot(q[..., 0] - cx, q[..., 1] - cy) - R))
+    for w in lmap.walls:
+        e = w.b - w.a
+        L2 = float(e @ e)
+        s = np.clip(((q[..., 0] - w.a[0]) * e[0] + (q[..., 1] - w.a[1]) * e[1]) / L2, 0.0, 1.0)
+        dist = np.hypot(q[..., 0] - (w.a[0] + s * e[0]), q[..., 1] - (w.a[1] + s * e[1]))
+        d = np.minimum(d, np.abs(dist - w.h))
+    return d
+
+
+def global_match(points: np.ndarray, lmap: Map, pose0: np.ndarray, bound_m: float, bound_rad: float,
+                 step_m: float = 0.02, step_rad: float = 0.01, clip_m: float = 0.05, inlier_m: float = 0.02,
+                 max_points: int = 120) -> GlobalMatch | None:
+    """Global localisation within (``bound_m``, ``bound_rad``) of ``pose0``: every pose of a grid (``step_m``,
+    ``step_rad``) is scored by the scan's base-frame ``points`` (k, 2) put in the world through it,
+
+    .. math:: J(p, \\theta) = \\frac{1}{k} \\sum_i \\min(d(p + R(\\theta) z_i)^2, c^2)
+
+    with d the distance to the map's nearest surface (:func:`map_distance`) and c = ``clip_m`` (a point of an
+    unmapped object costs c^2 whatever it is); the best pose is refined on a grid of half the steps around it.
+    At most ``max_points`` points, evenly spaced in ray order. None without points or without landmarks. One point
+    landmark leaves the rotation about it undetermined (``unique`` False): a wall or a second landmark pins it."""
+    if lmap.empty or points.shape[0] < 3:
+        return None
+    z = points[np.linspace(0, points.shape[0] - 1, min(max_points, points.shape[0])).astype(int)]
+    x0, y0, th0 = (float(v) for v in pose0)
+
+    def scores(xs: np.ndarray, ys: np.ndarray, ths: np.ndarray) -> np.ndarray:
+        out = np.empty((ths.size, xs.size, ys.size))
+        for i, th in enumerate(ths):
+            c, s = math.cos(th), math.sin(th)
+            wx, wy = c * z[:, 0] - s * z[:, 1], s * z[:, 0] + c * z[:, 1]  # rotated points (k,)
+            q = np.empty((xs.size, ys.size, z.shape[0], 2))
+            q[..., 0] = xs[:, None, None] + wx[None, None, :]
+            q[..., 1] = ys[None, :, None] + wy[None, None, :]
+            out[i] = np.minimum(map_distance(q, lmap) ** 2, clip_m**2).mean(axis=-1)
+        return out
+
+    nm, nr = int(math.ceil(bound_m / step_m)), int(math.ceil(bound_rad / step_rad))
+    xs = x0 + step_m * np.arange(-nm, nm + 1)
+    ys = y0 + step_m * np.arange(-nm, nm + 1)
+    ths = th0 + step_rad * np.arange(-nr, nr + 1)
+    J = scores(xs, ys, ths)
+    i, j, k = np.unravel_index(int(np.argmin(J)), J.shape)
+    best = float(J[i, j, k])
+    # uniqueness: no pose beyond two steps (in position or heading) scoring within 20 % of the best
+    ti, xj, yk = np.meshgrid(np.arange(ths.size), np.arange(xs.size), np.arange(ys.size), indexing="ij")
+    far = (np.abs(ti - i) > 2) | (np.hypot(xj - j, yk - k) > 2)
+    unique = not bool(np.any(far & (J <= 1.2 * best + 1e-12)))
+    # refine around the best on a grid of half the steps
+    xs2 = xs[j] + 0.5 * step_m * np.arange(-2, 3)
+    ys2 = ys[k] + 0.5 * step_m * np.arange(-2, 3)
+    ths2 = ths[i] + 0.5 * step_rad * np.arange(-2, 3)
+    J2 = scores(xs2, ys2, ths2)
+    i2, j2, k2 = np.unravel_index(int(np.argmin(J2)), J2.shape)
+    pose = np.array([xs2[j2], ys2[k2], wrap(float(ths2[i2]))])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    q = np.column_stack((pose[0] + c * z[:, 0] - s * z[:, 1], pose[1] + s * z[:, 0] + c * z[:, 1]))
+    on = map_distance(q, lmap) <= inlier_m
+    return GlobalMatch(pose, float(J2[i2, j2, k2]), float(np.mean(on)), unique and pins_pose(q[on], lmap, inlier_m))
+
+
+def pins_pose(q: np.ndarray, lmap: Map, inlier_m: float, min_points: int = 5) -> bool:
+    """Whether the landmarks that the world points ``q`` (k, 2) lie on (at least ``min_points`` each within
+    ``inlier_m`` [m] of its surface) fix a planar pose: two circles, a circle and a wall, or two walls that are not
+    parallel (|sin| of their angle > 0.3). One circle leaves the rotation about it free, one wall the shift along
+    it."""
+    circles = sum(int(np.count_nonzero(np.abs(np.hypot(q[:, 0] - cx, q[:, 1] - cy) - R) <= inlier_m) >= min_points)
+                  for cx, cy, R in lmap.circles)
+    seen_walls = []
+    for w in lmap.walls:
+        d = map_distance(q, Map(np.zeros((0, 3)), (w,)))
+        if int(np.count_nonzero(d <= inlier_m)) >= min_points:
+            seen_walls.append(w.phi)
+    if circles >= 2 or (circles >= 1 and seen_walls):
+        return True
+    return any(abs(math.sin(a - b)) > 0.3 for i, a in enumerate(seen_walls) for b in seen_walls[i + 1:])

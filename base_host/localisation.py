@@ -18,8 +18,10 @@
 Consistency: knowing when not to trust the map. Each scan's fits are associated with the landmarks by distance
 (``assoc_m``, ``assoc_rad``: a fit within it is that landmark's measurement, however unlikely), then tested:
 
-- the innovation gate: d^2 = nu^T S^-1 nu with S = H P H^T + r_inflate R must be at most ``gate`` (chi-square,
-  2 dof), else the measurement is refused (``gate_refused``);
+- the innovation gate: d^2 = nu^T S^-1 nu with S = H P H^T + R', R' = r_inflate R (the fit's covariance
+  inflated; for a wall plus diag(r_floor_m, r_floor_rad)^2, what no line fit of hundreds of points sees: the
+  scan's timing, the motion during it), must be at most ``gate`` (chi-square, 2 dof), else the measurement is
+  refused (``gate_refused``);
 - NIS over a window: the mean of the landmark's last ``nis_window`` d^2 (each clipped at ``gate``, so one wild fit
   cannot tip it alone) above ``nis_max`` is a map mismatch: the landmark disagrees with the map beyond what the
   filter's own uncertainty explains. Its measurements are refused from then on (``mismatch_refused``), and the
@@ -29,6 +31,14 @@ Consistency: knowing when not to trust the map. Each scan's fits are associated 
 
 A refused measurement never reaches the filter, so no drift term (b_s, b_theta) is learned from it; with every
 landmark refused the filter coasts: the estimate follows the odometry from the last trusted estimate.
+
+Global localisation (``start_search`` = (m, rad) not zero): the start is known only within that distance and
+heading of the odometry's. No estimate goes out until the filter has found itself: a scan (at most one a second,
+``GLOBAL_EVERY_S``) is matched against the map over the whole region (``base_host.landmarks.global_match``); a
+match that is unique (no distant pose fits nearly as well) and explains at least ``GLOBAL_INLIERS`` of the points
+sets the filter's pose, with the grid's resolution as its uncertainty (``global_fix``); otherwise it is tried again
+(``global_ambiguous``: one point landmark never pins the rotation about it). Until then the arm and the base run on
+their raw odometry.
 
 Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``estimates`` published,
 ``estimates_coast`` those with no landmark fused since the previous one (the filter coasted over that odometry
@@ -50,6 +60,7 @@ from base_host.ekf import EkfNoise, PoseEkf, increment
 from base_host.landmarks import (
     Map,
     Match,
+    global_match,
     match_scan,
     predict_circle,
     predict_wall,
@@ -62,6 +73,9 @@ from common.messages import MAX_LANDMARKS, PoseEst, Scan
 from common.params import LocalisationParams
 
 MAX_HELD = 4  #: scans held at most while waiting for the odometry sample after them
+GLOBAL_EVERY_S = 1.0  #: [s] global localisation is tried on one scan in this long at most
+GLOBAL_INLIERS = 0.5  #: [-] share of a scan's points a global match must put on the map's surfaces
+GLOBAL_STEP = (0.02, 0.01)  #: [m, rad] global_match's grid: the std of the pose it sets
 
 
 def interpolate(a: tuple[float, float, float], b: tuple[float, float, float], f: float) -> tuple[float, float, float]:
@@ -96,6 +110,10 @@ class Localiser:
         self._ids: set[int] = set()  #: scenario obstacle indices of those landmarks
         self.last_matches: list[Match] = []  #: the landmarks of the last fused scan (telemetry, tests)
         self.checks: dict[tuple[str, int], LandmarkCheck] = {}  #: consistency per landmark (kind, index)
+        self._floor_circle = np.zeros((2, 2))  #: added to a circle's R (none: its fit's covariance is honest)
+        self._floor_wall = np.diag([L.r_floor_m, L.r_floor_rad]) ** 2  #: added to a wall's R
+        self.localised = not any(v > 0 for v in L.start_search)  #: the filter knows where it is (global search done)
+        self._t_global = -math.inf  #: [s] stamp of the last global localisation tried
 
     @property
     def mismatch(self) -> bool:
@@ -127,7 +145,7 @@ class Localiser:
             else:
                 self.counts["mismatch_refused"] += 1
                 return False
-        elif len(c.d2) >= max(2, c.d2.maxlen // 2) and c.nis() > L.nis_max:
+        elif full and c.nis() > L.nis_max:
             if not self.mismatch:
                 self.counts["map_mismatch"] += 1
             c.mismatch, c.P_frozen = True, self.ekf.P[:3, :3].copy()
@@ -159,7 +177,7 @@ class Localiser:
             self.ekf = PoseEkf(pose, self.noise)
             self._odom = (stamp, pose)
             self._held = [(t, s) for t, s in self._held if t >= stamp]
-            return self._estimate(pose)
+            return self._estimate(pose) if self.localised else None
         t0, o0 = self._odom
         gap = stamp - t0
         keep: list[tuple[float, Scan]] = []
@@ -171,14 +189,28 @@ class Localiser:
             else:
                 o_s = interpolate(o0, pose, (t - t0) / gap)
                 self.ekf.predict(increment(o0, o_s))
-                self._fuse(sc)
+                self._fuse(sc, t)
                 t0, o0 = t, o_s
         self._held = keep
         self.ekf.predict(increment(o0, pose))
         self._odom = (stamp, pose)
-        return self._estimate(pose)
+        return self._estimate(pose) if self.localised else None
 
-    def _fuse(self, sc: Scan) -> None:
+    def _globalise(self, pts: np.ndarray, stamp: float) -> None:
+        """Global localisation on this scan's points (module docstring), at most once per GLOBAL_EVERY_S."""
+        assert self.ekf is not None
+        if stamp - self._t_global < GLOBAL_EVERY_S:
+            return
+        self._t_global = stamp
+        g = global_match(pts, self.lmap, self.ekf.pose, *self.L.start_search)
+        if g is None or not g.unique or g.inliers < GLOBAL_INLIERS:
+            self.counts["global_ambiguous"] += 1
+            return
+        self.ekf.reset_pose(g.pose, GLOBAL_STEP)
+        self.localised = True
+        self.counts["global_fix"] += 1
+
+    def _fuse(self, sc: Scan, stamp: float = 0.0) -> None:
         self.counts["scans"] += 1
         assert self.ekf is not None
         if scan_fault(sc):
@@ -187,6 +219,11 @@ class Localiser:
             return
         L = self.L
         matches: list[Match] = []
+        if not self.localised and not self.lmap.empty:
+            self._globalise(scan_points(sc, self.range_min), stamp)
+        if not self.localised:
+            self.counts["coast"] += 1
+            return
         if not self.lmap.empty:
             pts = scan_points(sc, self.range_min)
             full = abs(float(sc.angle_step)) * len(sc.ranges) >= 2 * math.pi - 0.5 * abs(float(sc.angle_step))
@@ -203,7 +240,7 @@ class Localiser:
                 h, H, _ = predict_wall(self.ekf.pose, self.lmap.walls[m.index])
                 nu = m.z - h
                 nu[1] = wrap(float(nu[1]))
-            R = m.R * L.r_inflate
+            R = m.R * L.r_inflate + (self._floor_circle if m.kind == "circle" else self._floor_wall)
             if not self._check(m, nu, H, R):
                 continue
             if self.ekf.update(nu, H, R):

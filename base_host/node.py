@@ -127,7 +127,7 @@ class BaseNode(Node):
         self.every(p.rates.base_hz, self.step, name="step")
         L = p.localisation
         self.loc: Localiser | None = None  #: the laser localisation (``[localisation] landmarks``)
-        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad)
+        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
         self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
         if L.landmarks:

@@ -257,6 +257,9 @@ class LocalisationParams:
     rms_max: float = 0.015  #: [m] a fit with a larger residual RMS is not a landmark (an outlier, two run together)
     gate: float = 13.8  #: [-] chi-square gate on an innovation's Mahalanobis distance d^2 (2 dof, 99.9 %)
     r_inflate: float = 2.0  #: [-] factor on a fit's covariance (model error: caps, the scan's own noise)
+    r_floor_m: float = 0.002  #: [m] std added to a wall's rho: a line fit of hundreds of points is not better than
+    #: the scan's timing and the motion during it (a circle's few points are not that precise: no floor)
+    r_floor_rad: float = 0.002  #: [rad] the same for a wall's direction alpha
     stale_s: float = 1.0  #: [s] arm, base: a correction older than this -> raw odometry (counted)
     jump_m: float = 0.05  #: [m] arm, base: a correction moving the pose more than this at once is refused
     jump_rad: float = 0.05  #: [rad] the same for the heading
@@ -264,12 +267,19 @@ class LocalisationParams:
     assoc_m: float = 0.15  #: [m] a fit this near its landmark's prediction is that landmark's measurement (tested)
     assoc_rad: float = 0.15  #: [rad] the same for a wall's direction
     nis_window: int = 10  #: [-] a landmark's consistency is judged over its last this many measurements (1 s)
-    nis_max: float = 4.5  #: [-] map_mismatch when the window's mean d^2 (each clipped at the gate) exceeds this
-    #: (chi-square of 2 x 10 dof, 99.9 %, over 10)
+    nis_max: float = 6.0  #: [-] map_mismatch when the full window's mean d^2 (each clipped at the gate) exceeds this
+    #: (consistent: about 2; chi-square of 2 x 10 dof beyond 99.999 %, as consecutive d^2 are correlated)
+    start_search: tuple[float, float] = (0.0, 0.0)  #: [m, rad] global localisation: the start is known only within
+    #: this distance and heading of the odometry's; the scans are matched to the map over that region before any
+    #: estimate goes out (base_host.landmarks.global_match); (0, 0): the odometry's start is the truth's
 
     def __post_init__(self) -> None:
         _positive(self, "range_noise", "segment_gap", "min_points", "rms_max", "gate", "r_inflate", "stale_s",
                   "jump_m", "jump_rad", "assoc_m", "assoc_rad", "nis_window", "nis_max")
+        _non_negative(self, "start_search", "r_floor_m", "r_floor_rad")
+        _length(self, 2, "start_search")
+        if self.start_search[0] > 1.0 or self.start_search[1] > 0.5:
+            raise ParamError(f"LocalisationParams.start_search must be at most (1 m, 0.5 rad), got {self.start_search}")
         if int(self.min_points) != self.min_points or self.min_points < 3:
             raise ParamError(f"LocalisationParams.min_points must be an integer >= 3, got {self.min_points}")
         if int(self.nis_window) != self.nis_window or self.nis_window < 2:

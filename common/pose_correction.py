@@ -15,7 +15,8 @@ tracking controller's predictor gives between samples, ``common.estimator``).
   (``apply`` returns it unchanged and ``raw`` is True; the caller counts it);
 - a new T that moves the pose (at the message's odometry pose) by more than ``jump_m`` [m] or ``jump_rad``
   [rad] relative to the last accepted T is refused (``offer`` returns False; the caller counts it); the first
-  T is judged against the identity (the raw odometry);
+  T is judged against the identity (the raw odometry), with the gate widened by ``first`` = (m, rad): the
+  localisation's start search (``LocalisationParams.start_search``), whose first estimate may lie that far off;
 - a non-finite estimate is refused the same way.
 """
 
@@ -51,8 +52,10 @@ class Correction:
 
     IDENTITY: Pose = (0.0, 0.0, 0.0)
 
-    def __init__(self, stale_s: float, jump_m: float, jump_rad: float) -> None:
+    def __init__(self, stale_s: float, jump_m: float, jump_rad: float,
+                 first: tuple[float, float] = (0.0, 0.0)) -> None:
         self.stale_s, self.jump_m, self.jump_rad = stale_s, jump_m, jump_rad
+        self.first = (float(first[0]), float(first[1]))  #: [m, rad] widening of the gate for the first T
         self.T: Pose = self.IDENTITY
         self.t_rx: float | None = None  #: [s] receiver-clock time of the last accepted correction
 
@@ -64,8 +67,10 @@ class Correction:
             return False
         T = correction(vals[:3], vals[3:])
         base = self.T if self.t_rx is not None else self.IDENTITY
+        wm, wr = (0.0, 0.0) if self.t_rx is not None else self.first
         a, b = corrected(base, vals[3:]), vals[:3]
-        if math.hypot(b[0] - a[0], b[1] - a[1]) > self.jump_m or abs(wrap(b[2] - a[2])) > self.jump_rad:
+        if (math.hypot(b[0] - a[0], b[1] - a[1]) > self.jump_m + wm
+                or abs(wrap(b[2] - a[2])) > self.jump_rad + wr):
             return False
         self.T, self.t_rx = T, t_rx
         return True

@@ -166,7 +166,7 @@ class ArmNode(Node):
         self.every(prm.rates.cart_hz, self.cart_step, name="cart")
         L = prm.localisation
         #: the laser correction of the odometry (``[localisation] landmarks``; None: raw odometry)
-        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad) if L.landmarks else None
+        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search) if L.landmarks else None
         if self.correction is not None:
             self.on_message("base/pose_est", self._on_pose_est, name="pose_est")
 

@@ -484,13 +484,13 @@ def run_world(cast, world_at, mapped, truth, odom, noise=0.005):
 
 @pytest.mark.parametrize("offset", [0.03, 0.10])
 def test_a_landmark_off_its_mapped_place_raises_map_mismatch_and_teaches_the_filter_nothing(cast, offset):
-    """The real disc 3 cm and 10 cm from its mapped place: the alarm within the first second, no measurement fused,
+    """The real disc 3 cm and 10 cm from its mapped place: the alarm within 1.5 s (one full window), no measurement fused,
     no drift term learned, and the estimate is the odometry (the fallback), never pulled towards the wrong map."""
     truth = straight_past()
     odom = drifting_odometry(truth)
     world = [CircleObstacle((4.0 + offset, 0.0), 0.1)]
     loc, ests, alarm = run_world(cast, lambda t: world, [CircleObstacle((4.0, 0.0), 0.1)], truth, odom)
-    assert alarm[10:].all() and loc.mismatch
+    assert alarm[15:].all() and loc.mismatch  # a full window (1 s) of refused measurements, fused at 5 Hz
     assert loc.counts["map_mismatch"] == 1 and loc.counts["matched"] == 0
     assert loc.counts["mismatch_refused"] > 100  # every scan that associates it (the drift may carry it out)
     assert loc.ekf is not None and np.all(loc.ekf.x[3:] == 0.0), "drift terms learned from refused data"
