@@ -483,9 +483,10 @@ def run_world(cast, world_at, mapped, truth, odom, noise=0.005):
 
 
 @pytest.mark.parametrize("offset", [0.03, 0.10])
-def test_a_landmark_off_its_mapped_place_raises_map_mismatch_and_teaches_the_filter_nothing(cast, offset):
-    """The real disc 3 cm and 10 cm from its mapped place: the alarm within 1.5 s (one full window), no measurement fused,
-    no drift term learned, and the estimate is the odometry (the fallback), never pulled towards the wrong map."""
+def test_a_landmark_off_its_mapped_place_raises_map_mismatch_and_learns_nothing(cast, offset):
+    """The real disc 3 cm and 10 cm from its mapped place: the alarm within 1.5 s (one full window), no measurement
+    fused, no drift term learned, and the estimate is the odometry (the fallback), never pulled towards the wrong
+    map."""
     truth = straight_past()
     odom = drifting_odometry(truth)
     world = [CircleObstacle((4.0 + offset, 0.0), 0.1)]
@@ -522,3 +523,73 @@ def test_an_unmapped_post_beside_the_landmark_raises_no_alarm_and_the_landmark_s
     assert not alarm.any() and loc.counts["map_mismatch"] == 0
     errs = np.array([math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]) for k, e in ests])
     assert errs.max() < 0.01 and errs[-1] < 0.005
+
+
+# ---------------------------------------------------------------- global localisation
+
+DISC = CircleObstacle((1.2, -0.15), 0.1)
+FLOOR_WALL = WallObstacle((-1.0, -2.0), (4.0, -2.0), 0.1)
+
+
+@pytest.mark.parametrize("error", [(0.14, 0.14, 0.1), (-0.2, 0.05, -0.08), (0.0, -0.18, 0.12)])
+def test_global_match_finds_the_pose_from_a_scan_of_a_disc_and_a_wall(cast, error):
+    """Started up to 0.2 m and 0.12 rad off, a scan of the disc and a wall gives the pose to the grid's resolution."""
+    from base_host.landmarks import global_match
+
+    truth = np.array([0.0, -0.6, 0.0])
+    sc = cast(tuple(truth), [DISC, FLOOR_WALL], noise=0.005, rng=np.random.default_rng(1))
+    g = global_match(scan_points(sc, 0.05), landmark_map((DISC, FLOOR_WALL)), truth + np.array(error), 0.25, 0.15)
+    assert g is not None and g.unique and g.inliers > 0.9
+    assert float(np.hypot(*(g.pose[:2] - truth[:2]))) <= 0.01 and abs(g.pose[2] - truth[2]) <= 0.005
+
+
+def test_global_match_says_a_lone_disc_does_not_pin_the_pose(cast):
+    """One point landmark: every rotation about it explains the scan; the match says so (not unique)."""
+    from base_host.landmarks import global_match
+
+    truth = np.array([0.0, -0.6, 0.0])
+    sc = cast(tuple(truth), [DISC], noise=0.005, rng=np.random.default_rng(1))
+    g = global_match(scan_points(sc, 0.05), landmark_map((DISC,)), truth + np.array([0.14, 0.14, 0.1]), 0.25, 0.15)
+    assert g is not None and not g.unique
+
+
+def test_the_localiser_finds_itself_from_an_unknown_start_before_it_publishes(cast):
+    """Odometry starting 0.2 m and 0.1 rad off the truth, start_search (0.25 m, 0.15 rad), a disc and a wall on the
+    map: no estimate until the global fix, then the estimate within 5 mm of the truth, and it stays so."""
+    Ls = LocalisationParams(landmarks=True, start_search=(0.25, 0.15))
+    obstacles = [DISC, FLOOR_WALL]
+    loc = Localiser(landmark_map(tuple(obstacles)), Ls, 0.05, 0.5)
+    n = 100
+    truth = np.column_stack((0.02 * np.arange(n), np.full(n, -0.6), np.zeros(n)))
+    err = np.array([0.14, 0.14, 0.1])
+    start = truth[0] + err
+    odom = drifting_odometry(truth - truth[0], scale=0.0, drift=0.0)  # the truth's motion from the wrong start
+    c, s = math.cos(err[2]), math.sin(err[2])
+    odom = np.column_stack((start[0] + c * odom[:, 0] - s * odom[:, 1], start[1] + s * odom[:, 0] + c * odom[:, 1],
+                            start[2] + odom[:, 2]))
+    rng = np.random.default_rng(4)
+    ests = []
+    for k in range(n):
+        if k % 2 == 0:
+            ests.append((k, loc.odometry(tuple(odom[k]), 0.1 * k)))
+        loc.scan(cast(tuple(truth[k]), obstacles, noise=0.005, rng=rng), 0.1 * k)
+    assert ests[0][1] is None, "an estimate before the filter found itself"
+    assert loc.counts["global_fix"] == 1 and loc.localised
+    got = [(k, e) for k, e in ests if e is not None]
+    assert got and got[0][0] <= 4  # found on the first scans
+    errs = [math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]) for k, e in got]
+    assert max(errs) < 0.005, errs[:5]
+
+
+def test_a_localiser_that_cannot_find_itself_publishes_nothing_and_says_so(cast):
+    """A lone disc with start_search set: the global match stays ambiguous; no estimate ever goes out (the arm and
+    the base run on their odometry), and the attempts are counted, at most one a second."""
+    Ls = LocalisationParams(landmarks=True, start_search=(0.25, 0.15))
+    loc = Localiser(landmark_map((DISC,)), Ls, 0.05, 0.5)
+    out = []
+    for k in range(40):
+        if k % 2 == 0:
+            out.append(loc.odometry((0.14, -0.46, 0.1), 0.1 * k))
+        loc.scan(cast((0.0, -0.6, 0.0), [DISC], noise=0.005, rng=np.random.default_rng(k)), 0.1 * k)
+    assert all(e is None for e in out) and not loc.localised
+    assert 2 <= loc.counts["global_ambiguous"] <= 4

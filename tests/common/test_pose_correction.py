@@ -51,3 +51,13 @@ def test_a_jump_beyond_the_gate_is_refused_and_the_last_correction_kept():
     assert not c.offer(msg((1.07, 0.0, 0.08), (1.0, 0.0, 0.0), seq=4), 1.6)  # heading jump
     assert not c.offer(msg((math.nan, 0.0, 0.0), (1.0, 0.0, 0.0), seq=5), 1.8)
     assert c.apply((1.0, 0.0, 0.0), 1.9)[0] == pytest.approx(1.07)
+
+
+def test_the_first_correction_may_be_as_far_off_as_the_start_search_and_later_ones_not():
+    """Global localisation (LocalisationParams.start_search = (0.25 m, 0.15 rad)): its first estimate may lie that far
+    from the raw odometry; once taken, the usual gate holds again."""
+    c = Correction(1.0, 0.05, 0.05, first=(0.25, 0.15))
+    assert not c.offer(msg((1.35, 0.0, 0.0), (1.0, 0.0, 0.0)), 1.0)  # 35 cm: beyond the search and the gate
+    assert c.offer(msg((1.2, 0.1, 0.12), (1.0, 0.0, 0.0), seq=2), 1.2)  # 22 cm and 0.12 rad: the search's
+    assert not c.offer(msg((1.3, 0.1, 0.12), (1.0, 0.0, 0.0), seq=3), 1.4)  # then 10 cm on is a jump
+    assert c.offer(msg((1.22, 0.1, 0.12), (1.0, 0.0, 0.0), seq=4), 1.6)
