@@ -1,0 +1,57 @@
+"""``remanip robustness``: the robustness table of docs/experiment.md (deploy/report/robustness.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer, fail, load_scenario) -> None:
+    @app.command()
+    def robustness(
+        seeds: str = typer.Option("1-5", "--seeds", help="Noise seeds of every row: a range A-B or a comma list "
+                                  "(default: 1-5)."),
+        rows: str = typer.Option("", "--rows", help="Comma list of row keys (nominal, realistic, off3, off10, post, "
+                                 "start, start1; default: all)."),
+        jobs: int = typer.Option(1, "--jobs", min=1, help="Runs at once, one process each (default: 1; the machine's "
+                                 "cores at most, and run it under the heavy lock where that is shared)."),
+        json_file: Path | None = typer.Option(None, "--json", help="Also write every run's figures here."),
+        markdown: bool = typer.Option(False, "--markdown", help="Print only the markdown table (docs/experiment.md)."),
+    ) -> None:
+        """Run every row of the robustness table (the tracking scenario in a world that is not the map, with
+        realistic sensors, from an unknown start; deploy/report/robustness.py) with the laser localisation on and
+        off, over the seeds, in process with recordings, and print the true gripper error (max, RMS [mm]),
+        map_mismatch [s] and when the estimate came within 5 mm of the truth [s], with each row's verdict (met /
+        NOT met / not checked). About 8 s of CPU per run; 7 rows x 2 x 5 seeds = 70 runs."""
+        from deploy.report import robustness as rb
+
+        try:
+            if "-" in seeds:
+                a, b = (int(x) for x in seeds.split("-", 1))
+                seed_list = list(range(a, b + 1))
+            else:
+                seed_list = [int(x) for x in seeds.split(",") if x.strip()]
+        except ValueError:
+            fail(f"--seeds must be a range A-B or a comma list of integers, got {seeds!r}")
+        if not seed_list or any(s < 0 for s in seed_list):
+            fail(f"--seeds must name at least one seed, each >= 0, got {seeds!r}")
+        keys = [r.key for r in rb.ROWS]
+        chosen = [k.strip() for k in rows.split(",") if k.strip()] or keys
+        bad = [k for k in chosen if k not in keys]
+        if bad:
+            fail(f"--rows: unknown row {bad[0]!r} (known: {', '.join(keys)})")
+
+        def progress(r: dict) -> None:
+            if not markdown:
+                typer.echo(f"  {r['row']} seed {r['seed']} landmarks {'on' if r['landmarks'] else 'off'}: "
+                           f"max {r['max'] * 1e3 if r['max'] is not None else float('nan'):.1f} mm", err=True)
+
+        results = rb.run_all(chosen, seed_list, jobs, on_done=progress)
+        if json_file is not None:
+            json_file.parent.mkdir(parents=True, exist_ok=True)
+            json_file.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")
+        typer.echo(rb.markdown(results))
+        if not markdown:
+            typer.echo(rb.ratio_lines(results))
