@@ -17,6 +17,7 @@ whose figures are missing is "not checked", never a pass.
 from __future__ import annotations
 
 import dataclasses
+import math
 import statistics
 import tempfile
 from collections.abc import Callable, Iterable
@@ -180,7 +181,9 @@ def verdicts(results: list[dict[str, Any]]) -> dict[str, bool | None]:
         elif key == "post":
             out[key] = _all([r["max"] for r in on], lambda v: v <= 0.015)
         elif key in ("start", "start1"):
-            out[key] = _and(_all([r["t_within_5mm"] for r in on], lambda v: v <= SETTLED_S),
+            # never within 5 mm (or no estimate at all) is a figure: not met, not "not checked"
+            t5 = [math.inf if r["t_within_5mm"] is None else r["t_within_5mm"] for r in on]
+            out[key] = _and(_all(t5, lambda v: v <= SETTLED_S),
                             _and(_all([r["max_settled"] for r in on], lambda v: v <= 0.012),
                                  _all([r["rms_settled"] for r in on], lambda v: v <= 0.002)))
     return out
