@@ -85,3 +85,26 @@ def test_the_switch_is_a_scenario_field():
     assert resolve("tracking").params.localisation.landmarks
     assert not resolve("paper").params.localisation.landmarks
     assert LocalisationParams().landmarks is False
+
+
+def test_a_moved_landmark_raises_map_mismatch_in_health_summary_and_viewer_and_the_run_keeps_to_odometry(tmp_path):
+    """The tracking scenario with its one obstacle 10 cm off its mapped place in the world ([world] obstacles), 12 s
+    simulated: the alarm stands from its first second on (base health, summary.json's map_mismatch_s, the viewer's
+    marker and a WARN event), nothing is fused, and the published estimate is the odometry."""
+    from common.obstacles import CircleObstacle
+    from deploy.report.summary import summarise
+
+    sc = resolve("tracking")
+    o = sc.obstacles[0]
+    sc = dataclasses.replace(sc, world_obstacles=(CircleObstacle((o.centre[0] + 0.1, o.centre[1]), o.radius),))
+    d = tmp_path / "moved"
+    simulate(sc, duration=12.0, record=d)
+    data = read_all(d / "telemetry.rrd")
+    s = summarise(data, sc, 1.0)
+    assert 8.0 <= s["map_mismatch_s"] <= 12.5, s["map_mismatch_s"]
+    assert data["health/base/counters/loc_map_mismatch"][1][-1, 0] == 1
+    assert "health/base/counters/loc_matched" not in data
+    assert "world/alarms/map_mismatch" in entity_paths(d / "telemetry.rrd")
+    est, odom = data["state/base_est"], data["state/odom"]
+    t = est[0][est[0] > 2.0]
+    assert np.allclose(np.interp(t, est[0], est[1][:, 0]), np.interp(t, odom[0], odom[1][:, 0]), atol=0.002)
