@@ -16,8 +16,9 @@ landmark (its centre), a wall a line landmark (the face the base sees).
    normal n is the eigenvector of the least eigenvalue; rho = n . m >= 0 (n turned to point away from the
    laser), alpha = atan2(n_y, n_x). Residuals d_i = n . p_i - rho; var(rho) = sigma^2 / k,
    var(alpha) = sigma^2 / lambda_max (lambda_max: the scatter along the line).
-5. Matching: a segment is tried against every landmark the map predicts in view; it is taken for the one of
-   least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from the filter) below
+5. Matching: a segment is tried against every landmark the map predicts in view (against a wall with only its
+   points beside the wall's straight part, as the predicted pose puts them: a cap is round, not the line); it is
+   taken for the one of least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from the filter) below
    ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. The
    circle fit depends on the segment and the radius alone, so a segment is fitted once per radius among the
    circles in range, not once per circle (three circles of one radius: one fit, not three). A
@@ -261,6 +262,21 @@ def predict_circle(pose: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndar
     return h, H
 
 
+CAP_MARGIN = 0.02  #: [m] points within this of a wall's axis ends (from the predicted pose) count as its caps
+
+
+def on_face(p: np.ndarray, pose: np.ndarray, w: WallFace) -> np.ndarray:
+    """Which base-frame points ``p`` (k, 2), put in the world through the predicted ``pose``, lie beside the straight
+    part of wall ``w`` (projected on its axis at least CAP_MARGIN [m] inside its ends), not on its round caps."""
+    x, y, th = (float(v) for v in pose)
+    c, s = math.cos(th), math.sin(th)
+    qx, qy = x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]
+    e = w.b - w.a
+    L = float(np.hypot(*e))
+    t = ((qx - w.a[0]) * e[0] + (qy - w.a[1]) * e[1]) / L
+    return (t >= CAP_MARGIN) & (t <= L - CAP_MARGIN)
+
+
 def predict_wall(pose: np.ndarray, w: WallFace) -> tuple[np.ndarray, np.ndarray, float]:
     """h(x) = (rho, alpha) of the face of wall ``w`` the base sees and H (2, 3); also sign (+-1) of the normal
     used. With n = (cos phi, sin phi) turned so that the base lies behind it, d_n = n . a:
@@ -335,17 +351,17 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
             d2 = float(nu @ np.linalg.solve(S, nu))
             if _associated(nu, "circle", d2, gate, assoc) and (best is None or d2 < best.d2):
                 best = Match("circle", j, fit.centre, h, H, fit.cov, d2)
-        if lmap.walls:
-            fit = fit_line(p, sigma)
+        for j, w in enumerate(lmap.walls):
+            face = on_face(p, pose, w)  # the wall's round end caps are not its line: their points are left out
+            fit = fit_line(p[face], sigma) if int(face.sum()) >= 3 else None
             if fit is not None and fit.rms <= rms_max and fit.extent[1] - fit.extent[0] >= min_wall_len:
-                for j, w in enumerate(lmap.walls):
-                    h, H, _ = predict_wall(pose, w)
-                    z = np.array([fit.rho, fit.alpha])
-                    nu = _innovation(z, h, "wall")
-                    S = H @ P @ H.T + fit.cov
-                    d2 = float(nu @ np.linalg.solve(S, nu))
-                    if _associated(nu, "wall", d2, gate, assoc) and (best is None or d2 < best.d2):
-                        best = Match("wall", j, z, h, H, fit.cov, d2)
+                h, H, _ = predict_wall(pose, w)
+                z = np.array([fit.rho, fit.alpha])
+                nu = _innovation(z, h, "wall")
+                S = H @ P @ H.T + fit.cov
+                d2 = float(nu @ np.linalg.solve(S, nu))
+                if _associated(nu, "wall", d2, gate, assoc) and (best is None or d2 < best.d2):
+                    best = Match("wall", j, z, h, H, fit.cov, d2)
         if best is not None:
             cands.append(best)
     for m in sorted(cands, key=lambda m: m.d2):  # each landmark once: the best-fitting segment wins

@@ -593,3 +593,14 @@ def test_a_localiser_that_cannot_find_itself_publishes_nothing_and_says_so(cast)
         loc.scan(cast((0.0, -0.6, 0.0), [DISC], noise=0.005, rng=np.random.default_rng(k)), 0.1 * k)
     assert all(e is None for e in out) and not loc.localised
     assert 2 <= loc.counts["global_ambiguous"] <= 4
+
+
+def test_a_walls_round_end_caps_are_left_out_of_its_line_fit():
+    """Points beside the straight part of a wall count, points on its caps (projected beyond its axis ends) not."""
+    from base_host.landmarks import on_face
+
+    w = landmark_map((WallObstacle((1.0, -2.0), (1.0, 1.0), 0.1),)).walls[0]
+    pose = np.array([0.5, 0.5, math.pi / 2])  # facing +y: base-frame x is world +y, base-frame y is world -x
+    world = np.array([[0.95, 0.0], [0.95, 0.9], [0.98, 1.03], [1.0, 1.05], [0.95, -1.99]])
+    base = np.column_stack((world[:, 1] - 0.5, -(world[:, 0] - 0.5)))
+    assert on_face(base, pose, w).tolist() == [True, True, False, False, False]
