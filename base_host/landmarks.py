@@ -19,9 +19,9 @@ landmark (its centre), a wall a line landmark (the face the base sees).
 5. Matching: a segment is tried against every landmark the map predicts in view (against a wall with only its
    points beside the wall's straight part, as the predicted pose puts them: a cap is round, not the line); it is
    taken for the one of least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from
-   the filter) below ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. The
-   circle fit depends on the segment and the radius alone, so a segment is fitted once per radius among the
-   circles in range, not once per circle (three circles of one radius: one fit, not three). A
+   the filter) below ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once
+   per scan. The circle fit depends on the segment and the radius alone, so a segment is fitted once per radius
+   among the circles in range, not once per circle (three circles of one radius: one fit, not three). A
    segment of another shape (a wall's points against a circle, two landmarks run together) fails the residual
    test: an outlier is dropped, never fused.
 """
