@@ -23,7 +23,9 @@ landmark (its centre), a wall a line landmark (the face the base sees).
    per scan. The circle fit depends on the segment and the radius alone, so a segment is fitted once per radius
    among the circles in range, not once per circle (three circles of one radius: one fit, not three). A
    segment of another shape (a wall's points against a circle, two landmarks run together) fails the residual
-   test: an outlier is dropped, never fused.
+   test: an outlier is dropped, never fused. With ``assoc`` the gate is left to the caller
+   (``base_host.localisation``, "Consistency"): a fit near its landmark's prediction is its measurement, and the
+   caller tests it.
 """
 
 from __future__ import annotations
