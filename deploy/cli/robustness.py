@@ -18,6 +18,9 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         jobs: int = typer.Option(1, "--jobs", min=1, help="Runs at once, one process each (default: 1; the machine's "
                                  "cores at most, and run it under the heavy lock where that is shared)."),
         json_file: Path | None = typer.Option(None, "--json", help="Also write every run's figures here."),
+        from_json: Path | None = typer.Option(None, "--from-json", help="Run nothing: print the table of the figures "
+                                              "a previous --json wrote (docs/experiment.md's table is the committed "
+                                              "docs/data/robustness.json printed this way)."),
         markdown: bool = typer.Option(False, "--markdown", help="Print only the markdown table (docs/experiment.md)."),
     ) -> None:
         """Run every row of the robustness table (the tracking scenario in a world that is not the map, with
@@ -27,6 +30,18 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         NOT met / not checked). About 8 s of CPU per run; 7 rows x 2 x 5 seeds = 70 runs."""
         from deploy.report import robustness as rb
 
+        if from_json is not None:
+            try:
+                results = json.loads(from_json.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as e:
+                fail(f"--from-json {from_json}: cannot read its figures: {e}")
+            if not isinstance(results, list) or not all(isinstance(r, dict) and {"row", "seed", "landmarks"} <= set(r)
+                                                        for r in results):
+                fail(f"--from-json {from_json}: not a list of run figures as --json writes them")
+            typer.echo(rb.markdown(results))
+            if not markdown:
+                typer.echo(rb.ratio_lines(results))
+            return
         try:
             if "-" in seeds:
                 a, b = (int(x) for x in seeds.split("-", 1))

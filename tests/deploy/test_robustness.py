@@ -70,3 +70,17 @@ def test_bad_arguments_are_one_line_errors(args, msg):
 
     r = CliRunner().invoke(app, ["robustness", *args])
     assert r.exit_code == 2 and msg in r.output
+
+
+def test_the_table_is_printed_from_committed_figures_without_running(tmp_path):
+    import json
+
+    from deploy.cli import app
+
+    f = tmp_path / "r.json"
+    f.write_text(json.dumps([res("post", 1, True, mx=0.013), res("post", 1, False, mx=0.02)]))
+    r = CliRunner().invoke(app, ["robustness", "--from-json", str(f), "--markdown"])
+    assert r.exit_code == 0 and r.output.strip() == rb.markdown(json.loads(f.read_text()))
+    f.write_text('{"row": 1}')
+    r = CliRunner().invoke(app, ["robustness", "--from-json", str(f)])
+    assert r.exit_code == 2 and "not a list of run figures" in r.output
