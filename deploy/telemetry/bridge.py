@@ -1,4 +1,4 @@
-"""The telemetry bridge: bus -> Rerun (DESIGN.md, "Telemetry (Rerun)"), the one code path of
+"""The telemetry bridge: bus -> Rerun (docs/design.md, "Telemetry (Rerun)"), the one code path of
 ``simulate --record``, ``run --record`` and ``remanip telemetry``.
 
 Inputs and the fields used (common.messages, schema version 1):
@@ -29,7 +29,7 @@ at reception, last ``Truth.t`` + (now - its reception time); before the first Tr
 time on a wall clock (stamps are the host's monotonic clock): those messages are not logged, except
 on a virtual clock, whose time is plant time.
 
-Beyond the entities of DESIGN.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
+Beyond the entities of docs/design.md (:data:`ENTITIES`): the 3-D scene ``world/base`` (Transform3D, with
 its static ``footprint``), the robot model (deploy.telemetry.robot: the generated URDF's link geometry, static,
 under ``world/xr4000_puma560/``, posed by ``world/transforms`` at every ground-truth sample: the base pose as the
 root transform, the joint transforms at the true q), ``world/gripper``,
@@ -72,7 +72,7 @@ from deploy.telemetry.sink import Sink, have_display, open_recording  # noqa: F4
 METRICS = ("metrics/gripper_error", "metrics/gripper_error_est", "metrics/ref_base_cyl", "metrics/ref_base_sph",
            "metrics/clearance", "metrics/base_speed", "metrics/s", "metrics/C")
 STATE = ("state/ref", "state/gripper", "state/base")
-ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (DESIGN.md's table)
+ENTITIES = METRICS + STATE  #: the entities reports and tests rely on (docs/design.md's table)
 ALARM_COLOUR = (230, 30, 30)  #: the map_mismatch marker (world/alarms/map_mismatch)
 ALARM_Z = 0.8  #: [m] height of the marker above the shoulder plane (above the arm, visible from the top)
 #: values of health/<node>/<task> for a task (times in ms: lateness over the run so far, execution time)
