@@ -1,5 +1,6 @@
-"""The robustness table (docs/experiment.md, "Beyond the paper: robustness, a world that is not the map"): a world that is not the map, realistic sensors and an
-unknown start, the laser localisation on against off, over several seeds, from the recordings.
+"""The robustness table (docs/experiment.md, "Beyond the paper: robustness, a world that is not the map"): a
+world that is not the map, realistic sensors and an unknown start, the laser localisation on against off, over
+several seeds, from the recordings.
 
 Each row is a variant of the shipped ``tracking`` scenario (:data:`ROWS`); each run is ``remanip simulate`` of it
 (in process, virtual clock) with a recording, and its figures come from that recording:
