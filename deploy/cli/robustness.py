@@ -3,9 +3,46 @@
 from __future__ import annotations
 
 import json
+import tempfile
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import typer
+
+
+def run_one(key: str, seed: int, landmarks: bool) -> dict[str, Any]:
+    """Simulate one run with a recording (in a temporary directory) and return its figures."""
+    from deploy.report import robustness as rb
+    from deploy.simulate import simulate
+    from deploy.telemetry.recording import read_all
+
+    row = next(r for r in rb.ROWS if r.key == key)
+    sc = rb.scenario_of(row, seed, landmarks)
+    with tempfile.TemporaryDirectory(prefix="remanip-robustness-") as d:
+        simulate(sc, record=Path(d))
+        data = read_all(Path(d) / "telemetry.rrd")
+    return {"row": key, "seed": seed, "landmarks": landmarks, **rb.figures(data, sc)}
+
+
+def run_all(keys: Iterable[str], seeds: Iterable[int], jobs: int = 1,
+            on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
+    """Every (row, seed, landmarks on / off); ``jobs`` processes at once."""
+    tasks = [(k, s, lm) for k in keys for lm in (True, False) for s in seeds]
+    out: list[dict[str, Any]] = []
+    if jobs <= 1:
+        for task in tasks:
+            out.append(run_one(*task))
+            if on_done:
+                on_done(out[-1])
+        return out
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        for r in ex.map(run_one, *zip(*tasks, strict=True)):
+            out.append(r)
+            if on_done:
+                on_done(r)
+    return out
 
 
 def register(app: typer.Typer, fail, load_scenario) -> None:
@@ -63,7 +100,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
                 typer.echo(f"  {r['row']} seed {r['seed']} landmarks {'on' if r['landmarks'] else 'off'}: "
                            f"max {r['max'] * 1e3 if r['max'] is not None else float('nan'):.1f} mm", err=True)
 
-        results = rb.run_all(chosen, seed_list, jobs, on_done=progress)
+        results = run_all(chosen, seed_list, jobs, on_done=progress)
         if json_file is not None:
             json_file.parent.mkdir(parents=True, exist_ok=True)
             json_file.write_text(json.dumps(results, indent=1) + "\n", encoding="utf-8")

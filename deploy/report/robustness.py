@@ -3,7 +3,8 @@ world that is not the map, realistic sensors and an unknown start, the laser loc
 several seeds, from the recordings.
 
 Each row is a variant of the shipped ``tracking`` scenario (:data:`ROWS`); each run is ``remanip simulate`` of it
-(in process, virtual clock) with a recording, and its figures come from that recording:
+(in process, virtual clock) with a recording (run by ``remanip robustness``, deploy/cli/robustness.py), and its
+figures come from that recording:
 
 - the true gripper error e = |r_dg - r_g| (``metrics/gripper_error``): its max and RMS over the run, and over the
   run from ``SETTLED_S`` on (the unknown-start row: "then as nominal");
@@ -20,10 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import statistics
-import tempfile
-from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -119,38 +117,6 @@ def figures(data: dict[str, tuple[np.ndarray, np.ndarray]], sc: Scenario) -> dic
         err = np.hypot(v[:, 0] - np.interp(te, tb, b[:, 0]), v[:, 1] - np.interp(te, tb, b[:, 1]))
         ok = np.flatnonzero(err <= WITHIN_M)
         out["t_within_5mm"] = float(te[ok[0]] - tb[0]) if len(ok) else None
-    return out
-
-
-def run_one(key: str, seed: int, landmarks: bool) -> dict[str, Any]:
-    """Simulate one run with a recording (in a temporary directory) and return its figures."""
-    from deploy.simulate import simulate
-    from deploy.telemetry.recording import read_all
-
-    row = next(r for r in ROWS if r.key == key)
-    sc = scenario_of(row, seed, landmarks)
-    with tempfile.TemporaryDirectory(prefix="remanip-robustness-") as d:
-        simulate(sc, record=Path(d))
-        data = read_all(Path(d) / "telemetry.rrd")
-    return {"row": key, "seed": seed, "landmarks": landmarks, **figures(data, sc)}
-
-
-def run_all(keys: Iterable[str], seeds: Iterable[int], jobs: int = 1,
-            on_done: Callable[[dict[str, Any]], None] | None = None) -> list[dict[str, Any]]:
-    """Every (row, seed, landmarks on / off); ``jobs`` processes at once."""
-    tasks = [(k, s, lm) for k in keys for lm in (True, False) for s in seeds]
-    out: list[dict[str, Any]] = []
-    if jobs <= 1:
-        for task in tasks:
-            out.append(run_one(*task))
-            if on_done:
-                on_done(out[-1])
-        return out
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        for r in ex.map(run_one, *zip(*tasks, strict=True)):
-            out.append(r)
-            if on_done:
-                on_done(r)
     return out
 
 
