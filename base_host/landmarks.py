@@ -16,13 +16,16 @@ landmark (its centre), a wall a line landmark (the face the base sees).
    normal n is the eigenvector of the least eigenvalue; rho = n . m >= 0 (n turned to point away from the
    laser), alpha = atan2(n_y, n_x). Residuals d_i = n . p_i - rho; var(rho) = sigma^2 / k,
    var(alpha) = sigma^2 / lambda_max (lambda_max: the scatter along the line).
-5. Matching: a segment is tried against every landmark the map predicts in view; it is taken for the one of
-   least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from the filter) below
-   ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once per scan. The
-   circle fit depends on the segment and the radius alone, so a segment is fitted once per radius among the
-   circles in range, not once per circle (three circles of one radius: one fit, not three). A
+5. Matching: a segment is tried against every landmark the map predicts in view (against a wall with only its
+   points beside the wall's straight part, as the predicted pose puts them: a cap is round, not the line); it is
+   taken for the one of least Mahalanobis distance d^2 = nu^T S^-1 nu (nu: innovation, S: its covariance from
+   the filter) below ``gate`` (chi-square), with a fit residual below ``rms_max``; each landmark is matched once
+   per scan. The circle fit depends on the segment and the radius alone, so a segment is fitted once per radius
+   among the circles in range, not once per circle (three circles of one radius: one fit, not three). A
    segment of another shape (a wall's points against a circle, two landmarks run together) fails the residual
-   test: an outlier is dropped, never fused.
+   test: an outlier is dropped, never fused. With ``assoc`` the gate is left to the caller
+   (``base_host.localisation``, "Consistency"): a fit near its landmark's prediction is its measurement, and the
+   caller tests it.
 """
 
 from __future__ import annotations
@@ -261,6 +264,21 @@ def predict_circle(pose: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndar
     return h, H
 
 
+CAP_MARGIN = 0.02  #: [m] points within this of a wall's axis ends (from the predicted pose) count as its caps
+
+
+def on_face(p: np.ndarray, pose: np.ndarray, w: WallFace) -> np.ndarray:
+    """Which base-frame points ``p`` (k, 2), put in the world through the predicted ``pose``, lie beside the straight
+    part of wall ``w`` (projected on its axis at least CAP_MARGIN [m] inside its ends), not on its round caps."""
+    x, y, th = (float(v) for v in pose)
+    c, s = math.cos(th), math.sin(th)
+    qx, qy = x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]
+    e = w.b - w.a
+    L = float(np.hypot(*e))
+    t = ((qx - w.a[0]) * e[0] + (qy - w.a[1]) * e[1]) / L
+    return (t >= CAP_MARGIN) & (t <= L - CAP_MARGIN)
+
+
 def predict_wall(pose: np.ndarray, w: WallFace) -> tuple[np.ndarray, np.ndarray, float]:
     """h(x) = (rho, alpha) of the face of wall ``w`` the base sees and H (2, 3); also sign (+-1) of the normal
     used. With n = (cos phi, sin phi) turned so that the base lies behind it, d_n = n . a:
@@ -294,12 +312,24 @@ def _innovation(z: np.ndarray, h: np.ndarray, kind: str) -> np.ndarray:
     return nu
 
 
+def _associated(nu: np.ndarray, kind: str, d2: float, gate: float, assoc: tuple[float, float] | None) -> bool:
+    if assoc is None:
+        return d2 <= gate
+    if kind == "circle":
+        return math.hypot(float(nu[0]), float(nu[1])) <= assoc[0]
+    return abs(float(nu[0])) <= assoc[0] and abs(float(nu[1])) <= assoc[1]
+
+
 def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: np.ndarray, lmap: Map,
                sigma: float, gate: float, rms_max: float, range_max: float,
-               min_wall_len: float = 0.2) -> list[Match]:
+               min_wall_len: float = 0.2, assoc: tuple[float, float] | None = None) -> list[Match]:
     """The landmarks seen in a scan's segments from the predicted ``pose`` (x, y, theta) with covariance ``P``
     (3x3, the pose block) (module docstring, 5). ``sigma`` [m]: range noise; ``gate``: chi-square bound on
-    d^2 (2 degrees of freedom); ``rms_max`` [m]: largest fit residual RMS."""
+    d^2 (2 degrees of freedom); ``rms_max`` [m]: largest fit residual RMS.
+
+    ``assoc`` = (metres, radians): associate by distance instead: a fit whose innovation is within it (a circle's
+    centre within ``assoc[0]`` of its prediction; a wall's rho and alpha within both) is the landmark's
+    measurement whatever its d^2 (the least d^2 still wins), for the caller to test for consistency."""
     taken: set[tuple[str, int]] = set()
     out: list[Match] = []
     cands = []
@@ -321,19 +351,19 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
             nu = _innovation(fit.centre, h, "circle")
             S = HPH + fit.cov
             d2 = float(nu @ np.linalg.solve(S, nu))
-            if d2 <= gate and (best is None or d2 < best.d2):
+            if _associated(nu, "circle", d2, gate, assoc) and (best is None or d2 < best.d2):
                 best = Match("circle", j, fit.centre, h, H, fit.cov, d2)
-        if lmap.walls:
-            fit = fit_line(p, sigma)
+        for j, w in enumerate(lmap.walls):
+            face = on_face(p, pose, w)  # the wall's round end caps are not its line: their points are left out
+            fit = fit_line(p[face], sigma) if int(face.sum()) >= 3 else None
             if fit is not None and fit.rms <= rms_max and fit.extent[1] - fit.extent[0] >= min_wall_len:
-                for j, w in enumerate(lmap.walls):
-                    h, H, _ = predict_wall(pose, w)
-                    z = np.array([fit.rho, fit.alpha])
-                    nu = _innovation(z, h, "wall")
-                    S = H @ P @ H.T + fit.cov
-                    d2 = float(nu @ np.linalg.solve(S, nu))
-                    if d2 <= gate and (best is None or d2 < best.d2):
-                        best = Match("wall", j, z, h, H, fit.cov, d2)
+                h, H, _ = predict_wall(pose, w)
+                z = np.array([fit.rho, fit.alpha])
+                nu = _innovation(z, h, "wall")
+                S = H @ P @ H.T + fit.cov
+                d2 = float(nu @ np.linalg.solve(S, nu))
+                if _associated(nu, "wall", d2, gate, assoc) and (best is None or d2 < best.d2):
+                    best = Match("wall", j, z, h, H, fit.cov, d2)
         if best is not None:
             cands.append(best)
     for m in sorted(cands, key=lambda m: m.d2):  # each landmark once: the best-fitting segment wins
@@ -341,3 +371,101 @@ def match_scan(points: np.ndarray, segs: list[np.ndarray], pose: np.ndarray, P: 
             taken.add((m.kind, m.index))
             out.append(m)
     return out
+
+
+# ---------------------------------------------------------------- global localisation: the scan against the map
+
+class GlobalMatch(NamedTuple):
+    """The pose (x, y, theta) [m, m, rad] whose scan fits the map best, its score (the mean robust squared distance
+    [m^2] of the scan's points from the map's surfaces) and the share of the points within ``inlier_m`` of a
+    surface; ``unique``: no pose far from it (beyond twice the grid step) scores nearly as well, and the landmarks
+    its points lie on pin all three degrees of freedom (:func:`pins_pose`)."""
+
+    pose: np.ndarray
+    score: float
+    inliers: float
+    unique: bool
+
+
+def map_distance(q: np.ndarray, lmap: Map) -> np.ndarray:
+    """[m] distance of the world points ``q`` (..., 2) to the nearest landmark surface of ``lmap`` (a circle's rim,
+    a wall's faces and caps: the capsule of ``common.obstacles.WallObstacle``); inf for an empty map."""
+    d = np.full(q.shape[:-1], np.inf)
+    for cx, cy, R in lmap.circles:
+        d = np.minimum(d, np.abs(np.hypot(q[..., 0] - cx, q[..., 1] - cy) - R))
+    for w in lmap.walls:
+        e = w.b - w.a
+        L2 = float(e @ e)
+        s = np.clip(((q[..., 0] - w.a[0]) * e[0] + (q[..., 1] - w.a[1]) * e[1]) / L2, 0.0, 1.0)
+        dist = np.hypot(q[..., 0] - (w.a[0] + s * e[0]), q[..., 1] - (w.a[1] + s * e[1]))
+        d = np.minimum(d, np.abs(dist - w.h))
+    return d
+
+
+def global_match(points: np.ndarray, lmap: Map, pose0: np.ndarray, bound_m: float, bound_rad: float,
+                 step_m: float = 0.02, step_rad: float = 0.01, clip_m: float = 0.05, inlier_m: float = 0.02,
+                 max_points: int = 120) -> GlobalMatch | None:
+    """Global localisation within (``bound_m``, ``bound_rad``) of ``pose0``: every pose of a grid (``step_m``,
+    ``step_rad``) is scored by the scan's base-frame ``points`` (k, 2) put in the world through it,
+
+    .. math:: J(p, \\theta) = \\frac{1}{k} \\sum_i \\min(d(p + R(\\theta) z_i)^2, c^2)
+
+    with d the distance to the map's nearest surface (:func:`map_distance`) and c = ``clip_m`` (a point of an
+    unmapped object costs c^2 whatever it is); the best pose is refined on a grid of half the steps around it.
+    At most ``max_points`` points, evenly spaced in ray order. None without points or without landmarks. One point
+    landmark leaves the rotation about it undetermined (``unique`` False): a wall or a second landmark pins it."""
+    if lmap.empty or points.shape[0] < 3:
+        return None
+    z = points[np.linspace(0, points.shape[0] - 1, min(max_points, points.shape[0])).astype(int)]
+    x0, y0, th0 = (float(v) for v in pose0)
+
+    def scores(xs: np.ndarray, ys: np.ndarray, ths: np.ndarray) -> np.ndarray:
+        out = np.empty((ths.size, xs.size, ys.size))
+        for i, th in enumerate(ths):
+            c, s = math.cos(th), math.sin(th)
+            wx, wy = c * z[:, 0] - s * z[:, 1], s * z[:, 0] + c * z[:, 1]  # rotated points (k,)
+            q = np.empty((xs.size, ys.size, z.shape[0], 2))
+            q[..., 0] = xs[:, None, None] + wx[None, None, :]
+            q[..., 1] = ys[None, :, None] + wy[None, None, :]
+            out[i] = np.minimum(map_distance(q, lmap) ** 2, clip_m**2).mean(axis=-1)
+        return out
+
+    nm, nr = int(math.ceil(bound_m / step_m)), int(math.ceil(bound_rad / step_rad))
+    xs = x0 + step_m * np.arange(-nm, nm + 1)
+    ys = y0 + step_m * np.arange(-nm, nm + 1)
+    ths = th0 + step_rad * np.arange(-nr, nr + 1)
+    J = scores(xs, ys, ths)
+    i, j, k = np.unravel_index(int(np.argmin(J)), J.shape)
+    best = float(J[i, j, k])
+    # uniqueness: no pose beyond two steps (in position or heading) scoring within 20 % of the best
+    ti, xj, yk = np.meshgrid(np.arange(ths.size), np.arange(xs.size), np.arange(ys.size), indexing="ij")
+    far = (np.abs(ti - i) > 2) | (np.hypot(xj - j, yk - k) > 2)
+    unique = not bool(np.any(far & (J <= 1.2 * best + 1e-12)))
+    # refine around the best on a grid of half the steps
+    xs2 = xs[j] + 0.5 * step_m * np.arange(-2, 3)
+    ys2 = ys[k] + 0.5 * step_m * np.arange(-2, 3)
+    ths2 = ths[i] + 0.5 * step_rad * np.arange(-2, 3)
+    J2 = scores(xs2, ys2, ths2)
+    i2, j2, k2 = np.unravel_index(int(np.argmin(J2)), J2.shape)
+    pose = np.array([xs2[j2], ys2[k2], wrap(float(ths2[i2]))])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    q = np.column_stack((pose[0] + c * z[:, 0] - s * z[:, 1], pose[1] + s * z[:, 0] + c * z[:, 1]))
+    on = map_distance(q, lmap) <= inlier_m
+    return GlobalMatch(pose, float(J2[i2, j2, k2]), float(np.mean(on)), unique and pins_pose(q[on], lmap, inlier_m))
+
+
+def pins_pose(q: np.ndarray, lmap: Map, inlier_m: float, min_points: int = 5) -> bool:
+    """Whether the landmarks that the world points ``q`` (k, 2) lie on (at least ``min_points`` each within
+    ``inlier_m`` [m] of its surface) fix a planar pose: two circles, a circle and a wall, or two walls that are not
+    parallel (|sin| of their angle > 0.3). One circle leaves the rotation about it free, one wall the shift along
+    it."""
+    circles = sum(int(np.count_nonzero(np.abs(np.hypot(q[:, 0] - cx, q[:, 1] - cy) - R) <= inlier_m) >= min_points)
+                  for cx, cy, R in lmap.circles)
+    seen_walls = []
+    for w in lmap.walls:
+        d = map_distance(q, Map(np.zeros((0, 3)), (w,)))
+        if int(np.count_nonzero(d <= inlier_m)) >= min_points:
+            seen_walls.append(w.phi)
+    if circles >= 2 or (circles >= 1 and seen_walls):
+        return True
+    return any(abs(math.sin(a - b)) > 0.3 for i, a in enumerate(seen_walls) for b in seen_walls[i + 1:])
