@@ -198,7 +198,8 @@ def version() -> None:
 
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
-COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic")
+COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic",
+                   "deploy.cli.sweep")
 
 
 def _register_more() -> None:

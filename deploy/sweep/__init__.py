@@ -1,0 +1,11 @@
+"""``remanip sweep``: Monte Carlo over seeds and scenario parameters, on local cores or a Dask cluster.
+
+- :mod:`deploy.sweep.plan`: the runs (scenarios x overrides x seeds), the overrides validated by the scenario's
+  own rules before any run starts.
+- :mod:`deploy.sweep.run`: one run, as a worker executes it (the one in-process path, :func:`deploy.simulate.simulate`).
+- :mod:`deploy.sweep.backends`: a local process pool (a process a run) or a Dask ``distributed`` cluster.
+- :mod:`deploy.sweep.store`: the sweep's directory (runs/<id>/summary.json, results.csv), written so that an
+  interrupted sweep leaves it consistent and a rerun resumes it.
+- :mod:`deploy.sweep.stats`, :mod:`deploy.sweep.figure`: each variant's median, p95 and max; the strip figure.
+- :mod:`deploy.sweep.engine`: all of it in order.
+"""
