@@ -93,8 +93,8 @@ def parse_set(option: str) -> Override:
     if not eq or not key:
         raise ScenarioError("--set", f"{option!r} is not KEY=V1,V2,... (a dotted scenario key, e.g. "
                             "arm.feedforward=true,false)")
-    if key in RESERVED:
-        raise ScenarioError(key, RESERVED[key])
+    if key.split(".")[0] in RESERVED:
+        raise ScenarioError(key, RESERVED[key.split(".")[0]])
     texts = tuple(split_values(rest))
     if any(not t for t in texts):
         raise ScenarioError(key, f"--set {option!r} has an empty value")

@@ -1,0 +1,102 @@
+"""The runs of a sweep: seeds, --set parsing, the product, and overrides refused by the scenario's own rules."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from common.errors import ScenarioError
+from deploy.scenarios import resolve
+from deploy.sweep import plan
+
+
+def test_seeds_ranges_and_lists():
+    assert plan.parse_seeds("1-5") == (1, 2, 3, 4, 5)
+    assert plan.parse_seeds("0") == (0,)
+    assert plan.parse_seeds("1-3,9, 2 ,12-13") == (1, 2, 3, 9, 12, 13)
+
+
+@pytest.mark.parametrize("bad", ["", "a", "-1", "5-3", "1-", "1.5"])
+def test_bad_seeds_are_refused(bad):
+    with pytest.raises(ScenarioError, match="--seeds"):
+        plan.parse_seeds(bad)
+
+
+def test_values_split_outside_brackets_and_quotes():
+    assert plan.split_values("true,false") == ["true", "false"]
+    assert plan.split_values("[0.1, 0.0, 0.0],[0.2,0,0]") == ["[0.1, 0.0, 0.0]", "[0.2,0,0]"]
+    assert plan.split_values('"a,b",c') == ['"a,b"', "c"]
+    assert [plan.parse_value(v) for v in ("true", "0.2", "3", "[1, 2]", '"x"', "word")] == \
+        [True, 0.2, 3, [1, 2], "x", "word"]
+
+
+@pytest.mark.parametrize("bad, match", [("arm.feedforward", "KEY=V1"), ("=1", "KEY=V1"), ("seed=1,2", "--seeds"),
+                                        ("seed.x=1", "--seeds"),
+                                        ("duration=1,", "empty value")])
+def test_malformed_set_options(bad, match):
+    with pytest.raises(ScenarioError, match=match):
+        plan.parse_set(bad)
+
+
+def test_product_of_seeds_and_overrides_each_applied():
+    sc = resolve("paper")
+    runs = plan.plan([sc], (1, 2, 3), [plan.parse_set("arm.feedforward=true,false"),
+                                       plan.parse_set("duration=5,7.5")])
+    assert len(runs) == 12 and len({r.run_id for r in runs}) == 12
+    built = [r.build() for r in runs]
+    assert [(b.params.arm.feedforward, b.duration, b.seed) for b in built[:4]] == \
+        [(True, 5.0, 1), (True, 5.0, 2), (True, 5.0, 3), (True, 7.5, 1)]
+    assert {b.params.arm.feedforward for b in built} == {True, False}
+    # everything else is the scenario's own
+    b = built[0]
+    assert b.params.arm == dataclasses.replace(sc.params.arm, feedforward=True)
+    assert (b.path, b.obstacles, b.base_start, b.params.plant) == (sc.path, sc.obstacles, sc.base_start,
+                                                                   sc.params.plant)
+    assert runs[0].run_id == "paper__arm.feedforward=true__duration=5__seed=001"
+    assert len({r.variant for r in runs}) == 4
+
+
+def test_no_override_builds_the_scenario_itself():
+    sc = resolve("tracking")
+    (run,) = plan.plan([sc], (4,), [])
+    assert run.build() == dataclasses.replace(sc, seed=4)
+
+
+def test_list_values_and_indexed_keys():
+    sc = resolve("paper")
+    runs = plan.plan([sc], (1,), [plan.parse_set("start.base=[0.0, -0.6, 0.0],[0.05, -0.6, 0.0]"),
+                                  plan.parse_set("obstacles.0.radius=0.12")])
+    assert [r.build().base_start for r in runs] == [(0.0, -0.6, 0.0), (0.05, -0.6, 0.0)]
+    assert runs[0].build().obstacles[0].radius == 0.12
+    assert "~" in runs[0].run_id and runs[0].run_id != runs[1].run_id  # brackets and spaces: made safe, kept apart
+
+
+@pytest.mark.parametrize("option, names", [
+    ("arm.feedforwad=true", ["arm.feedforwad", "unknown key", "feedforward"]),
+    ("world.start_error=0.1", ["world", "unknown key", "localisation"]),
+    ("arm.feedforward=3", ["arm.feedforward", "must be a bool"]),
+    ("paper.R_L=0.7", ["paper"]),  # the parameter class's own rule (R_L < R_U)
+    ("duration=-1", ["duration", "> 0"]),
+    ("duration.x=1", ["duration", "not a table"]),
+    ("obstacles.3.radius=0.1", ["obstacles.3", "index"]),
+])
+def test_bad_override_is_the_scenarios_own_error(option, names):
+    with pytest.raises(ScenarioError) as e:
+        plan.plan([resolve("paper")], (1,), [plan.parse_set(option)])
+    msg = str(e.value)
+    assert "\n" not in msg
+    for n in names:
+        assert n in msg
+
+
+def test_a_key_twice_is_refused():
+    with pytest.raises(ScenarioError, match="two --set"):
+        plan.plan([resolve("paper")], (1,), [plan.parse_set("duration=1"), plan.parse_set("duration=2")])
+
+
+def test_several_scenarios_are_variants():
+    runs = plan.plan([resolve("paper"), resolve("tracking")], (1, 2), [])
+    assert [r.run_id for r in runs] == ["paper__seed=001", "paper__seed=002", "tracking__seed=001",
+                                        "tracking__seed=002"]
+    assert [plan.variant_label(r.variant) for r in runs[::2]] == ["paper", "tracking"]
