@@ -26,7 +26,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
                                   "inclusive; ranges and single seeds joined by commas, e.g. 1-100 or 1-5,9. Every "
                                   "variant runs every seed.  [default: 1-10]", show_default=False),
         set_: list[str] | None = typer.Option(None, "--set", help="KEY=V1,V2,...: a scenario key, dotted as in "
-                                              "the TOML file (arm.feedforward, plant.odom_noise, duration, "
+                                              "the TOML file (arm.feedforward, plant.odom_noise_pos, duration, "
                                               "start.base, obstacles.0.radius), and its values in TOML syntax "
                                               "(true, 0.2, [0.1, 0.0, 0.0]; commas inside brackets belong to the "
                                               "value). Repeatable: the runs are the product of every --set and "
@@ -61,7 +61,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         goes on; Ctrl-C leaves DIR consistent, and the same command resumes it. Exit status: 0 every run has a
         summary, 1 some failed, 2 a usage error, 130 interrupted."""
         from deploy.sweep import backends, plan, stats
-        from deploy.sweep.engine import run_sweep
+        from deploy.sweep.engine import run_sweep, timing_line
         from deploy.sweep.store import SweepDir
         from deploy.telemetry.recording import RecordingError, make_run_dir
 
@@ -114,6 +114,8 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         rate = f", {res.ran / res.wall_s * 60:.1f} runs/min" if res.ran and res.wall_s > 0 else ""
         note(f"{len(runs)} runs: {res.skipped} done before (skipped), {res.ran} ran now ({len(res.failed)} failed) "
              f"in {res.wall_s:.1f} s{rate}")
+        if (line := timing_line(res)) is not None:
+            note(line)
         note(f"results: {res.files['results']}  statistics: {res.files['sweep']}"
              + (f"  figure: {res.files['figure']}" if "figure" in res.files else ""))
         if res.interrupted:

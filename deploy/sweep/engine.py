@@ -9,6 +9,7 @@ interrupted: DIR is consistent (deploy.sweep.store) and the same command resumes
 from __future__ import annotations
 
 import json
+import statistics
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -33,8 +34,23 @@ class SweepResult:
     interrupted: bool = False
     wall_s: float = 0.0  #: [s] from the first run handed out to the last one written
     variants: list[VariantStats] = field(default_factory=list)
-    timings: list[dict[str, float]] = field(default_factory=list)  #: run.json "timing" of each run made now
+    #: run.json "timing" of each run made now, and write_s [s]: writing its directory
+    timings: list[dict[str, float]] = field(default_factory=list)
     files: dict[str, Any] = field(default_factory=dict)
+
+
+def timing_line(res: SweepResult) -> str | None:
+    """Where a run's time went, the median over the runs made now: its simulation (the virtual-clock loop), its
+    summary (read back from its recording), and the sweep's overhead (the process's start, the outcome's trip
+    back, the writing of its directory)."""
+    t = [x for x in res.timings if "sim_s" in x]
+    if not t:
+        return None
+    med = {k: statistics.median(x.get(k, 0.0) for x in t) for k in ("sim_s", "summary_s", "process_s", "write_s")}
+    over = med["process_s"] + med["write_s"]
+    return (f"a run (median of {len(t)}): simulation {med['sim_s']:.2f} s, its summary {med['summary_s']:.2f} s, "
+            f"overhead (process start, outcome back, files) {over:.3f} s = {100 * over / med['sim_s']:.1f} % of "
+            "the simulation")
 
 
 def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns, figure: bool = True,
@@ -56,9 +72,10 @@ def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns
                     timing = {"total_s": total, "process_s": total - run_s}
                     if sim is not None:
                         timing.update(overhead_s=total - sim, summary_s=run_s - sim)
+                    t_write = time.perf_counter()
                     out.write(spec, outcome, timing)
                     res.ran += 1
-                    res.timings.append({**outcome.timing, **timing})
+                    res.timings.append({**outcome.timing, **timing, "write_s": time.perf_counter() - t_write})
                     if not outcome.ok:
                         res.failed.append((spec, outcome.error or "failed"))
                     if on_result is not None:

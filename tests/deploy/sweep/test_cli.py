@@ -1,0 +1,107 @@
+"""``remanip sweep`` from the command line: its help, usage errors (one line, exit 2, before any run), a sweep
+printed as markdown, and Ctrl-C leaving the directory consistent and resumable (a real process, a real SIGINT)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from deploy.cli import app
+
+CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
+
+
+def invoke(args):
+    return CliRunner().invoke(app, ["sweep", *args])
+
+
+def test_help_explains_every_option_with_units_and_defaults():
+    res = invoke(["--help"])
+    assert res.exit_code == 0
+    text = " ".join(res.output.split())
+    for opt in ("--scenario", "--seeds", "--set", "--workers", "--scheduler", "--out", "--record", "--column",
+                "--markdown", "--quiet"):
+        assert opt in text
+    for fact in ("default: paper", "default: 1-10", "default: the cores", "tcp://HOST:PORT",
+                 "errors in mm, times in s", "5.5 MB", "130 interrupted"):
+        assert fact in text, fact
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--set", "arm.feedforwad=true,false"], ["arm.feedforwad", "unknown key", "known:", "feedforward"]),
+    (["--set", "world.start_error=0.1"], ["world", "unknown key", "known:"]),
+    (["--set", "arm.feedforward=yes"], ["arm.feedforward", "must be a bool"]),
+    (["--set", "arm.feedforward"], ["KEY=V1"]),
+    (["--seeds", "3-1"], ["--seeds", "backwards"]),
+    (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], ["--workers or --scheduler"]),
+    (["--workers", "0"], ["--workers", ">= 1"]),
+    (["--column", "gripper_eror_max"], ["--column", "gripper_eror_max", "known:", "gripper_error_max"]),
+    (["-s", "nosuch"], ["no shipped scenario"]),
+])
+def test_usage_errors_are_one_line_exit_2_and_nothing_runs(tmp_path, args, words):
+    res = invoke(["--out", str(tmp_path / "sw"), *args])
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.output
+    for w in words:
+        assert w in lines[0]
+    assert not (tmp_path / "sw" / "runs").exists()
+
+
+def test_unreachable_scheduler_is_a_backend_error():
+    pytest.importorskip("distributed")
+    from deploy.sweep.backends import BackendError, DaskCluster
+
+    with pytest.raises(BackendError, match="--scheduler tcp://127.0.0.1:9: cannot connect"):
+        with DaskCluster("tcp://127.0.0.1:9", timeout_s=0.5):
+            pass  # pragma: no cover - not reached
+
+
+def test_ctrl_c_leaves_the_directory_consistent_and_the_same_command_resumes(tmp_path):
+    out = tmp_path / "sw"
+    args = CLI + ["sweep", "-s", "paper", "--seeds", "1-3", "--set", "duration=1", "-j", "1", "--out", str(out)]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err = []
+    for line in p.stderr:  # a line a run (stderr is not a terminal): interrupt after the first
+        err.append(line)
+        if line.startswith("[1/3]"):
+            p.send_signal(signal.SIGINT)
+            break
+    rest_out, rest_err = p.communicate(timeout=60)
+    assert p.returncode == 130, "".join(err) + rest_err
+    assert "interrupted" in rest_err and "resumes" in rest_err
+    dirs = sorted(d for d in (out / "runs").iterdir())
+    done = [d for d in dirs if (d / "summary.json").exists()]
+    assert 1 <= len(done) <= 2 and all(not d.name.startswith(".tmp-") for d in dirs)
+    for d in dirs:  # every run directory is whole
+        assert json.loads((d / "run.json").read_text())["status"] == "ok"
+        json.loads((d / "summary.json").read_text())
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert sorted(r["run_id"] for r in rows) == sorted(d.name for d in done)
+    # the same command again: the runs done are skipped, the others made
+    again = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert f"{len(done)} done before" in again.stderr
+    assert len(list(csv.DictReader((out / "results.csv").open()))) == 3
+
+
+def test_markdown_prints_only_the_table(tmp_path):
+    args = CLI + ["sweep", "-s", "paper", "-s", "tracking", "--seeds", "1", "--set", "duration=1", "--out",
+                  str(tmp_path), "--markdown"]
+    res = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert len(lines) == 4 and all(ln.startswith("| ") and ln.endswith(" |") for ln in lines)
+    assert lines[2].startswith("| paper, duration=1 | 1 | 0 | 0 |")
+    assert lines[3].startswith("| tracking, duration=1 | 1 | 0 | 0 |")
+    assert "results:" in res.stderr
+    again = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert again.stdout == res.stdout and "2 done before" in again.stderr
