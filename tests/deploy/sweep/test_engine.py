@@ -122,3 +122,16 @@ def test_a_failed_run_is_recorded_and_the_sweep_goes_on(tmp_path):
     # tried again on the next sweep (here it fails again: the same error, still recorded)
     res2 = run_sweep([bad, good], out, LocalPool(1), DEFAULT_COLUMNS, figure=False)
     assert (res2.ran, res2.skipped) == (1, 1)
+
+
+def test_record_keeps_each_runs_recording(tmp_path):
+    from deploy.telemetry.recording import load_run_metadata, read_scalars
+
+    (run,) = plan.plan([resolve("paper")], (3,), [plan.parse_set("duration=1")], record=True)
+    out = SweepDir(tmp_path)
+    res = run_sweep([run], out, LocalPool(1), DEFAULT_COLUMNS, figure=False)
+    assert res.failed == []
+    d = out.run_dir(run)
+    assert dataclasses.replace(load_run_metadata(d), source="") == dataclasses.replace(run.build(), source="")
+    t, e = read_scalars(d / "telemetry.rrd", "metrics/gripper_error")
+    assert len(t) > 10 and float(e.max()) == out.summary(run)["gripper_error_max"]

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from common.errors import ScenarioError
-from deploy.scenarios import resolve
+from deploy.scenarios import names, resolve
 from deploy.sweep import plan
 
 
@@ -100,3 +100,12 @@ def test_several_scenarios_are_variants():
     assert [r.run_id for r in runs] == ["paper__seed=001", "paper__seed=002", "tracking__seed=001",
                                         "tracking__seed=002"]
     assert [plan.variant_label(r.variant) for r in runs[::2]] == ["paper", "tracking"]
+
+
+@pytest.mark.parametrize("name", names())
+def test_a_scenario_survives_its_mapping(name):
+    """An override is applied to scenario_to_dict's mapping and built again: that mapping must hold every part of
+    the scenario (a section added to the file format but not to the mapping would be lost with any --set)."""
+    sc = resolve(name)
+    (run,) = plan.plan([sc], (sc.seed,), [plan.parse_set(f"duration={sc.duration}")])
+    assert run.build() == sc
