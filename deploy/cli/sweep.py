@@ -19,39 +19,45 @@ DEFAULT_COLUMNS_HELP = ("gripper_error_rms, gripper_error_max, gripper_error_est
 def register(app: typer.Typer, fail, load_scenario) -> None:
     @app.command()
     def sweep(
-        scenario: list[str] | None = typer.Option(None, "--scenario", "-s", help="A shipped scenario name or a "
-                                                  "TOML file; give it more than once to sweep several, each its own "
-                                                  "variant (default: paper)."),
-        seeds: str = typer.Option("1-10", "--seeds", help="The noise seeds, integers >= 0: A-B is A to B "
-                                  "inclusive; ranges and single seeds joined by commas, e.g. 1-100 or 1-5,9. Every "
-                                  "variant runs every seed.  [default: 1-10]", show_default=False),
-        set_: list[str] | None = typer.Option(None, "--set", help="KEY=V1,V2,...: a scenario key, dotted as in "
-                                              "the TOML file (arm.feedforward, plant.odom_noise_pos, duration, "
-                                              "start.base, obstacles.0.radius), and its values in TOML syntax "
-                                              "(true, 0.2, [0.1, 0.0, 0.0]; commas inside brackets belong to the "
-                                              "value). Repeatable: the runs are the product of every --set and "
-                                              "the seeds. Checked by the scenario's own rules before any run.",
-                                              show_default=False),
-        workers: int | None = typer.Option(None, "--workers", "-j", help="Local worker processes: at most this "
-                                           "many runs at a time, each in a process of its own (default: the "
-                                           f"cores, {default_workers()} here).", show_default=False),
-        scheduler: str | None = typer.Option(None, "--scheduler", help="Run on a Dask distributed cluster "
-                                             "instead of local processes: the scheduler's address, "
-                                             "tcp://HOST:PORT (README: \"Sweeps on a cluster\"; needs the dask "
-                                             "extra). Not with --workers.", show_default=False),
-        out: Path = typer.Option(..., "--out", "-o", help="The sweep's directory: runs/<id>/summary.json and "
-                                 "run.json, results.csv (one row a run), sweep.json (each variant's statistics), "
-                                 "sweep.png. An existing one is resumed: a run whose summary.json is there is "
-                                 "skipped, a failed run is tried again.", show_default=False),
-        record: bool = typer.Option(False, "--record", help="Keep each run's recording too (runs/<id>/"
-                                    "telemetry.rrd, about 5.5 MB a paper run, and scenario.json: remanip report "
-                                    "DIR/runs/<id>)."),
-        column: list[str] | None = typer.Option(None, "--column", help="A figure of summary.json for the table "
-                                                "and the figure, in its unit (errors in mm, times in s); "
-                                                f"repeatable (default: {DEFAULT_COLUMNS_HELP}).",
-                                                show_default=False),
-        markdown: bool = typer.Option(False, "--markdown", help="Print only the per-variant table, as markdown, "
-                                      "on stdout (the rest goes to stderr): the block docs/experiment.md holds."),
+        scenario: list[str] | None = typer.Option(
+            None, "--scenario", "-s", metavar="NAME", show_default=False,
+            help="A shipped scenario name or a TOML file; give it more than once to sweep several, each its own "
+            "variant (default: paper)."),
+        seeds: str = typer.Option(
+            "1-10", "--seeds", metavar="SEEDS", show_default=False,
+            help="The noise seeds, integers >= 0: A-B is A to B inclusive; ranges and single seeds joined by "
+            "commas, e.g. 1-100 or 1-5,9. Every variant runs every seed.  [default: 1-10]"),
+        set_: list[str] | None = typer.Option(
+            None, "--set", metavar="KEY=V1,V2", show_default=False,
+            help="KEY=V1,V2,...: a scenario key, dotted as in the TOML file (arm.feedforward, "
+            "plant.odom_noise_pos, duration, start.base, obstacles.0.radius), and its values in TOML syntax (true, "
+            "0.2, [0.1, 0.0, 0.0]; commas inside brackets belong to the value). Repeatable: the runs are the "
+            "product of every --set and the seeds. Checked by the scenario's own rules before any run."),
+        workers: int | None = typer.Option(
+            None, "--workers", "-j", metavar="N", show_default=False,
+            help="Local worker processes: at most this many runs at a time, each in a process of its own "
+            f"(default: the cores, {default_workers()} here)."),
+        scheduler: str | None = typer.Option(
+            None, "--scheduler", metavar="ADDRESS", show_default=False,
+            help="Run on a Dask distributed cluster instead of local processes: the scheduler's address, "
+            "tcp://HOST:PORT (README, \"Sweeps\"; needs the dask extra). Not with --workers."),
+        out: Path = typer.Option(
+            ..., "--out", "-o", metavar="DIR", show_default=False,
+            help="The sweep's directory: runs/<id>/summary.json and run.json, results.csv (one row a run), "
+            "sweep.json (each variant's statistics), sweep.png. An existing one is resumed: a run whose "
+            "summary.json is there is skipped, a failed run is tried again."),
+        record: bool = typer.Option(
+            False, "--record",
+            help="Keep each run's recording too (runs/<id>/telemetry.rrd, about 5.5 MB a paper run, and "
+            "scenario.json: remanip report DIR/runs/<id>)."),
+        column: list[str] | None = typer.Option(
+            None, "--column", metavar="KEY", show_default=False,
+            help="A figure of summary.json for the table and the figure, in its unit (errors in mm, times in s); "
+            f"repeatable (default: {DEFAULT_COLUMNS_HELP})."),
+        markdown: bool = typer.Option(
+            False, "--markdown",
+            help="Print only the per-variant table, as markdown, on stdout (the rest goes to stderr): the block "
+            "docs/experiment.md holds."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr (failures are still "
                                    "listed at the end)."),
     ) -> None:
