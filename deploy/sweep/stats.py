@@ -17,7 +17,7 @@ import numpy as np
 from common.errors import ScenarioError
 from common.scenario import Scenario
 from deploy.report.summary import summarise
-from deploy.report.table import RUN_ROWS, sig3
+from deploy.report.table import RUN_ROWS
 
 #: (summary key, label, unit, scale) of the default columns
 DEFAULT_COLUMNS: tuple[tuple[str, str, str, float], ...] = (
@@ -86,10 +86,17 @@ def header(columns: Sequence[tuple[str, str, str, float]]) -> list[str]:
             *(f"{label} [{unit}]" if unit else label for _, label, unit, _ in columns)]
 
 
+def number(x: float) -> str:
+    """3 significant figures, trailing zeros kept (22.0, 0.200), and tenths from 100 up (111.5)."""
+    if abs(x) >= 100:
+        return f"{x:.1f}"
+    return f"{x:#.3g}".rstrip(".")
+
+
 def cells(v: VariantStats, columns: Sequence[tuple[str, str, str, float]]) -> list[str]:
     def triple(key: str) -> str:
         s = v.stats[key]
-        return " / ".join(sig3(x) for x in s) if s else "-"
+        return " / ".join(number(x) for x in s) if s else "-"
     return [v.label, str(v.runs), str(v.failed), str(v.completed), *(triple(k) for k, _, _, _ in columns)]
 
 
