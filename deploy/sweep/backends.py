@@ -58,6 +58,8 @@ def _child(spec: RunSpec, conn: Any) -> None:
 class LocalPool:
     """At most ``workers`` runs at a time, each in a process of its own."""
 
+    overhead_measured = True  #: a run's total_s runs from its process's start to its outcome back
+
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
         if self.workers < 1:
@@ -115,6 +117,8 @@ class LocalPool:
 
 class DaskCluster:
     """The runs as tasks on a Dask ``distributed`` scheduler (``tcp://HOST:PORT``, or a ``LocalCluster``'s)."""
+
+    overhead_measured = False  #: every task is submitted at once: a run's total_s includes its wait in the queue
 
     def __init__(self, address: Any, timeout_s: float = 10.0) -> None:
         try:

@@ -37,6 +37,8 @@ class SweepResult:
     #: run.json "timing" of each run made now, and write_s [s]: writing its directory
     timings: list[dict[str, float]] = field(default_factory=list)
     files: dict[str, Any] = field(default_factory=dict)
+    #: whether a run's total_s is its own (the local pool starts each run as it hands it out; a cluster queues)
+    overhead_measured: bool = True
 
 
 def timing_line(res: SweepResult) -> str | None:
@@ -47,10 +49,12 @@ def timing_line(res: SweepResult) -> str | None:
     if not t:
         return None
     med = {k: statistics.median(x.get(k, 0.0) for x in t) for k in ("sim_s", "summary_s", "process_s", "write_s")}
+    head = f"a run (median of {len(t)}): simulation {med['sim_s']:.2f} s, its summary {med['summary_s']:.2f} s"
+    if not res.overhead_measured:  # a cluster's tasks wait in its queue: no overhead of a run's own to tell
+        return head
     over = med["process_s"] + med["write_s"]
-    return (f"a run (median of {len(t)}): simulation {med['sim_s']:.2f} s, its summary {med['summary_s']:.2f} s, "
-            f"overhead (process start, outcome back, files) {over:.3f} s = {100 * over / med['sim_s']:.1f} % of "
-            "the simulation")
+    return (f"{head}, overhead (process start, outcome back, files) {over:.3f} s = "
+            f"{100 * over / med['sim_s']:.1f} % of the simulation")
 
 
 def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns, figure: bool = True,
@@ -59,7 +63,8 @@ def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns
     """Run what is not done of ``runs`` on ``backend`` (:mod:`deploy.sweep.backends`) into ``out``."""
     out.prepare()
     todo = [r for r in runs if not out.done(r)]
-    res = SweepResult(runs, skipped=len(runs) - len(todo))
+    res = SweepResult(runs, skipped=len(runs) - len(todo),
+                      overhead_measured=getattr(backend, "overhead_measured", False))
     if on_start is not None:
         on_start(len(runs), len(todo))
     t0 = time.perf_counter()
