@@ -9,7 +9,7 @@ from pathlib import Path
 import typer
 
 from common.errors import RemanipError
-from deploy.sweep.backends import default_workers
+from deploy.sweep import default_workers
 
 INTERRUPTED = 130  #: exit status after Ctrl-C (the shell's 128 + SIGINT)
 DEFAULT_COLUMNS_HELP = ("gripper_error_rms, gripper_error_max, gripper_error_est_rms, gripper_error_est_max, "

@@ -9,3 +9,16 @@
 - :mod:`deploy.sweep.stats`, :mod:`deploy.sweep.figure`: each variant's median, p95 and max; the strip figure.
 - :mod:`deploy.sweep.engine`: all of it in order.
 """
+
+from __future__ import annotations
+
+import os
+
+
+def default_workers() -> int:
+    """The cores this process may use (the default of ``--workers``; here, not in the backends, so that the
+    command line's help needs no heavy import)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1

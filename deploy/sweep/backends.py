@@ -26,6 +26,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from common.errors import RemanipError
+from deploy.sweep import default_workers
 from deploy.sweep.plan import RunSpec
 from deploy.sweep.run import Outcome, execute
 
@@ -34,14 +35,6 @@ Result = tuple[RunSpec, Outcome, float]
 
 class BackendError(RemanipError):
     """A backend cannot be used as asked (the cluster cannot be reached, Dask is not installed)."""
-
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 def _child(spec: RunSpec, conn: Any) -> None:
