@@ -66,9 +66,11 @@ def test_unreachable_scheduler_is_a_backend_error():
 
 def test_ctrl_c_leaves_the_directory_consistent_and_the_same_command_resumes(tmp_path):
     out = tmp_path / "sw"
-    args = CLI + ["sweep", "-s", "paper", "--seeds", "1-3", "--set", "duration=1", "-j", "1", "--out", str(out)]
+    args = CLI + ["sweep", "-s", "paper", "--seeds", "1-3", "--set", "duration=2", "-j", "1", "--out", str(out)]
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT as a terminal's Ctrl-C sends it; a shell's background job inherits SIGINT ignored, and Python keeps that
+    p = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     err = []
     for line in p.stderr:  # a line a run (stderr is not a terminal): interrupt after the first
         err.append(line)
