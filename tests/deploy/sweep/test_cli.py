@@ -36,7 +36,7 @@ def test_help_explains_every_option_with_units_and_defaults():
 
 @pytest.mark.parametrize("args, words", [
     (["--set", "arm.feedforwad=true,false"], ["arm.feedforwad", "unknown key", "known:", "feedforward"]),
-    (["--set", "world.start_error=0.1"], ["world", "unknown key", "known:"]),
+    (["--set", "nosuch.key=0.1"], ["nosuch", "unknown key", "known:"]),
     (["--set", "arm.feedforward=yes"], ["arm.feedforward", "must be a bool"]),
     (["--set", "arm.feedforward"], ["KEY=V1"]),
     (["--seeds", "3-1"], ["--seeds", "backwards"]),

@@ -74,7 +74,7 @@ def test_list_values_and_indexed_keys():
 
 @pytest.mark.parametrize("option, names", [
     ("arm.feedforwad=true", ["arm.feedforwad", "unknown key", "feedforward"]),
-    ("world.start_error=0.1", ["world", "unknown key", "localisation"]),
+    ("nosuch.key=0.1", ["nosuch", "unknown key", "localisation"]),
     ("arm.feedforward=3", ["arm.feedforward", "must be a bool"]),
     ("paper.R_L=0.7", ["paper"]),  # the parameter class's own rule (R_L < R_U)
     ("duration=-1", ["duration", "> 0"]),
@@ -109,3 +109,12 @@ def test_a_scenario_survives_its_mapping(name):
     sc = resolve(name)
     (run,) = plan.plan([sc], (sc.seed,), [plan.parse_set(f"duration={sc.duration}")])
     assert run.build() == sc
+
+
+def test_world_keys_take_overrides_like_any_other():
+    """The robustness table (the world is not the map) sweeps [world] start_error: a key like any other."""
+    sc = resolve("paper")
+    if not hasattr(sc, "start_error"):
+        pytest.skip("the scenario format has no [world] start_error yet")
+    runs = plan.plan([sc], (1,), [plan.parse_set("world.start_error=[0.0, 0.0, 0.0],[0.05, 0.0, 0.01]")])
+    assert [r.build().start_error for r in runs] == [(0.0, 0.0, 0.0), (0.05, 0.0, 0.01)]
