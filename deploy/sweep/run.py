@@ -38,7 +38,9 @@ class Outcome:
     detail: str | None = None  #: the traceback
     files: dict[str, bytes] = field(default_factory=dict)
     #: [s] worker side: sim_s = simulate's own loop (SimResult.wall_s), run_s = all of execute() (building the
-    #: scenario, the loop, reading the recording back into the summary), started = time.time() at its start
+    #: scenario, the loop, reading the recording back into the summary), cpu_s = the CPU time of execute() (all
+    #: threads of the process: run_s well above it means the run waited for a core), started = time.time() at
+    #: its start
     timing: dict[str, float] = field(default_factory=dict)
     host: str = ""
     pid: int = 0
@@ -46,7 +48,7 @@ class Outcome:
 
 def execute(spec: RunSpec) -> Outcome:
     """Run ``spec``; every error of the run is caught and returned (a failed run never stops a sweep)."""
-    started, t0 = time.time(), time.perf_counter()
+    started, t0, cpu0 = time.time(), time.perf_counter(), time.process_time()
     out = Outcome(spec.run_id, ok=False, host=socket.gethostname(), pid=os.getpid())
     try:
         sc = spec.build()
@@ -62,5 +64,6 @@ def execute(spec: RunSpec) -> Outcome:
         out.error = f"{type(e).__name__}: {e}".splitlines()[0]
         out.detail = traceback.format_exc()
     out.timing["run_s"] = time.perf_counter() - t0
+    out.timing["cpu_s"] = time.process_time() - cpu0
     out.timing["started"] = started
     return out
