@@ -8,8 +8,10 @@ import json
 
 import pytest
 
-from deploy.report.compare import compare, compensation_pair, table
+from deploy.compare import compare, compensation_pair, table
 from deploy.scenarios import resolve
+
+pytestmark = pytest.mark.long_sim  # two whole runs in-process per test
 
 
 @pytest.mark.timeout(900)
