@@ -21,7 +21,8 @@ DEPLOY_LAYERS: tuple[tuple[tuple[str, ...], str], ...] = (
      "the parts: the shipped scenarios, the nodes of a scenario, Rerun bridge and recordings, the emulated network"),
     (("report",), "reads what a run recorded and judges it (summary.json, figures, tables, the progress check)"),
     (("simulate", "run"), "the two ways to run a scenario: one process on a virtual clock, or supervised processes"),
-    (("compare", "soak", "faults", "bench", "introspect"), "experiments and tools, each built on runs, not on another"),
+    (("compare", "soak", "faults", "bench", "introspect", "sweep"),
+     "experiments and tools, each built on runs, not on another"),
     (("cli",), "the commands: the one place that may use all of the above"),
 )
 
