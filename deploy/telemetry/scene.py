@@ -71,3 +71,12 @@ def scan_points(angle_min: float, angle_step: float, ranges: np.ndarray, range_m
 def on_floor(xy: np.ndarray, z: float = FLOOR_Z) -> np.ndarray:
     """Planar points (m, 2) lifted to 3-D at height ``z`` [m]."""
     return np.column_stack([xy, np.full(len(xy), z)])
+
+
+def label_points(outlines: list[np.ndarray]) -> list[np.ndarray]:
+    """Where the labels of an obstacle's contours go [m], one planar point per contour of ``outlines`` (the
+    obstacle's own, then its field circles R_L, R_U, each (m, 2) as :func:`outline` gives): the first at its
+    contour's lowest y (the near side for a camera at -y), the others at their contour's largest x. Concentric
+    contours' rightmost points lie apart by the difference of their margins, so no two labels share a place."""
+    first, *rest = outlines
+    return [first[np.argmin(first[:, 1])]] + [c[np.argmax(c[:, 0])] for c in rest]
