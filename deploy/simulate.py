@@ -38,6 +38,7 @@ class SimResult:
     run_dir: Path | None = None
     summary: dict = field(default_factory=dict)
     progress: Progress | None = None  #: s and the true gripper error over the run (deploy.soak.progress)
+    t_completed: float | None = None  #: [s] when the arm reported the path done (None: not done)
 
     @property
     def realtime_factor(self) -> float:
@@ -91,7 +92,8 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
     for node in nodes.values():
         node.stop()
     wall = time.perf_counter() - wall0
-    result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record, progress=prog)
+    result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record, progress=prog,
+                       t_completed=done_at[0] if done_at else None)
     if record is not None:
         result.summary = finish_recording(record, scenario, wall)
     return result

@@ -81,8 +81,9 @@ def simulate(
     landmarks: bool | None = switches.LANDMARKS,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    as_json: bool = typer.Option(False, "--json", help="Print the whole summary as JSON (as in summary.json) "
-                                 "instead of the short table."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the text: the whole "
+                                 "summary (as in summary.json, with --record), the run's end t_end and wall time "
+                                 "wall_s [s], and the progress check's figures under \"progress\"."),
 ) -> None:
     """Run a scenario in one process on a virtual clock (deterministic, faster than real time)."""
     import dataclasses
@@ -122,15 +123,23 @@ def simulate(
     finally:
         if progress:
             progress.close()
-    typer.echo(f"{sc.name}: {'path completed' if res.completed else 'path NOT completed'} at t = {res.t_end:.2f} s "
-               f"({res.realtime_factor:.1f}x real time)")
-    if res.progress is not None:
-        passed, detail = res.progress.verdict()
-        typer.echo(f"progress: {({True: 'PASS', False: 'FAIL', None: 'not checked'})[passed]}: {detail}")
-    if record is not None:
-        from deploy.report.table import run_table
+    from deploy.report.table import outcome, progress_line, run_table
 
-        typer.echo(json.dumps(res.summary, indent=2) if as_json else run_table(res.summary))
+    if as_json:  # the abbreviations, the whole summary: for scripts
+        out = dict(res.summary) if record is not None else {"scenario": sc.name, "seed": sc.seed,
+                                                            "completed": res.completed, "t_completed": res.t_completed}
+        out.update(t_end=res.t_end, wall_s=res.wall_s,
+                   progress=res.progress.summary() if res.progress is not None else None)
+        typer.echo(json.dumps(out, indent=2))
+        raise typer.Exit(0 if res.completed or sc.repeat else 1)
+    head = res.summary or {"scenario": sc.name, "seed": sc.seed, "completed": res.completed,
+                           "t_completed": res.t_completed,
+                           "s_final": res.progress.s_last if res.progress is not None else None}
+    typer.echo(outcome(head, t_end=res.t_end, wall_s=res.wall_s))
+    if res.progress is not None:
+        typer.echo(progress_line(res.progress, peak=record is None))
+    if record is not None:
+        typer.echo(run_table(res.summary))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
                    f"figures: remanip report {record}")
     raise typer.Exit(0 if res.completed or sc.repeat else 1)

@@ -212,8 +212,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         odom_blend: float | None = switches.ODOM_BLEND,
         heading: bool | None = switches.HEADING,
         landmarks: bool | None = switches.LANDMARKS,
-        as_json: bool = typer.Option(False, "--json", help="With --record: print the whole summary as JSON (as in "
-                                     "summary.json) instead of the short table."),
+        as_json: bool = typer.Option(False, "--json", help="With --record: at the end, one JSON object instead of "
+                                     "the text: the whole summary (as in summary.json), the run's end on the plant's "
+                                     "clock t_end [s], its wall time wall_s_run [s] and the exit status."),
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -271,12 +272,18 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         finally:
             if tmp is not None:
                 tmp.cleanup()
-        t = f" at t = {out.t_plant:.2f} s" if out.t_plant is not None else ""
-        typer.echo(f"{sc.name}: {out.reason}{t} ({out.wall_s:.1f} s wall); exit {out.code}")
-        if record is not None and out.summary:
-            from deploy.report.table import run_table
+        from deploy.report.table import outcome, run_table
 
-            typer.echo(json.dumps(out.summary, indent=2) if as_json else run_table(out.summary))
+        if record is not None and out.summary and as_json:
+            typer.echo(json.dumps({**out.summary, "t_end": out.t_plant, "wall_s_run": out.wall_s, "exit": out.code},
+                                  indent=2))
+            raise typer.Exit(out.code)
+        head = out.summary or {"scenario": sc.name, "seed": sc.seed, "completed": out.completed}
+        said = out.reason == "path completed" or out.reason.startswith("path not completed")  # the head says it
+        note = f"exit {out.code}" if said else f"{out.reason}; exit {out.code}"
+        typer.echo(outcome(head, t_end=out.t_plant, wall_s=out.wall_s, note=note))
+        if record is not None and out.summary:
+            typer.echo(run_table(out.summary))
             typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
                        f"logs: {record / 'logs'}   figures: remanip report {record}")
         raise typer.Exit(out.code)

@@ -45,4 +45,5 @@ def test_simulate_takes_the_shipped_scenario_beside_a_directory_of_its_name(tmp_
     (tmp_path / "paper").mkdir()
     res = CliRunner().invoke(app, ["simulate", "-s", "paper", "--duration", "0.2", "-q"])
     assert res.exit_code in (0, 1), res.output  # 1: the path is not completed in 0.2 s
-    assert res.output.startswith("paper: path NOT completed at t = 0.2"), res.output
+    assert res.output.startswith("paper (seed 1): path NOT completed (s reached "), res.output
+    assert "the run ended at t = 0.20 s" in res.output
