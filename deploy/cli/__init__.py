@@ -224,5 +224,47 @@ def _register_more() -> None:
 _register_more()
 
 
+def first_sentence(text: str) -> str:
+    """The first sentence of a help text, whole (to its first full stop that ends no "e.g."), on one line."""
+    import re
+
+    flat = " ".join(text.split())
+    m = re.search(r"(?<!e\.g)(?<!i\.e)\.(\s|$)", flat)
+    return flat[: m.start() + 1] if m else flat
+
+
+#: command -> its line in ``remanip --help`` where the first sentence of its help is long (the rest: that sentence)
+SHORT_HELP = {
+    "urdf": "Write the robot's URDF (generated from the model the controllers use).",
+    "plant": "Run the simulated robot (sim_plant) as its own process over Zenoh.",
+    "arm": "Run the real-time arm controller (rt_arm, 1 kHz) as its own process over Zenoh.",
+    "base": "Run the base controller (base_host, 2 Hz) as its own process over Zenoh.",
+    "telemetry": "The bridge from the bus to Rerun, attached to a running system.",
+    "run": "Run the distributed system: plant, arm and base as processes over Zenoh.",
+    "soak": "Soak the running system and report latency, loss, CPU against this machine's floors.",
+    "compare": "Run two controllers in-process on one seed and compare them: one table, one figure.",
+    "top": "A live table of every node's loops: rates, lateness, execution time, overruns, drops.",
+}
+
+
+def _short_helps(app: typer.Typer, table: dict[str, str]) -> None:
+    """Every command's line in ``remanip --help`` is its help's first sentence, whole: click cuts a text it makes
+    short itself to the terminal's width ("Run a scenario in one process on a virtual clock..."), never a
+    ``short_help`` given, which it wraps instead."""
+    for info in app.registered_commands:
+        text = info.help or (info.callback.__doc__ if info.callback else None)
+        name = info.name or (info.callback.__name__ if info.callback else "")
+        if text and not info.short_help:
+            info.short_help = table.get(name) or first_sentence(text)
+    for group in app.registered_groups:
+        text = group.help or group.typer_instance.info.help
+        if isinstance(text, str) and not group.short_help:
+            group.short_help = first_sentence(text)
+        _short_helps(group.typer_instance, {})  # its own commands' lines in `remanip <group> --help`
+
+
+_short_helps(app, SHORT_HELP)
+
+
 def main() -> None:  # pragma: no cover - console entry
     app()
