@@ -192,9 +192,14 @@ class HealthTable:
                 if p is not None and isinstance(p.tasks.get(name), dict) and m.stamp > p.stamp:
                     rate = (st["n"] - p.tasks[name].get("n", 0)) / (m.stamp - p.stamp)
                 period = None if st.get("trigger") else st.get("period")  # a triggered task has no nominal rate
+                if "period" not in st:  # a histogram pseudo-task (the plant's loop_latency): an interval measured
+                    tasks[name] = {"interval": True, "n": st["n"], "p50": st.get("p50"), "p99": st.get("p99"),
+                                   "max": st.get("max")}
+                    continue
                 tasks[name] = {"rate": rate, "period": period, "late_p99": st.get("late_p99"),
                                "exec_p99": st.get("exec_p99"), "overruns": st.get("overruns", 0),
-                               "skipped": st.get("skipped", 0)}
+                               "skipped": st.get("skipped", 0), "n": st["n"],
+                               "budget": st.get("period")}
             drops = {k: v for k, v in m.counters.items() if ":" in k and isinstance(v, int) and v
                      and k.rsplit(":", 1)[1] not in ("sent", "received")}
             out.append(NodeRow(node, node in alive, now - t_rx, tasks, drops))
@@ -205,31 +210,169 @@ class HealthTable:
         self.bus.close()
 
 
+RATE_TOLERANCE = 0.05  #: [-] a measured rate more than this fraction under its target is out of bounds
+#: column -> what it is: the legend under ``remanip top``'s table and its --help
+COLUMNS = {
+    "alive": "the node's liveliness token is up (in brackets: the age of its last health message when over 3 s)",
+    "rate": "ticks per second of the sender's clock between its last two health messages (target: 1 / period; "
+            "-: a task run by messages has none)",
+    "lateness p99": "start minus deadline, 99th percentile since the node started (bound: one period; plant/step "
+                    "100 us, docs/performance.md)",
+    "execution p99": "time in the task's body, 99th percentile (bound: one period)",
+    "overruns": "ticks late or longer than a period, and their share of all ticks (bound: plant/step 0.01 %)",
+    "skipped": "deadlines dropped because the task fell more than a period behind",
+    "drops": "messages refused or missed, by topic:reason (bound: none)",
+}
+HEALTH_OLD_S = 3.0  #: [s] a node's last health older than this is shown beside "alive" (health comes at 1 Hz)
+MARK = "!"  #: after a figure out of its bounds (also red): visible without colour
+
+
+def _bounds(node: str, task: str, st: dict) -> dict[str, float | None]:
+    """The bounds of a task's figures: the rate's target [Hz], lateness and execution p99 [s], overrun share [-]
+    (issue 15's targets for plant/step, deploy/soak/figures.py; one period for every other task)."""
+    from deploy.soak.figures import TARGETS_15
+
+    budget = st.get("budget")
+    step = node == "plant" and task == "step"
+    late = TARGETS_15["late_p99:plant/step"]
+    share = TARGETS_15["overruns:plant/step"]
+    return {"rate": 1.0 / st["period"] if st.get("period") else None,
+            "late_p99": late[1] / late[2] if step else budget,
+            "exec_p99": budget,
+            "overrun_share": share[1] / share[2] if step else None}
+
+
+def _cell(value: str, bound: str | None, bad: bool):
+    from rich.text import Text
+
+    t = Text(value + (MARK if bad else ""), style="bold red" if bad else "")
+    if bound:
+        t.append(f" ({bound})", style="dim")
+    return t
+
+
 def _ms(v: float | None) -> str:
-    return "-" if v is None else f"{1e3 * v:.3g}"
+    return "-" if v is None else f"{1e3 * v:.3g}" if v >= 0.01 else f"{1e3 * v:.2f}"
 
 
 def render(rows: list[NodeRow], title: str):
-    """A rich Table of :meth:`HealthTable.rows`: one line per task, the node's drops on its first line."""
+    """Rich tables of :meth:`HealthTable.rows`: the loops (one line per task, each figure beside its bound in
+    brackets, out of bounds in red and marked :data:`MARK`, the node's drops on its first line), the intervals the
+    nodes measure (the plant's loop latency, the gaps between torques), and the legend (:data:`COLUMNS`)."""
+    from rich.console import Group
     from rich.table import Table
     from rich.text import Text
 
-    t = Table(title=title, title_justify="left")
-    for col, just in (("node", "left"), ("alive", "left"), ("task", "left"), ("rate [Hz]", "right"),
-                      ("late p99 [ms]", "right"), ("exec p99 [ms]", "right"), ("overruns", "right"),
-                      ("skipped", "right"), ("drops", "left")):
-        t.add_column(Text(col), justify=just)  # Text: "[ms]" is a unit, not rich markup
+    t = Table(title=Text(title), title_justify="left", caption_justify="left")
+    for col, just in (("node", "left"), ("alive", "left"), ("task", "left"), ("rate [Hz]\n(target)", "right"),
+                      ("lateness p99\n[ms] (bound)", "right"), ("execution p99\n[ms] (bound)", "right"),
+                      ("overruns\n(share, bound)", "right"), ("skipped", "right"), ("drops", "left")):
+        t.add_column(Text(col), justify=just, no_wrap=col != "drops")  # Text: "[ms]" is a unit, not rich markup
+    intervals = Table(title=Text("intervals the nodes measure [ms]"), title_justify="left")
+    for col in ("node", "interval", "samples", "p50", "p99", "max"):
+        intervals.add_column(Text(col), justify="left" if col in ("node", "interval") else "right")
     for r in rows:
-        alive = "yes" if r.alive else "[red]NO[/red]"
-        if r.age_s is not None and r.age_s > 3.0:
-            alive += f" (health {r.age_s:.0f} s old)"
-        drops = ", ".join(f"{k} {v}" for k, v in sorted(r.drops.items())) or "0"
-        if not r.tasks:
+        alive = Text("yes") if r.alive else Text("NO" + MARK, style="bold red")
+        if r.age_s is not None and r.age_s > HEALTH_OLD_S:
+            alive.append(f" ({r.age_s:.0f} s)", style="red")
+        drops = Text(", ".join(f"{k} {v}" for k, v in sorted(r.drops.items())) or "0",
+                     style="yellow" if r.drops else "")
+        loops = {n: st for n, st in r.tasks.items() if not st.get("interval")}
+        for name, st in sorted(r.tasks.items()):
+            if st.get("interval"):
+                intervals.add_row(r.node, name, str(st["n"]), _ms(st["p50"]), _ms(st["p99"]), _ms(st["max"]))
+        if not loops:
             t.add_row(r.node, alive, "(no health yet)", "", "", "", "", "", drops)
             continue
-        for i, (name, st) in enumerate(sorted(r.tasks.items())):
-            rate = "-" if st["rate"] is None else f"{st['rate']:.4g}"
-            nominal = f" / {1 / st['period']:.4g}" if st.get("period") else ""
-            t.add_row(r.node if i == 0 else "", alive if i == 0 else "", name, rate + nominal, _ms(st["late_p99"]),
-                      _ms(st["exec_p99"]), str(st["overruns"]), str(st["skipped"]), drops if i == 0 else "")
-    return t
+        for i, (name, st) in enumerate(sorted(loops.items())):
+            b = _bounds(r.node, name, st)
+            rate = st["rate"]
+            rate_cell = _cell("-" if rate is None else f"{rate:.1f}",
+                              f"{b['rate']:.0f}" if b["rate"] else "-",
+                              rate is not None and b["rate"] is not None and rate < (1 - RATE_TOLERANCE) * b["rate"])
+            cells = []
+            for key in ("late_p99", "exec_p99"):
+                v, lim = st[key], b[key]
+                cells.append(_cell(_ms(v), f"<={_ms(lim)}" if lim else None,
+                                   v is not None and lim is not None and v > lim))
+            n = st.get("n") or 0
+            share = st["overruns"] / n if n else None
+            lim = b["overrun_share"]
+            over = _cell(f"{st['overruns']}" + (f" = {100 * share:.2f} %" if share is not None else ""),
+                         f"<={100 * lim:g} %" if lim is not None else None,
+                         share is not None and lim is not None and share > lim)
+            t.add_row(r.node if i == 0 else "", alive if i == 0 else "", name, rate_cell, *cells, over,
+                      str(st["skipped"]), drops if i == 0 else "")
+    t.caption = "; ".join(f"{k}: {v}" for k, v in COLUMNS.items()) + f". Out of bounds: red, marked {MARK}."
+    return Group(t, intervals) if intervals.row_count else t
+
+
+# ---------------------------------------------------------------- topic echo, readable
+
+#: field -> unit of the message fields (common.messages; per element for the mixed vectors), for ``topic echo``
+FIELD_UNITS: dict[str, str | tuple[str, ...]] = {
+    "q": "rad", "dq": "rad/s", "tau": "N m", "x": "m", "y": "m", "theta": "rad", "vx": "m/s", "vy": "m/s",
+    "omega": "rad/s", "angle_min": "rad", "angle_step": "rad", "ranges": "m", "range_max": "m", "r_dg": "m",
+    "r_g": "m", "r_b": "m", "s": "-", "C": "-", "t_plant": "s", "odom_x": "m", "odom_y": "m", "odom_theta": "rad",
+    "std_x": "m", "std_y": "m", "std_theta": "rad", "t": "s", "base": ("m", "m", "rad"), "v_b": "m/s",
+    "clearance": "m", "cmd_age": "s",
+}
+#: [decimals] by unit in ``topic echo`` (a time on a clock to the ms; deploy.report.table.PRECISION otherwise)
+ECHO_DECIMALS = {"s": 3, "N m": 2}
+LONG_VECTOR = 8  #: a vector longer than this is shown as its count, min, median and max
+HEADER_KEYS = ("v", "seq", "stamp", "sender", "inc")  #: the wire header (common.messages.HEADER and the version)
+
+
+def _decimals(unit: str) -> int:
+    from deploy.report.table import PRECISION
+
+    return ECHO_DECIMALS.get(unit, PRECISION.get(unit, 3))
+
+
+def _number(v: object, unit: str) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{_decimals(unit)}f}" if unit else f"{v:.4g}"
+    return str(v)
+
+
+def _value(key: str, v: object, width: int) -> list[str]:
+    """The line(s) of one field: ``key`` padded to ``width``, the value at its unit's precision, the unit."""
+    unit = FIELD_UNITS.get(key, "")
+    pad = f"  {key:<{width}}  "
+    if isinstance(v, dict):  # Health tasks and counters: one line each, in their own units
+        if not v:
+            return [pad + "(none)"]
+        w = max(len(str(k)) for k in v)
+        return [pad.rstrip()] + ["  " + line for k, sub in v.items() for line in _value(str(k), sub, w)]
+    if isinstance(v, list):
+        nums = [x for x in v if isinstance(x, (int, float)) and not isinstance(x, bool)]
+        units = unit if isinstance(unit, tuple) else (unit,) * len(v)
+        if len(v) > LONG_VECTOR and len(nums) == len(v):
+            a = np.asarray(nums, dtype=float)
+            u = units[0]
+            return [pad + f"{len(v)} values: min {_number(float(a.min()), u)}, median "
+                    f"{_number(float(np.median(a)), u)}, max {_number(float(a.max()), u)} {u}".rstrip()]
+        if isinstance(unit, tuple):
+            return [pad + "[" + ", ".join(f"{_number(x, u)} {u}" for x, u in zip(v, units)) + "]"]
+        return [(pad + "[" + ", ".join(_number(x, unit) for x in v) + "]" + (f" {unit}" if unit else "")).rstrip()]
+    if key.startswith(("late", "exec", "period")) or key in ("p50", "p99", "p999", "max", "mean"):
+        return [pad + f"{1e3 * v:.3f} ms"] if isinstance(v, float) else [pad + str(v)]
+    return [(pad + _number(v, unit if isinstance(unit, str) else "") + (f" {unit}" if unit and unit != "-" else
+                                                                          "")).rstrip()]
+
+
+def echo_block(topic: str, wire: dict, t0: float | None, since: str) -> str:
+    """One message of ``topic`` (its wire map, common.messages.to_wire) as a block a person reads: a head line with
+    its sequence number, sender and stamp as seconds since ``t0`` (on the sender's clock; ``since`` says what t0
+    is), then one aligned line per field at the precision of its unit."""
+    stamp = wire.get("stamp")
+    when = f"{stamp - t0:.3f} s {since}" if isinstance(stamp, float) and t0 is not None else f"stamp {stamp}"
+    head = f"{topic} #{wire.get('seq')} from {wire.get('sender')} at {when}"
+    fields = {k: v for k, v in wire.items() if k not in HEADER_KEYS}
+    if "late_hist" in str(fields):  # Health: the raw lateness bins are for machines (--json)
+        fields = {k: ({n: {kk: vv for kk, vv in st.items() if kk != "late_hist"} if isinstance(st, dict) else st
+                       for n, st in v.items()} if isinstance(v, dict) else v) for k, v in fields.items()}
+    width = max((len(k) for k in fields), default=0)
+    return "\n".join([head] + [line for k, v in fields.items() for line in _value(k, v, width)])

@@ -46,6 +46,18 @@ def _topic(fail, topic: str) -> None:
         fail(str(e.args[0]))
 
 
+def _run_start(robot: str) -> tuple[float | None, str]:
+    """(t0, what it is) for the stamps ``topic echo`` shows: the start of the ``remanip run`` of ``robot`` on this
+    host's monotonic clock, which the nodes stamp with (its run file keeps the wall time it started), else None:
+    the first message's stamp."""
+    from deploy.run.runfile import read
+
+    rec = read(robot)
+    if rec and isinstance(rec.get("started"), (int, float)):
+        return time.monotonic() - (time.time() - float(rec["started"])), "since the run started"
+    return None, "since the first message shown"
+
+
 def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callable[[str], object]) -> None:
     """Add ``topic`` (list, echo, hz) and ``top`` to ``app``."""
     group = typer.Typer(help="What is on the bus of a running system: list, echo, hz.", no_args_is_help=True)
@@ -81,11 +93,16 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                                          "[default: no limit]", show_default=False),
         duration: float | None = typer.Option(None, "--duration", help="Stop after this many seconds [s].  "
                                               "[default: until Ctrl-C]", show_default=False),
+        as_json: bool = typer.Option(False, "--json", help="One JSON line per message instead: its whole wire map "
+                                     "(common.messages), the header (v, seq, stamp on the sender's monotonic clock, "
+                                     "sender, incarnation inc) included, floats in full."),
         robot: str = _ROBOT, port: int | None = _PORT, zenoh: str | None = _ZENOH,
         connect: list[str] | None = _CONNECT,
     ) -> None:
-        """Print each decoded message of TOPIC as one JSON line (its wire map, common.messages)."""
-        from deploy.introspect import topic_echo
+        """Print each decoded message of TOPIC as a block: a head line (topic, sequence number, sender, its stamp as
+        seconds since the run started), then one aligned line per field, rounded to its unit's precision, with the
+        unit; long vectors (a scan's ranges) as their count, min, median and max. --json: the raw wire maps."""
+        from deploy.introspect import echo_block, topic_echo
 
         _topic(fail, topic)
         if count is not None and count <= 0:
@@ -93,9 +110,16 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
         stop = threading.Event()
+        t0, since = _run_start(robot)
 
         def show(d: dict) -> None:
-            sys.stdout.write(json.dumps(d, separators=(", ", ": ")) + "\n")
+            nonlocal t0
+            if as_json:
+                sys.stdout.write(json.dumps(d, separators=(", ", ": ")) + "\n")
+            else:
+                if t0 is None and isinstance(d.get("stamp"), float):
+                    t0 = d["stamp"]
+                sys.stdout.write(echo_block(topic, d, t0, since) + "\n\n")
             sys.stdout.flush()
 
         try:
@@ -129,7 +153,12 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         typer.echo(r.line())
         raise typer.Exit(0 if r.hz is not None else 1)
 
-    @app.command()
+    from deploy.introspect import COLUMNS, MARK
+
+    @app.command(help="A live table of every node from its health messages, one line per task, each figure beside "
+                 f"its target or bound in brackets, out of bounds in red and marked {MARK!r}; under it, the intervals "
+                 "the nodes measure (the plant's loop latency, the gaps between torques) and a legend. Ctrl-C to quit. "
+                 "Columns: " + "; ".join(f"{k}: {v}" for k, v in COLUMNS.items()) + ".")
     def top(
         once: bool = typer.Option(False, "--once", help="Print one table and exit (for scripts)."),
         every: float = typer.Option(1.0, "--every", help="Seconds between refreshes [s].  [default: 1]",
@@ -141,8 +170,6 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         robot: str = _ROBOT, port: int | None = _PORT, zenoh: str | None = _ZENOH,
         connect: list[str] | None = _CONNECT,
     ) -> None:
-        """A live table of every node from its health messages: alive, each task's rate (measured / nominal),
-        lateness and execution p99, overruns, skipped ticks, drop counters. Ctrl-C to quit."""
         from rich.console import Console
         from rich.live import Live
 

@@ -72,13 +72,20 @@ def test_topic_hz_measures_the_joint_state_rate(running):
 
 def test_topic_echo_prints_decoded_messages(running):
     robot, env, _ = running
-    r = retry(["topic", "echo", "base/cmd_vel", "--robot", robot, "-n", "2", "--duration", "20"], env,
+    r = retry(["topic", "echo", "base/cmd_vel", "--robot", robot, "-n", "2", "--duration", "20", "--json"], env,
               lambda r: r.returncode == 0)
     lines = [json.loads(x) for x in r.stdout.splitlines()]
     assert len(lines) == 2, r.stdout + r.stderr
     for m in lines:
         assert m["sender"] == "base" and {"vx", "vy", "omega", "seq", "stamp"} <= set(m)
     assert lines[1]["seq"] > lines[0]["seq"]
+    # the default: a block per message, its stamp as seconds since the run started (the run file's start)
+    r = retry(["topic", "echo", "base/cmd_vel", "--robot", robot, "-n", "1", "--duration", "20"], env,
+              lambda r: r.returncode == 0)
+    head, *fields = r.stdout.strip().splitlines()
+    m = re.fullmatch(r"base/cmd_vel #\d+ from base at ([\d.]+) s since the run started", head)
+    assert m and 0 < float(m.group(1)) < 600, r.stdout
+    assert [f.split()[0] for f in fields] == ["vx", "vy", "omega"] and fields[0].endswith(" m/s"), r.stdout
 
 
 def test_topic_list_shows_the_topics_and_nodes(running):
