@@ -7,7 +7,6 @@ never a traceback.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import typer
@@ -80,7 +79,8 @@ def simulate(
     heading: bool | None = switches.HEADING,
     landmarks: bool | None = switches.LANDMARKS,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar on stderr (there is none when stderr "
+                               "is not a terminal either)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the text: the whole "
                                  "summary (as in summary.json, with --record), the run's end t_end and wall time "
                                  "wall_s [s], and the progress check's figures under \"progress\"."),
@@ -114,15 +114,14 @@ def simulate(
             make_run_dir(record)
         except RecordingError as e:
             fail(f"--record {e}")
-    progress = None if quiet or not sys.stderr.isatty() else _progress_bar()
+    from deploy.cli.progress import Steps
+
     try:
-        res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
-                      on_progress=progress.update if progress else None)
+        with Steps(quiet) as progress:
+            res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
+                          on_progress=lambda t, t_max: progress.step(f"simulating {sc.name}", t, t_max))
     except RemanipError as e:
         fail(str(e))
-    finally:
-        if progress:
-            progress.close()
     from deploy.report.table import outcome, progress_line, run_table
 
     if as_json:  # the abbreviations, the whole summary: for scripts
@@ -145,36 +144,20 @@ def simulate(
     raise typer.Exit(0 if res.completed or sc.repeat else 1)
 
 
-class _progress_bar:
-    """A rich progress bar over simulated time."""
-
-    def __init__(self) -> None:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-        self._p = Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
-                           TimeElapsedColumn(), transient=True)
-        self._task = None
-        self._p.start()
-
-    def update(self, t: float, t_max: float) -> None:
-        if self._task is None:
-            self._task = self._p.add_task("sim", total=t_max)
-        self._p.update(self._task, completed=t)
-
-    def close(self) -> None:
-        self._p.stop()
-
-
 @app.command()
-def report(run_dir: Path = typer.Argument(..., help="A directory written by `simulate --record` or `run --record`.")
+def report(run_dir: Path = typer.Argument(..., help="A directory written by `simulate --record` or `run --record`."),
+           quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress line on stderr (there is none when "
+                                      "stderr is not a terminal either)."),
            ) -> None:
     """Turn a recording into the paper's figures (PNG files beside it)."""
     if not (run_dir / "telemetry.rrd").exists():
         fail(f"{run_dir}: no telemetry.rrd here (record a run with --record {run_dir})")
+    from deploy.cli.progress import Steps
     from deploy.report.figures import make_report
 
     try:
-        files = make_report(run_dir)
+        with Steps(quiet) as progress:
+            files = make_report(run_dir, on_step=progress.step)
     except RemanipError as e:
         fail(str(e))
     for f in files:

@@ -1,5 +1,5 @@
-"""``remanip compare``: paper mode against the tracking controller (or issue 10's compensation pair), one table and
-one figure (deploy/report/compare.py)."""
+"""``remanip compare``: paper mode against the tracking controller (or the compensation pair), one table and one
+figure (deploy/report/compare.py)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
                                      "a TOML file (default: paper, the paper's controller)."),
         scenario: str = typer.Option("tracking", "--scenario", "-s", help="The second run: a shipped scenario "
                                      "name or a TOML file (default: tracking); the switch flags below apply to it."),
-        compensation_pair: bool = typer.Option(False, "--compensation-pair", help="Issue 10's comparison instead: "
+        compensation_pair: bool = typer.Option(False, "--compensation-pair", help="Another comparison instead: "
                                                "the --baseline scenario with odometry compensation off and on."),
         out: Path = typer.Option(Path("runs/compare"), help="Directory for both recordings and the comparison."),
         duration: float | None = typer.Option(None, help="Longest simulated time [s] of each run (default: the "
@@ -28,6 +28,8 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         feedforward: bool | None = switches.FEEDFORWARD,
         joint_ff: bool | None = switches.JOINT_FF,
         odom_blend: float | None = switches.ODOM_BLEND,
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress line on stderr (there is none when "
+                                   "stderr is not a terminal either)."),
     ) -> None:
         """Run two controllers in-process on the same seed and compare them from their recordings: the arm's error
         estimate (the paper's Figure 7) and the true error, RMS and max, their 5 Hz lines, completion, clearance,
@@ -35,6 +37,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         OUT/comparison.png and prints the table."""
         import dataclasses
 
+        from deploy.cli.progress import Steps
         from deploy.report.compare import compare as run_compare
         from deploy.report.compare import compensation_pair as pair
         from deploy.report.compare import table
@@ -57,13 +60,15 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
             if any(v is not None for v in flags.values()):
                 fail("--compensation-pair sets the switches itself: give no switch flags with it")
             off, on = pair(a)
-            cmp = run_compare(off, on, out, duration, labels=("off", "on"))
+            with Steps(quiet) as progress:
+                cmp = run_compare(off, on, out, duration, labels=("off", "on"), on_step=progress.step)
         else:
             try:
                 b = switches.apply(load_scenario(scenario), **flags)
             except RemanipError as e:
                 fail(str(e))
             labels = (a.name, b.name) if a.name != b.name else (f"{a.name}-a", f"{b.name}-b")
-            cmp = run_compare(a, b, out, duration, labels=labels)
+            with Steps(quiet) as progress:
+                cmp = run_compare(a, b, out, duration, labels=labels, on_step=progress.step)
         typer.echo(table(cmp))
         typer.echo(f"comparison: {out / 'comparison.json'}  figure: {out / 'comparison.png'}")

@@ -46,6 +46,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         sample_every: float = typer.Option(1.0, "--sample-every", help="Seconds between CPU / RSS samples."),
         record: Path | None = typer.Option(None, "--record", help="Also run the telemetry bridge, recording here."),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress line on stderr during the set-up "
+                                   "(there is none when stderr is not a terminal either)."),
     ) -> None:
         """Soak the distributed system (plant, arm, base over Zenoh) on a repeating path and report per task
         lateness, loop latency, loss per topic, CPU and RSS per process, each against its floor measured in the
@@ -90,8 +92,20 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                            pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
                            sample_s=sample_every, port=port or None, record=record)
+        from deploy.cli.progress import Steps
+
         try:
-            rep = run_soak(opts)
+            with Steps(quiet) as progress:
+                progress.step("soak: setting up")
+
+                def echo(line: str) -> None:
+                    if line.startswith("remanip run:"):  # the system starts: its own status lines from here on
+                        progress.close()
+                    print(line, flush=True)
+                    if line.startswith("soak:"):
+                        progress.step(line)
+
+                rep = run_soak(opts, echo=echo)
         except RemanipError as e:
             fail(str(e))
         except KeyboardInterrupt:  # during a floor: the system's run itself stops cleanly on Ctrl-C

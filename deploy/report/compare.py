@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -60,15 +61,20 @@ def _ratio(a: float | None, b: float | None) -> float | None:
 
 
 def compare(a: Scenario, b: Scenario, out: Path, duration: float | None = None,
-            labels: tuple[str, str] = ("paper", "tracking")) -> dict:
+            labels: tuple[str, str] = ("paper", "tracking"),
+            on_step: Callable[[str, float | None, float | None], None] | None = None) -> dict:
     """Run ``a`` and ``b`` (same seed: ``a``'s) in-process, recorded in ``out/<label>``; write and return the
     comparison. Ratios are ``a`` over ``b`` for the 5 Hz lines (how many times ``b`` cuts them) and ``b`` over
-    ``a`` for the RMS and max errors."""
+    ``a`` for the RMS and max errors. ``on_step(text, done, total)`` is told what is being done (a progress line;
+    done and total [s] of simulated time while a run is simulated, else None)."""
+    step = on_step or (lambda _text, _done=None, _total=None: None)
     la, lb = labels
     b = dataclasses.replace(b, seed=a.seed)
     runs, data = {}, {}
     for label, sc in ((la, a), (lb, b)):
-        res = simulate(sc, duration=duration, record=out / label)
+        res = simulate(sc, duration=duration, record=out / label,
+                       on_progress=lambda t, t_max, label=label: step(f"simulating {label}", t, t_max))
+        step(f"reading {label}/telemetry.rrd", None, None)
         data[label] = read_all(out / label / "telemetry.rrd")
         runs[label] = {k: res.summary.get(k) for k in KEYS}
         runs[label]["scenario"] = sc.name
@@ -85,6 +91,7 @@ def compare(a: Scenario, b: Scenario, out: Path, duration: float | None = None,
         "base_path_gap_m": base_path_gap(data[la], data[lb]),
     }
     (out / "comparison.json").write_text(json.dumps(cmp, indent=2) + "\n", encoding="utf-8")
+    step("drawing comparison.png", None, None)
     plot(data, (la, lb), a, out / "comparison.png")
     return cmp
 

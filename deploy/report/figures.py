@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -195,15 +196,22 @@ def plot_error(data: Data, sc: Scenario, out: Path) -> Path:
     return _save(error_figure(data, sc), out)
 
 
-def make_report(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Write paths.png, distance.png and error.png for the run in ``run_dir``; returns their paths."""
+def make_report(run_dir: str | Path, out_dir: str | Path | None = None,
+                on_step: Callable[[str], None] | None = None) -> list[Path]:
+    """Write paths.png, distance.png and error.png for the run in ``run_dir``; returns their paths. ``on_step``
+    is told each step as it starts (a progress line)."""
+    step = on_step or (lambda _text: None)
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir
     out.mkdir(parents=True, exist_ok=True)
     sc = load_run_metadata(run_dir)
+    step(f"reading {RRD_NAME}")
     data = read_all(run_dir / RRD_NAME)
     missing = [e for e in NEEDED if e not in data or len(data[e][0]) < 2]
     if missing:
         raise RecordingError(f"{run_dir / RRD_NAME}: too little data for the figures, missing {', '.join(missing)}")
-    return [plot_paths(data, sc, out / "paths.png"), plot_distance(data, sc, out / "distance.png"),
-            plot_error(data, sc, out / "error.png")]
+    files = []
+    for name, plot in (("paths.png", plot_paths), ("distance.png", plot_distance), ("error.png", plot_error)):
+        step(f"drawing {name}")
+        files.append(plot(data, sc, out / name))
+    return files
