@@ -161,10 +161,12 @@ def plot(data: dict, labels: tuple[str, str], sc: Scenario, file: Path) -> Path:
         ax4.plot(b[:, 0], b[:, 1], color=c, lw=1.0, label=f"base, {label}")
     ax3.axvline(sc.params.rates.odom_hz, color="k", ls="--", lw=0.8, label="odometry rate")
     for ax, xl, yl, title in (
-            (ax1, "reference x [m]", "[mm]", "the arm's error estimate ||r_dg - r_g,est|| (the paper's Figure 7)"),
-            (ax2, "reference x [m]", "[mm]", "true gripper error ||r_dg - r_g|| (odometry drift included)"),
-            (ax3, "frequency [Hz]", "amplitude [mm]", "spectrum of the arm's error estimate"),
-            (ax4, "x [m]", "y [m]", "base paths")):
+            (ax1, "reference x [m]", "error estimate [mm]",
+             "the arm's error estimate ||r_dg - r_g,est|| (the paper's Figure 7)"),
+            (ax2, "reference x [m]", "true gripper error [mm]",
+             "true gripper error ||r_dg - r_g|| (odometry drift included)"),
+            (ax3, "frequency [Hz]", "amplitude of the estimate [mm]", "spectrum of the arm's error estimate"),
+            (ax4, "world x [m]", "world y [m]", "base paths")):
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.set_title(title)

@@ -116,7 +116,7 @@ def paths_figure(data: Data, sc: Scenario, join_every_s: float = 1.0):
             ax.plot([b[k, 0], g[k, 0]], [b[k, 1], g[k, 1]], color="0.3", lw=0.5,
                     label=f"simultaneous positions (every {join_every_s:g} s)" if k == 0 else None)
     ax.set_aspect("equal", adjustable="datalim")
-    _style(ax, "x [m]", "y [m]", title(sc, data, "base and gripper paths"))
+    _style(ax, "world x [m]", "world y [m]", title(sc, data, "base and gripper paths"))
     return fig
 
 
@@ -135,7 +135,7 @@ def distance_figure(data: Data, sc: Scenario):
         ax.axhline(v, color="tab:red" if ls == "-" else "0.4", lw=0.9, ls=ls)
         ax.annotate(f"{name}", (1.0, v), xycoords=("axes fraction", "data"), xytext=(3, -3),
                     textcoords="offset points", fontsize=7)
-    _style(ax, "reference x [m]", "distance [m]", title(sc, data, "reference-base distance"))
+    _style(ax, "reference x [m]", "reference-base distance [m]", title(sc, data, "reference-base distance"))
     return fig
 
 
@@ -169,7 +169,7 @@ def error_figure(data: Data, sc: Scenario):
                   label=f"largest line: {fl:.2f} Hz, {1e3 * al:.3f} mm ({prominence:.0f}x its surroundings)")
     ax_f.set_xlim(0.0, f_hi)
     ax_f.set_xlabel("frequency [Hz]")
-    ax_f.set_ylabel("amplitude [mm]")
+    ax_f.set_ylabel("error amplitude [mm]")
     ax_f.set_title(f"spectrum of the true gripper error (linear trend removed, Hann window; f >= {F_MIN:g} Hz)")
     ax_f.legend(loc="best", fontsize=7)
     ax_f.grid(alpha=0.3)

@@ -63,3 +63,23 @@ def test_compensation_pair_cuts_the_5_hz_line(tmp_path):
     assert cmp["off"]["error_odom_peak_hz"] == pytest.approx(5.0, abs=0.5)
     assert cmp["odom_peak_cut"] >= 3.0, cmp
     assert cmp["base_path_gap_m"] < 0.05
+
+
+def test_every_axis_of_the_comparison_names_a_quantity_and_its_unit(synthetic, tmp_path, monkeypatch):
+    import re
+
+    from matplotlib.figure import Figure
+
+    from deploy.report.compare import plot
+    from deploy.telemetry.recording import read_all
+    from tests.deploy.report.test_report import AXIS_LABEL
+
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda fig, *a, **kw: saved.append(fig))
+    data = read_all(synthetic.rrd)
+    plot({"a": data, "b": data}, ("a", "b"), synthetic.scenario, tmp_path / "comparison.png")
+    (fig,) = saved
+    labels = [lab for ax in fig.axes for lab in (ax.get_xlabel(), ax.get_ylabel())]
+    assert len(labels) == 8
+    for label in labels:
+        assert re.fullmatch(AXIS_LABEL, label), f"axis label {label!r}"

@@ -121,3 +121,18 @@ def test_report_of_a_recording_without_the_reference_says_what_is_missing(record
     rec.disconnect()
     with pytest.raises(RecordingError, match="state/base"):
         make_report(run.run_dir)
+
+
+#: an axis label: a quantity in words, then its unit in brackets ("reference x [m]", "gripper error [mm]")
+AXIS_LABEL = r"[A-Za-z][\w'|,. -]*\S \[[^\]]+\]"
+
+
+def test_every_axis_of_every_figure_names_a_quantity_and_its_unit(synthetic, tmp_path, drawn):
+    import re
+
+    make_report(synthetic.run_dir, out_dir=tmp_path)
+    assert set(drawn) == {"paths.png", "distance.png", "error.png"}
+    for name, fig in drawn.items():
+        for ax in fig.axes:
+            for label in (ax.get_xlabel(), ax.get_ylabel()):
+                assert re.fullmatch(AXIS_LABEL, label), f"{name}: axis label {label!r}"
