@@ -96,7 +96,7 @@ def test_legends_sit_left_of_the_data_in_plots_tall_enough_for_them(stores):
     views = _views(blue)
     margin = bp.legend_margin(sc)
     assert margin >= 0.3 * sc.duration  # LEGEND_SHARE of the width: left of t = 0, where no data is
-    for title, contents, _ in bp.PLOTS:
+    for title, _, _ in bp.PLOTS:
         (rng,) = views[title]["axis"]
         assert rng["start"] == pytest.approx(-margin * 1e9) and rng["end"] is None, title  # [ns]
     (shares,) = [c["ContainerBlueprint:row_shares"] for c in blue.values()

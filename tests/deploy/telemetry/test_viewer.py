@@ -46,13 +46,14 @@ def display(tmp_path_factory):
         proc.wait(10)
 
 
-def screenshot(rrd: Path, png: Path, display: str, runtime: Path) -> np.ndarray:
-    """The viewer's window with ``rrd`` loaded, as an (h, w, 3) uint8 array."""
+def screenshot(rrd: Path, png: Path, display: str, runtime: Path, *extra: Path) -> np.ndarray:
+    """The viewer's window with ``rrd`` (and ``extra`` files: a blueprint) loaded, as an (h, w, 3) uint8 array."""
     runtime.mkdir(mode=0o700, exist_ok=True)
     env = {**os.environ, "DISPLAY": display, "XDG_RUNTIME_DIR": str(runtime)}
     env.pop("WAYLAND_DISPLAY", None)
     r = subprocess.run([str(RERUN), "--bind", "127.0.0.1", "--port", str(free_port()), "--window-size", "1500x950",
-                        "--screenshot-to", str(png), str(rrd)], env=env, capture_output=True, text=True, timeout=400)
+                        "--screenshot-to", str(png), str(rrd), *map(str, extra)], env=env, capture_output=True,
+                       text=True, timeout=400)
     assert r.returncode == 0 and png.exists(), r.stderr[-2000:]
     import matplotlib.image as mpimg
 
@@ -95,3 +96,23 @@ def test_the_viewer_shows_the_robot_as_solids_in_the_scene(synthetic, tmp_path, 
     assert np.median(ys) < np.median(yb), "the arm stands above its base"
     assert abs(np.median(xs) - np.median(xb)) < 0.25 * scene.shape[1], "arm and base are one robot"
     assert len(np.unique(plots.reshape(-1, 3), axis=0)) > 50  # the plots are drawn too, not a flat fill
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(600)
+def test_the_trails_are_there_when_the_recording_opens(synthetic, tmp_path, display):
+    """The recording opens at its end (the blueprint's "following"): the gripper's trail of the whole run is drawn.
+    The same recording opened at its start (a blueprint paused there, as the viewer opened it before) has none."""
+    from deploy.telemetry.blueprint import GRIPPER_COLOUR, blueprint
+    from deploy.telemetry.sink import APP_ID
+
+    start = tmp_path / "start.rbl"
+    blueprint(synthetic.scenario, play_state="paused").save(APP_ID, start)
+    at_end = screenshot(synthetic.rrd, tmp_path / "end.png", display, tmp_path / "xdg")
+    at_start = screenshot(synthetic.rrd, tmp_path / "start.png", display, tmp_path / "xdg", start)
+
+    def trail(img: np.ndarray) -> int:  # pixels of the gripper trail's hue in the 3-D scene
+        h, w, _ = img.shape
+        return int(near(img[int(0.06 * h):int(0.95 * h), : int(0.58 * w)], GRIPPER_COLOUR, tol_deg=8.0).sum())
+
+    assert trail(at_end) > trail(at_start) + 2000, (trail(at_end), trail(at_start))
