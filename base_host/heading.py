@@ -1,4 +1,4 @@
-"""Heading control: the base turns so the reference stays inside joint 1's sector (issue 19).
+"""Heading control: the base turns so the reference stays inside joint 1's sector.
 
 The paper's base translates only (omega = 0) and its coordination treats the arm's reach as an annulus
 round the joint-1 axis (R_min .. R_max). The Puma 560's joint 1 spans only q1 in [-160, +160] degrees, so
@@ -17,7 +17,7 @@ measured from the joint angle q1_g of the arm's own gripper estimate (``GripperR
 
     q1_ref = phi_ref + asin(d3 / rho_ref),   q1_g = phi_g + asin(d3 / rho_g),   q = q1_g + wrap(q1_ref - q1_g)
 
-A reference across the blocked sector from a wound arm (seen: bearing +149 deg, arm at q1 = -160 deg) so reads
+A reference across the blocked sector from a wound arm (say bearing +149 deg, arm at q1 = -160 deg) so reads
 q = -199 deg, beyond the limit the arm is wound towards, and the base turns the way that brings it back round
 the *front* (the arm's side), not the short way across the sector.
 

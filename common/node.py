@@ -1,9 +1,9 @@
-"""The node pattern (DESIGN.md, "One node, two ways to run it").
+"""The node pattern (docs/design.md, "One node, two ways to run it").
 
 A node is a thin shell: typed inputs (latest-value :class:`~common.bus.Slot` objects),
 periodic tasks registered with :meth:`Node.every`, message-triggered tasks registered
 with :meth:`Node.on_message`, and publishers. It gets a clock and a bus and never
-touches time or transport itself. The scheduler owns the rate (STYLE.md, habit 3).
+touches time or transport itself. The scheduler owns the rate (docs/style.md, habit 3).
 
 Two runners execute the same node objects:
 
@@ -442,8 +442,8 @@ def pick(tasks: list[Task], fast: Task | None, now: float) -> Task:
     ``SLACK_GUARD_S`` before the protected task's next tick (``max(t_d, now) + e > t_fast - guard``) lets the
     protected task go first, and runs in the slack after it. A task is deferred so at most once per deadline, so
     one longer than the slack still runs, right after the fast tick. Without this, a 0.5 ms laser scan started
-    0.7 ms after a plant step delays the next step by 0.2 ms: the plant's step lateness p99 was 1 ms (one step in
-    a hundred, in the 30-minute soak) with scan, truth and odometry run wherever they fell due."""
+    0.7 ms after a plant step delays the next step by 0.2 ms: with scan, truth and odometry run wherever they fall
+    due, the plant's step lateness p99 is about 1 ms (one step in a hundred, over a 30-minute soak)."""
     task = min(tasks, key=_deadline)
     if fast is None or task is fast or task.deferred:
         return task
