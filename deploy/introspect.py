@@ -229,7 +229,7 @@ MARK = "!"  #: after a figure out of its bounds (also red): visible without colo
 
 def _bounds(node: str, task: str, st: dict) -> dict[str, float | None]:
     """The bounds of a task's figures: the rate's target [Hz], lateness and execution p99 [s], overrun share [-]
-    (issue 15's targets for plant/step, deploy/soak/figures.py; one period for every other task)."""
+    (the soak's targets for plant/step, deploy/soak/figures.py; one period for every other task)."""
     from deploy.soak.figures import TARGETS_15
 
     budget = st.get("budget")

@@ -263,8 +263,9 @@ def test_the_recording_carries_the_blueprint(synthetic):
         for col in rb.schema.names:
             if col.endswith(":display_name"):
                 names.update(v[0] for v in rb.column(col).to_pylist() if v)
-    assert {"Scene", "Plots", "Gripper error [m]", "Clearance [m] (R_L, R_U)", "Base speed [m/s] (V_max)",
-            "Progress s, coordination C", "Reference-base distance [m] (dead zone R_LG..R_UG)"} <= names
+    assert {"Scene", "Plots", "Gripper error [m]", "Clearance to the obstacles [m] (R_L, R_U)",
+            "Base speed [m/s] (V_max)", "Path parameter s [-], coordination factor C [-]",
+            "Reference-base distance [m] (dead zone R_LG..R_UG)"} <= names
 
 
 def test_serving_on_a_busy_port_is_refused_with_the_port(synthetic_sc):
