@@ -18,17 +18,17 @@ ROW_DECIMALS = {"error_peak_amplitude": 2}  #: key -> [decimals] where a row nee
 
 #: (label, summary key, unit, scale): the rows of the run table, in order
 RUN_ROWS: tuple[tuple[str, str, str, float], ...] = (
-    ("gripper error, max", "gripper_error_max", "mm", 1e3),
-    ("gripper error, RMS", "gripper_error_rms", "mm", 1e3),
-    ("gripper error, final", "gripper_error_final", "mm", 1e3),
+    ("true gripper error, max", "gripper_error_max", "mm", 1e3),
+    ("true gripper error, RMS", "gripper_error_rms", "mm", 1e3),
+    ("true gripper error, final", "gripper_error_final", "mm", 1e3),
     ("arm's estimate of it, RMS", "gripper_error_est_rms", "mm", 1e3),
-    ("error spectrum: largest peak", "error_peak_hz", "Hz", 1.0),
+    ("spectrum of the true error: largest peak", "error_peak_hz", "Hz", 1.0),
     ("  its amplitude", "error_peak_amplitude", "mm", 1e3),
-    ("clearance, min", "clearance_min", "m", 1.0),
-    ("entries into R_L", "R_L_entries", "", 1.0),
+    ("clearance to the obstacles, min", "clearance_min", "m", 1.0),
+    ("entries into R_L (inner circle)", "R_L_entries", "", 1.0),
     ("base speed, max", "base_speed_max", "m/s", 1.0),
-    ("cylindrical ||r~_dgb||, min", "ref_base_cyl_min", "m", 1.0),
-    ("spherical ||r_dgb||, max", "ref_base_sph_max", "m", 1.0),
+    ("reference-base distance in xy, min", "ref_base_cyl_min", "m", 1.0),
+    ("reference-base distance in 3-D, max", "ref_base_sph_max", "m", 1.0),
     ("time in the dead zone", "dead_zone_s", "s", 1.0),
     ("time with C = 0 (reference waits)", "C_zero_s", "s", 1.0),
 )

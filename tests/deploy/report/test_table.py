@@ -33,7 +33,7 @@ def test_the_outcome_line_says_completion_and_the_runs_end_apart():
 def test_the_run_table_has_units_and_no_figure_of_the_outcome_line():
     text = run_table(SUMMARY)
     assert re.search(r"gripper error, max\s+51\.8 mm$", text, re.M)  # [m] in the JSON, mm here
-    assert re.search(r"clearance, min\s+0\.397 m$", text, re.M)
+    assert re.search(r"clearance to the obstacles, min\s+0\.397 m$", text, re.M)
     assert re.search(r"its amplitude\s+0\.93 mm$", text, re.M)
     assert re.search(r"gripper error, final\s+- mm$", text, re.M)  # not in this summary: "-"
     assert "111" not in text and "wall" not in text and "real time" not in text  # the outcome line's figures
