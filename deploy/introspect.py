@@ -371,8 +371,8 @@ def echo_block(topic: str, wire: dict, t0: float | None, since: str) -> str:
     when = f"{stamp - t0:.3f} s {since}" if isinstance(stamp, float) and t0 is not None else f"stamp {stamp}"
     head = f"{topic} #{wire.get('seq')} from {wire.get('sender')} at {when}"
     fields = {k: v for k, v in wire.items() if k not in HEADER_KEYS}
-    if "late_hist" in str(fields):  # Health: the raw lateness bins are for machines (--json)
-        fields = {k: ({n: {kk: vv for kk, vv in st.items() if kk != "late_hist"} if isinstance(st, dict) else st
-                       for n, st in v.items()} if isinstance(v, dict) else v) for k, v in fields.items()}
+    if isinstance(fields.get("tasks"), dict):  # Health: the raw histogram bins are for machines (--json)
+        fields["tasks"] = {n: {k: v for k, v in st.items() if not k.endswith("hist")} if isinstance(st, dict) else st
+                           for n, st in fields["tasks"].items()}
     width = max((len(k) for k in fields), default=0)
     return "\n".join([head] + [line for k, v in fields.items() for line in _value(k, v, width)])

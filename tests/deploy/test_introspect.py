@@ -78,8 +78,10 @@ def test_echo_summarises_long_vectors_and_nested_maps():
     s = Scan(angle_min=-1.5, angle_step=0.01, ranges=np.linspace(0.4, 8.0, 361), range_max=8.0)
     block = echo_block("plant/scan", to_wire(s), None, "")
     assert "ranges      361 values: min 0.400, median 4.200, max 8.000 m" in block
-    h = Health(node="plant", tasks={"step": {"period": 0.001, "n": 10, "late_p99": 0.00042, "late_hist": [1, 2]}},
+    h = Health(node="plant", tasks={"step": {"period": 0.001, "n": 10, "late_p99": 0.00042, "late_hist": [1, 2]},
+                                    "loop_latency": {"n": 5, "p99": 0.002, "hist": [3, 2]}},
                counters={"plant/odom:late": 3})
     block = echo_block("plant/health", to_wire(h), None, "")
-    assert "late_p99  0.420 ms" in block and "period    1.000 ms" in block and "late_hist" not in block
+    assert "late_p99  0.420 ms" in block and "period    1.000 ms" in block and "hist" not in block
+    assert "p99  2.000 ms" in block
     assert "plant/odom:late  3" in block
