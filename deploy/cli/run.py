@@ -213,8 +213,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         heading: bool | None = switches.HEADING,
         landmarks: bool | None = switches.LANDMARKS,
         as_json: bool = typer.Option(False, "--json", help="With --record: at the end, one JSON object instead of "
-                                     "the text: the whole summary (as in summary.json), the run's end on the plant's "
-                                     "clock t_end [s], its wall time wall_s_run [s] and the exit status."),
+                                     "the text: the whole summary (as in summary.json, its wall time wall_s [s] "
+                                     "included), the run's end on the plant's clock t_end [s] and the exit status."),
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -275,8 +275,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         from deploy.report.table import outcome, run_table
 
         if record is not None and out.summary and as_json:
-            typer.echo(json.dumps({**out.summary, "t_end": out.t_plant, "wall_s_run": out.wall_s, "exit": out.code},
-                                  indent=2))
+            typer.echo(json.dumps({**out.summary, "t_end": out.t_plant, "exit": out.code}, indent=2))
             raise typer.Exit(out.code)
         head = out.summary or {"scenario": sc.name, "seed": sc.seed, "completed": out.completed}
         said = out.reason == "path completed" or out.reason.startswith("path not completed")  # the head says it
