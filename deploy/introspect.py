@@ -196,10 +196,11 @@ class HealthTable:
                     tasks[name] = {"interval": True, "n": st["n"], "p50": st.get("p50"), "p99": st.get("p99"),
                                    "max": st.get("max")}
                     continue
-                tasks[name] = {"rate": rate, "period": period, "late_p99": st.get("late_p99"),
+                triggered = bool(st.get("trigger"))  # run by messages: no deadline, so no lateness and no budget
+                tasks[name] = {"rate": rate, "period": period, "late_p99": None if triggered else st.get("late_p99"),
                                "exec_p99": st.get("exec_p99"), "overruns": st.get("overruns", 0),
                                "skipped": st.get("skipped", 0), "n": st["n"],
-                               "budget": st.get("period")}
+                               "budget": None if triggered else st.get("period")}
             drops = {k: v for k, v in m.counters.items() if ":" in k and isinstance(v, int) and v
                      and k.rsplit(":", 1)[1] not in ("sent", "received")}
             out.append(NodeRow(node, node in alive, now - t_rx, tasks, drops))

@@ -3,6 +3,8 @@ the rendering of rows and messages; tests/deploy/cli/test_topic.py runs both aga
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from rich.console import Console
 
@@ -85,3 +87,23 @@ def test_echo_summarises_long_vectors_and_nested_maps():
     assert "late_p99  0.420 ms" in block and "period    1.000 ms" in block and "hist" not in block
     assert "p99  2.000 ms" in block
     assert "plant/odom:late  3" in block
+
+
+def test_a_task_run_by_messages_has_no_target_lateness_or_budget():
+    from common.messages import Health
+    from deploy.introspect import HealthTable
+
+    table = HealthTable.__new__(HealthTable)  # its rows without a bus: two health messages of one node
+    table._lock, table.bus = threading.Lock(), type("Bus", (), {"alive_nodes": lambda self: {"arm"}})()
+    pid = {"period": 1.0, "n": 1000, "late_p99": 0.0, "exec_p99": 0.0001, "overruns": 0, "skipped": 0,
+           "trigger": "message"}
+    cart = {"period": 1 / 65, "n": 65, "late_p99": 0.0004, "exec_p99": 0.001, "overruns": 0, "skipped": 0}
+    first = Health(node="arm", tasks={"pid": {**pid, "n": 0}, "cart": {**cart, "n": 0}}, counters={})
+    second = Health(node="arm", tasks={"pid": pid, "cart": cart}, counters={})
+    first.stamp, second.stamp = 10.0, 11.0
+    table._prev, table._last = {"arm": first}, {"arm": (0.0, second)}
+    (row,) = table.rows()
+    assert row.tasks["pid"]["rate"] == 1000 and row.tasks["pid"]["budget"] is None
+    assert row.tasks["pid"]["late_p99"] is None and row.tasks["cart"]["budget"] == 1 / 65
+    line = _row(_text(render([row], "t")), "pid")
+    assert "<=" not in line and "1000.0 (-)" in line
