@@ -1,5 +1,5 @@
 """A short human table of a run's summary, for the end of ``simulate`` and ``run`` (``compare`` prints its own,
-deploy/report/compare.py).
+deploy/compare.py).
 
 Each figure once, named in words, at the precision of its unit (:data:`PRECISION`: what the docs quote, 111.46 s
 for a time on the run's clock, 21.9 mm, 0.397 m); the full JSON stays in ``summary.json`` (``--json`` prints it).
@@ -91,7 +91,7 @@ def _scaled(v: object, scale: float) -> object:
 
 
 def progress_line(progress, peak: bool = True) -> str:
-    """The progress check of a run (a :class:`deploy.soak.progress.Progress`) in words with units; ``peak``: with the
+    """The progress check of a run (a :class:`deploy.report.progress.Progress`) in words with units; ``peak``: with the
     peak true gripper error (leave it out where the table's "gripper error, max" says it)."""
     passed, detail = progress.verdict()
     if passed is None:

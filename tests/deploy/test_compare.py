@@ -8,8 +8,10 @@ import json
 
 import pytest
 
-from deploy.report.compare import compare, compensation_pair, table
+from deploy.compare import compare, compensation_pair, table
 from deploy.scenarios import resolve
+
+pytestmark = pytest.mark.long_sim  # two whole runs in-process per test
 
 
 @pytest.mark.timeout(900)
@@ -70,7 +72,7 @@ def test_every_axis_of_the_comparison_names_a_quantity_and_its_unit(synthetic, t
 
     from matplotlib.figure import Figure
 
-    from deploy.report.compare import plot
+    from deploy.compare import plot
     from deploy.telemetry.recording import read_all
     from tests.deploy.report.test_report import AXIS_LABEL
 
