@@ -217,10 +217,9 @@ COLUMNS = {
     "alive": "the node's liveliness token is up (in brackets: the age of its last health message when over 3 s)",
     "rate": "ticks per second of the sender's clock between its last two health messages (target: 1 / period; "
             "-: a task run by messages has none)",
-    "lateness p99": "start minus deadline, 99th percentile since the node started (bound: one period; plant/step "
-                    "100 us, docs/performance.md)",
+    "lateness p99": "start minus deadline, 99th percentile since the node started (bound: one period)",
     "execution p99": "time in the task's body, 99th percentile (bound: one period)",
-    "overruns": "ticks late or longer than a period, and their share of all ticks (bound: plant/step 0.01 %)",
+    "overruns": "ticks late or longer than a period, and their share of all ticks (remanip soak judges them)",
     "skipped": "deadlines dropped because the task fell more than a period behind",
     "drops": "messages refused or missed, by topic:reason (bound: none)",
 }
@@ -228,19 +227,12 @@ HEALTH_OLD_S = 3.0  #: [s] a node's last health older than this is shown beside 
 MARK = "!"  #: after a figure out of its bounds (also red): visible without colour
 
 
-def _bounds(node: str, task: str, st: dict) -> dict[str, float | None]:
-    """The bounds of a task's figures: the rate's target [Hz], lateness and execution p99 [s], overrun share [-]
-    (the soak's targets for plant/step, deploy/soak/figures.py; one period for every other task)."""
-    from deploy.soak.figures import TARGETS_15
-
+def _bounds(st: dict) -> dict[str, float | None]:
+    """The bounds of a task's figures, from its own period: the rate's target 1 / period [Hz], and one period [s]
+    for the lateness and execution p99 (a tick later or longer than that is an overrun, common.stats.TaskStats).
+    The soak judges plant/step against tighter targets (docs/performance.md, ``remanip soak``)."""
     budget = st.get("budget")
-    step = node == "plant" and task == "step"
-    late = TARGETS_15["late_p99:plant/step"]
-    share = TARGETS_15["overruns:plant/step"]
-    return {"rate": 1.0 / st["period"] if st.get("period") else None,
-            "late_p99": late[1] / late[2] if step else budget,
-            "exec_p99": budget,
-            "overrun_share": share[1] / share[2] if step else None}
+    return {"rate": 1.0 / st["period"] if st.get("period") else None, "late_p99": budget, "exec_p99": budget}
 
 
 def _cell(value: str, bound: str | None, bad: bool):
@@ -267,7 +259,7 @@ def render(rows: list[NodeRow], title: str):
     t = Table(title=Text(title), title_justify="left", caption_justify="left")
     for col, just in (("node", "left"), ("alive", "left"), ("task", "left"), ("rate [Hz]\n(target)", "right"),
                       ("lateness p99\n[ms] (bound)", "right"), ("execution p99\n[ms] (bound)", "right"),
-                      ("overruns\n(share, bound)", "right"), ("skipped", "right"), ("drops", "left")):
+                      ("overruns\n(share)", "right"), ("skipped", "right"), ("drops", "left")):
         t.add_column(Text(col), justify=just, no_wrap=col != "drops")  # Text: "[ms]" is a unit, not rich markup
     intervals = Table(title=Text("intervals the nodes measure [ms]"), title_justify="left")
     for col in ("node", "interval", "samples", "p50", "p99", "max"):
@@ -286,7 +278,7 @@ def render(rows: list[NodeRow], title: str):
             t.add_row(r.node, alive, "(no health yet)", "", "", "", "", "", drops)
             continue
         for i, (name, st) in enumerate(sorted(loops.items())):
-            b = _bounds(r.node, name, st)
+            b = _bounds(st)
             rate = st["rate"]
             rate_cell = _cell("-" if rate is None else f"{rate:.1f}",
                               f"{b['rate']:.0f}" if b["rate"] else "-",
@@ -298,10 +290,8 @@ def render(rows: list[NodeRow], title: str):
                                    v is not None and lim is not None and v > lim))
             n = st.get("n") or 0
             share = st["overruns"] / n if n else None
-            lim = b["overrun_share"]
-            over = _cell(f"{st['overruns']}" + (f" = {100 * share:.2f} %" if share is not None else ""),
-                         f"<={100 * lim:g} %" if lim is not None else None,
-                         share is not None and lim is not None and share > lim)
+            over = _cell(f"{st['overruns']}" + (f" = {100 * share:.2f} %" if share is not None else ""), None,
+                         False)
             t.add_row(r.node if i == 0 else "", alive if i == 0 else "", name, rate_cell, *cells, over,
                       str(st["skipped"]), drops if i == 0 else "")
     t.caption = "; ".join(f"{k}: {v}" for k, v in COLUMNS.items()) + f". Out of bounds: red, marked {MARK}."

@@ -23,7 +23,7 @@ def _row(text: str, task: str) -> str:
 
 
 ROWS = [NodeRow("plant", True, 0.4, {
-    "step": dict(rate=1000.0, period=0.001, late_p99=0.00042, exec_p99=0.00004, overruns=24, skipped=2, n=100000,
+    "step": dict(rate=1000.0, period=0.001, late_p99=0.0012, exec_p99=0.00004, overruns=24, skipped=2, n=100000,
                  budget=0.001),
     "truth": dict(rate=52.0, period=1 / 65, late_p99=0.0001, exec_p99=0.0002, overruns=0, skipped=0, n=6500,
                   budget=1 / 65),
@@ -37,9 +37,9 @@ def test_top_shows_each_figure_beside_its_bound_and_marks_what_is_out_of_it():
     text = _text(render(ROWS, "remanip top: robot r"))
     step = _row(text, "step")
     assert "1000.0 (1000)" in step  # the rate beside its target
-    assert f"0.42{MARK} (<=0.10)" in step  # plant/step lateness p99 over issue 15's 100 us
+    assert f"1.20{MARK} (<=1.00)" in step  # lateness p99 over one period
     assert "0.04 (<=1.00)" in step  # execution p99 within its period
-    assert f"24 = 0.02 %{MARK} (<=0.01 %)" in step  # overruns: their share, over plant/step's bound
+    assert "24 = 0.02 %" in step  # overruns with their share of the ticks
     truth = _row(text, "truth")
     assert f"52.0{MARK} (65)" in truth and MARK not in truth.split("(65)")[1]  # 52 of 65 Hz: out; the rest: in
     assert "998.0 (-)" in _row(text, "pid")  # run by messages: no target rate
@@ -57,7 +57,7 @@ def test_top_colours_out_of_bounds_red():
     with c.capture() as cap:
         c.print(render(ROWS, "t"))
     ansi = cap.get()
-    assert "\x1b[1;31m0.42!" in ansi  # bold red
+    assert "\x1b[1;31m1.20!" in ansi  # bold red
     assert "\x1b[1;31m0.04" not in ansi and "0.04" in ansi
 
 

@@ -6,9 +6,9 @@ import json
 import re
 import subprocess
 
+from deploy.report.progress import Progress
 from deploy.report.table import fmt, instant, outcome, progress_line, run_table
 from deploy.run.topology import CLI
-from deploy.report.progress import Progress
 
 SUMMARY = {"scenario": "paper", "seed": 1, "duration_s": 113.72300000000001, "wall_s": 106.98824807599999,
            "real_time_factor": 1.0512930347275316, "completed": True, "t_completed": 111.46100000000001,
