@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -60,15 +61,20 @@ def _ratio(a: float | None, b: float | None) -> float | None:
 
 
 def compare(a: Scenario, b: Scenario, out: Path, duration: float | None = None,
-            labels: tuple[str, str] = ("paper", "tracking")) -> dict:
+            labels: tuple[str, str] = ("paper", "tracking"),
+            on_step: Callable[[str, float | None, float | None], None] | None = None) -> dict:
     """Run ``a`` and ``b`` (same seed: ``a``'s) in-process, recorded in ``out/<label>``; write and return the
     comparison. Ratios are ``a`` over ``b`` for the 5 Hz lines (how many times ``b`` cuts them) and ``b`` over
-    ``a`` for the RMS and max errors."""
+    ``a`` for the RMS and max errors. ``on_step(text, done, total)`` is told what is being done (a progress line;
+    done and total [s] of simulated time while a run is simulated, else None)."""
+    step = on_step or (lambda _text, _done=None, _total=None: None)
     la, lb = labels
     b = dataclasses.replace(b, seed=a.seed)
     runs, data = {}, {}
     for label, sc in ((la, a), (lb, b)):
-        res = simulate(sc, duration=duration, record=out / label)
+        res = simulate(sc, duration=duration, record=out / label,
+                       on_progress=lambda t, t_max, label=label: step(f"simulating {label}", t, t_max))
+        step(f"reading {label}/telemetry.rrd", None, None)
         data[label] = read_all(out / label / "telemetry.rrd")
         runs[label] = {k: res.summary.get(k) for k in KEYS}
         runs[label]["scenario"] = sc.name
@@ -85,6 +91,7 @@ def compare(a: Scenario, b: Scenario, out: Path, duration: float | None = None,
         "base_path_gap_m": base_path_gap(data[la], data[lb]),
     }
     (out / "comparison.json").write_text(json.dumps(cmp, indent=2) + "\n", encoding="utf-8")
+    step("drawing comparison.png", None, None)
     plot(data, (la, lb), a, out / "comparison.png")
     return cmp
 
@@ -154,10 +161,12 @@ def plot(data: dict, labels: tuple[str, str], sc: Scenario, file: Path) -> Path:
         ax4.plot(b[:, 0], b[:, 1], color=c, lw=1.0, label=f"base, {label}")
     ax3.axvline(sc.params.rates.odom_hz, color="k", ls="--", lw=0.8, label="odometry rate")
     for ax, xl, yl, title in (
-            (ax1, "reference x [m]", "[mm]", "the arm's error estimate ||r_dg - r_g,est|| (the paper's Figure 7)"),
-            (ax2, "reference x [m]", "[mm]", "true gripper error ||r_dg - r_g|| (odometry drift included)"),
-            (ax3, "frequency [Hz]", "amplitude [mm]", "spectrum of the arm's error estimate"),
-            (ax4, "x [m]", "y [m]", "base paths")):
+            (ax1, "reference x [m]", "error estimate [mm]",
+             "the arm's error estimate ||r_dg - r_g,est|| (the paper's Figure 7)"),
+            (ax2, "reference x [m]", "true gripper error [mm]",
+             "true gripper error ||r_dg - r_g|| (odometry drift included)"),
+            (ax3, "frequency [Hz]", "amplitude of the estimate [mm]", "spectrum of the arm's error estimate"),
+            (ax4, "world x [m]", "world y [m]", "base paths")):
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
         ax.set_title(title)
