@@ -67,6 +67,7 @@ class VirtualClock(Clock):
         self.t = t0
         self._queue: list[tuple[float, int, Callable[[], None]]] = []
         self._order = 0
+        self.events = 0  #: events run so far (a bus recording notes in which event each message was sent)
 
     def now(self) -> float:
         return self.t
@@ -75,6 +76,17 @@ class VirtualClock(Clock):
         """Run ``fn()`` when the clock reaches ``t`` [s] (never in the past)."""
         self._order += 1
         heapq.heappush(self._queue, (t if t > self.t else self.t, self._order, fn))
+
+    def next_time(self) -> float | None:
+        """The time [s] of the next event (None: the queue is empty)."""
+        return self._queue[0][0] if self._queue else None
+
+    def run_next(self) -> None:
+        """Run the next event alone (its time becomes now); a replay interleaves recorded inputs between events."""
+        t, _, fn = heapq.heappop(self._queue)
+        self.t = t
+        self.events += 1
+        fn()
 
     def run_until(self, t_end: float, stop: Callable[[], bool] | None = None,
                   every: float = 0.0, on_progress: Callable[[float], None] | None = None) -> float:
@@ -89,6 +101,7 @@ class VirtualClock(Clock):
         while q and q[0][0] <= t_end:
             t, _, fn = pop(q)
             self.t = t
+            self.events += 1
             fn()
             if t >= next_poll:
                 next_poll = t + every

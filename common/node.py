@@ -281,13 +281,19 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
     run long ago) runs before a fast one, and a message delivered by the link at that instant
     runs before the tick of a task that ran after it was sent. Deterministic either way.
     """
+    start_virtual(clock, nodes)
+    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+
+
+def start_virtual(clock: VirtualClock, nodes: list[Node]) -> None:
+    """Start ``nodes`` in the order given and schedule their tasks' first ticks at now + phase (what
+    :func:`run_virtual` does before it runs the clock; a replay then runs the clock itself)."""
     for node in nodes:
         node.start()
     t0 = clock.now()
     for node in nodes:
         for task in node.tasks:
             _schedule_virtual(clock, node, task, t0 + task.phase)
-    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
 
 
 def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> None:

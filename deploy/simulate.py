@@ -46,16 +46,20 @@ class SimResult:
 
 def simulate(scenario: Scenario, duration: float | None = None, record: Path | None = None,
              link: Link | None = None, codec: bool = False,
-             on_progress: Callable[[float, float], None] | None = None) -> SimResult:
+             on_progress: Callable[[float, float], None] | None = None, bus: bool = True) -> SimResult:
     """Run ``scenario`` in-process until the path is done (plus SETTLE_S) or ``duration`` [s].
 
     ``record``: a directory that receives telemetry.rrd, summary.json and the scenario.
     ``codec``: round-trip every message through the wire codec (slower; exercises validation).
+    ``bus``: with ``record``, also every message of the bus in ``record/bus.mcap`` (deploy.bag.record).
     """
     t_max = scenario.duration if duration is None else duration
     clock = VirtualClock()
     links = {t: link for t in CROSS_HOST_TOPICS} if link is not None and not link.ideal else None
     hub = InMemoryBus(clock, codec=codec, links=links, link=Link(seed=scenario.seed))
+    from deploy.bag.record import tap  # before the nodes' views: the recorder hears each message first
+
+    bag = tap(hub, record, scenario) if record is not None and bus else None
     nodes: dict[str, Node] = {k: make_node(k, clock, hub.view(k), scenario) for k in KINDS}
     bridge = None
     if record is not None:
@@ -88,8 +92,12 @@ def simulate(scenario: Scenario, duration: float | None = None, record: Path | N
 
     wall0 = time.perf_counter()
     t_end = run_virtual(clock, list(nodes.values()), t_max, stop=stop, poll_every=0.05, on_progress=poll)
+    if bag is not None:
+        bag.end_of_run()
     for node in nodes.values():
         node.stop()
+    if bag is not None:
+        bag.close()
     wall = time.perf_counter() - wall0
     result = SimResult(scenario, nodes, t_end, wall, completed=bool(done_at), run_dir=record, progress=prog)
     if record is not None:
