@@ -81,10 +81,11 @@ class VirtualClock(Clock):
         """The time [s] of the next event (None: the queue is empty)."""
         return self._queue[0][0] if self._queue else None
 
-    def run_next(self) -> None:
-        """Run the next event alone (its time becomes now); a replay interleaves recorded inputs between events."""
+    def run_next(self, at: float | None = None) -> None:
+        """Run the next event alone, at its time (or at ``at`` [s]: a replay runs a node's tick where its recording
+        says the real one ran); a replay interleaves recorded inputs between events."""
         t, _, fn = heapq.heappop(self._queue)
-        self.t = t
+        self.t = t if at is None else at
         self.events += 1
         fn()
 

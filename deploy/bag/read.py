@@ -147,3 +147,30 @@ def _records(reader, robot: str) -> list[Record]:
         ev = events[seq] if events is not None and seq < len(events) else -1
         out.append(Record(i, t, topic[cut:], sender, data, ev))
     return out
+
+
+def info_lines(path: Path) -> list[str]:
+    """What ``remanip replay DIR --info`` prints: the run's metadata, then per channel its topic, sender and
+    message count (from the file's summary statistics, as ``mcap info`` shows them)."""
+    from mcap.reader import make_reader
+
+    bag = open_bag(path, messages=False)
+    with open(bag.path, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    if summary is None or summary.statistics is None:
+        raise BagError(f"{bag.path}: no summary statistics (truncated?)")
+    st = summary.statistics
+    span = (st.message_end_time - st.message_start_time) / 1e9
+    out = [f"{bag.path}: {st.message_count} messages over {span:.3f} s, {bag.path.stat().st_size / 1e6:.1f} MB; "
+           f"mode {bag.meta.get('mode')}, clock {bag.clock}, scenario {bag.scenario.get('name')}, "
+           f"wire schema v{bag.meta.get('schema_version')}"]
+    for cid, ch in sorted(summary.channels.items(), key=lambda kv: kv[1].topic):
+        n = st.channel_message_counts.get(cid, 0)
+        sch = summary.schemas.get(ch.schema_id)
+        out.append(f"  {ch.topic:40s} {ch.metadata.get('sender', '?'):10s} {n:8d}  "
+                   f"{sch.name if sch else '(no schema)'}")
+    if bag.end.get("missed"):
+        missed = json.loads(bag.end["missed"])
+        out.append("recorder's loss (seq numbers never received): "
+                   + (", ".join(f"{t} {n}" for t, n in sorted(missed.items())) or "none"))
+    return out

@@ -217,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robot", default="xr4000", help="robot name in remanip/<robot>/... (default xr4000)")
     ap.add_argument("--port", type=int, default=7447, help="first port of the loopback mesh (default 7447)")
     ap.add_argument("--zenoh", default=None, help="Zenoh JSON5 profile instead of the mesh")
+    ap.add_argument("--listen", action="append", default=None, help="Zenoh endpoint to listen on (repeatable)")
     ap.add_argument("--connect", action="append", default=None, help="Zenoh endpoint (repeatable; with --zenoh)")
     ap.add_argument("--lowlatency", action="store_true", help="the run's low-latency transport")
     ap.add_argument("--parent-pid", type=int, default=None, help="exit when this process dies")
@@ -235,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     sc = resolve(a.scenario)
     if a.seed is not None:
         sc = dataclasses.replace(sc, seed=a.seed)
-    bus = BusOptions(robot=a.robot, profile=a.zenoh, port=a.port, connect=tuple(a.connect) if a.connect else None,
-                     lowlatency=a.lowlatency).open(WallClock(), name)
+    bus = BusOptions(robot=a.robot, profile=a.zenoh, port=a.port, listen=tuple(a.listen) if a.listen else None,
+                     connect=tuple(a.connect) if a.connect else None, lowlatency=a.lowlatency).open(WallClock(), name)
     writer = BagWriter(a.out, a.robot, "run", "monotonic", scenario_to_dict(sc))
     rec = ZenohRecorder(bus.session, writer)
     barrier = ReadyBarrier(bus, a.robot, name)
@@ -259,3 +260,10 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def recorder_argv(out: Path, scenario_arg: str, seed: int | None, bus_argv: list[str]) -> list[str]:
+    """The command line of ``remanip run --record``'s recorder process (:func:`main`), joining with ``bus_argv``
+    (``deploy.run.process.BusOptions.argv``)."""
+    return [sys.executable, "-m", "deploy.bag.record", "--out", str(Path(out).resolve()), "--scenario", scenario_arg,
+            *(["--seed", str(seed)] if seed is not None else []), *bus_argv]

@@ -37,10 +37,12 @@ from common.bus import Bus
 from common.clock import VirtualClock
 from common.messages import Message, encode, to_wire
 from common.node import start_virtual
-from common.topics import HEALTH, TABLE, subscriptions
+from common.topics import HEALTH, TABLE, TOPICS, subscriptions
 from deploy.bag.read import Bag, BagError, Record
 
 KINDS = ("plant", "arm", "base")
+#: each node's fastest periodic task's output: a distributed replay takes the phase of the node's loops from it
+PACE = {"plant": "plant/joint_state", "arm": "arm/gripper_ref", "base": "base/cmd_vel"}
 
 
 def inputs_of(kind: str) -> tuple[str, ...]:
@@ -83,6 +85,7 @@ class TopicResult:
     extra: int = 0  #: replayed beyond the recorded ones (not compared)
     compare: bool = True  #: False: not compared (health of a distributed recording)
     max_diff: dict[str, float] = field(default_factory=dict)  #: field -> largest |replayed - recorded|
+    diffs: list[float] = field(default_factory=list)  #: per compared message: its largest numeric |difference|
 
     @property
     def missing(self) -> int:
@@ -102,8 +105,11 @@ class ReplayResult:
 
     def lines(self) -> list[str]:
         how = ("in-process recording: every output byte for byte" if self.exact else
-               "distributed recording: every field but the stamp; health not compared")
+               "distributed recording: every field but the header's stamp and seq; health not compared")
         out = [f"replay {self.kind}: {self.inputs} recorded inputs fed, up to t = {self.t_end:.3f} s ({how})"]
+        if not self.exact:
+            out.append("  paired: joint torques by the joint state they answer (js_seq), gripper references by the one "
+                       "their step used (t_plant), the rest in order")
         if self.changed:
             out.append("  changed: " + ", ".join(self.changed))
         for r in self.topics.values():
@@ -117,7 +123,9 @@ class ReplayResult:
                 s += f", {r.extra} more replayed"
             if r.max_diff and not self.exact:
                 worst = sorted(r.max_diff.items(), key=lambda kv: -kv[1])[:3]
-                s += "; largest |diff| " + ", ".join(f"{k} {v:.3g}" for k, v in worst)
+                q = sorted(r.diffs)
+                s += (f"; per message |diff| p50 {q[len(q) // 2]:.3g}, p99 {q[int(0.99 * (len(q) - 1))]:.3g}; largest "
+                      + ", ".join(f"{k} {v:.3g}" for k, v in worst))
             out.append(s)
         if self.first is None:
             out.append("0 divergences")
@@ -144,15 +152,38 @@ class ReplayBus(Bus):
         self._on_output(topic, msg)
 
 
-class Comparer:
-    """The node's outputs against the recorded ones, topic by topic in order."""
+def match_key(topic: str, wire: dict[str, Any]) -> Any:
+    """How a distributed replay pairs an output with a recorded one: a joint torque answering a joint state by the
+    seq it answers (the real arm left some unanswered, late, that the replay answers), a gripper reference by the
+    joint state its step used (``t_plant``: a step the real arm ran late saw a later one); None: in order."""
+    if topic == "arm/joint_torque" and not wire.get("brake"):
+        return wire.get("js_seq")
+    if topic == "arm/gripper_ref":  # the stamp of the joint state its step used
+        return wire.get("t_plant")
+    return None
 
-    def __init__(self, expected: dict[str, list[Record]], exact: bool, clock: VirtualClock) -> None:
-        self.expected = expected
+
+class Comparer:
+    """The node's outputs against the recorded ones: in-process, topic by topic in order; distributed, paired by
+    :func:`match_key` where it gives a key, else in order."""
+
+    def __init__(self, expected: dict[str, list[Record]], exact: bool) -> None:
         self.exact = exact
-        self.clock = clock
+        self.ignore = () if exact else ("stamp", "seq")
         self.topics = {t: TopicResult(t, len(rs), compare=exact or not t.endswith("/health"))
                        for t, rs in expected.items()}
+        self._ordered: dict[str, list[Record]] = {}
+        self._keyed: dict[tuple[str, Any], Record] = {}
+        self._next: dict[str, int] = {}
+        self._index = {}
+        for t, rs in expected.items():
+            for k, r in enumerate(rs):
+                self._index[r.i] = k
+                key = None if exact else match_key(t, _header(r.data))
+                if key is None:
+                    self._ordered.setdefault(t, []).append(r)
+                else:
+                    self._keyed[(t, key)] = r
         self.first: Divergence | None = None
         self.divergences = 0
 
@@ -160,42 +191,57 @@ class Comparer:
         r = self.topics.get(topic)
         if r is None:
             r = self.topics[topic] = TopicResult(topic, 0)
-        k = r.compared
-        recs = self.expected.get(topic, [])
-        if k >= len(recs):
+        got = None if self.exact else to_wire(msg)
+        key = None if self.exact else match_key(topic, got)  # type: ignore[arg-type]
+        if key is None:
+            k = self._next.get(topic, 0)
+            recs = self._ordered.get(topic, [])
+            rec = recs[k] if k < len(recs) else None
+            if rec is not None:
+                self._next[topic] = k + 1
+        else:
+            rec = self._keyed.pop((topic, key), None)
+        if rec is None:
             r.extra += 1
             return
         r.compared += 1
         if not r.compare:
             return
-        rec = recs[k]
         data = encode(msg)
         if data == rec.data:
             r.identical += 1
+            r.diffs.append(0.0)
             return
-        got = to_wire(msg)
+        got = got if got is not None else to_wire(msg)
         want = msgpack.unpackb(rec.data, raw=False)
-        diffs = list(_diff("", want, got, () if self.exact else ("stamp",)))
-        if not diffs:
-            r.identical += 1
-            return
+        diffs = list(_diff("", want, got, self.ignore))
+        worst = 0.0
         for name, a, b in diffs:
             if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
                 key = name.split("[")[0]
-                r.max_diff[key] = max(r.max_diff.get(key, 0.0), abs(float(b) - float(a)))
+                d = abs(float(b) - float(a))
+                r.max_diff[key] = max(r.max_diff.get(key, 0.0), d)
+                worst = max(worst, d)
+        r.diffs.append(worst)
+        if not diffs:
+            r.identical += 1
+            return
         self.divergences += 1
         name, a, b = diffs[0]
         if self.first is None or rec.t < self.first.t:
-            self.first = Divergence(rec.t, topic, k, name, a, b)
+            self.first = Divergence(rec.t, topic, self._index[rec.i], name, a, b)
 
     def finish(self) -> None:
         """Recorded outputs the replay never produced are divergences too."""
-        for topic, r in self.topics.items():
-            if r.compare and r.missing:
-                self.divergences += r.missing
-                rec = self.expected[topic][r.compared]
-                if self.first is None or rec.t < self.first.t:
-                    self.first = Divergence(rec.t, topic, r.compared, "(missing)", "a message", "none")
+        left = [rec for (t, _k), rec in self._keyed.items()]
+        for t, recs in self._ordered.items():
+            left += recs[self._next.get(t, 0):]
+        for rec in left:
+            if not self.topics[rec.topic].compare:
+                continue
+            self.divergences += 1
+            if self.first is None or rec.t < self.first.t:
+                self.first = Divergence(rec.t, rec.topic, self._index[rec.i], "(missing)", "a message", "none")
 
 
 def _diff(where: str, a: Any, b: Any, ignore: tuple[str, ...]):
@@ -226,6 +272,14 @@ def _header(data: bytes) -> dict[str, Any]:
     return d if isinstance(d, dict) else {}
 
 
+def loop_start(stamps: list[float], period: float) -> float:
+    """[s] When a wall-clock node's loops started (run_wall's t0), from the stamps of a task's messages with phase 0
+    and this period (its health): each is t0 + n period + its lateness (>= 0), so t0 is the least of
+    stamp - n period, n counted from the first stamp (robust to a first tick run late, or not recorded)."""
+    s0 = stamps[0]
+    return min(s - round((s - s0) / period) * period for s in stamps)
+
+
 def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
            on_progress: Callable[[float], None] | None = None) -> ReplayResult:
     """Re-run node ``kind`` of ``scenario`` on the inputs recorded in ``bag``; raises BagError when the
@@ -248,11 +302,18 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
     inc = _header(mine[0].data).get("inc", 0)
     if bag.exact:
         t0 = 0.0
-    else:  # the node's loops started at run_wall's t0: its first health message's stamp (health has phase 0)
-        health = expected.get(f"{kind}/health")
-        t0 = float(_header((health or mine)[0].data).get("stamp", mine[0].t))
+    else:  # run_wall's t0: the phase of the node's fastest periodic task, the second from its health
+        def stamps(topic: str) -> list[float]:
+            return [float(_header(r.data).get("stamp", r.t)) for r in expected.get(topic, mine)]
+
+        t0 = loop_start(stamps(f"{kind}/health"), 1.0 / scenario.params.rates.health_hz)
+        fast = PACE[kind]
+        if fast in expected:
+            T = 1.0 / getattr(scenario.params.rates, TOPICS[fast].rate)
+            t_fast = loop_start(stamps(fast), T)
+            t0 = t_fast - math.ceil((t_fast - t0) / T) * T
     clock = VirtualClock(t0)
-    cmp = Comparer(expected, bag.exact, clock)
+    cmp = Comparer(expected, bag.exact)
     # the node's recorded outputs before each input (the order witness, see the module docstring)
     before: list[int] = []
     j = 0
@@ -294,6 +355,11 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
         stopped = True
         node.stop()
 
+    if not bag.exact:
+        _paced(clock, bus, node, inputs, mine, on_progress)
+        cmp.finish()
+        return ReplayResult(kind, False, len(inputs), cmp.topics, cmp.first, cmp.divergences, clock.now(),
+                            changed or [])
     next_poll = t0
     while pos < len(inputs):
         here = pos
@@ -318,6 +384,60 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
     cmp.finish()
     return ReplayResult(kind, bag.exact, len(inputs), cmp.topics, cmp.first, cmp.divergences, clock.now(),
                         changed or [])
+
+
+#: [s] a distributed replay runs a node's tick up to this much before its nominal time, where the recording shows
+#: its output (a tick that publishes nothing waits in the queue for the next witnessed one)
+LOOKAHEAD_S = 1.0
+
+
+def is_answer(topic: str, wire: dict[str, Any]) -> bool:
+    """Whether an output answers a message (the arm's joint torque answering a joint state), not a periodic tick."""
+    return topic == "arm/joint_torque" and not wire.get("brake")
+
+
+def _paced(clock: VirtualClock, bus: ReplayBus, node, inputs: list[Record], mine: list[Record],
+           on_progress: Callable[[float], None] | None) -> None:
+    """A distributed recording's replay: the inputs at their recorded receive times; the node's periodic ticks
+    where the recording shows their outputs (before an input, the ticks run until the node has published as many
+    tick outputs as it had in the recording before that input; at the input's time if their nominal one is later),
+    not at their nominal times (the real node ran them late, early after an answer, or skipped them)."""
+    ticks = [0]
+    recorded_ticks: list[int] = []
+    n, j = 0, 0
+    for r in inputs:  # the node's tick outputs the recorder had received before each input
+        while j < len(mine) and mine[j].i < r.i:
+            n += not is_answer(mine[j].topic, _header(mine[j].data))
+            j += 1
+        recorded_ticks.append(n)
+    total = n + sum(not is_answer(m.topic, _header(m.data)) for m in mine[j:])
+    inner = bus._on_output  # noqa: SLF001 - the bus's own callback, wrapped here to count the node's ticks
+
+    def counted(topic: str, msg: Message) -> None:
+        if not is_answer(topic, to_wire(msg)):
+            ticks[0] += 1
+        inner(topic, msg)
+
+    bus._on_output = counted  # noqa: SLF001
+
+    def pull(want: int, t: float) -> None:
+        while ticks[0] < want:
+            nt = clock.next_time()
+            if nt is None or nt > t + LOOKAHEAD_S:
+                return
+            clock.run_next(at=max(clock.t, min(nt, t)))
+
+    next_poll = clock.now()
+    for r, want in zip(inputs, recorded_ticks):
+        pull(want, r.t)
+        if clock.t < r.t:
+            clock.t = r.t
+        bus.inject(r.topic, r.data)
+        if on_progress is not None and r.t >= next_poll:
+            next_poll = r.t + 1.0
+            on_progress(r.t)
+    pull(total - 1, mine[-1].t)  # the last is the final safe command of stop()
+    node.stop()
 
 
 def scenario_for(bag: Bag, scenario_file: str | None = None, sets: list[str] | None = None):

@@ -69,7 +69,9 @@ def simulate(
     scenario: str = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file."),
     seed: int | None = typer.Option(None, help="Noise seed (default: the scenario's)."),
     duration: float | None = typer.Option(None, help="Longest simulated time [s] (default: the scenario's)."),
-    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd and summary.json."),
+    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd, summary.json and bus.mcap."),
+    bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                             "DIR/bus.mcap (remanip replay).  [default: --bus]", show_default=False),
     link_delay: float = typer.Option(0.0, "--link-delay", help="Emulated inter-host link delay [ms]."),
     link_jitter: float = typer.Option(0.0, "--link-jitter", help="Emulated uniform jitter [ms] on top of the delay."),
     link_loss: float = typer.Option(0.0, "--link-loss", help="Emulated loss probability on inter-host topics [0..1)."),
@@ -116,7 +118,7 @@ def simulate(
     progress = None if quiet or not sys.stderr.isatty() else _progress_bar()
     try:
         res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
-                      on_progress=progress.update if progress else None)
+                      on_progress=progress.update if progress else None, bus=bus)
     except RemanipError as e:
         fail(str(e))
     finally:
@@ -198,7 +200,8 @@ def version() -> None:
 
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
-COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic")
+COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic",
+                   "deploy.cli.replay")
 
 
 def _register_more() -> None:

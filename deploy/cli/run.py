@@ -184,7 +184,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         duration: float | None = typer.Option(None, "--duration", help="Longest run (s) once every node is "
                                                  "alive (default: the scenario's)."),
         record: Path | None = typer.Option(None, "--record", help="Directory for telemetry.rrd, summary.json, "
-                                              "logs/."),
+                                              "bus.mcap, logs/."),
+        bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                                 "DIR/bus.mcap, by a recorder process of its own (not with --secure).  "
+                                 "[default: --bus]", show_default=False),
         viewer: str = typer.Option("none", "--viewer", help="spawn (local viewer), serve (gRPC for a remote one) "
                                    "or none."),
         rerun_port: int = typer.Option(9876, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
@@ -263,7 +266,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
-                          startup_timeout=startup_timeout, status_every=status_every, seed=seed)
+                          startup_timeout=startup_timeout, status_every=status_every, seed=seed, bus=bus)
         try:
             out = launch(sc, opts)
         except RemanipError as e:

@@ -40,7 +40,7 @@ from deploy.run import runfile
 from deploy.run.child import describe_exit, group_alive, stop_stage
 from deploy.run.options import RunOptions
 from deploy.run.process import BusOptions
-from deploy.run.topology import NODES, Child, Topology, accepts
+from deploy.run.topology import NODES, UNWATCHED, Child, Topology, accepts
 
 EXIT_OK, EXIT_NOT_COMPLETED, EXIT_USAGE, EXIT_CHILD, EXIT_FORCED = 0, 1, 2, 3, 130
 EXIT_CODES = {EXIT_OK: "completed, or stopped by the user and shut down cleanly",
@@ -145,7 +145,7 @@ class Launcher:
             if c.spec.role != "router":
                 c.start()
         t0 = time.monotonic()
-        want = [c.name for c in self.children if c.spec.role != "router"]
+        want = [c.name for c in self.children if c.spec.role not in UNWATCHED]
         shown: set[str] = set()
         while not set(want) <= shown:
             if self._interrupted():
@@ -199,7 +199,7 @@ class Launcher:
                 break
             alive = bus.alive_nodes()
             for c in self.children:
-                if c.spec.role != "router" and (c.name in alive) == (c.name in down):
+                if c.spec.role not in UNWATCHED and (c.name in alive) == (c.name in down):
                     (down.discard if c.name in alive else down.add)(c.name)
                     self._line(f"{c.name}: liveliness {'back' if c.name in alive else 'LOST (frozen or cut off?)'}")
             if now >= next_status:

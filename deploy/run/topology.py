@@ -56,6 +56,9 @@ RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
 #: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
 #: answered a fraction of the joint states (docs/reliability.md, "A late joiner got nothing"); below the loops
 ROUTER_PRIORITY = 45
+#: roles whose liveliness the launcher does not watch: routers hold no token; the bus recorder (deploy.bag.record), a
+#: joiner connected to the nodes, holds one the nodes see (they wait for it) but the launcher, another joiner, does not
+UNWATCHED = ("router", "recorder")
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
 
 
@@ -65,7 +68,7 @@ class Spec:
 
     name: str
     argv: list[str]
-    role: str  #: node | telemetry | router
+    role: str  #: node | telemetry | recorder | router
     stage: int
     ready_port: int | None = None  #: a router is ready when this loopback TCP port accepts a connection
 
@@ -145,8 +148,14 @@ def _telemetry(opts: RunOptions) -> list[str] | None:
 
 def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
     tele = _telemetry(opts)
-    members = [*NODES, *(["telemetry"] if tele is not None else [])]
+    rec = opts.record is not None and opts.bus and opts.secure is None  # the secured ACL has no recorder subject
+    members = [*NODES, *(["telemetry"] if tele is not None else []), *(["recorder"] if rec else [])]
     specs = []
+    if rec:  # the bus recorder (deploy.bag.record), its own process, on the rt host: the 1 kHz topics stay there
+        from deploy.bag.record import recorder_argv
+
+        specs.append(Spec("recorder", recorder_argv(Path(opts.record) / "bus.mcap", opts.scenario_arg, opts.seed,
+                                                    bus_of["plant"].argv()), "recorder", STAGE["telemetry"]))
     if tele is not None:
         rt = ["--rt", "--rt-priority", str(RT_PRIORITY["telemetry"])] if opts.rt else []
         specs.append(Spec("telemetry", CLI + ["telemetry", "--scenario", opts.scenario_arg,
