@@ -46,7 +46,7 @@ class SimResult:
 
 def simulate(scenario: Scenario, duration: float | None = None, record: Path | None = None,
              link: Link | None = None, codec: bool = False,
-             on_progress: Callable[[float, float], None] | None = None, bus: bool = True) -> SimResult:
+             on_progress: Callable[[float, float], None] | None = None, bus: bool = False) -> SimResult:
     """Run ``scenario`` in-process until the path is done (plus SETTLE_S) or ``duration`` [s].
 
     ``record``: a directory that receives telemetry.rrd, summary.json and the scenario.

@@ -28,4 +28,5 @@ class RunOptions:
     stop_timeout: float = 10.0  #: [s] per stop stage before SIGKILL
     status_every: float | None = None  #: [s] between status lines; None: 0.5 on a terminal, else 5
     seed: int | None = None  #: noise seed given to every node; None: the scenario's
-    bus: bool = True  #: with ``record``: every message of the bus in ``record/bus.mcap`` (deploy.bag.record)
+    #: with ``record``: every message of the bus in ``record/bus.mcap`` (deploy.bag.record; on by default in the CLI)
+    bus: bool = False
