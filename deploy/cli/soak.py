@@ -45,6 +45,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         warmup: float = typer.Option(5.0, "--warmup", help="Seconds after start left out of the statistics."),
         sample_every: float = typer.Option(1.0, "--sample-every", help="Seconds between CPU / RSS samples."),
         record: Path | None = typer.Option(None, "--record", help="Also run the telemetry bridge, recording here."),
+        bus: bool = typer.Option(False, "--bus/--no-bus", help="With --record: also the bus recorder, every message "
+                                 "in RECORD/bus.mcap (deploy.bag; to measure its cost, A/B against a run without). "
+                                 "[default: --no-bus]", show_default=False),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
     ) -> None:
         """Soak the distributed system (plant, arm, base over Zenoh) on a repeating path and report per task
@@ -71,6 +74,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if not getattr(sc, "repeat", False):
             typer.echo(f"soak: note: scenario {scenario} does not repeat: the run ends when its path is done",
                        err=True)
+        if bus and record is None:
+            fail("--bus records to RECORD/bus.mcap: it needs --record RECORD")
         if record is not None:
             from deploy.telemetry.recording import RecordingError, make_run_dir
 
@@ -89,7 +94,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, two_host=two_host,
                            pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
-                           sample_s=sample_every, port=port or None, record=record)
+                           sample_s=sample_every, port=port or None, record=record, bus=bus)
         try:
             rep = run_soak(opts)
         except RemanipError as e:

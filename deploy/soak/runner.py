@@ -65,6 +65,7 @@ class SoakOptions:
     sample_s: float = 1.0  #: [s] between CPU / RSS samples
     port: int | None = None
     record: Path | None = None  #: also run the telemetry bridge and record there
+    bus: bool = False  #: with ``record``: also the bus recorder (deploy.bag.record), ``record/bus.mcap``
 
     def floor_seconds(self) -> float:
         return self.floor_s if self.floor_s is not None else min(10.0, max(3.0, self.duration / 6.0))
@@ -211,7 +212,7 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     from deploy.bench import bench_loop
     from deploy.run.launcher import Launcher, RunOptions
     from deploy.run.process import TUNING_ENV
-    from deploy.run.topology import accepts
+    from deploy.run.topology import UNWATCHED, accepts
     from deploy.scenarios import is_file_arg, resolve
 
     echo = echo or (lambda s: print(s, flush=True))
@@ -241,10 +242,11 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
     if opts.tune:
         os.environ[TUNING_ENV] = json.dumps(opts.tune)
     ropts = RunOptions(scenario_arg=arg, duration=opts.duration, record=opts.record, rt=opts.rt, port=opts.port,
-                       lowlatency=opts.lowlatency, two_host=opts.two_host, status_every=max(10.0, opts.duration / 6))
+                       lowlatency=opts.lowlatency, two_host=opts.two_host, status_every=max(10.0, opts.duration / 6),
+                       bus=opts.bus)
     try:
         launcher = Launcher(sc, ropts, echo)
-        nodes = [c.name for c in launcher.children if c.spec.role != "router"]
+        nodes = [c.name for c in launcher.children if c.spec.role not in UNWATCHED]  # the recorder has no health
         routers = [c for c in launcher.children if c.spec.role == "router"]
         held: dict = {}
 

@@ -27,6 +27,7 @@ import numpy as np
 import psutil
 import pytest
 
+from common.topics import TABLE
 from common.zenoh_config import free_port
 from deploy.run.topology import CLI
 from deploy.scenarios import resolve
@@ -188,6 +189,30 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     from deploy.report.figures import make_report
 
     assert all(Path(f).is_file() for f in make_report(run_dir))
+    check_bus_recording(run_dir)
+
+
+def check_bus_recording(run_dir: Path) -> None:
+    """The run's bus.mcap (deploy.bag), read with the mcap package's own reader: every topic of the run from its
+    sender, and of the joint states at least what the plant's last health says it had sent by then."""
+    import msgpack
+    from mcap.reader import make_reader
+
+    with open(run_dir / "bus.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        counts = {}
+        for cid, ch in summary.channels.items():
+            key = (ch.topic.removeprefix("remanip/xr4000/"), ch.metadata["sender"])
+            counts[key] = summary.statistics.channel_message_counts[cid]
+        last_health = None
+        for _s, _c, msg in reader.iter_messages(topics=["remanip/xr4000/plant/health"]):
+            last_health = msgpack.unpackb(msg.data, raw=False)
+    want = {(t.key, t.publisher) for t in TABLE if t.in_use(resolve("paper").params)} | \
+        {(f"{n}/health", n) for n in ("plant", "arm", "base", "telemetry")}
+    assert want <= set(counts), sorted(want - set(counts))
+    sent = last_health["counters"]["plant/joint_state:sent"]
+    assert counts[("plant/joint_state", "plant")] >= 0.99 * sent, (counts, sent)
 
 
 # ---------------------------------------------------------------- two hosts on loopback: attach, restart, Ctrl-C
