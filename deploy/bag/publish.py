@@ -25,9 +25,10 @@ PLACES = ("plant", "arm", "base")  #: the mesh places the player takes (telemetr
 
 
 def play(bag: Bag, rate: float = 1.0, port: int = 7447, robot: str = "xr4000",
-         echo: Callable[[str], None] = print, stop: threading.Event | None = None) -> str:
-    """Publish ``bag``'s messages at ``rate`` x their recorded pace onto the mesh at ``port``; returns a line
-    saying what was played. ``stop`` (or SIGINT in the main thread) ends it early. Raises BagError."""
+         echo: Callable[[str], None] = print, stop: threading.Event | None = None, lead_s: float = 0.5) -> str:
+    """Publish ``bag``'s messages at ``rate`` x their recorded pace onto the mesh at ``port``, the first ``lead_s``
+    [s] after the session opens (for joiners to find it); returns a line saying what was played. ``stop`` (or
+    SIGINT in the main thread) ends it early. Raises BagError."""
     import zenoh
 
     from common.zenoh_bus import ZenohBus, alive_key
@@ -57,7 +58,7 @@ def play(bag: Bag, rate: float = 1.0, port: int = 7447, robot: str = "xr4000",
     try:
         echo(f"replay: playing {len(bag.records)} messages of {bag.path} at {rate:g}x onto the mesh at port {port} "
              f"(robot {robot}); Ctrl-C stops")
-        t_rec0, t_wall0 = bag.records[0].t, clock.now() + 0.5  # half a second for joiners to find the session
+        t_rec0, t_wall0 = bag.records[0].t, clock.now() + lead_s
         for r in bag.records:
             if stop.is_set():
                 break

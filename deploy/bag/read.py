@@ -62,6 +62,11 @@ class Bag:
         return json.loads(self.meta["scenario"])
 
     @property
+    def delayed(self) -> frozenset[str]:
+        """Topics an emulated link delayed in the run (``simulate --link-*``): recorded when delivered."""
+        return frozenset(json.loads(self.meta.get("delayed", "[]")))
+
+    @property
     def run_end(self) -> tuple[int, float] | None:
         """(messages before the run loop ended, time then [s]), where the recorder knew it (``simulate``)."""
         if "run_end_seq" not in self.end:

@@ -42,9 +42,11 @@ def all_topics() -> list[str]:
 
 class BagWriter:
     """Writes one ``bus.mcap``. ``clock``: ``"virtual"`` (exact receive times kept, :data:`schema.RX_TIME`) or
-    ``"monotonic"``; ``scenario``: the run's scenario as a dict (``deploy.telemetry.recording.scenario_to_dict``)."""
+    ``"monotonic"``; ``scenario``: the run's scenario as a dict (``deploy.telemetry.recording.scenario_to_dict``);
+    ``delayed``: the topics an emulated link delays (their receive time is not their send time)."""
 
-    def __init__(self, path: Path, robot: str, mode: str, clock: str, scenario: dict[str, Any]) -> None:
+    def __init__(self, path: Path, robot: str, mode: str, clock: str, scenario: dict[str, Any],
+                 delayed: list[str] | None = None) -> None:
         self.path = Path(path)
         self.robot = robot
         self._prefix = f"remanip/{robot}/"
@@ -55,7 +57,7 @@ class BagWriter:
                                                       schema.schema_bytes(cls)) for cls in schema.message_types()}
         self._w.add_metadata(schema.META, {
             "bag_version": str(schema.BAG_VERSION), "schema_version": str(SCHEMA_VERSION), "robot": robot,
-            "mode": mode, "clock": clock, "scenario": json.dumps(scenario)})
+            "mode": mode, "clock": clock, "scenario": json.dumps(scenario), "delayed": json.dumps(delayed or [])})
         self._channels: dict[tuple[str, str], int] = {}
         self._last: dict[tuple[str, str], tuple[int, int]] = {}  #: (topic, sender) -> (inc, seq) last seen
         self.n = 0  #: messages written
@@ -123,7 +125,9 @@ class BusTap:
 
     def __init__(self, hub: InMemoryBus, path: Path, robot: str, scenario: dict[str, Any]) -> None:
         self.clock = hub.clock
-        self.writer = BagWriter(path, robot, "simulate", "virtual" if hub.clock.virtual else "monotonic", scenario)
+        delayed = [t for t in all_topics() if not hub.links.get(t, hub.link).ideal]  # recorded when delivered
+        self.writer = BagWriter(path, robot, "simulate", "virtual" if hub.clock.virtual else "monotonic", scenario,
+                                delayed)
         self.view = hub.view("recorder")
         for topic in all_topics():
             self.view.subscribe(topic, self._on(topic))

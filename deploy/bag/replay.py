@@ -314,21 +314,28 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
             t0 = t_fast - math.ceil((t_fast - t0) / T) * T
     clock = VirtualClock(t0)
     cmp = Comparer(expected, bag.exact)
-    # the node's recorded outputs before each input (the order witness, see the module docstring)
+    # the node's recorded outputs before each input (the order witness, see the module docstring); not those of
+    # topics an emulated link delayed (recorded when delivered, not when published)
+    delayed = bag.delayed
+    seen = [m for m in mine if m.topic not in delayed]
     before: list[int] = []
     j = 0
     for r in inputs:
-        while j < len(mine) and mine[j].i < r.i:
+        while j < len(seen) and seen[j].i < r.i:
             j += 1
         before.append(j)
     pos = 0  # the next input to deliver
+    wit = 0  # the node's outputs so far on the topics in ``seen``
 
     def on_output(topic: str, msg: Message) -> None:
         """Compare; then deliver the inputs that came back inside this publish (same event, right after it)."""
-        nonlocal pos
+        nonlocal pos, wit
         cmp(topic, msg)
-        k = bus.produced
-        ev = mine[k - 1].event if k <= len(mine) else -1
+        if topic in delayed:
+            return
+        wit += 1
+        k = wit
+        ev = seen[k - 1].event if k <= len(seen) else -1
         while ev >= 0 and pos < len(inputs) and inputs[pos].event == ev and before[pos] == k:
             r = inputs[pos]
             pos += 1
@@ -339,13 +346,13 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
     start_virtual(clock, [node])
     end = bag.run_end
     end_i = end[0] if end is not None else None
-    out_before_end = sum(1 for m in mine if m.i < end_i) if end_i is not None else len(mine)
+    out_before_end = sum(1 for m in seen if m.i < end_i) if end_i is not None else len(seen)
     stopped = False
 
     def run_to(t: float, witnessed: int) -> None:
         if t > clock.now():
             clock.run_until(math.nextafter(t, -math.inf))
-        while bus.produced < witnessed and clock.next_time() == t:
+        while wit < witnessed and clock.next_time() == t:
             clock.run_next()
         if clock.t < t:
             clock.t = t
@@ -366,7 +373,7 @@ def replay(bag: Bag, kind: str, scenario, changed: list[str] | None = None,
         r, b = inputs[pos], before[pos]
         if end is not None and r.i >= end[0] and not stopped:
             run_to(end[1], out_before_end)
-            if bus.produced < b:  # the node's final safe command came before this input
+            if wit < b:  # the node's final safe command came before this input
                 stop_node()
         elif not stopped:
             run_to(r.t, b)
