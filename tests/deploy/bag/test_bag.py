@@ -211,3 +211,18 @@ def test_loop_start_finds_the_phase_under_lateness():
     late = [0.004, 0.0002, 0.0, 0.0011, 0.0003]
     stamps = [t0 + n * T + e for n, e in zip((0, 1, 2, 4, 5), late)]
     assert loop_start(stamps, T) == pytest.approx(t0, abs=1e-9)
+
+
+def test_the_plant_replays_bit_identical_under_an_emulated_link(tmp_path):
+    """simulate --link-delay/--link-jitter/--link-loss: the delayed topics are recorded when delivered; the plant's
+    replay still gives every output back byte for byte."""
+    from common.bus import Link
+
+    sc = resolve("tracking")
+    simulate(sc, duration=1.5, record=tmp_path, bus=True, link=Link(0.005, 0.002, 0.01, seed=sc.seed))
+    bag = open_bag(tmp_path)
+    from deploy.factory import CROSS_HOST_TOPICS
+
+    assert bag.delayed == set(CROSS_HOST_TOPICS) and "plant/joint_state" not in bag.delayed
+    res = replay(bag, "plant", scenario_for(bag)[0])
+    assert res.divergences == 0, res.lines()
