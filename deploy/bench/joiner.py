@@ -27,7 +27,7 @@ for where the window falls between two messages of a slow topic: a 1 Hz topic ha
 
 Why seq counts rather than wall counts: the VM stalls 5-40 ms at random, and a 1 kHz stream delayed by a
 stall arrives in a burst; counted by arrival over a wall window its rate moves by several % for no loss at
-all (seen: 6071 joint states in a 5 s window, every one in sequence). Seq gaps count losses exactly, and
+all (a 5 s window can hold 6071 joint states, every one in sequence). Seq gaps count losses exactly, and
 the seq span counts what the sender published. Why not the stamps' rate: over 4 intervals of a 1 Hz topic,
 one health message 70 ms late (a node at SCHED_FIFO 40 behind others' FIFO 50 loops) moves it by 2.3 %
 though not one message was missing; the plant's step catches up after a stall, so its seq span keeps the
@@ -107,12 +107,12 @@ class TopicResult:
     #: the system's own receivers of this topic over about the same window, from their health (the counters
     #: ``<topic>:missed`` / ``:received``, first health after the window opened to the last one within a second
     #: of its end): node -> [missed, received]. Where the joiner lost messages that a receiver behind the same
-    #: links did not, the loss was on the joiner's own link (docs/reliability.md, issue 20)
+    #: links did not, the loss was on the joiner's own link (docs/reliability.md, "A late joiner got nothing")
     receivers: dict[str, list[int]] = field(default_factory=dict)
     #: [s] the longest interval between two messages of the window received from one sender (sender clock): one
     #: period when nothing was lost; scattered losses keep it short, a hole in the stream shows as a long one
     gap: float = 0.0
-    #: where the window's lost messages were (issue 20's scan losses): the missing seq ranges [first, last] of
+    #: where the window's lost messages were (a joiner's scan losses): the missing seq ranges [first, last] of
     #: each sender (up to 20), ...
     holes: list[list[int]] = field(default_factory=list)
     #: ... how many of them arrived anyway, outside the window's stamps (a counting artefact, not a loss), ...
@@ -306,7 +306,7 @@ def run_joiners(kind: str, port: int, robot: str, secure_dir: Path | None = None
                 processes: bool = False) -> list[list[TopicResult]]:
     """Run the joiner process against a running system; one list of :class:`TopicResult` per join
     (``processes``: one joiner process per join, started ``stagger`` apart, instead of every join's session in
-    one process: to tell the joiner process's own share of a loss from the router's, issue 20)."""
+    one process: to tell the joiner process's own share of a loss from the router's)."""
     def argv(n: int, st: float) -> list[str]:
         return [sys.executable, "-m", "deploy.bench.joiner", "--kind", kind, "--port", str(port), "--robot", robot,
                 "--joins", str(n), "--stagger", str(st), "--window", str(window), "--priority", str(priority),
