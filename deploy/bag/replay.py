@@ -21,7 +21,7 @@ What "identical" means:
   real bus), the node's ticks run at its nominal period from its first health message's stamp, not at the
   moments the real process woke. Compared: every field but the header's stamp; health not compared (it holds
   execution times). The report gives the first divergence, how many messages differ and the largest difference
-  per field (docs/operations.md, "Replaying a distributed recording", for what it measured).
+  per field (docs/operations.md, "Recording and replaying the bus", for what it measured).
 """
 
 from __future__ import annotations
