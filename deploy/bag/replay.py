@@ -17,11 +17,13 @@ What "identical" means:
 - **in-process** recordings (``remanip simulate``, virtual clock): every output byte for byte, header included
   (the replayed bus takes the recorded incarnation): 0 divergences, or the code or the parameters changed;
 - **distributed** recordings (``remanip run``): the inputs arrive at the recorder's receive times (the same
-  host's monotonic clock as the node's, but another process: within the transit and scheduling differences of a
-  real bus), the node's ticks run at its nominal period from its first health message's stamp, not at the
-  moments the real process woke. Compared: every field but the header's stamp; health not compared (it holds
-  execution times). The report gives the first divergence, how many messages differ and the largest difference
-  per field (docs/operations.md, "Recording and replaying the bus", for what it measured).
+  host's monotonic clock as the node's, but another subscriber: within the transit and scheduling differences of a
+  real bus); the node's periodic ticks run where the recording shows their outputs (:func:`_paced`), the loops'
+  phase taken from the stamps of its outputs (:func:`loop_start`). Outputs are paired by :func:`match_key` (a
+  torque by the joint state it answers) or in order; compared: every field but the header's stamp and seq; health
+  not compared (it holds execution times). The report gives per topic how many are identical, the per-message
+  largest difference and the largest per field (docs/operations.md, "Recording and replaying the bus", for what
+  it measured).
 """
 
 from __future__ import annotations
@@ -136,20 +138,20 @@ class ReplayResult:
 
 class ReplayBus(Bus):
     """The replayed node's bus: recorded inputs go in through the wire decoder (:meth:`inject`); what the node
-    publishes goes to ``on_output(topic, msg)``. It takes the recorded incarnation ``inc``."""
+    publishes goes to :attr:`on_output` ``(topic, msg)``. It takes the recorded incarnation ``inc``."""
 
     def __init__(self, clock: VirtualClock, node: str, inc: int, on_output: Callable[[str, Message], None]) -> None:
         super().__init__(clock, node)
         self.inc = inc
         self.produced = 0
-        self._on_output = on_output
+        self.on_output = on_output
 
     def inject(self, topic: str, data: bytes) -> None:
         self._receive_bytes(topic, data)
 
     def _send(self, topic: str, msg: Message) -> None:
         self.produced += 1
-        self._on_output(topic, msg)
+        self.on_output(topic, msg)
 
 
 def match_key(topic: str, wire: dict[str, Any]) -> Any:
@@ -418,14 +420,14 @@ def _paced(clock: VirtualClock, bus: ReplayBus, node, inputs: list[Record], mine
             j += 1
         recorded_ticks.append(n)
     total = n + sum(not is_answer(m.topic, _header(m.data)) for m in mine[j:])
-    inner = bus._on_output  # noqa: SLF001 - the bus's own callback, wrapped here to count the node's ticks
+    inner = bus.on_output  # wrapped here to count the node's ticks
 
     def counted(topic: str, msg: Message) -> None:
         if not is_answer(topic, to_wire(msg)):
             ticks[0] += 1
         inner(topic, msg)
 
-    bus._on_output = counted  # noqa: SLF001
+    bus.on_output = counted
 
     def pull(want: int, t: float) -> None:
         while ticks[0] < want:
