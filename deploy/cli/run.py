@@ -243,6 +243,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 fail(f"--record {e}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
+        if record is not None and bus and secure is not None:
+            typer.echo("run: note: no bus.mcap with --secure (its access control has no recorder identity)", err=True)
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         span = 3 if two_host else 1 if secure is not None else 4  # the ports a run takes from --port on
