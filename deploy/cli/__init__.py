@@ -134,7 +134,7 @@ def simulate(
 
         typer.echo(json.dumps(res.summary, indent=2) if as_json else run_table(res.summary))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                   f"figures: remanip report {record}")
+                   f"figures: remanip report {record}" + (f"   bus: remanip replay {record}" if bus else ""))
     raise typer.Exit(0 if res.completed or sc.repeat else 1)
 
 

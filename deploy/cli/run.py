@@ -283,5 +283,6 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
 
             typer.echo(json.dumps(out.summary, indent=2) if as_json else run_table(out.summary))
             typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                       f"logs: {record / 'logs'}   figures: remanip report {record}")
+                       f"logs: {record / 'logs'}   figures: remanip report {record}"
+                       + (f"   bus: remanip replay {record}" if (record / "bus.mcap").is_file() else ""))
         raise typer.Exit(out.code)
