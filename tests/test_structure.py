@@ -19,7 +19,8 @@ PACKAGES = ("common", "rt_arm", "base_host", "sim_plant", "deploy")
 DEPLOY_LAYERS: tuple[tuple[tuple[str, ...], str], ...] = (
     (("scenarios", "factory", "telemetry", "netsim"),
      "the parts: the shipped scenarios, the nodes of a scenario, Rerun bridge and recordings, the emulated network"),
-    (("report",), "reads what a run recorded and judges it (summary.json, figures, tables, the progress check)"),
+    (("report", "bag"), "reads what a run recorded and judges it (summary.json, figures, tables, the progress "
+                        "check); the bus recording (bus.mcap: record, replay a node, publish)"),
     (("simulate", "run"), "the two ways to run a scenario: one process on a virtual clock, or supervised processes"),
     (("compare", "soak", "faults", "bench", "introspect"), "experiments and tools, each built on runs, not on another"),
     (("cli",), "the commands: the one place that may use all of the above"),

@@ -4,7 +4,7 @@ The player takes the places of the plant, arm and base in the loopback mesh (it 
 :mod:`common.zenoh_config`), declares their liveliness tokens, and puts every recorded message's wire bytes on its
 key at the recorded pace (absolute deadlines from the first message's receive time, divided by ``rate``), so that
 ``remanip topic``, ``top``, ``telemetry`` and the viewer join it as they join a run: by ``--port``, or by the run
-file it keeps while it plays (:mod:`deploy.run.runfile`). It refuses to play onto a live run of the same robot
+file. It refuses to play onto a live run of the same robot
 (a recorded plant's joint states would reach a real arm). The end of the recording or Ctrl-C stops it: the
 session closes, the run file goes.
 """
@@ -25,20 +25,18 @@ PLACES = ("plant", "arm", "base")  #: the mesh places the player takes (telemetr
 
 
 def play(bag: Bag, rate: float = 1.0, port: int = 7447, robot: str = "xr4000",
-         echo: Callable[[str], None] = print, stop: threading.Event | None = None, lead_s: float = 0.5) -> str:
+         echo: Callable[[str], None] = print, stop: threading.Event | None = None, lead_s: float = 0.5,
+         on_open: Callable[[], None] | None = None) -> str:
     """Publish ``bag``'s messages at ``rate`` x their recorded pace onto the mesh at ``port``, the first ``lead_s``
-    [s] after the session opens (for joiners to find it); returns a line saying what was played. ``stop`` (or
-    SIGINT in the main thread) ends it early. Raises BagError."""
+    [s] after the session opens (for joiners to find it; ``on_open()`` is called then: the CLI writes the run file
+    there); returns a line saying what was played. ``stop`` (or SIGINT in the main thread) ends it early. Raises
+    BagError."""
     import zenoh
 
     from common.zenoh_bus import ZenohBus, alive_key
-    from deploy.run import runfile
 
     if not bag.records:
         raise BagError(f"{bag.path}: no messages to play")
-    if runfile.read(robot) is not None:
-        raise BagError(f"a run of robot {robot!r} is live (its run file {runfile.path_of(robot)}): stop it first, or "
-                       "play the recording under another --robot")
     listen = [tcp("127.0.0.1", port + k) for k in range(len(PLACES))]
     try:
         bus = ZenohBus(WallClock(), "replay", robot=robot, listen=listen, connect=[])
@@ -51,8 +49,8 @@ def play(bag: Bag, rate: float = 1.0, port: int = 7447, robot: str = "xr4000",
     tokens = [bus.session.liveliness().declare_token(alive_key(robot, n))
               for n in sorted({r.sender for r in bag.records} & set(PLACES))]
     pubs: dict[str, zenoh.Publisher] = {}
-    runfile.write(robot, ["--port", str(port)], {n: port + k for k, n in enumerate(PLACES)},
-                  bag.scenario.get("name", "paper"), "replay")
+    if on_open is not None:
+        on_open()
     clock = WallClock()
     n = 0
     try:
@@ -80,6 +78,5 @@ def play(bag: Bag, rate: float = 1.0, port: int = 7447, robot: str = "xr4000",
         for tok in tokens:
             tok.undeclare()
         bus.close()
-        runfile.remove(robot)
     how = "stopped by Ctrl-C" if stop.is_set() and n < len(bag.records) else "end of the recording"
     return f"replay: {how}: {n} of {len(bag.records)} messages played in {max(took, 0.0):.1f} s"

@@ -72,12 +72,24 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 typer.echo(line)
             raise typer.Exit(0 if res.divergences == 0 else 1)
         if publish:
-            from deploy.bag.publish import play
+            from deploy.bag.publish import PLACES, play
+            from deploy.run import runfile
+
+            if runfile.read(robot) is not None:  # a recorded plant's joint states must not reach a real arm
+                fail(f"a run of robot {robot!r} is live (its run file {runfile.path_of(robot)}): stop it first, or "
+                     "play the recording under another --robot")
+
+            def announce() -> None:  # the tools that join a run find the player as they find a run
+                runfile.write(robot, ["--port", str(port)], {n: port + k for k, n in enumerate(PLACES)},
+                              bag.scenario.get("name", "paper"), "replay")
 
             try:
-                out = play(bag, rate=rate, port=port, robot=robot, echo=lambda s: typer.echo(s, err=True))
+                out = play(bag, rate=rate, port=port, robot=robot, echo=lambda s: typer.echo(s, err=True),
+                           on_open=announce)
             except RemanipError as e:
                 fail(str(e))
+            finally:
+                runfile.remove(robot)
             typer.echo(out)
             raise typer.Exit(0)
         from deploy.bag.read import info_lines

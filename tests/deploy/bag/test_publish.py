@@ -11,7 +11,6 @@ from common.clock import WallClock
 from common.zenoh_config import free_port
 from deploy.bag.publish import play
 from deploy.bag.read import open_bag
-from deploy.run import runfile
 from deploy.run.process import BusOptions
 from deploy.scenarios import resolve
 from deploy.simulate import simulate
@@ -37,7 +36,7 @@ def _play(bag, port, **kw):
 
 def test_a_joiner_receives_the_recording_as_from_a_running_system(bag):
     """Every joint state of the recording reaches a tool that joins the mesh, as it joins a run; the end of the
-    recording ends the player, and its run file goes."""
+    recording ends the player."""
     want = sum(1 for r in bag.records if r.topic == "plant/joint_state")
     port = free_port(span=4)
     th, out = _play(bag, port)
@@ -45,7 +44,6 @@ def test_a_joiner_receives_the_recording_as_from_a_running_system(bag):
     joiner = BusOptions(robot=ROBOT, port=port).open(WallClock(), "joiner")
     try:
         joiner.subscribe("plant/joint_state", lambda m: got.append(m.seq))
-        assert runfile.read(ROBOT) is not None or th.is_alive()
         th.join(60)
         time.sleep(0.3)
     finally:
@@ -53,7 +51,6 @@ def test_a_joiner_receives_the_recording_as_from_a_running_system(bag):
     assert not th.is_alive() and out and out[0].startswith("replay: end of the recording"), out
     assert len(got) >= 0.99 * want, (len(got), want)
     assert got == sorted(got), "joint states out of order"
-    assert runfile.read(ROBOT) is None
 
 
 def test_stop_ends_the_playback_early(bag):
@@ -64,4 +61,3 @@ def test_stop_ends_the_playback_early(bag):
     stop.set()
     th.join(10)
     assert not th.is_alive() and out and "stopped" in out[0], out
-    assert runfile.read(ROBOT) is None

@@ -16,7 +16,7 @@ def test_the_recorder_is_its_own_process_and_the_nodes_wait_for_it(tmp_path):
     specs = _specs(record=tmp_path, bus=True)
     rec = specs["recorder"]
     assert rec.role == "recorder" and rec.role in UNWATCHED
-    assert rec.argv[1:3] == ["-m", "deploy.bag.record"]
+    assert rec.argv[1:3] == ["-m", "deploy.bag"]
     assert str(Path(tmp_path).resolve() / "bus.mcap") in rec.argv
     assert rec.stage > specs["plant"].stage  # stopped after the plant: it records the final safe commands
     for kind in ("plant", "arm", "base"):
