@@ -226,3 +226,16 @@ def test_the_plant_replays_bit_identical_under_an_emulated_link(tmp_path):
     assert bag.delayed == set(CROSS_HOST_TOPICS) and "plant/joint_state" not in bag.delayed
     res = replay(bag, "plant", scenario_for(bag)[0])
     assert res.divergences == 0, res.lines()
+
+
+def test_publish_refuses_to_play_onto_a_live_run(recorded, tmp_path, monkeypatch):
+    """A run file of a live run of the robot (this process stands for its launcher): one line, exit 2, no session."""
+    from deploy.run import runfile
+
+    monkeypatch.setenv("REMANIP_RUN_DIR", str(tmp_path))
+    d, _ = recorded
+    runfile.write("xr4000", ["--port", "7447"], {"plant": 7447}, "tracking", "loopback mesh")
+    try:
+        assert "is live" in _cli_error(d, "--publish")
+    finally:
+        runfile.remove("xr4000")
