@@ -68,7 +68,9 @@ def simulate(
     scenario: str = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file."),
     seed: int | None = typer.Option(None, help="Noise seed (default: the scenario's)."),
     duration: float | None = typer.Option(None, help="Longest simulated time [s] (default: the scenario's)."),
-    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd and summary.json."),
+    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd, summary.json and bus.mcap."),
+    bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                             "DIR/bus.mcap (remanip replay).  [default: --bus]", show_default=False),
     link_delay: float = typer.Option(0.0, "--link-delay", help="Emulated inter-host link delay [ms]."),
     link_jitter: float = typer.Option(0.0, "--link-jitter", help="Emulated uniform jitter [ms] on top of the delay."),
     link_loss: float = typer.Option(0.0, "--link-loss", help="Emulated loss probability on inter-host topics [0..1)."),
@@ -119,7 +121,7 @@ def simulate(
     try:
         with Steps(quiet) as progress:
             res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
-                          on_progress=lambda t, t_max: progress.step(f"simulating {sc.name}", t, t_max))
+                          on_progress=lambda t, t_max: progress.step(f"simulating {sc.name}", t, t_max), bus=bus)
     except RemanipError as e:
         fail(str(e))
     from deploy.report.table import outcome, progress_line, run_table
@@ -140,7 +142,7 @@ def simulate(
     if record is not None:
         typer.echo(run_table(res.summary))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                   f"figures: remanip report {record}")
+                   f"figures: remanip report {record}" + (f"   bus: remanip replay {record}" if bus else ""))
     raise typer.Exit(0 if res.completed or sc.repeat else 1)
 
 
@@ -191,7 +193,7 @@ def version() -> None:
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
 COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic",
-                   "deploy.cli.robustness", "deploy.cli.sweep")
+                   "deploy.cli.robustness", "deploy.cli.sweep", "deploy.cli.replay")
 
 
 def _register_more() -> None:

@@ -188,7 +188,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         duration: float | None = typer.Option(None, "--duration", help="Longest run (s) once every node is "
                                                  "alive (default: the scenario's)."),
         record: Path | None = typer.Option(None, "--record", help="Directory for telemetry.rrd, summary.json, "
-                                              "logs/."),
+                                              "bus.mcap, logs/."),
+        bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                                 "DIR/bus.mcap, by a recorder process of its own (not with --secure).  "
+                                 "[default: --bus]", show_default=False),
         viewer: str = typer.Option("none", "--viewer", help="spawn (local viewer), serve (gRPC for a remote one) "
                                    "or none."),
         rerun_port: int = typer.Option(RERUN_PORT, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
@@ -246,6 +249,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 fail(f"--record {e}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
+        if record is not None and bus and secure is not None:
+            typer.echo("run: note: no bus.mcap with --secure (its access control has no recorder identity)", err=True)
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         span = 3 if two_host else 1 if secure is not None else 4  # the ports a run takes from --port on
@@ -269,7 +274,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
-                          startup_timeout=startup_timeout, status_every=status_every, seed=seed)
+                          startup_timeout=startup_timeout, status_every=status_every, seed=seed, bus=bus)
         try:
             out = launch(sc, opts)
         except RemanipError as e:
@@ -289,5 +294,6 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if record is not None and out.summary:
             typer.echo(run_table(out.summary))
             typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                       f"logs: {record / 'logs'}   figures: remanip report {record}")
+                       f"logs: {record / 'logs'}   figures: remanip report {record}"
+                       + (f"   bus: remanip replay {record}" if (record / "bus.mcap").is_file() else ""))
         raise typer.Exit(out.code)
