@@ -270,9 +270,32 @@ class Node:
 
 # ---------------------------------------------------------------- runners
 
+@dataclass(frozen=True)
+class Stall:
+    """An emulated stall of one node's process in a virtual run (SIGSTOP and SIGCONT, a scheduler hold-up): from
+    ``at`` [s] for ``duration`` [s] none of its tasks runs and what arrives for it waits (as in its socket). Then the
+    waiting messages are delivered, and its ``catch_up`` tasks run their missed ticks back to back, one every
+    ``burst_tick_s`` [s] of clock time (a process catching up runs many times faster than real time, not infinitely
+    fast: 30 us a plant tick is 33 times real time), until they are on time again; its other tasks skip the ticks
+    they missed, as :func:`run_wall` does."""
+
+    at: float
+    duration: float
+    burst_tick_s: float = 3e-5
+
+    def __post_init__(self) -> None:
+        if not (self.duration > 0 and self.burst_tick_s > 0):
+            raise ValueError(f"a stall needs duration and burst_tick_s > 0 s, got {self.duration}, {self.burst_tick_s}")
+
+    @property
+    def end(self) -> float:
+        return self.at + self.duration
+
+
 def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
                 stop: Callable[[], bool] | None = None, poll_every: float = 0.1,
-                on_progress: Callable[[float], None] | None = None) -> float:
+                on_progress: Callable[[float], None] | None = None,
+                stalls: dict[str, list[Stall]] | None = None) -> float:
     """Run ``nodes`` on ``clock`` until ``t_end`` [s] or ``stop()``; returns the time reached.
 
     Nodes are started in the order given and their first ticks run in node, then registration
@@ -280,14 +303,91 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
     scheduled when the previous tick of its task runs, so at a shared deadline a slow task (last
     run long ago) runs before a fast one, and a message delivered by the link at that instant
     runs before the tick of a task that ran after it was sent. Deterministic either way.
+
+    ``stalls``: node name -> the :class:`Stall` periods of that node (an in-process run never stalls otherwise).
     """
+    start_virtual(clock, nodes, stalls)
+    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+
+
+def start_virtual(clock: VirtualClock, nodes: list[Node], stalls: dict[str, list[Stall]] | None = None) -> None:
+    """Start ``nodes`` in the order given and schedule their tasks' first ticks at now + phase (what
+    :func:`run_virtual` does before it runs the clock; a replay then runs the clock itself); ``stalls`` as in
+    :func:`run_virtual`."""
     for node in nodes:
         node.start()
     t0 = clock.now()
     for node in nodes:
+        periods = sorted((stalls or {}).get(node.name, ()), key=lambda st: st.at)
+        if periods:
+            _stall_inbox(clock, node, periods)
         for task in node.tasks:
-            _schedule_virtual(clock, node, task, t0 + task.phase)
-    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+            if periods:
+                _schedule_stalling(clock, node, task, t0 + task.phase, periods)
+            else:
+                _schedule_virtual(clock, node, task, t0 + task.phase)
+
+
+def _stalled(periods: list[Stall], t: float) -> Stall | None:
+    for st in periods:
+        if st.at <= t < st.end:
+            return st
+    return None
+
+
+def _stall_inbox(clock: VirtualClock, node: Node, periods: list[Stall]) -> None:
+    """While ``node`` is stalled, what its bus delivers waits; at each stall's end the backlog is delivered (before
+    the node's first tick after it: the resume event is scheduled first)."""
+    deliver = node.bus._deliver
+    inbox: list[tuple[str, Message]] = []
+
+    def held(topic: str, msg: Message) -> None:
+        if _stalled(periods, clock.now()) is not None:
+            inbox.append((topic, msg))
+        else:
+            deliver(topic, msg)
+
+    def resume() -> None:
+        backlog = inbox[:]
+        inbox.clear()
+        for topic, msg in backlog:
+            deliver(topic, msg)
+
+    node.bus._deliver = held  # type: ignore[method-assign]
+    for st in periods:
+        clock.call_at(st.end, resume)
+
+
+def _schedule_stalling(clock: VirtualClock, node: Node, task: Task, t: float, periods: list[Stall]) -> None:
+    """:func:`_schedule_virtual` for a node with stalls: a tick due in a stall waits for its end; after it a
+    ``catch_up`` task runs its missed ticks ``burst_tick_s`` apart, any other skips them (counted)."""
+    fn, stats, period, lock = task.fn, task.stats, task.period, node.lock
+    assert stats is not None
+    k = 0
+    burst = periods[0].burst_tick_s
+
+    def tick() -> None:
+        nonlocal k, burst
+        now = clock.now()
+        st = _stalled(periods, now)
+        if st is not None:
+            burst = st.burst_tick_s
+            clock.call_at(st.end, tick)  # the process is stopped: the tick waits
+            return
+        with lock:
+            fn()
+        stats.lateness.n += 1
+        k += 1
+        due = t + k * period
+        if due < now and task.catch_up:  # behind, resumed from a stall: the next lost tick, back to back
+            due = now + burst
+        while due <= now and not task.catch_up:  # the deadlines lost in the stall are skipped
+            stats.skipped += 1
+            k += 1
+            due = t + k * period
+        clock.call_at(due, tick)
+
+    clock.call_at(t, tick)
 
 
 def _schedule_virtual(clock: VirtualClock, node: Node, task: Task, t: float) -> None:
@@ -350,7 +450,7 @@ def run_wall(node: Node, clock: WallClock, stop: threading.Event, gc_in_slack: b
                 now = clock.now()
                 collector.slack(now, t - now)
             clock.sleep_until(t)
-            waited = arrivals is not None and _wait_for_answer(arrivals, task, clock)
+            waited = arrivals is not None and task is not fast and _wait_for_answer(arrivals, task, clock, fast)
             start = clock.now()
             with lock:
                 if waited:
@@ -381,11 +481,13 @@ def _deadline(task: Task) -> float:
     return task.next_t
 
 
-def _wait_for_answer(arrivals: Arrivals, task: Task, clock: WallClock) -> bool:
+def _wait_for_answer(arrivals: Arrivals, task: Task, clock: WallClock, fast: Task | None) -> bool:
     """Hold ``task`` until the answer :func:`answer_wait` says it must not run across has ended (or its limit);
-    whether it was held (run_wall counts it ``answer_waits`` in the node's health, under the task's lock)."""
+    whether it was held (run_wall counts it ``answer_waits`` in the node's health, under the task's lock). With a
+    protected fast task (the plant's step), never so long that ``task`` would then run into its next tick."""
     n0 = arrivals.n
-    until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period)
+    until = answer_wait(clock.now(), task.exec_est, arrivals.t_last, arrivals.period,
+                        t_fast=fast.next_t if fast is not None else None)
     if until is None:
         return False
     arrivals.answered.clear()
@@ -408,14 +510,18 @@ SLACK_GUARD_S = 50e-6
 EXEC_DECAY = 0.95
 
 
-def answer_wait(now: float, e: float, t_last: float, period: float, guard: float = SLACK_GUARD_S) -> float | None:
+def answer_wait(now: float, e: float, t_last: float, period: float, guard: float = SLACK_GUARD_S,
+                t_fast: float | None = None) -> float | None:
     """When a slower task of expected run ``e`` [s], due at ``now``, must wait for the next answer of a
     message-triggered task whose last answer started at ``t_last`` and whose messages come every ``period``:
 
         t_next = t_last + period                        (the next arrival, predicted)
         run now          if now + e <= t_next - guard   (it ends before the next arrival)
                          or now - t_last > 2 period     (no stream: a plant that is down must not hold the arm)
-        else wait for the answer, at most until t_next + period
+        else wait for the answer, at most until
+            limit = min(t_next + period, t_fast - e - guard)   (t_fast: a protected task's next tick, the
+                                                              plant's step, that the task must not run into)
+        and run now if limit <= now
 
     Returns None (run now) or the limit [s]. Run right after an answer, a 0.6 ms Cartesian step fits in the
     1 ms before the next joint state; run across it, that joint state waits for the node lock (and the GIL)
@@ -423,7 +529,8 @@ def answer_wait(now: float, e: float, t_last: float, period: float, guard: float
     t_next = t_last + period
     if now + e <= t_next - guard or now - t_last > 2.0 * period:
         return None
-    return t_next + period
+    limit = t_next + period if t_fast is None else min(t_next + period, t_fast - e - guard)
+    return limit if limit > now else None
 
 
 def protected(tasks: list[Task]) -> Task | None:

@@ -99,11 +99,19 @@ class Rates:
             raise ParamError(f"Rates.plant_substeps must be an integer, got {self.plant_substeps}")
 
 
+#: [s] the largest loop delay the PID's tuning is specified for (ArmParams): torque_age_max_s may not exceed it
+TORQUE_AGE_LIMIT_S = 0.005
+
+
 @dataclass(frozen=True, slots=True)
 class Safety:
     """Fault thresholds (docs/design.md, "Safety behaviour")."""
 
-    torque_timeout_s: float = 0.05  #: [s] plant: no torque for this long (on-time ticks) -> brakes
+    torque_timeout_s: float = 0.05  #: [s] plant: no accepted torque for this long (plant time, every tick) -> brakes
+    #: [s] plant: a torque answering a joint state older than this (plant time, whole ticks: K) is refused; the arm
+    #: does not answer a state arriving this late. At most half the PID's delay margin (8 to 9 ms: stable with 8
+    #: ticks of delay, a limit cycle with 9; docs/safety.md, tests/rt_arm/test_pid.py), and at most 5 ms
+    torque_age_max_s: float = 0.004
     base_cmd_timeout_periods: float = 3.0  #: [-] plant: base periods without cmd_vel -> decelerate to rest
     odom_stale_s: float = 0.5  #: [s] arm: odometry older -> C = 0 and hold
     odom_frozen_s: float = 1.0  #: [s] arm, base: pose unchanged this long while the base moves -> frozen odometry
@@ -111,10 +119,19 @@ class Safety:
     joint_state_stale_s: float = 0.01  #: [s] arm: joint state older -> hold policy
     ref_stale_s: float = 0.5  #: [s] base: gripper reference older -> zero velocity
     scan_stale_s: float = 0.5  #: [s] base: scan older -> zero velocity
-    ontime_tolerance_s: float = 0.005  #: [s] a receiver tick later than this is its own stall, not counted as silence
+    ontime_tolerance_s: float = 0.005  #: [s] arm: a tick later than this is its own stall, not its inputs' silence
+    #: (the plant counts its late ticks apart, for the statistics only: its watchdog counts every tick)
 
     def __post_init__(self) -> None:
         _positive(self, *(f.name for f in fields(self)))
+        if self.torque_age_max_s > TORQUE_AGE_LIMIT_S:
+            raise ParamError(f"Safety.torque_age_max_s must be at most {TORQUE_AGE_LIMIT_S} s (the PID's gains hold "
+                             f"their margin up to that loop delay), got {self.torque_age_max_s}")
+
+    def torque_age_ticks(self, plant_hz: float) -> int:
+        """K: the oldest joint state [plant ticks] a torque may answer and still be applied."""
+        return int(self.torque_age_max_s * plant_hz + 1e-9)
+
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,21 +151,46 @@ class PlantParams:
     laser_rays: int = 720  #: [-] rays over 360 degrees (0.5 degree steps)
     laser_range_max: float = 8.0  #: [m] maximum range; no return -> range_max
     laser_noise: float = 0.005  #: [m] range noise std
+    # sensor realism (sim_plant.sensors, docs/sensors.md: the model, typical values and their sources); all off
+    # here and in paper.toml, on in tracking-realistic
+    laser_dropout: float = 0.0  #: [-] share of rays with no return (they read laser_range_max)
+    laser_spurious: float = 0.0  #: [-] share of rays with a spurious short return, uniform in [0, true range)
+    laser_mixed: float = 0.0  #: [-] chance that a ray at a range edge reads between the near and the far range
+    odom_noise_v: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: [m/s, m/s, rad/s] white noise std on the
+    #: odometry's body-frame velocity (x, y, omega), drawn per base step (PlantParams.base_sim_hz)
+    odom_slip_rate: float = 0.0  #: [1/s] wheel-slip bursts per second of motion (Poisson)
+    odom_slip_size: float = 0.0  #: [-] std of a burst's over-read: odometry motion / true motion - 1 during it
+    odom_slip_s: float = 0.3  #: [s] duration of a wheel-slip burst
+    odom_scale_xy: tuple[float, float] = (0.0, 0.0)  #: [-] scale errors of the body x and y axes on top of
+    #: odom_drift_scale (separate x and y wheel scale errors)
     friction: bool = True  #: viscous and Coulomb joint friction on/off
     coulomb_smoothing: float = 0.01  #: [rad/s] tanh smoothing width of Coulomb friction near zero velocity
     tau_max: tuple[float, ...] = (97.6, 186.4, 89.4, 24.2, 20.1, 21.3)  #: [N m] joint torque limits
     base_sim_hz: float = 100.0  #: [Hz] base kinematics and odometry integration rate (a divisor of plant_hz)
     base_speed_max: float = 1.0  #: [m/s] commands above this translational speed are scaled down (counted)
     base_omega_max: float = 1.0  #: [rad/s] commands above this turn rate are clipped (counted)
-    torque_silence_max_s: float = 1.0  #: [s] backstop: brakes after this much raw torque silence even if
-    #: every plant tick was late (the on-time watchdog, Safety.torque_timeout_s, never trips then)
 
     def __post_init__(self) -> None:
         _positive(self, "base_radius", "base_lag_s", "base_accel_max", "base_alpha_max", "laser_rays",
                   "laser_range_max", "tau_max", "coulomb_smoothing", "base_sim_hz",
-                  "base_speed_max", "base_omega_max", "torque_silence_max_s")
-        _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise")
+                  "base_speed_max", "base_omega_max")
+        _non_negative(self, "odom_noise_pos", "odom_noise_theta", "odom_drift_scale", "laser_noise",
+                      "laser_dropout", "laser_spurious", "laser_mixed", "odom_noise_v", "odom_slip_rate",
+                      "odom_slip_size")
+        _positive(self, "odom_slip_s")
+        for n in ("laser_dropout", "laser_spurious", "laser_mixed"):
+            if getattr(self, n) > 1.0:
+                raise ParamError(f"PlantParams.{n} is a share and must be in [0, 1], got {getattr(self, n)}")
+        if self.laser_dropout + self.laser_spurious > 1.0:
+            raise ParamError("PlantParams: laser_dropout + laser_spurious must be at most 1, got "
+                             f"{self.laser_dropout + self.laser_spurious}")
+        for v in self.odom_scale_xy:
+            if not (math.isfinite(v) and abs(v) < 0.5):
+                raise ParamError(f"PlantParams.odom_scale_xy must be finite and within (-0.5, 0.5), got "
+                                 f"{self.odom_scale_xy}")
         _length(self, 6, "tau_max")
+        _length(self, 3, "odom_noise_v")
+        _length(self, 2, "odom_scale_xy")
         _length(self, 2, "mount_xy")
 
 
@@ -230,15 +272,33 @@ class LocalisationParams:
     rms_max: float = 0.015  #: [m] a fit with a larger residual RMS is not a landmark (an outlier, two run together)
     gate: float = 13.8  #: [-] chi-square gate on an innovation's Mahalanobis distance d^2 (2 dof, 99.9 %)
     r_inflate: float = 2.0  #: [-] factor on a fit's covariance (model error: caps, the scan's own noise)
+    r_floor_m: float = 0.002  #: [m] std added to a wall's rho: a line fit of hundreds of points is not better than
+    #: the scan's timing and the motion during it (a circle's few points are not that precise: no floor)
+    r_floor_rad: float = 0.002  #: [rad] the same for a wall's direction alpha
     stale_s: float = 1.0  #: [s] arm, base: a correction older than this -> raw odometry (counted)
     jump_m: float = 0.05  #: [m] arm, base: a correction moving the pose more than this at once is refused
     jump_rad: float = 0.05  #: [rad] the same for the heading
+    # knowing when not to trust the map (base_host.localisation, "Consistency")
+    assoc_m: float = 0.15  #: [m] a fit this near its landmark's prediction is that landmark's measurement (tested)
+    assoc_rad: float = 0.15  #: [rad] the same for a wall's direction
+    nis_window: int = 10  #: [-] a landmark's consistency is judged over its last this many measurements (1 s)
+    nis_max: float = 6.0  #: [-] map_mismatch when the full window's mean d^2 (each clipped at the gate) exceeds this
+    #: (consistent: about 2; chi-square of 2 x 10 dof beyond 99.999 %, as consecutive d^2 are correlated)
+    start_search: tuple[float, float] = (0.0, 0.0)  #: [m, rad] global localisation: the start is known only within
+    #: this distance and heading of the odometry's; the scans are matched to the map over that region before any
+    #: estimate goes out (base_host.landmarks.global_match); (0, 0): the odometry's start is the truth's
 
     def __post_init__(self) -> None:
         _positive(self, "range_noise", "segment_gap", "min_points", "rms_max", "gate", "r_inflate", "stale_s",
-                  "jump_m", "jump_rad")
+                  "jump_m", "jump_rad", "assoc_m", "assoc_rad", "nis_window", "nis_max")
+        _non_negative(self, "start_search", "r_floor_m", "r_floor_rad")
+        _length(self, 2, "start_search")
+        if self.start_search[0] > 1.0 or self.start_search[1] > 0.5:
+            raise ParamError(f"LocalisationParams.start_search must be at most (1 m, 0.5 rad), got {self.start_search}")
         if int(self.min_points) != self.min_points or self.min_points < 3:
             raise ParamError(f"LocalisationParams.min_points must be an integer >= 3, got {self.min_points}")
+        if int(self.nis_window) != self.nis_window or self.nis_window < 2:
+            raise ParamError(f"LocalisationParams.nis_window must be an integer >= 2, got {self.nis_window}")
 
 
 @dataclass(frozen=True, slots=True)

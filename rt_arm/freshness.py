@@ -1,16 +1,14 @@
-"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls (docs/design.md, "Safety
-behaviour"), and which joint states arrive too late to answer.
+"""How old the arm's inputs are, without blaming the sender for the receiver's own stalls, and judged in plant time
+(docs/safety.md; docs/design.md, "Safety behaviour").
 
 - :class:`OwnStalls`: this node's own stalls, each the lateness of one of its ticks beyond tolerance, kept with
   the time it was detected.
-- :class:`Freshness`: the age of an input slot minus the own stall time detected after that input was received.
-  Crediting by *reception time* matters: a joint state received just before the process froze (SIGSTOP, a
-  scheduler stall) is as old as the freeze when the first tick after it looks, and the freeze is the receiver's
-  own; one received after the stall was detected gets no credit.
-- :class:`Transit`: how late a message arrives relative to the quickest transit seen from its sender
-  (``t_rx - stamp`` minus the least such value): the backlog a frozen receiver finds queued when it resumes is
-  seconds late although it arrives now, and a torque computed for a state that old is wrong for the arm's present
-  motion (the plant's watchdog braked meanwhile).
+- :class:`Freshness`: the age of an input slot minus the own stall time detected after that input was received, plus
+  how late its content arrived in plant time (``common.clock.PlantTime``). Crediting by *reception time* matters:
+  a joint state received just before the process froze (SIGSTOP, a scheduler stall) is as old as the freeze when
+  the first tick after it looks, and the freeze is the receiver's own; one received after the stall was detected gets
+  no credit. Lateness in plant time matters as much: a state of the plant's catch-up burst after its own stall is
+  stamped fresh and arrives now, but holds a state of up to the stall's length ago: it gets no credit either.
 """
 
 from __future__ import annotations
@@ -18,76 +16,57 @@ from __future__ import annotations
 import collections
 
 from common.bus import Slot
-
-#: [s/s] how fast the least transit is let creep up (clock drift between two hosts, 100 ppm)
-DRIFT = 1e-4
+from common.clock import PlantTime
 
 
 class OwnStalls:
-    """The receiver's own stalls [s]: ``total`` so far, and ``since(t)``, the part detected after ``t``."""
+    """The receiver's own stalls [s]: ``total`` so far, and ``since(t)``, the part of them that lies after ``t``."""
 
     __slots__ = ("total", "_hist")
 
     def __init__(self, keep: int = 64) -> None:
         self.total = 0.0
-        self._hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=keep)  # (t detected, before)
+        self._hist: collections.deque[tuple[float, float]] = collections.deque(maxlen=keep)  # (t detected, excess)
 
     def add(self, t_detected: float, excess: float) -> None:
-        """One stall of ``excess`` [s], found by the tick at ``t_detected`` (the stall lies just before it)."""
-        self._hist.append((t_detected, self.total))
+        """One stall of ``excess`` [s], found by the tick at ``t_detected``: it lies in (t_detected - excess,
+        t_detected]."""
+        self._hist.append((t_detected, excess))
         self.total += excess
 
     def since(self, t: float) -> float:
-        """Stall time [s] detected after ``t`` (only the last ``keep`` stalls are remembered: older ones count
-        for nothing, which can only make an input look older, never fresher)."""
-        for t_det, before in self._hist:
+        """Stall time [s] after ``t``: of each stall detected after ``t``, the part after ``t`` (all of it for a
+        ``t`` before the stall; only the last ``keep`` stalls are remembered: older ones count for nothing, which can
+        only make an input look older, never fresher)."""
+        total = 0.0
+        for t_det, excess in self._hist:
             if t_det > t:
-                return self.total - before
-        return 0.0
+                total += min(excess, t_det - t)
+        return total
 
 
 class Freshness:
-    """Age [s] of an input slot: ``now - t_rx`` minus the own stall time detected since ``t_rx``.
+    """Age [s] of an input slot whose messages carry plant time ``t``, net of the receiver's own stalls since.
 
-    age = (now - t_rx) - sum of own stalls detected in (t_rx, now]
+        t_0 = t_rx - late(t_rx, t)        (when the content would have arrived by the quickest delivery seen)
+        age = (now - t_0) - own stall time after t_0
+
+    A content late in plant time (``plant``; None: not judged) is older by its lateness, unless the lateness is the
+    receiver's own stall: the backlog of joint states found after the arm's own freeze was produced during the freeze,
+    so its age is credited the part of the freeze after it; the plant's catch-up burst after *its* stall gets no
+    credit, the receiver did not stall.
     """
 
-    __slots__ = ("slot", "stalls")
+    __slots__ = ("slot", "stalls", "plant")
 
-    def __init__(self, slot: Slot, stalls: OwnStalls) -> None:
+    def __init__(self, slot: Slot, stalls: OwnStalls, plant: PlantTime | None = None) -> None:
         self.slot = slot
         self.stalls = stalls
+        self.plant = plant
 
     def age(self, now: float) -> float:
-        t_rx = self.slot.t_rx
-        return now - t_rx - self.stalls.since(t_rx)
-
-
-class Transit:
-    """Lateness [s] of each message of one stream beyond the quickest transit seen.
-
-    late_k = (t_rx,k - stamp_k) - d_min,   d_min = min over k of (t_rx,k - stamp_k), let creep up at DRIFT
-
-    The sender's clock need not be the receiver's (``stamp`` is the sender's: its host's monotonic clock): only
-    differences count. A sender restarted on the same host stamps on the same clock, so the least transit holds
-    across its restart; a stamp that goes backwards is a sender on a new clock (a rebooted host, or another one):
-    the least transit starts over.
-    """
-
-    __slots__ = ("d_min", "_t_min", "_stamp")
-
-    def __init__(self) -> None:
-        self.d_min = float("inf")
-        self._t_min = 0.0
-        self._stamp = float("-inf")
-
-    def late(self, t_rx: float, stamp: float) -> float:
-        if stamp < self._stamp:
-            self.d_min = float("inf")  # a new clock
-        self._stamp = stamp
-        d = t_rx - stamp
-        bound = self.d_min + DRIFT * (t_rx - self._t_min)
-        if d <= bound:
-            self.d_min, self._t_min = d, t_rx
-            return 0.0
-        return d - bound
+        t0 = self.slot.t_rx
+        msg = self.slot.value
+        if self.plant is not None and msg is not None:
+            t0 -= self.plant.lateness(t0, msg.t)  # type: ignore[attr-defined]
+        return now - t0 - self.stalls.since(t0)

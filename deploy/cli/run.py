@@ -188,7 +188,10 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         duration: float | None = typer.Option(None, "--duration", help="Longest run (s) once every node is "
                                                  "alive (default: the scenario's)."),
         record: Path | None = typer.Option(None, "--record", help="Directory for telemetry.rrd, summary.json, "
-                                              "logs/."),
+                                              "bus.mcap, logs/."),
+        bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                                 "DIR/bus.mcap, by a recorder process of its own (not with --secure).  "
+                                 "[default: --bus]", show_default=False),
         viewer: str = typer.Option("none", "--viewer", help="spawn (local viewer), serve (gRPC for a remote one) "
                                    "or none."),
         rerun_port: int = typer.Option(RERUN_PORT, "--rerun-port", help="Rerun gRPC port with --viewer spawn|serve."),
@@ -217,8 +220,9 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         odom_blend: float | None = switches.ODOM_BLEND,
         heading: bool | None = switches.HEADING,
         landmarks: bool | None = switches.LANDMARKS,
-        as_json: bool = typer.Option(False, "--json", help="With --record: print the whole summary as JSON (as in "
-                                     "summary.json) instead of the short table."),
+        as_json: bool = typer.Option(False, "--json", help="With --record: at the end, one JSON object instead of "
+                                     "the text: the whole summary (as in summary.json, its wall time wall_s [s] "
+                                     "included), the run's end on the plant's clock t_end [s] and the exit status."),
     ) -> None:
         """Run the distributed system: plant, arm and base as processes over Zenoh (and the telemetry bridge with
         --record or --viewer), until the path is done, the duration ends or Ctrl-C. Exit: 0 completed or stopped
@@ -245,6 +249,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
                 fail(f"--record {e}")
         if duration is not None and not duration > 0:
             fail("--duration must be > 0 s")
+        if record is not None and bus and secure is not None:
+            typer.echo("run: note: no bus.mcap with --secure (its access control has no recorder identity)", err=True)
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
         span = 3 if two_host else 1 if secure is not None else 4  # the ports a run takes from --port on
@@ -268,7 +274,7 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = RunOptions(scenario_arg=arg, duration=duration, record=record, viewer=viewer, rerun_port=rerun_port,
                           rt=rt, port=port or None, robot=robot, two_host=two_host, secure=secure,
                           lowlatency=lowlatency, restart=restart, max_restarts=max_restarts,
-                          startup_timeout=startup_timeout, status_every=status_every, seed=seed)
+                          startup_timeout=startup_timeout, status_every=status_every, seed=seed, bus=bus)
         try:
             out = launch(sc, opts)
         except RemanipError as e:
@@ -276,12 +282,18 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         finally:
             if tmp is not None:
                 tmp.cleanup()
-        t = f" at t = {out.t_plant:.2f} s" if out.t_plant is not None else ""
-        typer.echo(f"{sc.name}: {out.reason}{t} ({out.wall_s:.1f} s wall); exit {out.code}")
-        if record is not None and out.summary:
-            from deploy.report.table import run_table
+        from deploy.report.table import outcome, run_table
 
-            typer.echo(json.dumps(out.summary, indent=2) if as_json else run_table(out.summary))
+        if record is not None and out.summary and as_json:
+            typer.echo(json.dumps({**out.summary, "t_end": out.t_plant, "exit": out.code}, indent=2))
+            raise typer.Exit(out.code)
+        head = out.summary or {"scenario": sc.name, "seed": sc.seed, "completed": out.completed}
+        said = out.reason == "path completed" or out.reason.startswith("path not completed")  # the head says it
+        note = f"exit {out.code}" if said else f"{out.reason}; exit {out.code}"
+        typer.echo(outcome(head, t_end=out.t_plant, wall_s=out.wall_s, note=note))
+        if record is not None and out.summary:
+            typer.echo(run_table(out.summary))
             typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                       f"logs: {record / 'logs'}   figures: remanip report {record}")
+                       f"logs: {record / 'logs'}   figures: remanip report {record}"
+                       + (f"   bus: remanip replay {record}" if (record / "bus.mcap").is_file() else ""))
         raise typer.Exit(out.code)

@@ -46,7 +46,7 @@ def bad_input(T: Trial) -> None:
     log0 = {n: len(S.procs[n].text()) for n in S.members()}
     t0 = T.mark()
     pr.command("bad", topics=topics, kinds=list(BAD_KINDS), n=N_BAD, gap=0.002)
-    t1 = now()
+    t1 = T.cleared()
     T.note(f"{len(topics)} topics x {len(BAD_KINDS)} kinds x {N_BAD} in {t1 - t0:.1f} s")
     time.sleep(0.3)
     T.checkpoint()
@@ -97,6 +97,7 @@ def _replay(T: Trial, back: int) -> None:
     pr = S.probe_of("plant")
     T.mark()
     pr.command("replay", topics=list(REPLAYED), back=back, n=N_REPLAY, fresh=True)
+    T.cleared()
     _counted_by_every_receiver(T, ("duplicate", "reordered"), "dup/reord")
 
 
@@ -118,6 +119,7 @@ def old_incarnation(T: Trial) -> None:
     pr = S.probe_of("plant")
     T.mark()
     pr.command("forge", topics=list(REPLAYED), seq_offset=1000, inc_offset=-1, n=N_REPLAY, gap=0.002)
+    T.cleared()
     T.note("copies of the latest real messages, incarnation - 1, seq + 1000")
     _counted_by_every_receiver(T, ("old_incarnation",), "old_incarnation")
 
@@ -132,6 +134,7 @@ def clock_stamp(T: Trial) -> None:
     for k, offset in enumerate((-3600.0, 3600.0)):
         pr.command("forge", topics=list(topics), seq=k + 1, sender="clockstep", stamp_offset=offset)
         time.sleep(0.3)
+    T.cleared()
     T.note("copies of the latest real messages, sender clockstep, stamps -1 h then +1 h")
     time.sleep(0.8)
     T.checkpoint()
@@ -152,6 +155,7 @@ def out_of_range(T: Trial) -> None:
     for topic in OUT_OF_RANGE:
         scan = topic == "plant/scan"
         pr.command("range", topic=topic, n=100 if scan else 3, gap=0.01)
+    T.cleared()
     time.sleep(0.3)
     T.checkpoint()
     for topic, (_fields, (node, counter)) in OUT_OF_RANGE.items():
@@ -287,19 +291,40 @@ def _arm_gone(T: Trial, t1: float) -> None:
     T.rose("base", "ref_stale")
 
 
-@fault("SIGSTOP plant 1 s", "mesh", "frozen robot: arm holds then asks for brakes (joint state lost); base: odometry "
-       "stale -> zero velocity; after SIGCONT the plant catches up in fixed steps and control resumes")
-def freeze_plant(T: Trial) -> None:
-    t0, t1 = freeze(T, "plant", 1.0)
-    T.base_zero()
+#: [s] the plant's stalls of the matrix: shorter than the base's staleness threshold (0.5 s), past it, past the
+#: plant's own base-command timeout (1.5 s)
+PLANT_STALLS = (0.2, 1.0, 3.0)
+
+
+def freeze_plant(T: Trial, seconds: float) -> None:
+    """SIGSTOP the plant for ``seconds``, then SIGCONT: the arm asks for brakes on the lost joint state; from 0.5 s
+    on the base stops on its stale odometry; the plant catches up in fixed steps, and control resumes."""
+    t0, t1 = freeze(T, "plant", seconds)
+    stale = seconds > load(T.sys.scenario).params.safety.odom_stale_s
+    if stale:
+        T.base_zero()
     T.checkpoint()
     T.rose("arm", "joint_state_lost")
-    T.rose("base", STALE, label="stale inputs")
+    if stale:
+        T.rose("base", STALE, label="stale inputs")
     trips = T.deltas("plant", ("watchdog_trips",))["watchdog_trips"]  # reported: the arm may lag the catch-up burst
     T.note(f"plant watchdog trips after its own stall: {trips}")
     T.recovered(t1, ("released", "tracking", "active"))
     T.plant_time(t0, t1)
     T.ground_truth_safe(t0, now())
+
+
+def plant_stall(seconds: float) -> str:
+    """The row's expectation for a plant stall of ``seconds``."""
+    base = ("base: odometry stale -> zero velocity" if seconds > 0.5 else
+            "the base carries on (no input 0.5 s stale)")
+    return (f"frozen robot for {seconds:g} s: arm holds then asks for brakes (joint state lost); {base}; after "
+            "SIGCONT the plant catches up in fixed steps and control resumes; the gripper stays within its "
+            "excursion bound")
+
+
+for _s in PLANT_STALLS:  # the 3 s stall is a long variant: run it by name or with --long
+    fault(f"SIGSTOP plant {_s:g} s", "mesh", plant_stall(_s), long=_s > 1.0)(lambda T, s=_s: freeze_plant(T, s))
 
 
 @fault("SIGSTOP base 2.5 s", "mesh", "frozen base: no command for 3 base periods (1.5 s) -> the plant decelerates the "

@@ -1,5 +1,6 @@
 """The fault catalogue of the two-host profile in network namespaces: partitions, delay and jitter, stalls,
-router crashes (``tcp`` layout) and datagram loss (``udp`` layout); registered in :data:`deploy.faults.registry.FAULTS`.
+router crashes (``tcp`` layout) and datagram loss (``udp`` layout), and the plant's stalls of the mesh in the two-host
+and the secured profile (``tcp``, ``secure``: long variants); registered in :data:`deploy.faults.registry.FAULTS`.
 
 The rt host (router_rt, plant, arm) keeps its ground truth observable throughout (its own probe); the
 linux host (router_linux, base, telemetry) is seen by a second probe, so the base's own commands are
@@ -14,6 +15,7 @@ import time
 
 from deploy.faults.actions import down, freeze
 from deploy.faults.check import BACKGROUND_STOPS, STALE, Trial, now
+from deploy.faults.mesh import PLANT_STALLS, freeze_plant, plant_stall
 from deploy.faults.registry import fault
 
 
@@ -167,3 +169,12 @@ def loss_heavy(T: Trial) -> None:
 @fault("loss 30 % for 30 s (UDP)", "udp", "as loss 30 %, held 30 s", long=True)
 def loss_long(T: Trial) -> None:
     _loss(T, 0.3, 30.0)
+
+
+# the plant's stalls of the mesh, with the plant and the arm on the rt host's router, and in the secured profile
+# (every link TLS through its router): long variants, run by name or with --long
+for _s in PLANT_STALLS:
+    fault(f"SIGSTOP plant {_s:g} s (two hosts)", "tcp", plant_stall(_s), long=True)(
+        lambda T, s=_s: freeze_plant(T, s))
+    fault(f"SIGSTOP plant {_s:g} s (secured)", "secure", plant_stall(_s), long=True)(
+        lambda T, s=_s: freeze_plant(T, s))
