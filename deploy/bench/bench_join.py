@@ -31,7 +31,7 @@ from pathlib import Path
 
 from common.zenoh_config import free_port
 from deploy.bench.joiner import JOIN_FAULTS, PRIORITY, SCENARIO, TopicResult, nominal_rates, run_joiners
-from deploy.run.topology import CLI
+from deploy.run.topology import CLI, SPAN
 
 
 class Run:
@@ -40,7 +40,7 @@ class Run:
     def __init__(self, kind: str, rt: bool, telemetry: bool, workdir: Path, lowlatency: bool = False) -> None:
         self.kind, self.workdir = kind, workdir
         self.robot = f"join{os.getpid()}x{free_port() % 1000}"
-        self.port = free_port(span=4)
+        self.port = free_port(span=SPAN["mesh"])
         self.secure_dir = workdir / "certs" if kind == "secure" else None
         argv = [*CLI, "run", "--scenario", SCENARIO, "--port", str(self.port), "--robot", self.robot,
                 "--duration", "3600", "--status-every", "1", "--startup-timeout", "150", *([] if rt else ["--no-rt"]),

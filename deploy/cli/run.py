@@ -160,6 +160,45 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         raise typer.Exit(code)
 
     @app.command()
+    def gateway(
+        public: list[str] = typer.Option(..., "--public", help="Endpoint the public session listens on (repeatable), "
+                                         "e.g. tcp/0.0.0.0:7451."),
+        tls_dir: Path | None = typer.Option(None, "--tls-dir", help="Secured profiles: serve the public endpoint "
+                                            "with mutual TLS, the router's certificate and the CA of this "
+                                            "directory (a client presents a certificate of the same CA)."),
+        tls_name: str = typer.Option("router", "--tls-name", help="With --tls-dir: the certificate (NAME.pem, "
+                                     "NAME.key) the endpoint presents: its host's router's."),
+        zenoh: str | None = _ZENOH, port: int | None = _JOIN_PORT, connect: list[str] | None = _CONNECT,
+        robot: str = _ROBOT, lowlatency: bool = _LOWLAT, duration: float | None = _DURATION,
+        rt_priority: int | None = typer.Option(None, "--rt-priority", help="SCHED_FIFO priority (1-99) for every "
+                                               "thread, where permitted (default: none)."),
+        parent_pid: int | None = _PARENT, verbose: bool = _VERBOSE,
+    ) -> None:
+        """Serve the running system to any Zenoh client with Zenoh's default configuration: every topic of
+        remanip/<robot>/**, read-only, on the --public endpoint (`remanip run` starts one; docs/messages.md,
+        "Joining from outside")."""
+        from deploy.run.gateway import serve_gateway
+        from deploy.run.process import setup_logging
+        from deploy.run.runfile import join_bus
+
+        setup_logging(verbose)
+        tls = None
+        if tls_dir is not None:
+            from deploy.run.gateway import tls_settings
+
+            try:
+                tls = tls_settings(tls_dir, tls_name)
+            except RemanipError as e:
+                fail(f"--tls-dir {e}")
+        bus_opts, _ = join_bus(robot, port, zenoh, connect, None, lowlatency)
+        try:
+            code = serve_gateway(bus_opts, list(public), tls, parent_pid=parent_pid, rt_priority=rt_priority,
+                                 duration=duration)
+        except RemanipError as e:
+            fail(str(e))
+        raise typer.Exit(code)
+
+    @app.command()
     def router(
         profile: str = typer.Option(..., "--profile", help="Router profile: a file or a shipped name "
                                     "(two_host/router_rt, two_host/router_linux)."),
@@ -242,7 +281,11 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
             fail("--duration must be > 0 s")
         if secure is not None and secure.exists() and not secure.is_dir():
             fail(f"--secure {secure}: not a directory")
-        span = 3 if two_host else 1 if secure is not None else 4  # the ports a run takes from --port on
+        from deploy.run.topology import SPAN
+
+        profile = ("secure_two_host" if two_host else "secure") if secure is not None else (
+            "two_host" if two_host else "mesh")
+        span = SPAN[profile]  # the ports a run takes from --port on
         if port and not 0 < port <= 65536 - span:
             fail(f"--port {port}: this profile takes {span} port(s) from it, so it must be 1..{65536 - span}")
         arg = str(Path(scenario).resolve()) if is_file_arg(scenario) else scenario  # the children run elsewhere

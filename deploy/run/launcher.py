@@ -89,7 +89,7 @@ class Launcher:
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             runfile.write(self.opts.robot, self.topo.attach_args(), self.topo.ports, self.opts.scenario_arg,
-                          self.topo.kind)
+                          self.topo.kind, public=self.topo.public_endpoint())
             out = self._run()
         finally:
             self._stop_all()
@@ -153,7 +153,7 @@ class Launcher:
             dead = self._dead()
             if dead:
                 return self._died(dead, during="start-up")
-            alive = self.bus.alive_nodes()
+            alive = self._alive()
             for c in self.children:
                 if c.name in alive and c.name not in shown:
                     shown.add(c.name)
@@ -166,6 +166,9 @@ class Launcher:
             time.sleep(0.05)
         self.echo(f"all alive after {time.monotonic() - t0:.1f} s; attach a viewer: "
                   f"{topo.attach_hint(o.scenario_arg, o.rerun_port)}")
+        if topo.public_endpoint():
+            self.echo(f"any Zenoh client, default configuration: connect to {topo.public_endpoint()} "
+                      f"(remanip/{o.robot}/**, read-only)")
         if o.viewer == "serve":
             self.echo(f"viewer: rerun --connect rerun+http://127.0.0.1:{o.rerun_port}/proxy")
         return self._supervise()
@@ -197,7 +200,7 @@ class Launcher:
                 out = (Outcome(EXIT_OK, f"ran the duration, {duration:g} s (repeat scenario)") if self.sc.repeat
                        else Outcome(EXIT_NOT_COMPLETED, f"path not completed within {duration:g} s"))
                 break
-            alive = bus.alive_nodes()
+            alive = self._alive()
             for c in self.children:
                 if c.spec.role != "router" and (c.name in alive) == (c.name in down):
                     (down.discard if c.name in alive else down.add)(c.name)
@@ -242,6 +245,14 @@ class Launcher:
         self.echo(("\n" if self.tty else "") + text)
 
     # ---------------------------------------------------------------- failures
+    def _alive(self) -> set[str]:
+        """The children up now: a node or bridge by its liveliness token, the gateway by its public port accepting
+        (its token may be refused by a secured router's access control)."""
+        alive = set(self.bus.alive_nodes())
+        alive |= {c.name for c in self.children if c.spec.role == "gateway" and c.running()
+                  and accepts(c.spec.ready_port)}
+        return alive
+
     def _dead(self) -> list[Child]:
         return [c for c in self.children if c.poll() is not None]
 

@@ -2,7 +2,8 @@
 
 While a run is up, its launcher keeps ``<RUN_DIR>/<robot>.json``: the robot name, the launcher's pid, the
 topology's ports and the bus arguments of a process that joins from outside (:meth:`Topology.attach_args`),
-the scenario and the start time. It is removed when the run ends; a file whose pid is gone (a launcher
+the scenario, the start time, and the public endpoint a client with Zenoh's default configuration connects to
+(``public``: :mod:`deploy.run.gateway`). It is removed when the run ends; a file whose pid is gone (a launcher
 killed with SIGKILL) is stale and ignored. ``RUN_DIR`` is ``$XDG_RUNTIME_DIR/remanip/runs`` when that
 variable names a directory, else ``<tmp>/remanip-<uid>/runs``; ``REMANIP_RUN_DIR`` overrides both.
 
@@ -48,12 +49,14 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def write(robot: str, attach_args: list[str], ports: dict[str, int], scenario: str, kind: str) -> Path:
-    """Write the run file of this process's run of ``robot`` (atomically); returns its path."""
+def write(robot: str, attach_args: list[str], ports: dict[str, int], scenario: str, kind: str,
+          public: str | None = None) -> Path:
+    """Write the run file of this process's run of ``robot`` (atomically); returns its path. ``public``: the
+    gateway's endpoint, for clients with Zenoh's default configuration (deploy.run.gateway)."""
     p = path_of(robot)
     p.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     record = {"robot": robot, "pid": os.getpid(), "attach_args": attach_args, "ports": ports, "kind": kind,
-              "scenario": scenario, "started": time.time()}
+              "scenario": scenario, "started": time.time(), "public": public}
     tmp = p.with_suffix(f".{os.getpid()}.tmp")
     tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(p)

@@ -45,18 +45,21 @@ RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (co
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
-STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "gateway": 2}
 ROUTER_STAGE = 3
 #: SCHED_FIFO priorities with --rt: the 1 kHz loops first; the 2 Hz base below them, still above every ordinary
 #: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
 #: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
 #: seconds later, and recorded a 0.1 m "error" the arm never had)
-RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20}
+RT_PRIORITY = {"plant": 50, "arm": 50, "base": 40, "telemetry": 20, "gateway": 20}
 #: SCHED_FIFO priority of the routers with --rt: they carry the 1 kHz loop in the two-host and secured profiles;
 #: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
 #: answered a fraction of the joint states (docs/reliability.md, "A late joiner got nothing"); below the loops
 ROUTER_PRIORITY = 45
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
+PUBLIC = "public"  #: the gateway's endpoint in ``Topology.ports`` and the run file (deploy.run.gateway)
+#: the ports a profile takes from its first port on; the last one is the public endpoint
+SPAN = {"mesh": 5, "two_host": 4, "secure": 2, "secure_two_host": 4}
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,13 @@ class Topology:
         """The command that attaches a (second) telemetry bridge to this run, serving a viewer."""
         return (f"remanip telemetry --scenario {scenario_arg} --serve --rerun-port {rerun_port + 1} "
                 + " ".join(self.attach_args()))
+
+    def public_endpoint(self) -> str | None:
+        """The gateway's endpoint, where a client with Zenoh's default configuration connects (None: no gateway)."""
+        for spec in self.specs:
+            if spec.role == "gateway":
+                return spec.argv[spec.argv.index("--public") + 1]
+        return None
 
     def attach_args(self) -> list[str]:
         """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
@@ -162,16 +172,29 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
     return specs
 
 
+def _gateway(opts: RunOptions, bus: BusOptions, public_port: int, tls_dir: Path | None = None,
+             tls_name: str = "router") -> Spec:
+    """The gateway child (:mod:`deploy.run.gateway`): joins with ``bus``, serves ``public_port`` on Zenoh's default
+    transport (TLS with ``tls_dir``'s certificate ``tls_name`` in the secured profiles)."""
+    scheme = "tls" if tls_dir is not None else "tcp"
+    argv = CLI + ["gateway", "--public", f"{scheme}/127.0.0.1:{public_port}", *bus.argv()]
+    if tls_dir is not None:
+        argv += ["--tls-dir", str(tls_dir), "--tls-name", tls_name]
+    if opts.rt:
+        argv += ["--rt-priority", str(RT_PRIORITY["gateway"])]
+    return Spec("gateway", argv, "gateway", STAGE["gateway"], ready_port=public_port)
+
+
 def _mesh(opts: RunOptions) -> Topology:
-    port = opts.port if opts.port else free_port(span=4)
+    port = opts.port if opts.port else free_port(span=SPAN["mesh"])
     bus = BusOptions(robot=opts.robot, port=port, lowlatency=opts.lowlatency)
-    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")})
+    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")}) + [_gateway(opts, bus, port + 4)]
     return Topology(specs, bus, "loopback mesh", {"plant": port, "arm": port + 1, "base": port + 2,
-                                                   "telemetry": port + 3})
+                                                   "telemetry": port + 3, PUBLIC: port + 4})
 
 
 def _two_host(opts: RunOptions) -> Topology:
-    port = opts.port if opts.port else free_port(span=3)
+    port = opts.port if opts.port else free_port(span=SPAN["two_host"])
     rt_local, link, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 1), tcp("127.0.0.1", port + 2)
 
     def client(ep: str) -> BusOptions:
@@ -186,8 +209,9 @@ def _two_host(opts: RunOptions) -> Topology:
         Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
                                     "--connect", link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
     ]
-    return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
-                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2})
+    return Topology(routers + _children(opts, bus_of) + [_gateway(opts, client(linux_local), port + 3)],
+                    client(linux_local), "two hosts on loopback",
+                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2, PUBLIC: port + 3})
 
 
 def _secure(opts: RunOptions) -> Topology:
@@ -196,7 +220,7 @@ def _secure(opts: RunOptions) -> Topology:
     from deploy.run import secure
 
     assert opts.secure is not None
-    port = opts.port if opts.port else free_port()
+    port = opts.port if opts.port else free_port(span=SPAN["secure"])
     files = secure.ensure(Path(opts.secure).resolve(), port)
 
     def client(name: str) -> BusOptions:
@@ -206,9 +230,10 @@ def _secure(opts: RunOptions) -> Topology:
                                    *(["--lowlatency"] if opts.lowlatency else []),
                                    *(["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else [])],
                   "router", ROUTER_STAGE, ready_port=port)
-    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
-                    client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
-                    attach_bus=client("telemetry"))
+    gateway = _gateway(opts, client(secure.LAUNCHER), port + 1, Path(opts.secure).resolve(), secure.ROUTER)
+    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")}), gateway],
+                    client(secure.LAUNCHER), "secured: mutual TLS and access control",
+                    {"router (TLS)": port, PUBLIC: port + 1}, attach_bus=client("telemetry"))
 
 
 def _secure_two_host(opts: RunOptions) -> Topology:
@@ -219,7 +244,7 @@ def _secure_two_host(opts: RunOptions) -> Topology:
     from deploy.run import secure_two_host as s2
 
     assert opts.secure is not None
-    port = opts.port if opts.port else free_port(span=3)
+    port = opts.port if opts.port else free_port(span=SPAN["secure_two_host"])
     files = s2.ensure(Path(opts.secure).resolve(), port)
 
     def client(name: str) -> BusOptions:
@@ -229,7 +254,8 @@ def _secure_two_host(opts: RunOptions) -> Topology:
     low += ["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else []
     routers = [Spec(s2.ROUTERS[h], CLI + ["router", "--profile", str(files[s2.ROUTERS[h]]), *low], "router",
                     ROUTER_STAGE, ready_port=ready) for h, ready in (("rt", port), ("linux", port + 2))]
-    return Topology(routers + _children(opts, {n: client(n) for n in (*NODES, "telemetry")}),
+    gateway = _gateway(opts, client(secure.LAUNCHER), port + 3, Path(opts.secure).resolve(), s2.ROUTERS["linux"])
+    return Topology(routers + _children(opts, {n: client(n) for n in (*NODES, "telemetry")}) + [gateway],
                     client(secure.LAUNCHER), "two hosts on loopback, secured: mutual TLS and access control",
-                    {"rt router (TLS)": port, "inter-host link (TLS)": port + 1, "linux router (TLS)": port + 2},
-                    attach_bus=client("telemetry"))
+                    {"rt router (TLS)": port, "inter-host link (TLS)": port + 1, "linux router (TLS)": port + 2,
+                     PUBLIC: port + 3}, attach_bus=client("telemetry"))

@@ -244,7 +244,7 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
                        lowlatency=opts.lowlatency, two_host=opts.two_host, status_every=max(10.0, opts.duration / 6))
     try:
         launcher = Launcher(sc, ropts, echo)
-        nodes = [c.name for c in launcher.children if c.spec.role != "router"]
+        nodes = [c.name for c in launcher.children if c.spec.role in ("node", "telemetry")]  # what publishes health
         routers = [c for c in launcher.children if c.spec.role == "router"]
         held: dict = {}
 
