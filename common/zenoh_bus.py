@@ -31,11 +31,17 @@ subscriber is undeclared, so a process that returned from ``main`` with a bus st
 would hang forever at exit (measured with zenoh 1.10). The hook is
 ``threading._register_atexit`` (what ``concurrent.futures`` uses); plain ``atexit``
 runs too late.
+A mesh member (a bus that listens) watches the sessions that link to it: every remanip bus holds the token
+``remanip/<robot>/zid/<its zid>``, and a session without one after :data:`OUTSIDE_GRACE_S` is an outside client on
+the node's own port, counted (``zenoh:outside_links`` in health) and warned about, since with Zenoh's default
+transport its link stalls (docs/messages.md, "Joining from outside"). Zenoh 1.10 cannot tell from this side which
+transport such a link negotiated (``Transport.is_qos`` is false for a low-latency link too).
 Endpoints and profiles: :mod:`common.zenoh_config`.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -65,6 +71,9 @@ def key_expr(robot: str, topic: str) -> str:
 def alive_key(robot: str, node: str) -> str:
     """The liveliness token key of ``node``: ``remanip/<robot>/alive/<node>``."""
     return f"remanip/{robot}/alive/{node}"
+
+
+OUTSIDE_GRACE_S = 3.0  #: [s] a session linked to a listening node without a remanip zid token by then is outside
 
 
 class Tokens:
@@ -157,6 +166,13 @@ class ZenohBus(Bus):
         self._closed = False
         self._alive = Tokens(self.session, robot, "alive", on_gone=self._forget)
         self._token = self.session.liveliness().declare_token(alive_key(robot, node))
+        self._zids = Tokens(self.session, robot, "zid")  #: the sessions of remanip processes, by zid
+        self._zid_token = self.session.liveliness().declare_token(f"remanip/{robot}/zid/{self.session.info.zid()}")
+        self.outside_links = 0  #: sessions that linked to this node directly and are no remanip process
+        self._outside_seen: set[str] = set()
+        self._transports = None
+        if json.loads(config.get_json("listen/endpoints") or "[]"):  # a mesh member: others may link to it
+            self._transports = self.session.info.declare_transport_events_listener(self._on_transport)
         _close_at_exit(self)
 
     # ---- Bus hooks
@@ -197,6 +213,30 @@ class ZenohBus(Bus):
             if self._closed:
                 raise BusError(f"{self.node}: publish on {topic} after close") from None
             self.drop(topic, "send", str(e))
+
+    # ---- outside sessions on a node's own port
+    def _on_transport(self, event) -> None:
+        if event.kind == zenoh.SampleKind.PUT:
+            timer = threading.Timer(OUTSIDE_GRACE_S, self._judge_link, (str(event.transport.zid),))
+            timer.daemon = True
+            timer.start()
+
+    def _judge_link(self, zid: str) -> None:
+        """A session linked to this node: if it holds no remanip zid token, count it and say what it risks."""
+        if self._closed or zid in self._zids.names() or zid in self._outside_seen:
+            return
+        self._outside_seen.add(zid)
+        self.outside_links += 1
+        log.warning("%s: an outside Zenoh session (zid %s) linked to this node's own port. With Zenoh's default "
+                    "transport its link stalls for good at its first congestion (zenoh 1.10: docs/reliability.md, "
+                    "\"A default client's link stalled\"); connect it to the run's public endpoint instead "
+                    "(docs/messages.md, \"Joining from outside\") [%d so far]", self.node, zid, self.outside_links)
+
+    def link_counts(self) -> dict[str, int]:
+        out = super().link_counts()
+        if self._transports is not None:
+            out["zenoh:outside_links"] = self.outside_links
+        return out
 
     # ---- liveliness
     def _forget(self, name: str) -> None:
@@ -246,12 +286,14 @@ class ZenohBus(Bus):
         self._closed = True
         with self._lock:  # wait out a delivery in flight (its callback may be publishing: "Already borrowed")
             pass
-        for entity in [*self._subs, *self._pubs.values(), self._token]:
+        for entity in [*self._subs, *self._pubs.values(), self._token, self._zid_token,
+                       *([self._transports] if self._transports is not None else [])]:
             try:
                 entity.undeclare()
             except zenoh.ZError:  # already gone with the session
                 pass
         self._alive.close()
+        self._zids.close()
         self._subs.clear()
         self._pubs.clear()
         try:
