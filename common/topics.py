@@ -1,6 +1,7 @@
-"""The topic table (DESIGN.md, "Bus"): for each topic its publisher, its receivers, its nominal rate and whether it
-crosses the inter-host link of the two-host profile. One table; the soak, the fault checks, the node factory,
-the secured profile's access control and the two-host profile derive from it (and
+"""The topic table (docs/design.md, "Bus: key expressions and messages"): for each topic its publisher, its
+receivers, its nominal rate and whether it crosses the inter-host link of the two-host profile. One table; the
+soak, the fault checks, the node factory, the secured profile's access control and the two-host profile derive
+from it (and
 ``tests/common/test_topics.py`` checks it against what the nodes really publish and subscribe to).
 
 Keys are after ``remanip/<robot>/``; message types are :data:`common.messages.TOPICS`'s.
@@ -65,7 +66,7 @@ TABLE: tuple[Topic, ...] = (
     Topic("plant/scan", "plant", ("base",), "scan_hz"),
     Topic("arm/gripper_ref", "arm", ("base",), "cart_hz"),
     Topic("base/cmd_vel", "base", ("plant",), "base_hz"),
-    Topic("base/pose_est", "base", ("arm",), "odom_hz", switch="localisation.landmarks"),  # issue 14
+    Topic("base/pose_est", "base", ("arm",), "odom_hz", switch="localisation.landmarks"),
     Topic("plant/truth", "plant", (), "truth_hz"),
 )
 TOPICS: dict[str, Topic] = {t.key: t for t in TABLE}
