@@ -35,6 +35,8 @@ def main() -> None:
                        ("connect_private_key", a.tls_key)):
         if value:
             cfg.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
+    if a.tls_cert:  # mutual TLS: without this on the connecting side no client certificate is sent
+        cfg.insert_json5("transport/link/tls/enable_mtls", "true")
     prefix = f"remanip/{a.robot}/"
     lock = threading.Lock()
     first: dict[str, float] = {}
