@@ -27,7 +27,8 @@ then the corrected pose (``common.pose_correction``; raw odometry while the corr
 ``pose_est_raw``; a correction jumping more than the gate is refused, ``pose_est_refused``). The filter's own
 counts appear as ``loc_<name>`` (``loc_coast``: scans without a landmark; ``loc_estimates_coast``:
 estimates with none fused since the previous one, a silent laser included; ``loc_inbox_dropped``: inputs
-pushed out of the full inbox unfused, a stalled node).
+pushed out of the full inbox unfused, a stalled node; ``loc_map_mismatch``: raises of the alarm that the laser
+disagrees with the map, ``loc_map_mismatch_active``: 1 while it stands, base_host.localisation "Consistency").
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
@@ -36,13 +37,17 @@ The obstacle field is evaluated at the base centre (the
 laser's origin and the centre of the footprint the plant checks for contact), from the scan alone:
 v_bo = field(-r_ob), so odometry drift never moves an obstacle relative to the base.
 
-Safety (docs/design.md, "Safety behaviour"); each case publishes v_b = 0 and counts a reason:
-``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own position is
-unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this node
-kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
+Safety (docs/design.md, "Safety behaviour"; every check with its time base: docs/safety.md); each case publishes
+v_b = 0 and counts a reason: ``no_odom`` (none yet), ``odom_stale`` (older than Safety.odom_stale_s: the base's own
+position is unknown), ``odom_frozen`` (fresh odometry whose pose has not changed for Safety.odom_frozen_s while this
+node kept commanding motion: ``common.plausibility``), ``ref_stale`` (gripper reference missing or older than
 Safety.ref_stale_s), ``scan_stale`` (scan missing or older than Safety.scan_stale_s), ``scan_<fault>``
 (a malformed scan is a sensor fault, not free space) and ``nonfinite`` (never NaN to the actuator). A
-well-formed scan without returns is free space.
+well-formed scan without returns is free space. The odometry's and the scan's age is judged in plant time: the
+lateness of their content (``t``) against this node's estimate of plant time (``common.clock.PlantTime``) is added
+to their reception age, so a stale sample stamped fresh (the plant's catch-up burst after its own stall) gets no
+credit. Each command carries the plant time of the odometry it was computed from (``CmdVel.t_odom``), by which the
+plant refuses a command to move on stale odometry.
 
 Path finished (``gripper_ref.done``): the behaviours keep running. The reference then stands still
 at p(1), so the arm coordination brings the base into the dead zone, where its command is exactly
@@ -68,8 +73,8 @@ from base_host.heading import heading_rate, reference_joint1
 from base_host.landmarks import landmark_map
 from base_host.localisation import Localiser
 from base_host.perception import perceive
-from common.bus import Bus
-from common.clock import Clock
+from common.bus import Bus, Slot
+from common.clock import Clock, PlantTime
 from common.estimator import predict_pose
 from common.frames import base_position
 from common.messages import CmdVel, GripperRef, Health, Odom, Scan
@@ -121,12 +126,14 @@ class BaseNode(Node):
         # judged at the 2 Hz steps: half a period of slack, or a step a hair early by jitter costs a whole period
         self._frozen = FrozenPose(self.safety.odom_frozen_s - 0.5 / p.rates.base_hz, self.safety.odom_frozen_retry_s)
         self._v_cmd = 0.0  #: [m/s] speed of the last command sent: the evidence that the base should move
+        self.plant_time = PlantTime()  #: this node's estimate of plant time, from the odometry's and scans' t
+        self._t_odom = -1.0  #: [s] plant time of the odometry the last command was computed from (-1: none)
         self.side = 0  #: boundary-following side handed from one arbitration to the next (0: none)
         self.last: BaseStep | None = None
         self.every(p.rates.base_hz, self.step, name="step")
         L = p.localisation
         self.loc: Localiser | None = None  #: the laser localisation (``[localisation] landmarks``)
-        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad)
+        self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
         self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
         if L.landmarks:
@@ -174,7 +181,7 @@ class BaseNode(Node):
             self.count(st.reason)
         self.last = st
         self._v_cmd = math.hypot(float(st.v_b[0]), float(st.v_b[1]))
-        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=st.omega))
+        self._cmd.put(CmdVel(vx=float(st.v_b[0]), vy=float(st.v_b[1]), omega=st.omega, t_odom=self._t_odom))
 
     def compute(self, now: float) -> BaseStep:
         """The command at time ``now`` [s] from the latest inputs (updates the boundary side)."""
@@ -182,13 +189,14 @@ class BaseNode(Node):
         sf = self.safety
         if not isinstance(odom, Odom):
             return BaseStep(now, ZERO2, "no_odom")
-        if self._odom.age(now) > sf.odom_stale_s:
+        self._t_odom = odom.t
+        if self._age(self._odom, now) > sf.odom_stale_s:
             return BaseStep(now, ZERO2, "odom_stale")
         if self._frozen.update(now, (odom.x, odom.y, odom.theta), self._v_cmd >= V_MOVING):
             return BaseStep(now, ZERO2, "odom_frozen")
         if not isinstance(ref, GripperRef) or self._ref.age(now) > sf.ref_stale_s:
             return BaseStep(now, ZERO2, "ref_stale")
-        if not isinstance(scan, Scan) or self._scan.age(now) > sf.scan_stale_s:
+        if not isinstance(scan, Scan) or self._age(self._scan, now) > sf.scan_stale_s:
             return BaseStep(now, ZERO2, "scan_stale")
         seen = perceive(scan, (odom.x, odom.y, odom.theta), self.B)
         if seen.fault:
@@ -215,6 +223,13 @@ class BaseNode(Node):
         self.side = arb.side
         return BaseStep(now, arb.v_b, "", arb.rule, r_dgb, v_ba, v_bo, seen.d, omega, q1_ref)
 
+    def _age(self, slot: Slot, now: float) -> float:
+        """[s] age of the latest odometry or scan at ``now``: since its reception, plus its content's lateness in plant
+        time (observed here, so the estimate of plant time learns from every sample this node looks at)."""
+        msg = slot.value
+        assert isinstance(msg, (Odom, Scan))
+        return slot.age(now) + self.plant_time.late(slot.t_rx, msg.t)
+
     def _pose(self, odom: Odom, now: float) -> tuple[float, float, float]:
         """The base pose (x, y, theta) [m, m, rad] for the arm coordination and the heading law: the last odometry,
         or with ``ArmParams.odometry_compensation`` the pose the arm's predictor gives at ``now``
@@ -234,6 +249,7 @@ class BaseNode(Node):
         if self.loc is not None:
             h.counters.update({f"loc_{k}": v for k, v in self.loc.counts.items()})
             h.counters["loc_inbox_dropped"] = self.inbox_dropped
+            h.counters["loc_map_mismatch_active"] = int(self.loc.mismatch)  # the alarm now (0 / 1): summary, viewer
         return h
 
     def stop(self) -> None:
