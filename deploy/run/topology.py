@@ -41,7 +41,8 @@ from deploy.run.options import RT_PRIORITY, RunOptions
 from deploy.run.process import BusOptions
 
 RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (common.topics.HOST)
-HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux", "gateway": "linux"}  #: every process of the two-host profile: its host
+#: every process of the two-host profile: its host
+HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux", "gateway": "linux"}
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers

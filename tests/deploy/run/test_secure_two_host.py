@@ -174,9 +174,12 @@ def test_run_refuses_a_port_whose_layout_does_not_fit(tmp_path):
 
     from deploy.cli import app
 
+    from deploy.run.topology import SPAN
+
     res = CliRunner().invoke(app, ["run", "--scenario", "line", "--two-host", "--secure", str(tmp_path / "c"),
                                    "--port", "65534"])
-    assert res.exit_code == 2 and "--port 65534" in res.output and "1..65533" in res.output, res.output
+    limit = f"1..{65536 - SPAN['secure_two_host']}"  # its three ports and the gateway's public endpoint
+    assert res.exit_code == 2 and "--port 65534" in res.output and limit in res.output, res.output
     assert not (tmp_path / "c").exists()  # refused before anything was made
 
 
