@@ -306,6 +306,14 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
 
     ``stalls``: node name -> the :class:`Stall` periods of that node (an in-process run never stalls otherwise).
     """
+    start_virtual(clock, nodes, stalls)
+    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
+
+
+def start_virtual(clock: VirtualClock, nodes: list[Node], stalls: dict[str, list[Stall]] | None = None) -> None:
+    """Start ``nodes`` in the order given and schedule their tasks' first ticks at now + phase (what
+    :func:`run_virtual` does before it runs the clock; a replay then runs the clock itself); ``stalls`` as in
+    :func:`run_virtual`."""
     for node in nodes:
         node.start()
     t0 = clock.now()
@@ -318,7 +326,6 @@ def run_virtual(clock: VirtualClock, nodes: list[Node], t_end: float,
                 _schedule_stalling(clock, node, task, t0 + task.phase, periods)
             else:
                 _schedule_virtual(clock, node, task, t0 + task.phase)
-    return clock.run_until(t_end, stop=stop, every=poll_every, on_progress=on_progress)
 
 
 def _stalled(periods: list[Stall], t: float) -> Stall | None:

@@ -45,7 +45,12 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         warmup: float = typer.Option(5.0, "--warmup", help="Seconds after start left out of the statistics."),
         sample_every: float = typer.Option(1.0, "--sample-every", help="Seconds between CPU / RSS samples."),
         record: Path | None = typer.Option(None, "--record", help="Also run the telemetry bridge, recording here."),
+        bus: bool = typer.Option(False, "--bus/--no-bus", help="With --record: also the bus recorder, every message "
+                                 "in RECORD/bus.mcap (deploy.bag; to measure its cost, A/B against a run without). "
+                                 "[default: --no-bus]", show_default=False),
         port: int = typer.Option(0, "--port", help="First Zenoh port (0: a random free run of ports)."),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress line on stderr during the set-up "
+                                   "(there is none when stderr is not a terminal either)."),
     ) -> None:
         """Soak the distributed system (plant, arm, base over Zenoh) on a repeating path and report per task
         lateness, loop latency, loss per topic, CPU and RSS per process, each against its floor measured in the
@@ -73,6 +78,8 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         if not getattr(sc, "repeat", False):
             typer.echo(f"soak: note: scenario {scenario} does not repeat: the run ends when its path is done",
                        err=True)
+        if bus and record is None:
+            fail("--bus records to RECORD/bus.mcap: it needs --record RECORD")
         if record is not None:
             from deploy.telemetry.recording import RecordingError, make_run_dir
 
@@ -91,9 +98,21 @@ def register(app: typer.Typer, fail: Callable[..., None], load_scenario: Callabl
         opts = SoakOptions(scenario=scenario, duration=duration, rt=rt, lowlatency=lowlatency, two_host=two_host,
                            pid_trigger=pid_trigger,
                            tune=tune_map, floors=not no_floors, floor_s=floor_seconds, warmup_s=warmup,
-                           sample_s=sample_every, port=port or None, record=record)
+                           sample_s=sample_every, port=port or None, record=record, bus=bus)
+        from deploy.cli.progress import Steps
+
         try:
-            rep = run_soak(opts)
+            with Steps(quiet) as progress:
+                progress.step("soak: setting up")
+
+                def echo(line: str) -> None:
+                    if line.startswith("remanip run:"):  # the system starts: its own status lines from here on
+                        progress.close()
+                    print(line, flush=True)
+                    if line.startswith("soak:"):
+                        progress.step(line)
+
+                rep = run_soak(opts, echo=echo)
         except RemanipError as e:
             fail(str(e))
         except KeyboardInterrupt:  # during a floor: the system's run itself stops cleanly on Ctrl-C

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +116,7 @@ def paths_figure(data: Data, sc: Scenario, join_every_s: float = 1.0):
             ax.plot([b[k, 0], g[k, 0]], [b[k, 1], g[k, 1]], color="0.3", lw=0.5,
                     label=f"simultaneous positions (every {join_every_s:g} s)" if k == 0 else None)
     ax.set_aspect("equal", adjustable="datalim")
-    _style(ax, "x [m]", "y [m]", title(sc, data, "base and gripper paths"))
+    _style(ax, "world x [m]", "world y [m]", title(sc, data, "base and gripper paths"))
     return fig
 
 
@@ -134,7 +135,7 @@ def distance_figure(data: Data, sc: Scenario):
         ax.axhline(v, color="tab:red" if ls == "-" else "0.4", lw=0.9, ls=ls)
         ax.annotate(f"{name}", (1.0, v), xycoords=("axes fraction", "data"), xytext=(3, -3),
                     textcoords="offset points", fontsize=7)
-    _style(ax, "reference x [m]", "distance [m]", title(sc, data, "reference-base distance"))
+    _style(ax, "reference x [m]", "reference-base distance [m]", title(sc, data, "reference-base distance"))
     return fig
 
 
@@ -168,7 +169,7 @@ def error_figure(data: Data, sc: Scenario):
                   label=f"largest line: {fl:.2f} Hz, {1e3 * al:.3f} mm ({prominence:.0f}x its surroundings)")
     ax_f.set_xlim(0.0, f_hi)
     ax_f.set_xlabel("frequency [Hz]")
-    ax_f.set_ylabel("amplitude [mm]")
+    ax_f.set_ylabel("error amplitude [mm]")
     ax_f.set_title(f"spectrum of the true gripper error (linear trend removed, Hann window; f >= {F_MIN:g} Hz)")
     ax_f.legend(loc="best", fontsize=7)
     ax_f.grid(alpha=0.3)
@@ -195,15 +196,22 @@ def plot_error(data: Data, sc: Scenario, out: Path) -> Path:
     return _save(error_figure(data, sc), out)
 
 
-def make_report(run_dir: str | Path, out_dir: str | Path | None = None) -> list[Path]:
-    """Write paths.png, distance.png and error.png for the run in ``run_dir``; returns their paths."""
+def make_report(run_dir: str | Path, out_dir: str | Path | None = None,
+                on_step: Callable[[str], None] | None = None) -> list[Path]:
+    """Write paths.png, distance.png and error.png for the run in ``run_dir``; returns their paths. ``on_step``
+    is told each step as it starts (a progress line)."""
+    step = on_step or (lambda _text: None)
     run_dir = Path(run_dir)
     out = Path(out_dir) if out_dir is not None else run_dir
     out.mkdir(parents=True, exist_ok=True)
     sc = load_run_metadata(run_dir)
+    step(f"reading {RRD_NAME}")
     data = read_all(run_dir / RRD_NAME)
     missing = [e for e in NEEDED if e not in data or len(data[e][0]) < 2]
     if missing:
         raise RecordingError(f"{run_dir / RRD_NAME}: too little data for the figures, missing {', '.join(missing)}")
-    return [plot_paths(data, sc, out / "paths.png"), plot_distance(data, sc, out / "distance.png"),
-            plot_error(data, sc, out / "error.png")]
+    files = []
+    for name, plot in (("paths.png", plot_paths), ("distance.png", plot_distance), ("error.png", plot_error)):
+        step(f"drawing {name}")
+        files.append(plot(data, sc, out / name))
+    return files
