@@ -173,7 +173,6 @@ def test_run_refuses_a_port_whose_layout_does_not_fit(tmp_path):
     from typer.testing import CliRunner
 
     from deploy.cli import app
-
     from deploy.run.topology import SPAN
 
     res = CliRunner().invoke(app, ["run", "--scenario", "line", "--two-host", "--secure", str(tmp_path / "c"),
