@@ -84,6 +84,7 @@ class Launcher:
         self.stop_event = threading.Event()
         self.stop_signal: str | None = None
         self.bus = None
+        self._listening: set[str] = set()  #: gateways seen accepting on their public port (:meth:`_alive`)
 
     # ---------------------------------------------------------------- life cycle
     def run(self) -> Outcome:
@@ -250,8 +251,14 @@ class Launcher:
         """The children up now: a node or bridge by its liveliness token, the gateway by its public port accepting
         (its token may be refused by a secured router's access control)."""
         alive = set(self.bus.alive_nodes())
-        alive |= {c.name for c in self.children if c.spec.role == "gateway" and c.running()
-                  and accepts(c.spec.ready_port)}
+        for c in self.children:
+            if c.spec.role != "gateway" or not c.running():
+                self._listening.discard(c.name)
+            elif c.name in self._listening or accepts(c.spec.ready_port):
+                # probed until it first accepts, then by its process alone: a bare TCP connection every 50 ms
+                # kept a TLS endpoint's accept path busy (a client's first link took 8.6 s)
+                self._listening.add(c.name)
+                alive.add(c.name)
         return alive
 
     def _dead(self) -> list[Child]:

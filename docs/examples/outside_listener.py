@@ -4,7 +4,8 @@ endpoint, every topic of ``remanip/<robot>/**`` counted for a window. Nothing of
     python docs/examples/outside_listener.py tcp/127.0.0.1:7451 [--robot xr4000] [--seconds 5] [--settle 2]
         [--tls-ca ca.pem --tls-cert me.pem --tls-key me.key]
 
-Prints one JSON object: for each topic (after ``remanip/<robot>/``) the messages received in the window, the
+Prints one JSON object: the seconds from opening the session to its first link (``linked_s``, None: not within
+the settle time), and for each topic (after ``remanip/<robot>/``) the messages received in the window, the
 messages its sender numbered in that window (``seq`` of the header: last - first + 1, per sender and
 incarnation), the share received, and the seconds from subscribing to its first message.
 """
@@ -55,10 +56,17 @@ def main() -> None:
             s[1] = max(s[1], msg["seq"])
             s[2] += 1
 
+    t_open = time.monotonic()
     with zenoh.open(cfg) as session:
         t_sub = time.monotonic()
         session.declare_subscriber(prefix + "**", on)
-        time.sleep(a.settle)
+        linked = None  # [s] from opening the session to its first link (to the endpoint's router)
+        while linked is None and time.monotonic() - t_sub < a.settle:
+            if list(session.info.routers_zid()) or list(session.info.peers_zid()):
+                linked = time.monotonic() - t_open
+            else:
+                time.sleep(0.01)
+        time.sleep(max(0.0, t_sub + a.settle - time.monotonic()))
         with lock:
             window[0] = time.monotonic()
             window[1] = window[0] + a.seconds
@@ -71,7 +79,7 @@ def main() -> None:
                 got = sum(n for *_, n in streams)
                 out[topic] = {"received": got, "numbered": numbered, "share": got / numbered if numbered else 0.0,
                               "first_s": round(first[topic] - t_sub, 3)}
-    print(json.dumps({"window_s": a.seconds, "topics": out}))
+    print(json.dumps({"window_s": a.seconds, "linked_s": None if linked is None else round(linked, 3), "topics": out}))
 
 
 if __name__ == "__main__":
