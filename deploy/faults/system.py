@@ -141,7 +141,8 @@ class System:
                                       rt_priority=RELAY_PRIORITY if self.rt else 0)
         self.ports = self.topo.ports
         for spec in self.topo.specs:
-            self._add(spec)
+            if spec.role != "gateway":  # the matrix injects into the control system; outside clients are not its part
+                self._add(spec)
 
     # ---------------------------------------------------------------- life cycle
     def start(self, timeout: float = 90.0) -> System:

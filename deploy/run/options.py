@@ -14,7 +14,7 @@ LOOP_PRIORITY = 50
 #: process, so a busy machine cannot starve obstacle avoidance (measured: a starved base let the base into R_L);
 #: the telemetry bridge lowest (measured: starved, it paired ground truth with gripper references received
 #: seconds later, and recorded a 0.1 m "error" the arm never had)
-RT_PRIORITY = {"plant": LOOP_PRIORITY, "arm": LOOP_PRIORITY, "base": 40, "telemetry": 20}
+RT_PRIORITY = {"plant": LOOP_PRIORITY, "arm": LOOP_PRIORITY, "base": 40, "telemetry": 20, "gateway": 20}
 
 
 @dataclass

@@ -41,11 +41,12 @@ from deploy.run.options import RT_PRIORITY, RunOptions
 from deploy.run.process import BusOptions
 
 RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (common.topics.HOST)
-HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux"}  #: every process of the two-host profile: its host
+#: every process of the two-host profile: its host
+HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux", "gateway": "linux"}
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 #: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
-STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2}
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "gateway": 2}
 ROUTER_STAGE = 3
 #: SCHED_FIFO priority of the routers with --rt: they carry the 1 kHz loop in the two-host and secured profiles;
 #: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
@@ -55,6 +56,9 @@ ROUTER_PRIORITY = 45
 #: joiner connected to the nodes, holds one the nodes see (they wait for it) but the launcher, another joiner, does not
 UNWATCHED = ("router", "recorder")
 TAIL_LINES = 12  #: lines of a dead child's log the launcher shows
+PUBLIC = "public"  #: the gateway's endpoint in ``Topology.ports`` and the run file (deploy.run.gateway)
+#: the ports a profile takes from its first port on; the last one is the public endpoint
+SPAN = {"mesh": 5, "two_host": 4, "secure": 2, "secure_two_host": 4}
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,13 @@ class Topology:
         """The command that attaches a (second) telemetry bridge to this run, serving a viewer."""
         return (f"remanip telemetry --scenario {scenario_arg} --serve --rerun-port {rerun_port + 1} "
                 + " ".join(self.attach_args()))
+
+    def public_endpoint(self) -> str | None:
+        """The gateway's endpoint, where a client with Zenoh's default configuration connects (None: no gateway)."""
+        for spec in self.specs:
+            if spec.role == "gateway":
+                return spec.argv[spec.argv.index("--public") + 1]
+        return None
 
     def attach_args(self) -> list[str]:
         """Bus arguments for a process that joins this run from outside (``remanip telemetry ...``)."""
@@ -168,19 +179,33 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
     return specs
 
 
+def _gateway(opts: RunOptions, bus: BusOptions, public_port: int, tls_dir: Path | None = None,
+             tls_name: str = "router") -> Spec:
+    """The gateway child (:mod:`deploy.run.gateway`): joins with ``bus``, serves ``public_port`` on Zenoh's default
+    transport (TLS with ``tls_dir``'s certificate ``tls_name`` in the secured profiles)."""
+    scheme = "tls" if tls_dir is not None else "tcp"
+    argv = CLI + ["gateway", "--public", f"{scheme}/127.0.0.1:{public_port}", *bus.argv()]
+    if tls_dir is not None:
+        argv += ["--tls-dir", str(tls_dir), "--tls-name", tls_name]
+    if opts.rt:
+        argv += ["--rt-priority", str(RT_PRIORITY["gateway"])]
+    return Spec("gateway", argv, "gateway", STAGE["gateway"], ready_port=public_port)
+
+
 def _mesh(opts: RunOptions) -> Topology:
-    port = opts.port if opts.port else free_port(span=4)
+    port = opts.port if opts.port else free_port(span=SPAN["mesh"])
     bus = BusOptions(robot=opts.robot, port=port, lowlatency=opts.lowlatency)
-    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")})
+    specs = _children(opts, {n: bus for n in (*NODES, "telemetry")}) + [_gateway(opts, bus, port + 4)]
     return Topology(specs, bus, "loopback mesh", {"plant": port, "arm": port + 1, "base": port + 2,
-                                                   "telemetry": port + 3}, host_bus={"local": bus})
+                                                   "telemetry": port + 3, PUBLIC: port + 4}, host_bus={"local": bus})
 
 
 def two_host(opts: RunOptions, link: str | None = None, via: str | None = None) -> Topology:
     """The two-host profile: router_rt listens on ``<port>`` for its host and on ``link`` for the inter-host link
     (default ``tcp/127.0.0.1:<port + 1>``), router_linux on ``<port> + 2`` for its host, connecting to ``via``
-    (default: ``link``; the fault tool's relay in between, deploy/faults/system.py)."""
-    port = opts.port if opts.port else free_port(span=3)
+    (default: ``link``; the fault tool's relay in between, deploy/faults/system.py); the gateway's public endpoint
+    on ``<port> + 3``."""
+    port = opts.port if opts.port else free_port(span=SPAN["two_host"])
     rt_local, linux_local = tcp("127.0.0.1", port), tcp("127.0.0.1", port + 2)
     link = link or tcp("127.0.0.1", port + 1)
 
@@ -196,8 +221,9 @@ def two_host(opts: RunOptions, link: str | None = None, via: str | None = None) 
         Spec("router_linux", CLI + ["router", "--profile", "two_host/router_linux", "--listen", linux_local,
                                     "--connect", via or link, *low], "router", ROUTER_STAGE, ready_port=port + 2),
     ]
-    return Topology(routers + _children(opts, bus_of), client(linux_local), "two hosts on loopback",
-                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2},
+    return Topology(routers + _children(opts, bus_of) + [_gateway(opts, client(linux_local), port + 3)],
+                    client(linux_local), "two hosts on loopback",
+                    {"rt router": port, "inter-host link": port + 1, "linux router": port + 2, PUBLIC: port + 3},
                     host_bus={"rt": client(rt_local), "linux": client(linux_local)})
 
 
@@ -207,7 +233,7 @@ def _secure(opts: RunOptions) -> Topology:
     from deploy.run import secure
 
     assert opts.secure is not None
-    port = opts.port if opts.port else free_port()
+    port = opts.port if opts.port else free_port(span=SPAN["secure"])
     files = secure.ensure(Path(opts.secure).resolve(), port)
 
     def client(name: str) -> BusOptions:
@@ -217,9 +243,11 @@ def _secure(opts: RunOptions) -> Topology:
                                    *(["--lowlatency"] if opts.lowlatency else []),
                                    *(["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else [])],
                   "router", ROUTER_STAGE, ready_port=port)
-    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")})],
-                    client(secure.LAUNCHER), "secured: mutual TLS and access control", {"router (TLS)": port},
-                    attach_bus=client("telemetry"), host_bus={"local": client(secure.LAUNCHER)})
+    gateway = _gateway(opts, client(secure.LAUNCHER), port + 1, Path(opts.secure).resolve(), secure.ROUTER)
+    return Topology([router, *_children(opts, {n: client(n) for n in (*NODES, "telemetry")}), gateway],
+                    client(secure.LAUNCHER), "secured: mutual TLS and access control",
+                    {"router (TLS)": port, PUBLIC: port + 1}, attach_bus=client("telemetry"),
+                    host_bus={"local": client(secure.LAUNCHER)})
 
 
 def _secure_two_host(opts: RunOptions) -> Topology:
@@ -230,7 +258,7 @@ def _secure_two_host(opts: RunOptions) -> Topology:
     from deploy.run import secure_two_host as s2
 
     assert opts.secure is not None
-    port = opts.port if opts.port else free_port(span=3)
+    port = opts.port if opts.port else free_port(span=SPAN["secure_two_host"])
     files = s2.ensure(Path(opts.secure).resolve(), port)
 
     def client(name: str) -> BusOptions:
@@ -240,7 +268,8 @@ def _secure_two_host(opts: RunOptions) -> Topology:
     low += ["--rt-priority", str(ROUTER_PRIORITY)] if opts.rt else []
     routers = [Spec(s2.ROUTERS[h], CLI + ["router", "--profile", str(files[s2.ROUTERS[h]]), *low], "router",
                     ROUTER_STAGE, ready_port=ready) for h, ready in (("rt", port), ("linux", port + 2))]
-    return Topology(routers + _children(opts, {n: client(n) for n in (*NODES, "telemetry")}),
+    gateway = _gateway(opts, client(secure.LAUNCHER), port + 3, Path(opts.secure).resolve(), s2.ROUTERS["linux"])
+    return Topology(routers + _children(opts, {n: client(n) for n in (*NODES, "telemetry")}) + [gateway],
                     client(secure.LAUNCHER), "two hosts on loopback, secured: mutual TLS and access control",
-                    {"rt router (TLS)": port, "inter-host link (TLS)": port + 1, "linux router (TLS)": port + 2},
-                    attach_bus=client("telemetry"))
+                    {"rt router (TLS)": port, "inter-host link (TLS)": port + 1, "linux router (TLS)": port + 2,
+                     PUBLIC: port + 3}, attach_bus=client("telemetry"))

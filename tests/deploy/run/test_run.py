@@ -147,7 +147,7 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     out = run.text()
     assert code == 0, out
     pids = alive_pids(out)
-    assert set(pids) == {"plant", "arm", "base", "telemetry"}, out
+    assert set(pids) == {"plant", "arm", "base", "telemetry", "gateway"}, out
     wait_no_leftovers(run.p.pid, pids)
     assert "path completed" in out and f"remanip report {run_dir}" in out
 
@@ -229,7 +229,7 @@ def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cl
     try:
         out = run.wait_for(r"all alive after", 120)
         pids = alive_pids(out)
-        assert set(pids) == {"plant", "arm", "base", "telemetry"}, out
+        assert set(pids) == {"plant", "arm", "base", "telemetry", "gateway"}, out
         linux_router = f"tcp/127.0.0.1:{port + 2}"
         assert linux_router in out  # the attach hint names the "linux" host's router
         attached = Proc(["telemetry", "--scenario", "loop", "--zenoh", "two_host/node", "--connect", linux_router,
