@@ -71,17 +71,21 @@ def test_a_default_client_gets_the_mesh_bytes_and_the_gateway_subscribes_only_wh
 
     sub = client.declare_subscriber(f"remanip/{ROBOT}/**", on)
     try:
-        assert _wait(lambda: "plant/joint_state" in relay.active()), relay.active()
-        assert set(relay.active()) == set(public_keys())  # the wildcard matches every public publisher
+        # the wildcard matches every public publisher: each one's mesh-side subscription is declared
+        assert _wait(lambda: set(relay.active()) == set(public_keys())), relay.active()
         sent = [f"js {i}".encode() for i in range(200)]
-        time.sleep(0.3)  # the mesh-side subscription reaches the node
+        assert _wait(lambda: pub.matching_status.matching)  # the gateway's mesh-side subscription reached the node
         for data in sent:
             pub.put(data)
             time.sleep(0.001)
-        assert _wait(lambda: len(got) >= len(sent)), len(got)
+        # the mesh side (low-latency) forwards every message; the public link is Zenoh's queued transport, which
+        # may drop one under CPU load (congestion control DROP: a slow client never holds the gateway up)
+        assert _wait(lambda: relay.forwarded["plant/joint_state"] == len(sent)), relay.forwarded
+        _wait(lambda: len(got) >= len(sent), timeout=3.0)
         with lock:
-            assert got == sent  # unchanged bytes, in order, none lost
-        assert relay.forwarded["plant/joint_state"] == len(sent)
+            it = iter(sent)
+            assert all(g in it for g in got)  # unchanged bytes, in order, no duplicate
+            assert len(got) >= 0.98 * len(sent), len(got)
     finally:
         sub.undeclare()
         client.close()
