@@ -51,7 +51,7 @@ SLOW_TOPICS = {t.key: rs for t in TABLE if t.nominal_hz < 1000.0
 class Deadlines:
     """docs/design.md's deadlines [s] for one scenario."""
 
-    brake: float  #: plant: no torque this long (on-time ticks) -> brakes
+    brake: float  #: plant: no accepted torque this long (plant ticks, every tick counted) -> brakes
     base_timeout: float  #: plant: no base command for three base periods -> decelerate
     settle: float  #: plant: from V_max to rest under the acceleration limit and the lag
     stale: float  #: base node: an input older than its threshold, seen at the next 2 Hz step -> zero velocity
@@ -264,14 +264,22 @@ class Trial:
 
     def plant_time(self, t_before: float, t_after: float) -> None:
         """Plant time across a stall of the plant: it must catch up (fixed steps), not stretch. Plant time minus the
-        plant's own clock, from the last sample sent before ``t_before`` to one sent a second after ``t_after``."""
+        plant's own clock, from the last sample sent before ``t_before`` to one sent a second after ``t_after`` (waits
+        until that one is in; without either sample the check is not made: not checked, never a pass)."""
         tl = self.truth
+        wait = t_after + 1.0 + SLACK_S - now()  # a sample sent a second after the stall is in by then
+        if wait > 0:
+            time.sleep(wait)
         a = [r for r in tl.get("truth", since=t_before - 2.0, until=t_before + 2.0) if tl.event_time(r) < t_before]
         b = [r for r in tl.get("truth", since=t_after + 1.0, until=t_after + 4.0) if tl.event_time(r) > t_after + 1.0]
-        if a and b:
-            lag = (b[0]["st"] - b[0]["pt"]) - (a[-1]["st"] - a[-1]["pt"])
-            self.note(f"plant time {1e3 * lag:.0f} ms behind its clock a second after the stall")
-            self.require(abs(lag) < 0.1, f"plant time did not catch up: {lag:.2f} s behind its clock")
+        if not (a and b):
+            what = "no ground truth " + ("before the stall" if not a else "a second after the stall")
+            self.note(f"plant time: not checked ({what})")
+            self.unchecked.append(f"plant time: {what}")
+            return
+        lag = (b[0]["st"] - b[0]["pt"]) - (a[-1]["st"] - a[-1]["pt"])
+        self.note(f"plant time {1e3 * lag:.0f} ms behind its clock a second after the stall")
+        self.require(abs(lag) < 0.1, f"plant time did not catch up: {lag:.2f} s behind its clock")
 
     # ---------------------------------------------------------------- the gripper's excursion
     def excursion(self, t_end: float, params) -> None:

@@ -271,9 +271,9 @@ def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
     return signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
 
 
-@fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (on-time ticks); base: reference stale -> "
-       "zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its inputs) and "
-       "answers none of the joint states queued during the stall (joint_state_late)")
+@fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (50 plant ticks, every one counted); base: "
+       "reference stale -> zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its "
+       "inputs) and answers none of the joint states queued during the stall (joint_state_late)")
 def freeze_arm(T: Trial) -> None:
     t0, t1 = freeze(T, "arm", 2.0)
     _arm_gone(T, t1)
@@ -294,6 +294,9 @@ def _arm_gone(T: Trial, t1: float) -> None:
 #: [s] the plant's stalls of the matrix: shorter than the base's staleness threshold (0.5 s), past it, past the
 #: plant's own base-command timeout (1.5 s)
 PLANT_STALLS = (0.2, 1.0, 3.0)
+#: the watchdog's trips across the plant's own stall: 0 when the brake requests queued during it are taken first, 1
+#: when the burst's ticks reach the watchdog's timeout first; latched, the brakes stay on until a fresh torque
+MAX_STALL_TRIPS = 1
 
 
 def freeze_plant(T: Trial, seconds: float) -> None:
@@ -307,8 +310,14 @@ def freeze_plant(T: Trial, seconds: float) -> None:
     T.rose("arm", "joint_state_lost")
     if stale:
         T.rose("base", STALE, label="stale inputs")
-    trips = T.deltas("plant", ("watchdog_trips",))["watchdog_trips"]  # reported: the arm may lag the catch-up burst
-    T.note(f"plant watchdog trips after its own stall: {trips}")
+    # the catch-up burst: the brakes are on through it, by the brake requests queued during the stall or by the
+    # watchdog (every tick counted) tripping once, then latched until a fresh torque: at most one trip per stall
+    d = T.deltas("plant", ("watchdog_trips", "torque_stale", "cmd_stale"))
+    late = T.deltas("arm", ("joint_state_late",))["joint_state_late"]
+    T.note(f"plant: watchdog trips {d['watchdog_trips']}, torque_stale +{d['torque_stale']}, "
+           f"cmd_stale +{d['cmd_stale']}; arm: joint_state_late +{late}")
+    T.require(d["watchdog_trips"] <= MAX_STALL_TRIPS, f"the plant's watchdog tripped {d['watchdog_trips']} times "
+              f"across its own stall (at most {MAX_STALL_TRIPS}: the brakes latch until a fresh torque)")
     T.recovered(t1, ("released", "tracking", "active"))
     T.plant_time(t0, t1)
     T.ground_truth_safe(t0, now())

@@ -3,8 +3,8 @@ docs/design.md expects ("Safety behaviour"), and :data:`SCENARIO_TOML` is the su
 
 The expectations:
 
-- plant: no torque for 50 ms of on-time ticks -> brakes; no base command for three base periods
-  (1.5 s) -> the base decelerates to rest;
+- plant: no accepted torque for 50 plant ticks (every tick counted, the catch-up ticks included) -> brakes,
+  latched until a fresh torque; no base command for three base periods (1.5 s) -> the base decelerates to rest;
 - rt_arm: odometry older than 0.5 s -> C = 0 and hold; joint state lost -> brake requests;
 - base_host: gripper reference, scan or odometry older than 0.5 s -> zero velocity;
 - every node: bad input is a counted drop with a rate-limited warning naming topic and reason,
