@@ -180,6 +180,52 @@ def test_a_plant_stall_is_plant_time_the_burst_answers_are_refused_and_fresh_one
     assert not plant.world.arm.braked
 
 
+@pytest.mark.parametrize("brake_first", [True, False])
+def test_across_a_long_plant_stall_the_watchdog_trips_at_most_once_and_the_brakes_stay_on(brake_first):
+    """The plant process stalls 3 s (the fault matrix's longest); the arm's brake requests queued meanwhile are
+    taken before the burst's first tick or after it (the bus's thread and the catch-up race for the node lock). Either
+    way the brakes are on through all 3000 catch-up ticks, whose answers come 10 ticks late (refused), and the
+    watchdog trips at most once (deploy/faults/mesh.py, MAX_STALL_TRIPS): 0 when the brake request came first, 1
+    when the burst reached the timeout first; the first fresh answer releases them."""
+    from deploy.faults.mesh import MAX_STALL_TRIPS
+
+    clock = ManualClock()
+    hub = InMemoryBus(clock)
+    plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
+    torque = hub.view("arm").publisher("arm/joint_torque")
+    plant.start()
+    dt, n = plant.dt, 0
+
+    def tick(now):
+        nonlocal n
+        clock.t = now
+        plant.step()
+        n += 1
+
+    def answer(seq, brake=False):
+        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=seq, brake=brake))
+
+    for _ in range(100):  # on time, answered
+        tick(n * dt)
+        answer(plant._js_pub.seq)
+    t_resume = n * dt + 3.0
+    if brake_first:
+        answer(plant._js_pub.seq, brake=True)  # queued during the stall
+    braked = []
+    for _ in range(3000):
+        tick(t_resume)
+        braked.append(plant.world.arm.braked)
+        answer(plant._js_pub.seq - 10)
+    c = plant.health().counters
+    assert c["watchdog_trips"] == (0 if brake_first else 1) <= MAX_STALL_TRIPS
+    assert c["torque_stale"] == 3000
+    tail = braked if brake_first else braked[plant.world.watchdog.timeout_ticks:]
+    assert all(tail), "the brakes came off in the burst"
+    tick(n * dt)
+    answer(plant._js_pub.seq)  # on time again
+    assert not plant.world.arm.braked
+
+
 def test_stop_brakes_and_says_so():
     clock, hub, plant, rec = rig()
     arm = PDArm(clock, hub.view("arm"), Q0)
