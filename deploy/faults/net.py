@@ -60,8 +60,10 @@ def partition_15(T: Trial) -> None:
     _partition(T, 15.0)
 
 
-@fault("delay 150 ms + jitter 100 ms", "tcp", "late but fresh: freshness is judged on arrival against 0.5 s "
-       "thresholds, so no safety stop; the base acts on older data; no contact")
+@fault("delay 150 ms + jitter 100 ms", "tcp", "late but within the thresholds: the base judges odometry and scans "
+       "by their content's plant time (up to 250 ms later than the quickest delivery) against 0.5 s, the plant a base "
+       "command by the odometry it was computed from against 1 s: no safety stop, no command refused (cmd_stale); "
+       "the base acts on older data; no contact")
 def delay(T: Trial) -> None:
     S = T.sys
     S.shape(delay=0.15, jitter=0.1)
@@ -78,7 +80,7 @@ def delay(T: Trial) -> None:
         T.require(statistics.median(d) >= 0.1, "the relay did not delay the link")
     T.checkpoint()
     T.unchanged("base", STALE, tolerate=BACKGROUND_STOPS)
-    T.unchanged("plant", ("base_cmd_timeouts",))
+    T.unchanged("plant", ("base_cmd_timeouts", "cmd_stale"))
     T.recovered(t1, ("commanded", "tracking", "active"))
     T.ground_truth_safe(t0, now())
 
