@@ -216,11 +216,23 @@ class Trial:
             self.note(f"base at rest after {dt:.2f} s")
         return dt
 
-    def c_zero(self, deadline: float | None = None) -> float | None:
-        """First gripper reference with C = 0 (the arm holds) after the injection."""
+    def c_zero(self, deadline: float | None = None, until: float | None = None) -> float | None:
+        """First gripper reference with C = 0 (the arm holds) after the injection; with ``until``, the first from
+        which every reference sent until then has C = 0 (the hold the fault causes, not a passing C = 0 of the moments
+        before it: the arm holds a tick or two whenever this machine holds up its joint states, and C is 0 wherever
+        the reference leaves the coordination region). Returns its sending time (probe clock), None if none."""
         tl = self.sys.probe_of("arm").timeline
-        recs = [r for r in tl.get("ref", since=self.t0, snd="arm") if r["C"] == 0]
-        t = self._sent(tl, recs)
+        if until is None:
+            recs = [r for r in tl.get("ref", since=self.t0, snd="arm") if r["C"] == 0]
+            t = self._sent(tl, recs)
+        else:
+            near = tl.get("ref", since=self.t0 - 5.0, until=until + 5.0, snd="arm")
+            sent = [(ts, r) for r, ts in zip(near, sent_times(near)) if self.t0 <= ts <= until]
+            t = None
+            for ts, r in reversed(sent):
+                if r["C"] != 0:
+                    break
+                t = ts
         dt = self._deadline("C=0", t, deadline or self.dl.hold, "C = 0")
         if dt is not None:
             self.note(f"C = 0 after {dt:.2f} s")

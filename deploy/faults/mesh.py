@@ -170,7 +170,7 @@ def out_of_range(T: Trial) -> None:
        "its pose within 0.5 s; base zero velocity within 1 s, base at rest; both count odom_stale; resumes")
 def odom_stale(T: Trial) -> None:
     t0, t1 = _dropout(T, "odom", 2.0)
-    t_c0 = T.c_zero()
+    t_c0 = T.c_zero(until=t1)  # the hold lasting to the end of the dropout, from which the pose is judged
     T.base_zero()
     T.rest(T.dl.stale + T.dl.settle, until=t1)
     if t_c0 is not None:

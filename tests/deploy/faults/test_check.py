@@ -72,3 +72,44 @@ def test_the_plant_time_check_waits_for_the_sample_a_second_after_the_stall():
     T.plant_time(t_b, t_a)
     late.join()
     assert T.row().status == "holds" and "0 ms behind its clock" in T.row().observed
+
+
+class _ArmSys(_Sys):
+    """A system whose every probe is one timeline (the arm's references among it)."""
+
+    def probe_of(self, _name: str):
+        return self
+
+
+def _refs(tl: Timeline, t0: float, t1: float, C) -> None:
+    """The arm's references sent over [t0, t1) at 65 Hz with coordination factor ``C(t)``, received 2 ms later."""
+    for k in range(int((t1 - t0) * RATE)):
+        t = t0 + k / RATE
+        tl.add({"k": "ref", "t": t + 0.002, "st": t, "snd": "arm", "inc": 1, "C": C(t), "s": 0.1})
+
+
+def test_the_arm_holds_from_the_hold_that_lasts_to_the_end_of_the_fault_not_a_passing_c_zero_before_it():
+    """The stale odometry row once judged the arm's pose from a C = 0 10 ms after the injection (a passing hold on a
+    late joint state), while the arm still tracked for 0.4 s: 0.035 rad moved. The hold the fault causes is the
+    one that lasts until the fault ends."""
+    t0 = time.monotonic() - 60.0
+    t1 = t0 + 2.0
+    tl = Timeline()
+    _refs(tl, t0 - 1.0, t1, lambda t: 0.0 if t0 + 0.005 <= t < t0 + 0.03 or t >= t0 + 0.4 else 0.8)
+    T = Trial(_ArmSys(tl), "made up", "", Deadlines(0.05, 1.5, 0.7, 1.0, 0.5))
+    T.mark(t0)
+    assert T.c_zero() - t0 < 0.05  # the first C = 0 is the passing one
+    t_hold = T.c_zero(until=t1)
+    assert 0.4 <= t_hold - t0 < 0.4 + 1.5 / RATE
+    assert T.row().status == "holds" and "C = 0 after 0.4" in T.row().observed
+
+
+def test_a_hold_that_ends_before_the_fault_does_is_no_hold():
+    t0 = time.monotonic() - 60.0
+    t1 = t0 + 2.0
+    tl = Timeline()
+    _refs(tl, t0 - 1.0, t1, lambda t: 0.0 if t0 + 0.4 <= t < t0 + 1.5 else 0.8)  # tracking again 0.5 s early
+    T = Trial(_ArmSys(tl), "made up", "", Deadlines(0.05, 1.5, 0.7, 1.0, 0.5))
+    T.mark(t0)
+    assert T.c_zero(until=t1) is None
+    assert T.row().status == "fails" and T.row().problems == ["C = 0: never seen"]
