@@ -66,6 +66,9 @@ OUT_OF_RANGE: dict[str, tuple[dict[str, Any], tuple[str, str]]] = {
     "plant/joint_state": ({"q": [100.0, -100.0, 100.0, -100.0, 100.0, -100.0]}, ("arm", "pid_saturated")),
 }
 
+#: a message that answers another (the topic it answers): sent right after the newest of those, naming it
+ANSWERS = {"arm/joint_torque": "plant/joint_state"}
+
 
 def template(cls: type[Message]) -> Message:
     """A valid message of ``cls`` (zeros, a scan without returns), header filled as from :data:`SENDER`."""
@@ -165,10 +168,16 @@ def forged(base: Message, seq: int | None = None, stamp: float | None = None, se
     return _pack(wire)
 
 
-def out_of_range(topic: str, base: Message | None = None, seq: int = 1) -> bytes:
-    """A valid message on ``topic`` with the absurd values of :data:`OUT_OF_RANGE`, from :data:`SENDER`."""
+def out_of_range(topic: str, base: Message | None = None, seq: int = 1, answers: int | None = None) -> bytes:
+    """A valid message on ``topic`` with the absurd values of :data:`OUT_OF_RANGE`, from :data:`SENDER`; a torque
+    ``answers`` the joint state of that seq (:data:`ANSWERS`: the plant refuses a torque answering a state more than K
+    ticks old before it looks at the values, docs/safety.md)."""
     if topic not in OUT_OF_RANGE:
         raise ValueError(f"no out-of-range values defined for {topic!r}; defined: {', '.join(OUT_OF_RANGE)}")
     cls = message_type(topic)
-    return forged(base if base is not None else template(cls), seq=seq, sender=SENDER,
-                  fields=OUT_OF_RANGE[topic][0])
+    fields = dict(OUT_OF_RANGE[topic][0])
+    if answers is not None:
+        if topic not in ANSWERS:
+            raise ValueError(f"{topic!r} answers no message; those that do: {', '.join(ANSWERS)}")
+        fields["js_seq"] = int(answers)
+    return forged(base if base is not None else template(cls), seq=seq, sender=SENDER, fields=fields)

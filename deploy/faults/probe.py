@@ -145,6 +145,7 @@ class ProbeProcess:
         n, gap = int(cmd.get("n", 1)), float(cmd.get("gap", 0.0))
         extra: dict[str, Any] = {}
         out: list[tuple[str, bytes]] = []
+        watched = set(topics)  #: topics watched for this command (a 1 kHz one only while it is needed)
         if op == "stats":
             return {"undecodable": dict(self.undecodable), "alive": sorted(self.bus.alive_nodes())}
         for topic in topics:
@@ -154,6 +155,16 @@ class ProbeProcess:
                 base = ring[-1][1] if ring else None
                 out += [(key, fi.bad_payload(topic, kind, self.rng, base))
                         for kind in cmd.get("kinds") or [cmd["kind"]] for _ in range(n)]
+            elif op == "range" and topic in fi.ANSWERS:
+                # an answer to the newest message it answers, sent at once (the plant refuses a torque answering a
+                # state more than K ticks old as stale before it looks at the values)
+                asked = fi.ANSWERS[topic]
+                for k in range(n):
+                    self._send(out, gap)
+                    self._next(asked)
+                    out.append((key, fi.out_of_range(topic, seq=k + 1, answers=self._latest(asked)[1].seq)))
+                    self._send(out, 0.0)
+                    watched.add(asked)
             elif op == "range":
                 out += [(key, fi.out_of_range(topic, seq=k + 1)) for k in range(n)]
             elif op == "replay":  # fresh: right behind the next real message, as a network duplicate would come
@@ -177,7 +188,7 @@ class ProbeProcess:
             else:
                 raise ValueError(f"unknown op {op!r}")
         self._send(out, gap)
-        for topic in topics:
+        for topic in watched:
             if topic in FAST and topic in self._subs:  # a 1 kHz stream is watched only while it is needed
                 self._subs.pop(topic).undeclare()
                 self.rings.pop(topic, None)

@@ -63,6 +63,33 @@ def test_out_of_range_values_are_valid_messages_carrying_the_absurd_values(topic
         assert (got.tolist() if hasattr(got, "tolist") else got) == value
 
 
+def test_an_out_of_range_torque_answering_the_newest_joint_state_is_clipped_one_answering_none_is_refused_as_stale():
+    """The plant judges a torque's age (the joint state it answers, K ticks) before its values: the injected 1e6 N m
+    answers the newest joint state, so the row sees its clipping (tau_clipped); without a state to answer (js_seq 0,
+    as the row sent it before the plant judged ages) it is refused as stale and its values are never looked at."""
+    from common.bus import InMemoryBus
+    from common.clock import VirtualClock
+    from deploy.factory import make_node
+
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    plant = make_node("plant", clock, hub.view("plant"), resolve("paper"))
+    plant.start()
+    for _ in range(20):
+        plant.step()
+    probe = hub.view("probe").publisher("arm/joint_torque")
+    c0 = plant.health().counters
+    probe.put(decode(message_type("arm/joint_torque"), out_of_range("arm/joint_torque", seq=1)))
+    c1 = plant.health().counters
+    assert c1["torque_stale"] == c0["torque_stale"] + 1 and c1["tau_clipped"] == c0["tau_clipped"]
+    fresh = out_of_range("arm/joint_torque", seq=2, answers=plant._js_pub.seq)
+    probe.put(decode(message_type("arm/joint_torque"), fresh))
+    c2 = plant.health().counters
+    assert c2["tau_clipped"] == c1["tau_clipped"] + 1 and c2["torque_stale"] == c1["torque_stale"]
+    with pytest.raises(ValueError, match="answers no message"):
+        out_of_range("base/cmd_vel", answers=3)
+
+
 @settings(max_examples=60, deadline=None)
 @given(seq=st.integers(0, 1 << 40), stamp=st.floats(-1e6, 1e6), x=st.floats(-100, 100),
        sender=st.text(min_size=1, max_size=10), inc=st.integers(0, 1 << 62))
