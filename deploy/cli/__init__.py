@@ -7,7 +7,6 @@ never a traceback.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import typer
@@ -69,7 +68,9 @@ def simulate(
     scenario: str = typer.Option("paper", "--scenario", "-s", help="Shipped scenario name or a TOML file."),
     seed: int | None = typer.Option(None, help="Noise seed (default: the scenario's)."),
     duration: float | None = typer.Option(None, help="Longest simulated time [s] (default: the scenario's)."),
-    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd and summary.json."),
+    record: Path | None = typer.Option(None, help="Directory for telemetry.rrd, summary.json and bus.mcap."),
+    bus: bool = typer.Option(True, "--bus/--no-bus", help="With --record: also every message of the bus in "
+                             "DIR/bus.mcap (remanip replay).  [default: --bus]", show_default=False),
     link_delay: float = typer.Option(0.0, "--link-delay", help="Emulated inter-host link delay [ms]."),
     link_jitter: float = typer.Option(0.0, "--link-jitter", help="Emulated uniform jitter [ms] on top of the delay."),
     link_loss: float = typer.Option(0.0, "--link-loss", help="Emulated loss probability on inter-host topics [0..1)."),
@@ -80,9 +81,11 @@ def simulate(
     heading: bool | None = switches.HEADING,
     landmarks: bool | None = switches.LANDMARKS,
     codec: bool = typer.Option(False, help="Round-trip every message through the wire codec."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
-    as_json: bool = typer.Option(False, "--json", help="Print the whole summary as JSON (as in summary.json) "
-                                 "instead of the short table."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar on stderr (there is none when stderr "
+                               "is not a terminal either)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of the text: the whole "
+                                 "summary (as in summary.json, with --record), the run's end t_end and wall time "
+                                 "wall_s [s], and the progress check's figures under \"progress\"."),
 ) -> None:
     """Run a scenario in one process on a virtual clock (deterministic, faster than real time)."""
     import dataclasses
@@ -113,59 +116,50 @@ def simulate(
             make_run_dir(record)
         except RecordingError as e:
             fail(f"--record {e}")
-    progress = None if quiet or not sys.stderr.isatty() else _progress_bar()
+    from deploy.cli.progress import Steps
+
     try:
-        res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
-                      on_progress=progress.update if progress else None)
+        with Steps(quiet) as progress:
+            res = run_sim(sc, duration=duration, record=record, link=link, codec=codec,
+                          on_progress=lambda t, t_max: progress.step(f"simulating {sc.name}", t, t_max), bus=bus)
     except RemanipError as e:
         fail(str(e))
-    finally:
-        if progress:
-            progress.close()
-    typer.echo(f"{sc.name}: {'path completed' if res.completed else 'path NOT completed'} at t = {res.t_end:.2f} s "
-               f"({res.realtime_factor:.1f}x real time)")
-    if res.progress is not None:
-        passed, detail = res.progress.verdict()
-        typer.echo(f"progress: {({True: 'PASS', False: 'FAIL', None: 'not checked'})[passed]}: {detail}")
-    if record is not None:
-        from deploy.report.table import run_table
+    from deploy.report.table import outcome, progress_line, run_table
 
-        typer.echo(json.dumps(res.summary, indent=2) if as_json else run_table(res.summary))
+    if as_json:  # the abbreviations, the whole summary: for scripts
+        out = dict(res.summary) if record is not None else {"scenario": sc.name, "seed": sc.seed,
+                                                            "completed": res.completed, "t_completed": res.t_completed}
+        out.update(t_end=res.t_end, wall_s=res.wall_s,
+                   progress=res.progress.summary() if res.progress is not None else None)
+        typer.echo(json.dumps(out, indent=2))
+        raise typer.Exit(0 if res.completed or sc.repeat else 1)
+    head = res.summary or {"scenario": sc.name, "seed": sc.seed, "completed": res.completed,
+                           "t_completed": res.t_completed,
+                           "s_final": res.progress.s_last if res.progress is not None else None}
+    typer.echo(outcome(head, t_end=res.t_end, wall_s=res.wall_s))
+    if res.progress is not None:
+        typer.echo(progress_line(res.progress, peak=record is None))
+    if record is not None:
+        typer.echo(run_table(res.summary))
         typer.echo(f"recording: {record / 'telemetry.rrd'}   summary: {record / 'summary.json'}   "
-                   f"figures: remanip report {record}")
+                   f"figures: remanip report {record}" + (f"   bus: remanip replay {record}" if bus else ""))
     raise typer.Exit(0 if res.completed or sc.repeat else 1)
 
 
-class _progress_bar:
-    """A rich progress bar over simulated time."""
-
-    def __init__(self) -> None:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-        self._p = Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.completed:.1f}/{task.total:.0f} s"),
-                           TimeElapsedColumn(), transient=True)
-        self._task = None
-        self._p.start()
-
-    def update(self, t: float, t_max: float) -> None:
-        if self._task is None:
-            self._task = self._p.add_task("sim", total=t_max)
-        self._p.update(self._task, completed=t)
-
-    def close(self) -> None:
-        self._p.stop()
-
-
 @app.command()
-def report(run_dir: Path = typer.Argument(..., help="A directory written by `simulate --record` or `run --record`.")
+def report(run_dir: Path = typer.Argument(..., help="A directory written by `simulate --record` or `run --record`."),
+           quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress line on stderr (there is none when "
+                                      "stderr is not a terminal either)."),
            ) -> None:
     """Turn a recording into the paper's figures (PNG files beside it)."""
     if not (run_dir / "telemetry.rrd").exists():
         fail(f"{run_dir}: no telemetry.rrd here (record a run with --record {run_dir})")
+    from deploy.cli.progress import Steps
     from deploy.report.figures import make_report
 
     try:
-        files = make_report(run_dir)
+        with Steps(quiet) as progress:
+            files = make_report(run_dir, on_step=progress.step)
     except RemanipError as e:
         fail(str(e))
     for f in files:
@@ -199,7 +193,7 @@ def version() -> None:
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
 COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic",
-                   "deploy.cli.robustness")
+                   "deploy.cli.robustness", "deploy.cli.sweep", "deploy.cli.replay")
 
 
 def _register_more() -> None:
@@ -214,6 +208,48 @@ def _register_more() -> None:
 
 
 _register_more()
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of a help text, whole (to its first full stop that ends no "e.g."), on one line."""
+    import re
+
+    flat = " ".join(text.split())
+    m = re.search(r"(?<!e\.g)(?<!i\.e)\.(\s|$)", flat)
+    return flat[: m.start() + 1] if m else flat
+
+
+#: command -> its line in ``remanip --help`` where the first sentence of its help is long (the rest: that sentence)
+SHORT_HELP = {
+    "urdf": "Write the robot's URDF (generated from the model the controllers use).",
+    "plant": "Run the simulated robot (sim_plant) as its own process over Zenoh.",
+    "arm": "Run the real-time arm controller (rt_arm, 1 kHz) as its own process over Zenoh.",
+    "base": "Run the base controller (base_host, 2 Hz) as its own process over Zenoh.",
+    "telemetry": "The bridge from the bus to Rerun, attached to a running system.",
+    "run": "Run the distributed system: plant, arm and base as processes over Zenoh.",
+    "soak": "Soak the running system and report latency, loss, CPU against this machine's floors.",
+    "compare": "Run two controllers in-process on one seed and compare them: one table, one figure.",
+    "top": "A live table of every node's loops: rates, lateness, execution time, overruns, drops.",
+}
+
+
+def _short_helps(app: typer.Typer, table: dict[str, str]) -> None:
+    """Every command's line in ``remanip --help`` is its help's first sentence, whole: click cuts a text it makes
+    short itself to the terminal's width ("Run a scenario in one process on a virtual clock..."), never a
+    ``short_help`` given, which it wraps instead."""
+    for info in app.registered_commands:
+        text = info.help or (info.callback.__doc__ if info.callback else None)
+        name = info.name or (info.callback.__name__ if info.callback else "")
+        if text and not info.short_help:
+            info.short_help = table.get(name) or first_sentence(text)
+    for group in app.registered_groups:
+        text = group.help or group.typer_instance.info.help
+        if isinstance(text, str) and not group.short_help:
+            group.short_help = first_sentence(text)
+        _short_helps(group.typer_instance, {})  # its own commands' lines in `remanip <group> --help`
+
+
+_short_helps(app, SHORT_HELP)
 
 
 def main() -> None:  # pragma: no cover - console entry
