@@ -84,13 +84,14 @@ class Launcher:
         self.stop_event = threading.Event()
         self.stop_signal: str | None = None
         self.bus = None
+        self._listening: set[str] = set()  #: gateways seen accepting on their public port (:meth:`_alive`)
 
     # ---------------------------------------------------------------- life cycle
     def run(self) -> Outcome:
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             runfile.write(self.opts.robot, self.topo.attach_args(), self.topo.ports, self.opts.scenario_arg,
-                          self.topo.kind)
+                          self.topo.kind, public=self.topo.public_endpoint())
             out = self._run()
         finally:
             self._stop_all()
@@ -154,7 +155,7 @@ class Launcher:
             dead = self._dead()
             if dead:
                 return self._died(dead, during="start-up")
-            alive = self.bus.alive_nodes()
+            alive = self._alive()
             for c in self.children:
                 if c.name in alive and c.name not in shown:
                     shown.add(c.name)
@@ -167,6 +168,9 @@ class Launcher:
             time.sleep(0.05)
         self.echo(f"all alive after {time.monotonic() - t0:.1f} s; attach a viewer: "
                   f"{topo.attach_hint(o.scenario_arg, o.rerun_port)}")
+        if topo.public_endpoint():
+            self.echo(f"any Zenoh client, default configuration: connect to {topo.public_endpoint()} "
+                      f"(remanip/{o.robot}/**, read-only)")
         if o.viewer == "serve":
             self.echo(f"viewer: rerun --connect rerun+http://127.0.0.1:{o.rerun_port}/proxy")
         return self._supervise()
@@ -198,7 +202,7 @@ class Launcher:
                 out = (Outcome(EXIT_OK, f"ran the duration, {duration:g} s (repeat scenario)") if self.sc.repeat
                        else Outcome(EXIT_NOT_COMPLETED, f"path not completed within {duration:g} s"))
                 break
-            alive = bus.alive_nodes()
+            alive = self._alive()
             for c in self.children:
                 if c.spec.role not in UNWATCHED and (c.name in alive) == (c.name in down):
                     (down.discard if c.name in alive else down.add)(c.name)
@@ -243,6 +247,20 @@ class Launcher:
         self.echo(("\n" if self.tty else "") + text)
 
     # ---------------------------------------------------------------- failures
+    def _alive(self) -> set[str]:
+        """The children up now: a node or bridge by its liveliness token, the gateway by its public port accepting
+        (its token may be refused by a secured router's access control)."""
+        alive = set(self.bus.alive_nodes())
+        for c in self.children:
+            if c.spec.role != "gateway" or not c.running():
+                self._listening.discard(c.name)
+            elif c.name in self._listening or accepts(c.spec.ready_port):
+                # probed until it first accepts, then by its process alone: a bare TCP connection every 50 ms
+                # kept a TLS endpoint's accept path busy (a client's first link took 8.6 s)
+                self._listening.add(c.name)
+                alive.add(c.name)
+        return alive
+
     def _dead(self) -> list[Child]:
         return [c for c in self.children if c.poll() is not None]
 

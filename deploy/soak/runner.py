@@ -306,7 +306,8 @@ def soak(opts: SoakOptions, echo: Callable[[str], None] | None = None) -> dict:
                        bus=opts.bus)
     try:
         launcher = Launcher(sc, ropts, echo)
-        nodes = [c.name for c in launcher.children if c.spec.role not in UNWATCHED]  # the recorder has no health
+        nodes = [c.name for c in launcher.children  # what publishes health: not the recorder, routers, gateway
+                 if c.spec.role not in (*UNWATCHED, "gateway")]
         routers = [c for c in launcher.children if c.spec.role == "router"]
         held: dict = {}
 
