@@ -306,7 +306,7 @@ FIELD_UNITS: dict[str, str | tuple[str, ...]] = {
     "omega": "rad/s", "angle_min": "rad", "angle_step": "rad", "ranges": "m", "range_max": "m", "r_dg": "m",
     "r_g": "m", "r_b": "m", "s": "-", "C": "-", "t_plant": "s", "odom_x": "m", "odom_y": "m", "odom_theta": "rad",
     "std_x": "m", "std_y": "m", "std_theta": "rad", "t": "s", "base": ("m", "m", "rad"), "v_b": "m/s",
-    "clearance": "m", "cmd_age": "s",
+    "clearance": "m", "cmd_age": "s", "t_odom": "s",
 }
 #: [decimals] by unit in ``topic echo`` (a time on a clock to the ms; deploy.report.table.PRECISION otherwise)
 ECHO_DECIMALS = {"s": 3, "N m": 2}

@@ -24,7 +24,7 @@ from common.scenario import Scenario
 from common.topics import HEALTH, TABLE
 from deploy.report import excursion as ex
 
-SLACK_S = 0.3  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
+SLACK_S = ex.SLACK_S  #: [s] allowance on every deadline (observation resolution and this machine's stalls)
 REST_SPEED = 0.005  #: [m/s] the base is at rest below this
 MOVING_SPEED = 0.02  #: [m/s] a fault on a moving base is injected above this
 HEALTH_FRESH_S = 2.5  #: [s] a node whose health (1 Hz) the probe has not had for this long is not observed

@@ -16,11 +16,13 @@ The bound (:func:`bound`), from the parameters (docs/method.md, docs/design.md "
   second before the injection; the soak: the median of its window); ``e_ss,z`` its z part.
 - ``v_0 (T_h + tau_b) + v_0^2 / (2 a_max)``: the base's travel while the arm cannot follow the reference (it holds
   its joints, C = 0, or its brakes are on): the base keeps its last command, at most ``v_0`` (its speed when the
-  trouble starts), for at most ``T_h = max(stale, base_timeout)``: the base node commands zero once an input is
-  older than its threshold, seen at its next step (``max(ref_stale_s, scan_stale_s, odom_stale_s)`` + one base
-  period), and the plant brings a base it no longer hears to rest after ``base_cmd_timeout_periods`` base periods,
-  plant time. Then it stops under the acceleration limit ``a_max`` (``base_accel_max``) behind the first-order lag
-  ``tau_b`` (``base_lag_s``: ``v_0 tau_b`` more).
+  trouble starts), for at most ``T_h = max(stale, frozen, base_timeout) + SLACK_S``: the base node commands zero
+  once an input is older than its threshold, seen at its next step (``max(ref_stale_s, scan_stale_s,
+  odom_stale_s)`` + one base period), or once the odometry has stood still ``odom_frozen_s`` while it moves (+ an
+  odometry and a base period), and the plant brings a base it no longer hears to rest after
+  ``base_cmd_timeout_periods`` base periods, plant time; ``SLACK_S``, the allowance every fault deadline takes for
+  this machine's stalls. Then it stops under the acceleration limit ``a_max`` (``base_accel_max``) behind the
+  first-order lag ``tau_b`` (``base_lag_s``: ``v_0 tau_b`` more).
 - ``(v_ref + V_max) T_w``: braking: a stalled torque stream is braked after ``T_w = torque_timeout_s`` of plant
   ticks; until then the gripper goes on at most at its own speed against the base (the reference's ``v_ref`` plus
   the base's ``V_max``). Brakes hold the joints at once (sim_plant.arm): then the gripper goes with the base (the
@@ -75,12 +77,20 @@ class Bound:
                 f"{self.brake:.3f}; z {self.z:.3f} m = steady z {self.steady_z:.3f} + {DZ:g}")
 
 
+#: [s] allowance on every deadline: observation resolution and this machine's stalls (the fault rows' deadlines
+#: take it too, deploy.faults.check)
+SLACK_S = 0.3
+
+
 def hold_time(params) -> float:
-    """T_h [s] = max(max(ref_stale_s, scan_stale_s, odom_stale_s) + 1 / base_hz, base_cmd_timeout_periods /
-    base_hz): the longest the base keeps a command while the arm cannot follow."""
+    """T_h [s] = max(max(ref_stale_s, scan_stale_s, odom_stale_s) + 1 / base_hz, odom_frozen_s + 1 / odom_hz +
+    1 / base_hz, base_cmd_timeout_periods / base_hz) + SLACK_S: the longest the base keeps a command while the arm
+    cannot follow (an input gone stale, odometry frozen while the base moves, the base silent), on a machine that
+    may hold a process up by SLACK_S."""
     s, base_period = params.safety, 1.0 / params.rates.base_hz
     stale = max(s.ref_stale_s, s.scan_stale_s, s.odom_stale_s) + base_period
-    return max(stale, s.base_cmd_timeout_periods * base_period)
+    frozen = s.odom_frozen_s + 1.0 / params.rates.odom_hz + base_period
+    return max(stale, frozen, s.base_cmd_timeout_periods * base_period) + SLACK_S
 
 
 def bound(params, steady: float, steady_z: float, v0: float) -> Bound:

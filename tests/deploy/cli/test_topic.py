@@ -85,7 +85,8 @@ def test_topic_echo_prints_decoded_messages(running):
     head, *fields = r.stdout.strip().splitlines()
     m = re.fullmatch(r"base/cmd_vel #\d+ from base at ([\d.]+) s since the run started", head)
     assert m and 0 < float(m.group(1)) < 600, r.stdout
-    assert [f.split()[0] for f in fields] == ["vx", "vy", "omega"] and fields[0].endswith(" m/s"), r.stdout
+    assert [f.split()[0] for f in fields] == ["vx", "vy", "omega", "t_odom"], r.stdout
+    assert [f.split()[-1] for f in fields] == ["m/s", "m/s", "rad/s", "s"], r.stdout  # each with its unit
 
 
 def test_topic_list_shows_the_topics_and_nodes(running):

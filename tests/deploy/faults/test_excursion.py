@@ -70,8 +70,9 @@ def test_a_restarted_plant_is_not_paired_with_references_of_the_process_before()
 def test_the_bound_is_the_steady_error_plus_the_base_travel_while_the_arm_holds_plus_braking():
     b = ex.bound(P, 0.015, 0.004, 0.1)
     s, base_hz = P.safety, P.rates.base_hz
-    t_h = max(max(s.ref_stale_s, s.scan_stale_s, s.odom_stale_s) + 1 / base_hz, s.base_cmd_timeout_periods / base_hz)
-    assert ex.hold_time(P) == pytest.approx(t_h) == pytest.approx(1.5)  # the plant's base timeout, defaults
+    t_h = max(max(s.ref_stale_s, s.scan_stale_s, s.odom_stale_s) + 1 / base_hz,
+              s.odom_frozen_s + 1 / P.rates.odom_hz + 1 / base_hz, s.base_cmd_timeout_periods / base_hz) + ex.SLACK_S
+    assert ex.hold_time(P) == pytest.approx(t_h) == pytest.approx(2.0)  # frozen odometry's detection, defaults
     travel = 0.1 * (t_h + P.plant.base_lag_s) + 0.1 ** 2 / (2 * P.plant.base_accel_max)
     assert b.travel == pytest.approx(travel)
     assert b.brake == pytest.approx((P.paper.v_ref + P.paper.V_max) * s.torque_timeout_s)
@@ -137,7 +138,7 @@ def test_a_row_on_its_path_holds_with_its_excursion_and_bound_in_the_matrix():
     T.excursion(0.0, P)
     row = T.row()
     assert row.status == "holds", row.problems
-    assert "bound 0.1" in row.excursion  # 0.16 m of base travel at 0.1 m/s, + 0.015 m braking
+    assert "bound 0.2" in row.excursion  # 0.21 m of base travel at 0.1 m/s, + 0.015 m braking
     assert row.excursion in matrix([row])
 
 

@@ -42,7 +42,7 @@ from common.zenoh_config import JOINER, LOOPBACK_PEER, free_port
 from deploy.bench.bench_join import Run
 from deploy.bench.joiner import JOIN_FAULTS, run_joiners
 from deploy.run.launcher import RunOptions
-from deploy.run.topology import Topology
+from deploy.run.topology import SPAN, Topology
 
 JOINS, STAGGER_S, WINDOW_S = 14, 2.5, 3.0
 JOIN_AFTER_S = 2.0  #: [s] after every node is alive: the loops start together a moment after the tokens
@@ -71,5 +71,6 @@ def test_a_joiner_is_told_the_runs_transport():
     assert JOINER and all(LOOPBACK_PEER[k] == v for k, v in JOINER.items())
     for two_host in (False, True):
         for low in (False, True):
-            topo = Topology.make(RunOptions("paper", port=free_port(span=4), two_host=two_host, lowlatency=low))
+            span = SPAN["two_host" if two_host else "mesh"]
+            topo = Topology.make(RunOptions("paper", port=free_port(span=span), two_host=two_host, lowlatency=low))
             assert ("--lowlatency" in topo.attach_args()) == low, (two_host, low, topo.attach_args())

@@ -29,7 +29,7 @@ import pytest
 
 from common.topics import TABLE
 from common.zenoh_config import free_port
-from deploy.run.topology import CLI
+from deploy.run.topology import CLI, SPAN
 from deploy.scenarios import resolve
 from deploy.simulate import simulate
 from deploy.telemetry.recording import read_all
@@ -129,7 +129,7 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     ref_base = np.array(ref.nodes["plant"].world.truth().base[:2])
     ref_s = ref.nodes["arm"].s
 
-    port = free_port(span=4)
+    port = free_port(span=SPAN["mesh"])
     run_dir = tmp_path / "paper"
     run = Proc(["run", "--scenario", "paper", "--record", str(run_dir), "--port", str(port)], tmp_path / "run.log")
     attached = None
@@ -147,7 +147,7 @@ def test_paper_run_completes_in_real_time_and_agrees_with_the_in_process_run(tmp
     out = run.text()
     assert code == 0, out
     pids = alive_pids(out)
-    assert set(pids) == {"plant", "arm", "base", "telemetry", "gateway"}, out
+    assert set(pids) - {"recorder"} == {"plant", "arm", "base", "telemetry", "gateway"}, out  # recorder: unwatched
     wait_no_leftovers(run.p.pid, pids)
     assert "path completed" in out and f"remanip report {run_dir}" in out
 
@@ -221,7 +221,7 @@ def check_bus_recording(run_dir: Path) -> None:
 def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cleanly_on_sigint(tmp_path):
     """Two routers on loopback; a bridge attaches through the "linux" router; the base, SIGKILLed, is restarted
     (--restart on-failure); SIGINT then stops everything: exit 0, nothing left, routers included."""
-    port = free_port(span=3)
+    port = free_port(span=SPAN["two_host"])
     run_dir = tmp_path / "loop"  # a repeating path: the run can only end by the signal
     run = Proc(["run", "--scenario", "loop", "--two-host", "--port", str(port), "--record", str(run_dir),
                 "--restart", "on-failure", "--max-restarts", "2", "--status-every", "1"], tmp_path / "run.log")
@@ -229,7 +229,7 @@ def test_two_host_run_survives_a_restart_records_an_attached_bridge_and_stops_cl
     try:
         out = run.wait_for(r"all alive after", 120)
         pids = alive_pids(out)
-        assert set(pids) == {"plant", "arm", "base", "telemetry", "gateway"}, out
+        assert set(pids) - {"recorder"} == {"plant", "arm", "base", "telemetry", "gateway"}, out  # recorder: unwatched
         linux_router = f"tcp/127.0.0.1:{port + 2}"
         assert linux_router in out  # the attach hint names the "linux" host's router
         attached = Proc(["telemetry", "--scenario", "loop", "--zenoh", "two_host/node", "--connect", linux_router,
@@ -280,7 +280,7 @@ def test_a_node_that_dies_at_start_up_stops_the_run_with_exit_3(tmp_path):
     others and exits 3, leaving nothing behind."""
     import socket
 
-    port = free_port(span=4)
+    port = free_port(span=SPAN["mesh"])
     stranger = socket.socket()  # bound, not listening: the base cannot bind, the others' connects are refused
     stranger.bind(("127.0.0.1", port + 2))
     run = Proc(["run", "--scenario", "line", "--port", str(port)], tmp_path / "run.log")
