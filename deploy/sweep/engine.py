@@ -9,7 +9,9 @@ interrupted: DIR is consistent (deploy.sweep.store) and the same command resumes
 from __future__ import annotations
 
 import json
+import signal
 import statistics
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -69,6 +71,16 @@ def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns
         on_start(len(runs), len(todo))
     t0 = time.perf_counter()
     if todo:
+        # Ctrl-C is remembered as well as raised: a KeyboardInterrupt raised inside a finalizer (multiprocessing's
+        # close_fds) is swallowed ("Exception ignored"), and the sweep would run on and exit 0
+        stop = threading.Event()
+
+        def on_int(_signum: int, _frame: object) -> None:
+            stop.set()
+            raise KeyboardInterrupt
+
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, on_int) if main else None
         try:
             with backend:
                 for spec, outcome, total in backend.run(todo):
@@ -85,8 +97,14 @@ def run_sweep(runs: list[RunSpec], out: SweepDir, backend: Any, columns: Columns
                         res.failed.append((spec, outcome.error or "failed"))
                     if on_result is not None:
                         on_result(spec, outcome)
+                    if stop.is_set():
+                        raise KeyboardInterrupt
         except KeyboardInterrupt:
             res.interrupted = True
+        finally:
+            if old is not None:
+                signal.signal(signal.SIGINT, old)
+        res.interrupted = res.interrupted or stop.is_set()
     res.wall_s = time.perf_counter() - t0
     finish(res, out, columns, figure)
     return res
