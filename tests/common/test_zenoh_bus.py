@@ -327,3 +327,28 @@ def test_a_restarted_process_is_heard_at_once_and_its_predecessors_late_copies_n
         assert second.finish() == 0
     finally:
         bus.close()
+
+
+@pytest.mark.integration
+def test_an_outside_default_client_on_a_nodes_port_is_counted_and_a_remanip_joiner_is_not(monkeypatch):
+    """A mesh member counts the sessions that link to its own port and are no remanip process."""
+    import zenoh
+
+    import common.zenoh_bus as zb
+
+    monkeypatch.setattr(zb, "OUTSIDE_GRACE_S", 1.5)
+    port = free_port(span=2)
+    node = ZenohBus(WallClock(), "plant", robot="outsidetest", listen=[tcp("127.0.0.1", port)], connect=[])
+    joiner = ZenohBus(WallClock(), "tool", robot="outsidetest", listen=[], connect=[tcp("127.0.0.1", port)])
+    try:
+        assert node.link_counts()["zenoh:outside_links"] == 0
+        assert "zenoh:outside_links" not in joiner.link_counts()  # listens on nothing: nobody links to it
+        time.sleep(2.5)  # past the grace: the joiner holds its zid token, so it is not counted
+        assert node.link_counts()["zenoh:outside_links"] == 0
+        cfg = zenoh.Config()  # Zenoh's defaults
+        cfg.insert_json5("connect/endpoints", json.dumps([tcp("127.0.0.1", port)]))
+        with zenoh.open(cfg):
+            assert until(lambda: node.link_counts()["zenoh:outside_links"] == 1, 6.0), node.link_counts()
+    finally:
+        joiner.close()
+        node.close()
