@@ -145,38 +145,47 @@ class ManualClock(Clock):
         return self.t
 
 
+class StallRig:
+    """A plant stepped by hand (``tick(now)``: plant time ``now``) and an arm answering by hand (``answer``)."""
+
+    def __init__(self) -> None:
+        self.clock = ManualClock()
+        hub = InMemoryBus(self.clock)
+        self.plant = PlantNode(self.clock, hub.view("plant"), scenario(), Q0)
+        self.torque = hub.view("arm").publisher("arm/joint_torque")
+        self.plant.start()
+        self.dt, self.n = self.plant.dt, 0
+
+    def tick(self, now: float) -> None:
+        self.clock.t = now
+        self.plant.step()
+        self.n += 1
+
+    def answer(self, seq: int, brake: bool = False) -> None:
+        self.torque.put(JointTorque(puma560.gravity(self.plant.world.arm.q), js_seq=seq, brake=brake))
+
+    def on_time(self, ticks: int) -> None:
+        """``ticks`` ticks at their nominal time, each answered at once."""
+        for _ in range(ticks):
+            self.tick(self.n * self.dt)
+            self.answer(self.plant._js_pub.seq)
+
+
 def test_a_plant_stall_is_plant_time_the_burst_answers_are_refused_and_fresh_ones_release():
     """The plant process stalls 120 ms; the runner catches up back to back, and the arm answers each state of the
     burst 10 ticks late (its answers reach the plant in the middle of the burst): refused (torque_stale), so the
     silence runs on, the watchdog brakes during the catch-up and keeps the brakes until the first fresh answer."""
-    clock = ManualClock()
-    hub = InMemoryBus(clock)
-    plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
-    torque = hub.view("arm").publisher("arm/joint_torque")
-    plant.start()
-    dt, n = plant.dt, 0
-
-    def tick(now):
-        nonlocal n
-        clock.t = now
-        plant.step()
-        n += 1
-
-    def answer(seq):
-        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=seq))
-
-    for _ in range(100):  # on time, answered
-        tick(n * dt)
-        answer(plant._js_pub.seq)
-    t_stall = n * dt + 0.12
+    r = StallRig()
+    plant = r.plant
+    r.on_time(100)
+    t_stall = r.n * r.dt + 0.12
     for _ in range(120):
-        tick(t_stall)
-        answer(plant._js_pub.seq - 10)  # the answer to the state of 10 ticks ago
+        r.tick(t_stall)
+        r.answer(plant._js_pub.seq - 10)  # the answer to the state of 10 ticks ago
     c = plant.health().counters
     assert c["torque_stale"] == 120 and c["watchdog_trips"] == 1 and plant.world.arm.braked
     assert c["late_ticks"] >= 110
-    tick(n * dt)
-    answer(plant._js_pub.seq)  # on time again: a fresh answer
+    r.on_time(1)  # on time again: a fresh answer
     assert not plant.world.arm.braked
 
 
@@ -189,40 +198,23 @@ def test_across_a_long_plant_stall_the_watchdog_trips_at_most_once_and_the_brake
     when the burst reached the timeout first; the first fresh answer releases them."""
     from deploy.faults.mesh import MAX_STALL_TRIPS
 
-    clock = ManualClock()
-    hub = InMemoryBus(clock)
-    plant = PlantNode(clock, hub.view("plant"), scenario(), Q0)
-    torque = hub.view("arm").publisher("arm/joint_torque")
-    plant.start()
-    dt, n = plant.dt, 0
-
-    def tick(now):
-        nonlocal n
-        clock.t = now
-        plant.step()
-        n += 1
-
-    def answer(seq, brake=False):
-        torque.put(JointTorque(puma560.gravity(plant.world.arm.q), js_seq=seq, brake=brake))
-
-    for _ in range(100):  # on time, answered
-        tick(n * dt)
-        answer(plant._js_pub.seq)
-    t_resume = n * dt + 3.0
+    r = StallRig()
+    plant = r.plant
+    r.on_time(100)
+    t_resume = r.n * r.dt + 3.0
     if brake_first:
-        answer(plant._js_pub.seq, brake=True)  # queued during the stall
+        r.answer(plant._js_pub.seq, brake=True)  # queued during the stall
     braked = []
     for _ in range(3000):
-        tick(t_resume)
+        r.tick(t_resume)
         braked.append(plant.world.arm.braked)
-        answer(plant._js_pub.seq - 10)
+        r.answer(plant._js_pub.seq - 10)
     c = plant.health().counters
     assert c["watchdog_trips"] == (0 if brake_first else 1) <= MAX_STALL_TRIPS
     assert c["torque_stale"] == 3000
     tail = braked if brake_first else braked[plant.world.watchdog.timeout_ticks:]
     assert all(tail), "the brakes came off in the burst"
-    tick(n * dt)
-    answer(plant._js_pub.seq)  # on time again
+    r.on_time(1)  # on time again
     assert not plant.world.arm.braked
 
 
