@@ -193,7 +193,7 @@ def version() -> None:
 
 #: modules that add commands: each has ``register(app, fail=..., load_scenario=...)``
 COMMAND_MODULES = ("deploy.cli.run", "deploy.cli.soak", "deploy.cli.fault", "deploy.cli.compare", "deploy.cli.topic",
-                   "deploy.cli.robustness", "deploy.cli.sweep", "deploy.cli.replay")
+                   "deploy.cli.sweep", "deploy.cli.replay")
 
 
 def _register_more() -> None:

@@ -22,11 +22,17 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         scenario: list[str] | None = typer.Option(
             None, "--scenario", "-s", metavar="NAME", show_default=False,
             help="A shipped scenario name or a TOML file; give it more than once to sweep several, each its own "
-            "variant (default: paper)."),
-        seeds: str = typer.Option(
-            "1-10", "--seeds", metavar="SEEDS", show_default=False,
+            "variant (default: paper). Not with --plan."),
+        plan_name: str | None = typer.Option(
+            None, "--plan", metavar="PLAN", show_default=False,
+            help="Sweep a plan's named variants instead of --scenario: a shipped plan (robustness: the "
+            "robustness table of docs/experiment.md, deploy/scenarios/plans/) or a plan TOML file, each variant a "
+            "name, a scenario and its own overrides; the plan may give the seeds, --set options crossed with every "
+            "variant, and the table (default: none)."),
+        seeds: str | None = typer.Option(
+            None, "--seeds", metavar="SEEDS", show_default=False,
             help="The noise seeds, integers >= 0: A-B is A to B inclusive; ranges and single seeds joined by "
-            "commas, e.g. 1-100 or 1-5,9. Every variant runs every seed.  [default: 1-10]"),
+            "commas, e.g. 1-100 or 1-5,9. Every variant runs every seed.  [default: the plan's seeds, else 1-10]"),
         set_: list[str] | None = typer.Option(
             None, "--set", metavar="KEY=V1,V2", show_default=False,
             help="KEY=V1,V2,...: a scenario key, dotted as in the TOML file (arm.feedforward, "
@@ -54,33 +60,56 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
             None, "--column", metavar="KEY", show_default=False,
             help="A figure of summary.json for the table and the figure, in its unit (errors in mm, times in s); "
             f"repeatable (default: {DEFAULT_COLUMNS_HELP})."),
+        table: str | None = typer.Option(
+            None, "--table", metavar="TABLE", show_default=False,
+            help="The table printed: variants (each variant's median / p95 / max of the --column figures) or "
+            "robustness (the robustness table of docs/experiment.md from results.csv: --plan robustness's rows, "
+            "landmarks on and off, each row's requirement and verdict).  [default: the plan's table, else "
+            "variants]"),
         markdown: bool = typer.Option(
             False, "--markdown",
-            help="Print only the per-variant table, as markdown, on stdout (the rest goes to stderr): the block "
+            help="Print only the table, as markdown, on stdout (the rest goes to stderr): the blocks "
             "docs/experiment.md holds."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr (failures are still "
                                    "listed at the end)."),
     ) -> None:
-        """Run a scenario over many seeds and parameter values, in process, each run in a worker process of its
-        own (local, or on a Dask cluster), into one directory; print each variant's median, p95 and max of the
-        gripper errors and the completion time. A failed run is recorded in runs/<id>/run.json and the sweep
-        goes on; Ctrl-C leaves DIR consistent, and the same command resumes it. Exit status: 0 every run has a
+        """Run a scenario (or a plan's variants) over many seeds and parameter values, in process, each run in a
+        worker process of its own (local, or on a Dask cluster), into one directory; print each variant's median,
+        p95 and max of the gripper errors and the completion time (or the table --table names). A failed run is
+        recorded in runs/<id>/run.json and the sweep goes on; Ctrl-C leaves DIR consistent, and the same command
+        resumes it. Exit status: 0 every run has a
         summary, 1 some failed, 2 a usage error, 130 interrupted."""
         from deploy.sweep import backends, plan, stats
         from deploy.sweep.engine import run_sweep, timing_line
         from deploy.sweep.store import SweepDir
         from deploy.telemetry.recording import RecordingError, make_run_dir
 
+        if plan_name is not None and scenario:
+            fail("give --plan or --scenario, not both (a plan names its variants' scenarios)")
         try:
-            seed_list = plan.parse_seeds(seeds)
+            the_plan = plan.load_plan(plan_name) if plan_name is not None else None
+            seed_list = (plan.parse_seeds(seeds) if seeds is not None
+                         else (the_plan.seeds if the_plan and the_plan.seeds else plan.parse_seeds("1-10")))
             overrides = [plan.parse_set(s) for s in set_ or []]
         except RemanipError as e:
             fail(str(e))
-        scenarios = [load_scenario(s) for s in scenario or ["paper"]]
+        table = table or (the_plan.table if the_plan and the_plan.table else "variants")
+        if table not in TABLES:
+            fail(f"--table: no table {table!r} (known: {', '.join(TABLES)})")
         try:
-            runs = plan.plan(scenarios, seed_list, overrides, record=record)
-            known = stats.known_figures(scenarios[0])
+            if the_plan is not None:
+                variants = list(the_plan.variants)
+                runs = plan.plan_variants(variants, seed_list, [*the_plan.overrides, *overrides], record=record)
+                first = variants[0].scenario
+            else:
+                scenarios = [load_scenario(s) for s in scenario or ["paper"]]
+                runs = plan.plan(scenarios, seed_list, overrides, record=record)
+                first = scenarios[0]
+            known = stats.known_figures(first)
             columns = [stats.column(c, known) for c in column] if column else list(stats.DEFAULT_COLUMNS)
+            if table == "robustness":
+                _robustness_results([{"variant": r.variant_name, "run_id": r.run_id, "seed": r.seed,
+                                      **{k: plan.parse_value(v) for k, v in r.fixed + r.setting}} for r in runs])
         except RemanipError as e:
             fail(str(e))
         if workers is not None and scheduler is not None:
@@ -108,7 +137,18 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
                 progress.close()
 
         err = typer.get_text_stream("stderr")
-        if markdown:
+        if table == "robustness":
+            from deploy.report import robustness as rb
+            from deploy.sweep.store import read_results
+
+            try:
+                results = _robustness_results(read_results(res.files["results"]))
+            except RemanipError as e:
+                fail(str(e))
+            typer.echo(rb.markdown(results))
+            if not markdown:
+                typer.echo(rb.ratio_lines(results))
+        elif markdown:
             typer.echo(stats.markdown(res.variants, columns))
         else:
             from rich.console import Console
@@ -128,6 +168,17 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
             err.write(f"interrupted: the runs done are in {out}; the same command resumes the sweep\n")
             raise typer.Exit(INTERRUPTED)
         raise typer.Exit(1 if res.failed else 0)
+
+
+#: the tables --table prints
+TABLES = ("variants", "robustness")
+
+
+def _robustness_results(rows: list[dict]) -> list[dict]:
+    """The robustness table's results of results.csv's rows (ScenarioError: not a sweep of its rows)."""
+    from deploy.report import robustness as rb
+
+    return rb.results_of(rows)
 
 
 class _Progress:

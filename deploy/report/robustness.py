@@ -1,16 +1,18 @@
 """The robustness table (docs/experiment.md, "Beyond the paper: robustness, a world that is not the map"): a
 world that is not the map, realistic sensors and an unknown start, the laser localisation on against off, over
-several seeds, from the recordings.
+several seeds.
 
-Each row is a variant of the shipped ``tracking`` scenario (:data:`ROWS`); each run is ``remanip simulate`` of it
-(in process, virtual clock) with a recording (run by ``remanip robustness``, deploy/cli/robustness.py), and its
-figures come from that recording:
+Each row is a variant of the shipped plan deploy/scenarios/plans/robustness.toml (the variant's name is the row's
+key, :data:`ROWS`), run with ``localisation.landmarks`` true and false over the seeds by ``remanip sweep --plan
+robustness``; the table is made from that sweep's results.csv (:func:`results_of`, ``--table robustness``). A run's
+figures are those of its summary.json (deploy.report.summary), from its recording:
 
-- the true gripper error e = |r_dg - r_g| (``metrics/gripper_error``): its max and RMS over the run, and over the
-  run from ``SETTLED_S`` on (the unknown-start row: "then as nominal");
-- ``map_mismatch_s`` (deploy.report.summary): how long the localisation distrusted the map;
-- ``t_within_5mm``: the first time the published estimate (``state/base_est``) comes within 5 mm of the true base
-  position (None: never, or no estimate; landmarks off has none).
+- the true gripper error e = |r_dg - r_g| (``metrics/gripper_error``): its max and RMS over the run
+  (``gripper_error_max``, ``gripper_error_rms``), and from t = 5 s on (``gripper_error_max_from_5s``,
+  ``gripper_error_rms_from_5s``: the unknown-start row's "then as nominal");
+- ``map_mismatch_s``: how long the localisation distrusted the map;
+- ``t_pose_est_within_5mm``: the first time the published estimate (``state/base_est``) comes within 5 mm of the
+  true base position (None: never, or no estimate; landmarks off has none).
 
 :func:`verdicts` judges each row against its requirement (:data:`REQUIREMENTS`) over every seed; a requirement
 whose figures are missing is "not checked", never a pass.
@@ -18,64 +20,29 @@ whose figures are missing is "not checked", never a pass.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import statistics
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-import numpy as np
-
-from common.obstacles import CircleObstacle, WallObstacle
-from common.scenario import Scenario
-
-SETTLED_S = 5.0  #: [s] the unknown start: the estimate within 5 mm by then, and the error as nominal after it
-WITHIN_M = 0.005  #: [m] "the estimate within 5 mm of the truth"
-START_ERROR = (0.1414, 0.1414, 0.1)  #: [m, m, rad] 0.2 m (diagonal) and 0.1 rad off
-START_SEARCH = (0.25, 0.15)  #: [m, rad] what the robot is told of its start: within this of its odometry
-#: a mapped wall 1.4 m beyond the base's track (outside R_U of it: no field acts): with the disc it pins the pose
-FAR_WALL = WallObstacle((-1.0, -2.0), (4.0, -2.0), 0.1)
-POST_OFFSET = (0.25, 0.0)  #: [m] the unmapped post's centre from the landmark's (5 cm between their surfaces)
-
-
-def _moved(d: float) -> Callable[[Scenario], Scenario]:
-    def f(sc: Scenario) -> Scenario:
-        o = sc.obstacles[0]
-        return dataclasses.replace(sc, world_obstacles=(CircleObstacle((o.centre[0] + d, o.centre[1]), o.radius),))
-    return f
-
-
-def _post(sc: Scenario) -> Scenario:
-    o = sc.obstacles[0]
-    post = CircleObstacle((o.centre[0] + POST_OFFSET[0], o.centre[1] + POST_OFFSET[1]), o.radius)
-    return dataclasses.replace(sc, world_obstacles=(o, post))
-
-
-def _lost(with_wall: bool) -> Callable[[Scenario], Scenario]:
-    def f(sc: Scenario) -> Scenario:
-        if with_wall:
-            sc = dataclasses.replace(sc, obstacles=sc.obstacles + (FAR_WALL,))
-        sc = dataclasses.replace(sc, start_error=START_ERROR)
-        return sc.with_params(localisation=dataclasses.replace(sc.params.localisation, start_search=START_SEARCH))
-    return f
+from common.errors import ScenarioError
+from deploy.report.summary import SETTLED_S
 
 
 class Row(NamedTuple):
-    key: str
+    key: str  #: the plan's variant name
     label: str
-    scenario: str  #: the shipped scenario it starts from
-    make: Callable[[Scenario], Scenario]
 
 
-#: the rows of the issue's "done when", in its order
+#: the rows of the issue's "done when", in its order (their variants: deploy/scenarios/plans/robustness.toml)
 ROWS: tuple[Row, ...] = (
-    Row("nominal", "nominal `tracking`", "tracking", lambda sc: sc),
-    Row("realistic", "`tracking-realistic`", "tracking-realistic", lambda sc: sc),
-    Row("off3", "landmark 3 cm off its mapped place", "tracking", _moved(0.03)),
-    Row("off10", "landmark 10 cm off its mapped place", "tracking", _moved(0.10)),
-    Row("post", "unmapped post beside the landmark", "tracking", _post),
-    Row("start", "start 0.2 m / 0.1 rad off, map: disc + far wall", "tracking", _lost(True)),
-    Row("start1", "start 0.2 m / 0.1 rad off, map: the disc alone", "tracking", _lost(False)),
+    Row("nominal", "nominal `tracking`"),
+    Row("realistic", "`tracking-realistic`"),
+    Row("off3", "landmark 3 cm off its mapped place"),
+    Row("off10", "landmark 10 cm off its mapped place"),
+    Row("post", "unmapped post beside the landmark"),
+    Row("start", "start 0.2 m / 0.1 rad off, map: disc + far wall"),
+    Row("start1", "start 0.2 m / 0.1 rad off, map: the disc alone"),
 )
 #: each row's requirement (landmarks on), in words
 REQUIREMENTS = {
@@ -87,36 +54,30 @@ REQUIREMENTS = {
     "start": "estimate within 5 mm by 5 s; from 5 s max <= 12 mm, RMS <= 2 mm",
     "start1": "(one point landmark cannot pin the heading: expected not met; shown for what the robot does)",
 }
+#: a result's figure: the summary.json figure (a results.csv column) it is
+FIGURES = {"max": "gripper_error_max", "rms": "gripper_error_rms", "max_settled": "gripper_error_max_from_5s",
+           "rms_settled": "gripper_error_rms_from_5s", "map_mismatch_s": "map_mismatch_s",
+           "t_within_5mm": "t_pose_est_within_5mm"}
+LANDMARKS = "localisation.landmarks"  #: the override that makes each row's two halves
 
 
-def scenario_of(row: Row, seed: int, landmarks: bool) -> Scenario:
-    """The scenario of one run: the row's variant, this seed, the landmarks on or off."""
-    from deploy.scenarios import resolve
-
-    sc = dataclasses.replace(row.make(resolve(row.scenario)), seed=seed)
-    return sc.with_params(localisation=dataclasses.replace(sc.params.localisation, landmarks=landmarks))
-
-
-def figures(data: dict[str, tuple[np.ndarray, np.ndarray]], sc: Scenario) -> dict[str, Any]:
-    """The figures of one run (module docstring) from its recording's entities."""
-    from deploy.report.summary import map_mismatch_s
-
-    out: dict[str, Any] = {"max": None, "rms": None, "max_settled": None, "rms_settled": None,
-                           "map_mismatch_s": map_mismatch_s(data, sc), "t_within_5mm": None}
-    got = data.get("metrics/gripper_error")
-    if got is not None and len(got[0]):
-        t, e = got[0], got[1][:, 0]
-        out["max"], out["rms"] = float(e.max()), float(np.sqrt(np.mean(e**2)))
-        late = t >= t[0] + SETTLED_S
-        if late.any():
-            out["max_settled"], out["rms_settled"] = float(e[late].max()), float(np.sqrt(np.mean(e[late] ** 2)))
-    est, truth = data.get("state/base_est"), data.get("state/base")
-    if est is not None and truth is not None and len(est[0]) and len(truth[0]) > 1:
-        te, v = est
-        tb, b = truth
-        err = np.hypot(v[:, 0] - np.interp(te, tb, b[:, 0]), v[:, 1] - np.interp(te, tb, b[:, 1]))
-        ok = np.flatnonzero(err <= WITHIN_M)
-        out["t_within_5mm"] = float(te[ok[0]] - tb[0]) if len(ok) else None
+def results_of(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """A result a run (row, seed, landmarks, and :data:`FIGURES`) from the rows of a sweep's results.csv
+    (deploy.sweep.store.read_results); a failed run is a result with no figures (its row: "not checked").
+    ScenarioError when the sweep is not one of this table (a variant that is no row, no landmarks override)."""
+    keys = {r.key for r in ROWS}
+    out = []
+    for r in rows:
+        if r.get("variant") not in keys:
+            raise ScenarioError("--table robustness", f"the sweep's variant {r.get('variant')!r} is not a row of the "
+                                f"robustness table (rows: {', '.join(sorted(keys))}; --plan robustness)")
+        lm = r.get(LANDMARKS)
+        if not isinstance(lm, bool):
+            raise ScenarioError("--table robustness", f"run {r.get('run_id')}: no {LANDMARKS} true or false among "
+                                f"its overrides (--set {LANDMARKS}=true,false)")
+        ok = r.get("status") == "ok"
+        out.append({"row": r["variant"], "seed": r["seed"], "landmarks": lm,
+                    **{k: r.get(col) if ok else None for k, col in FIGURES.items()}})
     return out
 
 

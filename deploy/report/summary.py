@@ -22,6 +22,8 @@ S_DONE = 1.0 - 1e-9  #: [-] s at or above this is the end of the path
 STILL_SPEED = 1e-3  #: [m/s] the base stands still below this speed
 F_MIN = 0.5  #: [Hz] spectral peaks below this are drift, not ripple
 LINE_PROMINENCE = 5.0  #: [-] a spectral line stands this many times above the median of its +-0.5 Hz neighbourhood
+SETTLED_S = 5.0  #: [s] "from 5 s": the gripper error after the start (an unknown start's transient left out)
+WITHIN_M = 0.005  #: [m] "the estimate within 5 mm of the truth" (t_pose_est_within_5mm)
 
 
 def spectrum(t: np.ndarray, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -119,6 +121,16 @@ def pose_error(data: Data, entity: str) -> tuple[np.ndarray, np.ndarray] | None:
     return t, np.hypot(v[:, 0] - np.interp(t, tb, b[:, 0]), v[:, 1] - np.interp(t, tb, b[:, 1]))
 
 
+def t_within(data: Data, entity: str, bound: float) -> float | None:
+    """[s] the first time, from the truth's first sample, that the pose ``entity`` comes within ``bound`` [m] of
+    the true base (:func:`pose_error`); None when it never does or is not recorded (no estimate published)."""
+    pe = pose_error(data, entity)
+    if pe is None:
+        return None
+    ok = np.flatnonzero(pe[1] <= bound)
+    return float(pe[0][ok[0]] - data["state/base"][0][0]) if len(ok) else None
+
+
 #: the base's health gauge of the localisation's map_mismatch alarm (base_host.node, 1 Hz)
 MISMATCH_ENTITY = "health/base/counters/loc_map_mismatch_active"
 
@@ -162,10 +174,14 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
         out["error_line_hz"], out["error_line_prominence"] = spectral_line(*err)
         odom = scenario.params.rates.odom_hz
         out["error_odom_peak_hz"], out["error_odom_amplitude"] = spectral_peak(*err, odom - 0.5, odom + 0.5)
+        late = err[0] >= err[0][0] + SETTLED_S
+        out["gripper_error_max_from_5s"] = float(err[1][late].max()) if late.any() else None
+        out["gripper_error_rms_from_5s"] = float(np.sqrt(np.mean(err[1][late] ** 2))) if late.any() else None
     else:
         out.update(gripper_error_max=None, gripper_error_rms=None, gripper_error_final=None, error_peak_hz=None,
                    error_peak_amplitude=None, error_line_hz=None, error_line_prominence=None,
-                   error_odom_peak_hz=None, error_odom_amplitude=None)
+                   error_odom_peak_hz=None, error_odom_amplitude=None, gripper_error_max_from_5s=None,
+                   gripper_error_rms_from_5s=None)
     est = _series(data, "metrics/gripper_error_est")
     out["gripper_error_est_max"] = float(est[1].max()) if est else None
     out["gripper_error_est_rms"] = float(np.sqrt(np.mean(est[1] ** 2))) if est else None
@@ -212,6 +228,7 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
         out[f"{name}_error_max"] = float(e.max()) if e is not None else None
         out[f"{name}_error_final"] = float(e[-1]) if e is not None else None
 
+    out["t_pose_est_within_5mm"] = t_within(data, "state/base_est", WITHIN_M)
     out["map_mismatch_s"] = map_mismatch_s(data, scenario)
 
     C = _series(data, "metrics/C")

@@ -119,7 +119,9 @@ def finish(res: SweepResult, out: SweepDir, columns: Columns, figure: bool = Tru
     res.variants = [variant_stats(variant_label(v), [out.summary(s) for s in specs], columns)
                     for v, specs in groups.items()]
     keys = list(dict.fromkeys(k for s in res.runs for k, _ in s.setting))
+    named = {s.name: dict(s.fixed) for s in res.runs if s.name}
     plan = {"scenarios": list(dict.fromkeys(s.scenario_name for s in res.runs)),
+            **({"plan_variants": named} if named else {}),
             "seeds": list(dict.fromkeys(s.seed for s in res.runs)),
             "overrides": {k: list(dict.fromkeys(t for s in res.runs for kk, t in s.setting if kk == k)) for k in keys},
             "runs": len(res.runs), "columns": [c[0] for c in columns],

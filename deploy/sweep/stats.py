@@ -8,6 +8,7 @@ the ``completed`` column says how many runs completed.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -45,7 +46,7 @@ def column(key: str, known: Sequence[str]) -> tuple[str, str, str, float]:
     for label, k, unit, scale in RUN_ROWS:
         if k == key:
             return key, label, unit, scale
-    if key.endswith(("error_max", "error_rms", "error_final")):
+    if re.search(r"error_(max|rms|final)(_|$)", key):  # gripper_error_max_from_5s too
         return key, key, "mm", 1e3
     return key, key, "", 1.0
 

@@ -3,7 +3,7 @@
     DIR/runs/<run id>/summary.json   the run's summary (deploy.report.summary), only if it succeeded
     DIR/runs/<run id>/run.json       seed, overrides, status, error, host, timing [s]
     DIR/runs/<run id>/telemetry.rrd  and scenario.json: with --record
-    DIR/results.csv                  one row a run: id, status, scenario, seed, each override, every figure
+    DIR/results.csv                  one row a run: id, status, variant, scenario, seed, each override, every figure
     DIR/sweep.json                   the plan and each variant's statistics
     DIR/sweep.png                    each variant's runs, a strip and box plot per figure
 
@@ -79,9 +79,10 @@ class SweepDir:
             (tmp / SUMMARY).write_text(json.dumps(out.summary, indent=2) + "\n", encoding="utf-8")
         for name, data in out.files.items():
             (tmp / name).write_bytes(data)
-        info = {"run_id": spec.run_id, "scenario": spec.scenario_name, "seed": spec.seed,
-                "overrides": dict(spec.setting), "status": "ok" if out.ok else "failed", "error": out.error,
-                "traceback": out.detail, "host": out.host, "pid": out.pid,
+        info = {"run_id": spec.run_id, "variant": spec.variant_name, "scenario": spec.scenario_name,
+                "seed": spec.seed, "overrides": dict(spec.fixed + spec.setting),
+                "status": "ok" if out.ok else "failed", "error": out.error, "traceback": out.detail,
+                "host": out.host, "pid": out.pid,
                 "timing": {k: round(v, 4) for k, v in {**out.timing, **timing}.items()}}
         (tmp / RUN).write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
         final = self.run_dir(spec)
@@ -91,7 +92,7 @@ class SweepDir:
 
     def write_results(self, specs: list[RunSpec]) -> Path:
         """DIR/results.csv: one row for each run of ``specs`` that has a directory, in plan order."""
-        keys = list(dict.fromkeys(k for s in specs for k, _ in s.setting))
+        keys = list(dict.fromkeys(k for s in specs for k, _ in s.fixed + s.setting))
         rows, figures = [], {}
         for spec in specs:
             info = self.info(spec)
@@ -102,15 +103,31 @@ class SweepDir:
             rows.append((spec, info, summary))
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
-        w.writerow(["run_id", "status", "scenario", "seed", *keys, "error", *figures])
+        w.writerow(["run_id", "status", "variant", "scenario", "seed", *keys, "error", *figures])
         for spec, info, summary in rows:
-            setting = dict(spec.setting)
-            w.writerow([spec.run_id, "ok" if summary else "failed", spec.scenario_name, spec.seed,
+            setting = dict(spec.fixed + spec.setting)
+            w.writerow([spec.run_id, "ok" if summary else "failed", spec.variant_name, spec.scenario_name, spec.seed,
                         *(setting.get(k, "") for k in keys), "" if summary else info.get("error") or "",
                         *(_cell(summary.get(f)) for f in figures)])
         p = self.root / RESULTS
         write_atomic(p, buf.getvalue())
         return p
+
+
+def read_results(path: str | Path) -> list[dict[str, Any]]:
+    """The rows of a results.csv, each cell read back: a number, true / false, a list or null as JSON wrote it,
+    an empty cell None, anything else (a run id, an override's text, an error) the text itself."""
+    with open(path, newline="", encoding="utf-8") as f:
+        return [{k: _value(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _value(cell: str) -> Any:
+    if cell == "":
+        return None
+    try:
+        return json.loads(cell)
+    except ValueError:
+        return cell
 
 
 def _cell(v: Any) -> str:

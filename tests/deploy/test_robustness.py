@@ -1,10 +1,10 @@
-"""The robustness table's verdicts and figures (deploy/report/robustness.py) on synthetic results and recordings:
-no simulation here (the table itself is `remanip robustness`, minutes of CPU)."""
+"""The robustness table's verdicts and its results read from a sweep's results.csv rows
+(deploy/report/robustness.py), on synthetic results: no simulation here (the table itself is `remanip sweep --plan
+robustness`, minutes of CPU; its figures are summary.json's, tests/deploy/report/test_summary.py)."""
 
-import numpy as np
 import pytest
-from typer.testing import CliRunner
 
+from common.errors import ScenarioError
 from deploy.report import robustness as rb
 
 
@@ -39,48 +39,33 @@ def test_the_unknown_start_needs_the_fix_in_time_and_nominal_figures_after_it():
     assert rb.verdicts([{**good, "rms_settled": 0.0021}])["start"] is False
 
 
-def test_the_figures_come_from_the_recorded_error_the_estimate_and_the_alarm():
-    sc = rb.scenario_of(next(r for r in rb.ROWS if r.key == "start"), 3, True)
-    assert sc.seed == 3 and sc.start_error == rb.START_ERROR and len(sc.obstacles) == 2
-    t = np.arange(0.0, 20.0, 0.1)
-    e = np.where(t < 2.0, 0.1, 0.002)
-    truth = np.column_stack((t * 0.01, np.zeros_like(t), np.zeros_like(t)))
-    est = truth + np.where(t[:, None] < 1.0, 0.05, 0.001) * np.array([1.0, 0.0, 0.0])
-    alarm = (np.array([5.0, 6.0, 7.0]), np.array([[1.0], [1.0], [0.0]]))
-    data = {"metrics/gripper_error": (t, e[:, None]), "state/base": (t, truth), "state/base_est": (t, est),
-            "health/base/counters/loc_map_mismatch_active": alarm}
-    f = rb.figures(data, sc)
-    assert f["max"] == pytest.approx(0.1) and f["max_settled"] == pytest.approx(0.002)
-    assert f["t_within_5mm"] == pytest.approx(1.0)
-    assert f["map_mismatch_s"] == pytest.approx(2.0)
-    off = rb.figures({}, rb.scenario_of(rb.ROWS[0], 1, False))
-    assert off["max"] is None and off["map_mismatch_s"] is None  # landmarks off: not checked, not zero
-
-
 def test_the_markdown_table_shows_both_halves_and_the_verdict():
     md = rb.markdown([res("post", 1, True, mx=0.013), res("post", 1, False, mx=0.02)])
     lines = [ln for ln in md.splitlines() if ln.startswith("| unmapped post")]
     assert len(lines) == 2 and "| met |" in lines[0] and "13.0 / 13.0 / 13.0" in lines[0]
 
 
-@pytest.mark.parametrize("args, msg", [(["--seeds", "x"], "--seeds"), (["--seeds", ""], "--seeds"),
-                                       (["--rows", "nominal,moon"], "unknown row 'moon'")])
-def test_bad_arguments_are_one_line_errors(args, msg):
-    from deploy.cli import app
-
-    r = CliRunner().invoke(app, ["robustness", *args])
-    assert r.exit_code == 2 and msg in r.output
+def csv_row(variant, seed, lm, status="ok", **fig):
+    figures = {col: 0.001 for col in rb.FIGURES.values()}
+    return {"run_id": f"{variant}-{seed}-{lm}", "status": status, "variant": variant, "seed": seed,
+            rb.LANDMARKS: lm, **figures, **fig}
 
 
-def test_the_table_is_printed_from_committed_figures_without_running(tmp_path):
-    import json
+def test_results_come_from_the_sweeps_rows_and_a_failed_run_is_not_checked():
+    rows = [csv_row("nominal", 1, True, gripper_error_max=0.0115, gripper_error_rms_from_5s=0.0016,
+                    t_pose_est_within_5mm=0.2),
+            csv_row("nominal", 2, True, status="failed", gripper_error_max=None)]
+    got = rb.results_of(rows)
+    assert got[0] == {"row": "nominal", "seed": 1, "landmarks": True, "max": 0.0115, "rms": 0.001,
+                      "max_settled": 0.001, "rms_settled": 0.0016, "map_mismatch_s": 0.001, "t_within_5mm": 0.2}
+    assert got[1]["max"] is got[1]["rms"] is None
+    assert rb.verdicts(got[:1])["nominal"] is True
+    assert rb.verdicts(got)["nominal"] is None  # seed 2 failed: not checked, not a pass
 
-    from deploy.cli import app
 
-    f = tmp_path / "r.json"
-    f.write_text(json.dumps([res("post", 1, True, mx=0.013), res("post", 1, False, mx=0.02)]))
-    r = CliRunner().invoke(app, ["robustness", "--from-json", str(f), "--markdown"])
-    assert r.exit_code == 0 and r.output.strip() == rb.markdown(json.loads(f.read_text()))
-    f.write_text('{"row": 1}')
-    r = CliRunner().invoke(app, ["robustness", "--from-json", str(f)])
-    assert r.exit_code == 2 and "not a list of run figures" in r.output
+@pytest.mark.parametrize("row, why", [({"variant": "moon"}, "'moon' is not a row"),
+                                      ({rb.LANDMARKS: None}, "no localisation.landmarks"),
+                                      ({rb.LANDMARKS: "yes"}, "no localisation.landmarks")])
+def test_a_sweep_that_is_not_of_the_table_is_refused(row, why):
+    with pytest.raises(ScenarioError, match=why):
+        rb.results_of([{**csv_row("post", 1, True), **row}])

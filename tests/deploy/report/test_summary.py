@@ -126,3 +126,30 @@ def test_no_line_in_white_noise():
     t = np.arange(0, 60, 1 / FS)
     f, prominence = spectral_line(t, rng.normal(size=len(t)), min_prominence=20.0)
     assert f is None and prominence is None
+
+
+def test_the_error_from_5s_and_when_the_estimate_came_within_5mm():
+    """From t = 5 s the start's transient is left out; the estimate's first sample within 5 mm of the truth; the
+    alarm's time from its 1 Hz gauge (the robustness table's figures, deploy/report/robustness.py)."""
+    from deploy.report.summary import MISMATCH_ENTITY
+    from deploy.scenarios import resolve
+
+    t = np.arange(0.0, 20.0, 0.1)
+    e = np.where(t < 2.0, 0.1, np.where(t < 8.0, 0.002, 0.001))
+    truth = np.column_stack((t * 0.01, np.zeros_like(t), np.zeros_like(t)))
+    est = truth + np.where(t[:, None] < 1.0, 0.05, 0.001) * np.array([1.0, 0.0, 0.0])
+    alarm = (np.array([5.0, 6.0, 7.0]), np.array([[1.0], [1.0], [0.0]]))
+    data = {"metrics/gripper_error": (t, e[:, None]), "state/base": (t, truth), "state/base_est": (t, est),
+            MISMATCH_ENTITY: alarm}
+    s = summarise(data, resolve("tracking"), 1.0)
+    assert s["gripper_error_max"] == pytest.approx(0.1) and s["gripper_error_max_from_5s"] == pytest.approx(0.002)
+    late = e[t >= 5.0]
+    assert s["gripper_error_rms_from_5s"] == pytest.approx(float(np.sqrt(np.mean(late**2))))
+    assert s["t_pose_est_within_5mm"] == pytest.approx(1.0)
+    assert s["map_mismatch_s"] == pytest.approx(2.0)
+    never = summarise({**data, "state/base_est": (t, truth + 0.01)}, resolve("tracking"), 1.0)
+    assert never["t_pose_est_within_5mm"] is None  # never within 5 mm: no time, not 0
+    short = summarise({"metrics/gripper_error": (t[:40], e[:40, None])}, resolve("tracking"), 1.0)
+    assert short["gripper_error_max_from_5s"] is short["gripper_error_rms_from_5s"] is None  # a run under 5 s
+    off = summarise({}, resolve("paper"), 1.0)
+    assert off["t_pose_est_within_5mm"] is None and off["map_mismatch_s"] is None  # no landmarks: not checked

@@ -26,11 +26,12 @@ def test_help_explains_every_option_with_units_and_defaults():
     res = invoke(["--help"])
     assert res.exit_code == 0
     text = " ".join(res.output.split())
-    for opt in ("--scenario", "--seeds", "--set", "--workers", "--scheduler", "--out", "--record", "--column",
-                "--markdown", "--quiet"):
+    for opt in ("--scenario", "--plan", "--seeds", "--set", "--workers", "--scheduler", "--out", "--record",
+                "--column", "--table", "--markdown", "--quiet"):
         assert opt in text
-    for fact in ("default: paper", "default: 1-10", "default: the cores", "tcp://HOST:PORT",
-                 "errors in mm, times in s", "5.5 MB", "130 interrupted"):
+    for fact in ("default: paper", "default: the plan's seeds, else 1-10", "default: the cores", "tcp://HOST:PORT",
+                 "errors in mm, times in s", "5.5 MB", "130 interrupted", "deploy/scenarios/plans/",
+                 "default: the plan's table, else variants"):
         assert fact in text, fact
 
 
@@ -44,6 +45,13 @@ def test_help_explains_every_option_with_units_and_defaults():
     (["--workers", "0"], ["--workers", ">= 1"]),
     (["--column", "gripper_eror_max"], ["--column", "gripper_eror_max", "known:", "gripper_error_max"]),
     (["-s", "nosuch"], ["no shipped scenario"]),
+    (["--plan", "nosuch"], ["--plan", "no shipped plan 'nosuch'", "robustness"]),
+    (["--plan", "robustness", "-s", "paper"], ["--plan or --scenario"]),
+    (["--plan", "robustness", "--set", "localisation.landmarks=true"], ["localisation.landmarks", "two --set"]),
+    (["--plan", "robustness", "--set", "world.start_error=[0.0, 0.0, 0.0]"], ["world.start_error",
+                                                                              "variant 'start'"]),
+    (["--table", "moon"], ["--table", "no table 'moon'", "robustness"]),
+    (["-s", "paper", "--table", "robustness"], ["--table robustness", "'paper' is not a row"]),
 ])
 def test_usage_errors_are_one_line_exit_2_and_nothing_runs(tmp_path, args, words):
     res = invoke(["--out", str(tmp_path / "sw"), *args])
@@ -107,3 +115,33 @@ def test_markdown_prints_only_the_table(tmp_path):
     assert "results:" in res.stderr
     again = subprocess.run(args, capture_output=True, text=True, timeout=120)
     assert again.stdout == res.stdout and "2 done before" in again.stderr
+
+
+def test_a_plan_swept_into_the_robustness_table(tmp_path):
+    """A plan of two of the table's rows (short runs), landmarks on and off: the table is printed from results.csv,
+    its figures those of the runs' summary.json, and the same command again prints it from the runs done."""
+    f = tmp_path / "rows.toml"
+    f.write_text('seeds = "1"\ntable = "robustness"\nset = ["localisation.landmarks=true,false"]\n'
+                 '[[variant]]\nname = "nominal"\nscenario = "tracking"\n'
+                 '[[variant]]\nname = "off10"\nscenario = "tracking"\n[variant.set]\n'
+                 '"world.obstacles" = [{ type = "circle", centre = [1.3, -0.15], radius = 0.1 }]\n')
+    out = tmp_path / "sw"
+    args = CLI + ["sweep", "--plan", str(f), "--set", "duration=2", "--out", str(out), "--markdown"]
+    res = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert lines[0] == "Seeds 1; figures are min / median / max over the seeds."
+    rows = [ln for ln in lines if ln.startswith("| ") and "---" not in ln][1:]
+    assert [r.split(" | ")[:2] for r in rows] == [["| nominal `tracking`", "on"], ["| nominal `tracking`", "off"],
+                                                 ["| landmark 10 cm off its mapped place", "on"],
+                                                 ["| landmark 10 cm off its mapped place", "off"]]
+    summary = json.loads((out / "runs" / "off10__localisation.landmarks=true__duration=2__seed=001" /
+                          "summary.json").read_text())
+    mx = summary["gripper_error_max"] * 1e3
+    assert f"| {mx:.1f} / {mx:.1f} / {mx:.1f} |" in rows[2]
+    table = list(csv.DictReader((out / "results.csv").open()))
+    assert [(r["variant"], r["localisation.landmarks"]) for r in table] == [
+        ("nominal", "true"), ("nominal", "false"), ("off10", "true"), ("off10", "false")]
+    assert table[2]["world.obstacles"] == '[{type = "circle", centre = [1.3, -0.15], radius = 0.1}]'
+    again = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    assert again.stdout == res.stdout and "4 done before" in again.stderr

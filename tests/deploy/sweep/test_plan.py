@@ -118,3 +118,84 @@ def test_world_keys_take_overrides_like_any_other():
         pytest.skip("the scenario format has no [world] start_error yet")
     runs = plan.plan([sc], (1,), [plan.parse_set("world.start_error=[0.0, 0.0, 0.0],[0.05, 0.0, 0.01]")])
     assert [r.build().start_error for r in runs] == [(0.0, 0.0, 0.0), (0.05, 0.0, 0.01)]
+
+
+# ---------------------------------------------------------------- plans (--plan)
+
+PLAN = """
+seeds = "1-2"
+table = "variants"
+set = ["arm.feedforward=true,false"]
+
+[[variant]]
+name = "near"
+scenario = "paper"
+[variant.set]
+"world.obstacles" = [{ type = "circle", centre = [1.23, -0.15], radius = 0.1 }]
+world.start_error = [0.05, 0.0, 0.01]
+
+[[variant]]
+name = "plain"
+scenario = "paper"
+"""
+
+
+def test_a_plan_is_its_variants_crossed_with_its_set_and_the_seeds(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text(PLAN)
+    p = plan.load_plan(str(f))
+    assert (p.name, p.seeds, p.table, [v.name for v in p.variants]) == ("p", (1, 2), "variants", ["near", "plain"])
+    # a dotted key and a table of the scenario file's syntax are the same override
+    assert p.variants[0].values == (("world.obstacles", [{"type": "circle", "centre": [1.23, -0.15], "radius": 0.1}]),
+                                    ("world.start_error", [0.05, 0.0, 0.01]))
+    runs = plan.plan_variants(list(p.variants), p.seeds, list(p.overrides))
+    assert [r.run_id for r in runs[:2]] == ["near__arm.feedforward=true__seed=001",
+                                            "near__arm.feedforward=true__seed=002"]
+    assert len(runs) == 8 and [plan.variant_label(r.variant) for r in runs[::2]] == [
+        "near, arm.feedforward=true", "near, arm.feedforward=false", "plain, arm.feedforward=true",
+        "plain, arm.feedforward=false"]
+    near = runs[0].build()
+    assert near.world_obstacles[0].centre == (1.23, -0.15) and near.start_error == (0.05, 0.0, 0.01)
+    assert near.params.arm.feedforward is True and near.obstacles == resolve("paper").obstacles  # the map kept
+    assert runs[0].fixed == (("world.obstacles", '[{type = "circle", centre = [1.23, -0.15], radius = 0.1}]'),
+                             ("world.start_error", "[0.05, 0.0, 0.01]"))
+    assert plan.parse_value(runs[0].fixed[0][1]) == p.variants[0].values[0][1]  # the text reads back as the value
+    assert runs[-1].build().world_obstacles is None and runs[-1].fixed == ()
+    # a --set key the plan's variant sets too is refused, not silently one or the other
+    with pytest.raises(ScenarioError, match="world.start_error: set by the plan's variant 'near' and by --set"):
+        plan.plan_variants(list(p.variants), (1,), [plan.parse_set("world.start_error=[0.0, 0.0, 0.0]")])
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda t: "bogus = 1\n" + t, "bogus: unknown key of a plan"),
+    (lambda t: t + "bogus = 1\n", "variant.1.bogus: unknown key of a variant"),
+    (lambda t: t.replace('name = "plain"', 'name = "near"'), "'near' is the name of an earlier variant"),
+    (lambda t: t.replace('name = "plain"', 'name = "a/b"'), "variant.1.name: must be a file-safe name"),
+    (lambda t: t.replace("world.start_error", "world.start_eror"), "variant 'near'.*start_eror.*unknown key"),
+    (lambda t: t.replace("centre = [1.23, -0.15]", "centre = [1.23]"), "variant 'near'.*world.obstacles"),
+    (lambda t: t[:t.rindex('"paper"')] + '"nosuch"\n', "no shipped scenario 'nosuch'"),
+    (lambda t: t.replace('seeds = "1-2"', "seeds = 3"), "seeds: must be a string"),
+    (lambda t: t.replace('[variant.set]', 'seed = 3\n[variant.set]'), "variant.0.seed: unknown key of a variant"),
+    (lambda t: t.replace('world.start_error =', 'seed = 4\nworld.start_error ='), "seed is set with --seeds"),
+    (lambda t: t.replace("[[variant]]", "[[variants]]"), "variants: unknown key"),
+    (lambda t: "seeds = [", "not valid TOML"),
+])
+def test_a_bad_plan_is_one_error_naming_where(tmp_path, edit, match):
+    f = tmp_path / "p.toml"
+    f.write_text(edit(PLAN))
+    with pytest.raises(ScenarioError, match=match):
+        plan.load_plan(str(f))
+
+
+def test_the_shipped_robustness_plan_is_the_tables_rows_on_and_off():
+    from deploy.report.robustness import LANDMARKS, ROWS
+
+    p = plan.load_plan("robustness")
+    assert [v.name for v in p.variants] == [r.key for r in ROWS] and p.table == "robustness"
+    runs = plan.plan_variants(list(p.variants), p.seeds, list(p.overrides))
+    assert len(runs) == len(ROWS) * 2 * len(p.seeds) and len(p.seeds) >= 5
+    assert {dict(r.setting)[LANDMARKS] for r in runs} == {"true", "false"}
+    start = next(r for r in runs if r.name == "start").build()
+    assert start.start_error == (0.1414, 0.1414, 0.1) and len(start.obstacles) == 2 and start.world_obstacles is None
+    with pytest.raises(ScenarioError, match="no shipped plan 'robustnes'.*robustness"):
+        plan.load_plan("robustnes")

@@ -61,3 +61,23 @@ def test_results_csv_one_row_a_run(tmp_path):
     assert ok["completed"] == "true" and ok["t_completed"] == "" and json.loads(ok["base_final"]) == [1.0, 2.0, 0.5]
     assert bad["status"] == "failed" and bad["arm.feedforward"] == "false" and bad["error"] == "RuntimeError: x"
     assert bad["gripper_error_max"] == ""
+
+
+def test_results_csv_reads_back_and_names_a_plans_variant_and_its_own_overrides(tmp_path):
+    from deploy.sweep.store import read_results
+
+    d = SweepDir(tmp_path)
+    d.prepare()
+    sc = resolve("paper")
+    variants = [plan.Variant("near", sc, (("world.start_error", [0.05, 0.0, 0.01]),)), plan.Variant("plain", sc)]
+    runs = plan.plan_variants(variants, (1,), [plan.parse_set("arm.feedforward=true")])
+    for r in runs:
+        d.write(r, Outcome(r.run_id, ok=True, summary=SUMMARY), {})
+    assert d.info(runs[0])["variant"] == "near"
+    assert d.info(runs[0])["overrides"] == {"world.start_error": "[0.05, 0.0, 0.01]", "arm.feedforward": "true"}
+    near, plain = read_results(d.write_results(runs))
+    assert (near["variant"], near["scenario"], near["seed"], near["status"]) == ("near", "paper", 1, "ok")
+    assert near["world.start_error"] == [0.05, 0.0, 0.01] and near["arm.feedforward"] is True
+    assert plain["variant"] == "plain" and plain["world.start_error"] is None  # not set: an empty cell
+    assert near["gripper_error_max"] == SUMMARY["gripper_error_max"] and near["t_completed"] is None
+    assert near["base_final"] == [1.0, 2.0, 0.5] and near["run_id"] == runs[0].run_id and near["error"] is None
