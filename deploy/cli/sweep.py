@@ -38,7 +38,8 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
             help="KEY=V1,V2,...: a scenario key, dotted as in the TOML file (arm.feedforward, "
             "plant.odom_noise_pos, duration, start.base, obstacles.0.radius), and its values in TOML syntax (true, "
             "0.2, [0.1, 0.0, 0.0]; commas inside brackets belong to the value). Repeatable: the runs are the "
-            "product of every --set and the seeds. Checked by the scenario's own rules before any run."),
+            "product of every --set and the seeds. Checked by the scenario's own rules before any run (default: none, "
+            "the scenario as its file has it)."),
         workers: int | None = typer.Option(
             None, "--workers", "-j", metavar="N", show_default=False,
             help="Local worker processes: at most this many runs at a time, each in a process of its own "
@@ -55,7 +56,7 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         record: bool = typer.Option(
             False, "--record",
             help="Keep each run's recording too (runs/<id>/telemetry.rrd, about 5.5 MB a paper run, and "
-            "scenario.json: remanip report DIR/runs/<id>)."),
+            "scenario.json: remanip report DIR/runs/<id>; default: off, the summaries only)."),
         column: list[str] | None = typer.Option(
             None, "--column", metavar="KEY", show_default=False,
             help="A figure of summary.json for the table and the figure, in its unit (errors in mm, times in s); "
@@ -69,9 +70,9 @@ def register(app: typer.Typer, fail, load_scenario) -> None:
         markdown: bool = typer.Option(
             False, "--markdown",
             help="Print only the table, as markdown, on stdout (the rest goes to stderr): the blocks "
-            "docs/experiment.md holds."),
+            "docs/experiment.md holds (default: off, a table for the terminal)."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress on stderr (failures are still "
-                                   "listed at the end)."),
+                                   "listed at the end; default: off, a bar on a terminal, else a line a run)."),
     ) -> None:
         """Run a scenario (or a plan's variants) over many seeds and parameter values, in process, each run in a
         worker process of its own (local, or on a Dask cluster), into one directory; print each variant's median,

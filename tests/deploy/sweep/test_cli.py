@@ -31,7 +31,8 @@ def test_help_explains_every_option_with_units_and_defaults():
         assert opt in text
     for fact in ("default: paper", "default: the plan's seeds, else 1-10", "default: the cores", "tcp://HOST:PORT",
                  "errors in mm, times in s", "5.5 MB", "130 interrupted", "deploy/scenarios/plans/",
-                 "default: the plan's table, else variants"):
+                 "default: the plan's table, else variants", "default: none, the scenario as its file has it",
+                 "default: off, the summaries only"):
         assert fact in text, fact
 
 
