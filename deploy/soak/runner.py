@@ -188,6 +188,8 @@ class Watcher:
         for name, pid in procs.items():
             try:
                 p = psutil.Process(pid)
+                if p.status() == psutil.STATUS_ZOMBIE:  # exited, not yet reaped: RSS 0, no sample of the process
+                    continue
                 ct, rss = p.cpu_times(), p.memory_info().rss / 1e6
             except psutil.Error:
                 continue

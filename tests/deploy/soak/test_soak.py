@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import subprocess
+import time
 import tomllib
 from types import SimpleNamespace
 
@@ -336,3 +337,25 @@ def test_soak_refuses_bad_options():
         p = subprocess.run(CLI + ["soak", *args], capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
         assert p.returncode == 2 and msg in p.stderr, (args, p.stderr)
 
+
+
+def test_a_process_that_has_exited_but_is_not_reaped_gives_no_rss_sample():
+    """A zombie reads RSS 0: sampled at the end of a soak it made the plant's 'RSS end' 0.0 MB (growth -384 MB)."""
+    from deploy.soak.runner import Watcher
+
+    w = Watcher(InMemoryBus(VirtualClock()), [], warmup_s=0.0, sample_s=1.0)
+    live = subprocess.Popen(["sleep", "30"])
+    gone = subprocess.Popen(["true"])
+    try:
+        for _ in range(100):  # until the kernel has made it a zombie
+            if subprocess.run(["ps", "-o", "stat=", "-p", str(gone.pid)], capture_output=True, text=True
+                              ).stdout.startswith("Z"):
+                break
+            time.sleep(0.02)
+        w.sample({"live": live.pid, "gone": gone.pid})
+    finally:
+        live.kill()
+        live.wait()
+        gone.wait()
+    assert "gone" not in w.procs
+    assert w.procs["live"][0][2] > 0.0
