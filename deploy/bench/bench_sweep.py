@@ -16,8 +16,8 @@ its share of the floor's speed-up, both for the sweep's runs (the time the sweep
 out to its last written: its runs per minute) and for the whole command; the overhead of a run in the ``-j 1``
 sweep, its runs' wall over their number less the run in its worker (run.json ``run_s``: the simulation and its
 summary read back from the recording), against the simulation (summary.json ``wall_s``), and the command's own
-start and end, once a sweep; the load average before and after, and the machine's busy cores during each part (other
-work on the machine shows there). Figures, never
+start and end, once a sweep; the load average before and after, and the cores other processes kept busy during
+each part (the machine's busy CPU time, /proc/stat, less the part's own: 0 on a quiet machine). Figures, never
 assertions (docs/performance.md, "Sweeps"). The targets (docs/performance.md, "Targets"): ``--workers 2`` at least
 1.8x the runs per minute of 1 worker; a run's overhead at most 10 % of the run itself.
 """
@@ -29,6 +29,7 @@ import json
 import multiprocessing as mp
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -42,12 +43,14 @@ TARGET_OVERHEAD = 0.10  #: [-] a run's overhead over the run itself
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
 
 
-def spin(n: int) -> int:
-    """A plain Python CPU loop of ``n`` iterations (no memory traffic to speak of, no I/O, no shared state)."""
+def spin(n: int) -> float:
+    """A plain Python CPU loop of ``n`` iterations (no memory traffic to speak of, no I/O, no shared state); returns
+    the CPU time [s] it took."""
+    c0 = time.process_time()
     x = 0
     for i in range(n):
         x = (x + i * i) % 1000003
-    return x
+    return time.process_time() - c0 + 0.0 * x
 
 
 def calibrate(seconds: float) -> int:
@@ -62,21 +65,29 @@ def calibrate(seconds: float) -> int:
         n *= 4
 
 
-def floor(loops: int, n: int, workers: int) -> float:
-    """Wall [s] of ``loops`` loops of ``n`` iterations in a pool of ``workers`` processes (forkserver, as the
-    sweep's pool; the pool's start is outside the timing)."""
+class Part(NamedTuple):
+    """One part of the sitting."""
+
+    wall: float  #: [s]
+    cpu: float  #: [s] the CPU time of the part's own processes
+
+
+def floor(loops: int, n: int, workers: int) -> Part:
+    """``loops`` loops of ``n`` iterations in a pool of ``workers`` processes (forkserver, as the sweep's pool; the
+    pool's start is outside the timing)."""
     ctx = mp.get_context("forkserver")
     with ctx.Pool(workers) as pool:
         pool.map(spin, [1] * workers)  # every worker process up before the clock starts
         t0 = time.perf_counter()
-        pool.map(spin, [n] * loops, chunksize=1)
-        return time.perf_counter() - t0
+        cpu = sum(pool.map(spin, [n] * loops, chunksize=1))
+        return Part(time.perf_counter() - t0, cpu)
 
 
 class Sweep(NamedTuple):
     """One sweep's times [s] and its runs' files."""
 
     wall: float  #: the whole command, from its start to its exit
+    cpu: float  #: the CPU time of the command and of its runs (run.json cpu_s)
     runs_wall: float  #: the sweep's own, from its first run handed out to its last written (what it prints)
     summaries: list[dict]  #: each run's summary.json
     infos: list[dict]  #: each run's run.json
@@ -86,17 +97,20 @@ def sweep(scenario: str, seeds: str, workers: int, out: Path, duration: float | 
     """Run ``remanip sweep`` into ``out`` and time it."""
     args = [*CLI, "sweep", "-s", scenario, "--seeds", seeds, "-j", str(workers), "--out", str(out), "--quiet",
             *(["--set", f"duration={duration}"] if duration else [])]
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run(args, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the command itself (its runs' processes are not its own)
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(args[3:])} exited {res.returncode}:\n{res.stderr[-2000:]}")
     m = re.search(r"ran now \(0 failed\) in ([0-9.]+) s", res.stdout + res.stderr)
     if m is None:
         raise SystemExit(f"the sweep did not say how long its runs took:\n{res.stdout[-2000:]}")
     runs = sorted((out / "runs").iterdir())
-    return Sweep(wall, float(m[1]), [json.loads((d / "summary.json").read_text()) for d in runs],
-                 [json.loads((d / "run.json").read_text()) for d in runs])
+    infos = [json.loads((d / "run.json").read_text()) for d in runs]
+    cpu = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime + sum(i["timing"]["cpu_s"] for i in infos)
+    return Sweep(wall, cpu, float(m[1]), [json.loads((d / "summary.json").read_text()) for d in runs], infos)
 
 
 def busy() -> float:
@@ -108,11 +122,11 @@ def busy() -> float:
 
 
 def timed(f, *args):
-    """(f's result, the machine's busy cores while it ran): about 1 for one process at work on a quiet machine, 2
-    for two; more is other work sharing the cores (and the figures)."""
+    """(f's result, the other work's cores while it ran: the machine's busy CPU time less the part's own, over the
+    wall time; 0 on a quiet machine)."""
     b0, t0 = busy(), time.perf_counter()
     out = f(*args)
-    return out, (busy() - b0) / (time.perf_counter() - t0)
+    return out, max(0.0, busy() - b0 - out.cpu) / (time.perf_counter() - t0)
 
 
 def load() -> str:
@@ -144,19 +158,20 @@ def main(argv: list[str] | None = None) -> int:
     def rate(wall: float) -> float:
         return runs / wall * 60.0
 
-    floor_x, sweep_x, cmd_x = f1 / fj, s1.runs_wall / sj.runs_wall, s1.wall / sj.wall
-    print(f"  {'':52s}{'wall [s]':>10s}{'per min':>9s}{f'{j} / 1':>8s}{'/ floor':>9s}{'busy cores':>12s}")
-    print(f"  {f'floor: {runs} CPU loops of {f1 / runs:.1f} s, 1 process':52s}{f1:10.1f}{rate(f1):9.1f}"
-          f"{'':17s}{c_f1:12.2f}")
-    print(f"  {f'floor: the same, {j} processes':52s}{fj:10.1f}{rate(fj):9.1f}{floor_x:8.2f}{'':9s}{c_fj:12.2f}")
+    floor_x, sweep_x, cmd_x = f1.wall / fj.wall, s1.runs_wall / sj.runs_wall, s1.wall / sj.wall
+    print(f"  {'':52s}{'wall [s]':>10s}{'per min':>9s}{f'{j} / 1':>8s}{'/ floor':>9s}{'others':>8s}")
+    print(f"  {f'floor: {runs} CPU loops of {f1.wall / runs:.1f} s, 1 process':52s}{f1.wall:10.1f}"
+          f"{rate(f1.wall):9.1f}{'':17s}{c_f1:8.2f}")
+    print(f"  {f'floor: the same, {j} processes':52s}{fj.wall:10.1f}{rate(fj.wall):9.1f}{floor_x:8.2f}{'':9s}"
+          f"{c_fj:8.2f}")
     for w, sw, c in ((1, s1, c_s1), (j, sj, c_sj)):
         name = f"sweep -s {a.scenario} --seeds {a.seeds} -j {w}"
         x = f"{'':17s}" if w == 1 else f"{sweep_x:8.2f}{sweep_x / floor_x:9.2f}"
         print(f"  {name + ', its runs':52s}{sw.runs_wall:10.1f}{rate(sw.runs_wall):9.1f}{x}")
         x = f"{'':17s}" if w == 1 else f"{cmd_x:8.2f}{cmd_x / floor_x:9.2f}"
-        print(f"  {'  the whole command':52s}{sw.wall:10.1f}{rate(sw.wall):9.1f}{x}{c:12.2f}")
-    print(f"  (busy cores: the whole machine's, every process, while each ran: {j} at most here; the floor and the "
-          f"sweep at 1 worker should show about 1, at {j} about {j}: more is other work)")
+        print(f"  {'  the whole command':52s}{sw.wall:10.1f}{rate(sw.wall):9.1f}{x}{c:8.2f}")
+    print("  (others: the cores other processes kept busy meanwhile, the machine's busy CPU time less the part's "
+          "own; 0 on a quiet machine, and with more the figures are not the sweep's alone)")
     sim = statistics.median(s["wall_s"] for s in s1.summaries)
     run_s = statistics.median(i["timing"]["run_s"] for i in s1.infos)
     per_run = s1.runs_wall / runs
