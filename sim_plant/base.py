@@ -9,7 +9,8 @@ Between two base steps the velocity is constant, so :meth:`Base.pose_at` is exac
 
 When no command arrives for ``cmd_timeout_s`` [s] (Safety.base_cmd_timeout_periods base
 periods) the target becomes zero and the base decelerates to rest through the same lag and
-limits (docs/design.md, "Safety behaviour").
+limits (docs/design.md, "Safety behaviour"). :meth:`Base.hold` does the same at once, until the next command: the
+plant's drive interlock while the arm's brakes are latched by its torque watchdog (``sim_plant.world``).
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ class Base:
         self.j = 0  #: base steps done; t = j * dt
         self.timed_out = True  #: no fresh command: the target is zero
         self.timeouts = 0  #: times the command went stale (fresh -> stale transitions)
+        self.held = False  #: brought to rest by :meth:`hold`: the target is zero until the next command
 
     @property
     def t(self) -> float:
@@ -100,6 +102,13 @@ class Base:
         self.advance_to(t)
         self.cmd = (vx, vy, omega)
         self.t_cmd = t
+        self.held = False
+
+    def hold(self, t: float) -> None:
+        """From plant time ``t`` [s] on, the target is zero until the next :meth:`command`: the base decelerates to
+        rest through its lag and limits, as on a command timeout (the command timeout itself runs on unchanged)."""
+        self.advance_to(t)
+        self.held = True
 
     def advance_to(self, t: float) -> None:
         """Run every base step that ends at or before ``t`` [s]."""
@@ -112,7 +121,7 @@ class Base:
         if stale and not self.timed_out:
             self.timeouts += 1
         self.timed_out = stale
-        cx, cy, cw = (0.0, 0.0, 0.0) if stale else self.cmd
+        cx, cy, cw = (0.0, 0.0, 0.0) if stale or self.held else self.cmd
         self.vx, self.vy, self.omega = self.dyn.velocity_step(self.vx, self.vy, self.omega, cx, cy, cw)
         theta0 = self.theta
         self.x += self.vx * dt

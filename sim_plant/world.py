@@ -92,12 +92,17 @@ class PlantWorld:
         self.mount_xy = (float(pp.mount_xy[0]), float(pp.mount_xy[1]))
         self.mount_yaw = float(pp.mount_yaw)
         self.watchdog_trips = 0  #: times the watchdog engaged the brakes
+        #: the watchdog's silence reached its timeout since the last accepted torque: the brakes are on (engaged by it
+        #: or by an earlier brake request) and latched, and the base is held at rest (drive interlock, docs/safety.md)
+        self.watchdog_latched = False
+        self.base_held_for_arm = 0  #: times the interlock brought the base to rest (latch transitions)
         self.brake_requests = 0  #: torque commands asking for brakes
         self.torque_rejected = 0  #: torque commands refused (not 6 finite numbers)
         self.torque_stale = 0  #: torque commands refused: answering a joint state more than K ticks old
         self.cmd_rejected = 0  #: base commands refused (not finite)
         self.cmd_stale = 0  #: base commands to move refused: computed from odometry older than cmd_age_max
         self.cmd_limited = 0  #: base commands scaled down to base_speed_max / base_omega_max
+        self.cmd_held = 0  #: base commands to move refused: the arm's brakes latched by the watchdog
 
     @property
     def t(self) -> float:
@@ -107,7 +112,8 @@ class PlantWorld:
     # ---- inputs
     def command_torque(self, tau: np.ndarray, brake: bool = False, age: int = 0) -> bool:
         """A torque command [N m] arrives, answering the joint state of ``age`` plant ticks ago: feed the watchdog;
-        brake or (re)lease the brakes. A brake request is always obeyed.
+        brake or (re)lease the brakes (an accepted torque ends the watchdog's latch). A brake request is always obeyed
+        (it feeds the watchdog but ends no latch).
 
         Returns False (and changes nothing: no watchdog feed, the brakes stay as they are) when ``tau`` is not 6
         finite numbers (``torque_rejected``) or ``age`` exceeds K = ``torque_age_max`` ticks (``torque_stale``: a
@@ -125,6 +131,7 @@ class PlantWorld:
             self.torque_rejected += 1
             return False
         self.watchdog.feed()
+        self.watchdog_latched = False
         if self.arm.braked:
             self.arm.release_brakes()
         return True
@@ -133,11 +140,15 @@ class PlantWorld:
         """A world-frame base command (vx, vy [m/s], omega [rad/s]) arrives at the current plant time, computed from
         the odometry of plant time ``t_odom`` [s] (None: not judged). A command to move on odometry older than
         ``cmd_age_max`` [s] of plant time (or on odometry from after now: another plant's) is refused (``cmd_stale``:
-        it does not reset the base's command timeout); a command to rest is always obeyed."""
+        it does not reset the base's command timeout), and so is one to move while the arm's brakes are latched by
+        the watchdog (``cmd_held``: the base is held at rest, :meth:`step`); a command to rest is always obeyed."""
         if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(omega)):
             self.cmd_rejected += 1
             return False
         moving = vx != 0.0 or vy != 0.0 or omega != 0.0
+        if moving and self.watchdog_latched:
+            self.cmd_held += 1
+            return False
         if moving and t_odom is not None and not -self.dt <= self.t - t_odom <= self.cmd_age_max:
             self.cmd_stale += 1
             return False
@@ -157,11 +168,22 @@ class PlantWorld:
 
     # ---- time
     def step(self, lateness: float = 0.0) -> None:
-        """One plant tick of dt [s]; ``lateness`` [s]: how late the tick started (watchdog on-time counting)."""
-        arm = self.arm
-        if self.watchdog.tick(lateness) and not arm.braked:
-            arm.engage_brakes()
-            self.watchdog_trips += 1
+        """One plant tick of dt [s]; ``lateness`` [s]: how late the tick started (watchdog on-time counting).
+
+        Torque silence of the watchdog's timeout brakes the arm (unless a brake request already has) and, once the
+        arm has been heard at all, latches: the base is brought to rest from this tick (:meth:`Base.hold`: its lag
+        and acceleration limits, as on a command timeout) and refuses commands to move until an accepted torque has
+        released the brakes; then the next accepted command drives it again. A platform does not carry an arm whose
+        controller went silent."""
+        arm, wd = self.arm, self.watchdog
+        if wd.tick(lateness):
+            if not arm.braked:
+                arm.engage_brakes()
+                self.watchdog_trips += 1
+            if wd.fed and not self.watchdog_latched:
+                self.watchdog_latched = True
+                self.base.hold(self.t)
+                self.base_held_for_arm += 1
         arm.step()
         self.k += 1
 
@@ -205,6 +227,7 @@ class PlantWorld:
                  limit_hits=self.arm.limit_hits, numeric_faults=self.arm.numeric_faults,
                  braked=int(self.arm.braked),
                  cmd_rejected=self.cmd_rejected, cmd_stale=self.cmd_stale, cmd_limited=self.cmd_limited,
-                 base_cmd_timeouts=self.base.timeouts)
+                 cmd_held=self.cmd_held, base_held_for_arm=self.base_held_for_arm,
+                 base_held=int(self.watchdog_latched), base_cmd_timeouts=self.base.timeouts)
         return d
 

@@ -181,3 +181,73 @@ def test_the_plant_senses_and_collides_with_the_world_not_the_map():
     x, y, th, *_ = w.odom()
     assert (x, y, th) == pytest.approx((0.2, -0.1, 0.05), abs=0.003)  # the odometry starts off the truth
     assert w.truth().base == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_the_watchdog_latch_brings_a_commanded_base_to_rest_and_only_a_command_after_the_release_moves_it():
+    """The drive interlock (docs/safety.md): the arm's torques fall silent while the base is commanded at 2 Hz. From
+    the tick the watchdog latches the brakes the base decelerates to rest through its lag and acceleration limit
+    (never a step), within its braking distance v_0 tau_b + v_0^2 / (2 a_max); it stays there, commands to move
+    refused (cmd_held), past its own 1.5 s command timeout; a fresh torque releases the brakes, and the base moves
+    again only on the next command."""
+    w = PlantWorld(scenario(), Q0)
+    g = puma560.gravity(Q0)
+    v0, period = 0.3, 0.5  # [m/s], [s]: the base's command and its 2 Hz period
+    speeds: list[float] = []
+
+    def run(seconds, torque):
+        for _ in range(round(seconds / w.dt)):
+            if w.k % round(period / w.dt) == 0:
+                w.command_base(v0, 0.0, 0.0, t_odom=w.t)
+            if torque:
+                w.command_torque(g)
+            w.step()
+            if w.k % 10 == 0:  # a base step
+                speeds.append(w.truth().v_b[0])
+
+    run(2.0, torque=True)
+    assert w.truth().v_b[0] == pytest.approx(v0, rel=1e-3) and not w.arm.braked
+    silent = 0
+    while not w.arm.braked:
+        run(w.dt, torque=False)
+        silent += 1
+    assert silent + 1 == w.watchdog.timeout_ticks and w.watchdog_trips == 1  # (the last torque's tick counts one)
+    x_trip, n_trip = w.truth().base[0], len(speeds)
+    run(3.0, torque=False)  # past the base's own 1.5 s timeout, commands to move still coming at 2 Hz
+    p = w.params
+    braking = v0 * p.base_lag_s + v0 ** 2 / (2.0 * p.base_accel_max)
+    travel = w.truth().base[0] - x_trip
+    assert 0.0 < travel <= braking, f"travelled {travel:.3f} m after the latch, braking distance {braking:.3f} m"
+    assert abs(w.truth().v_b[0]) < 1e-6
+    dv = np.abs(np.diff(speeds[n_trip - 1:]))
+    assert dv.max() <= p.base_accel_max * 0.01 + 1e-12  # decelerated under the acceleration limit, no step
+    c = w.counters()
+    assert c["base_held_for_arm"] == 1 and c["base_held"] == 1 and c["cmd_held"] == 6
+    assert w.command_base(0.0, 0.0, 0.0, t_odom=w.t)  # a command to rest is obeyed
+    assert w.command_torque(g) and not w.arm.braked and w.counters()["base_held"] == 0  # a fresh torque releases
+    x_release = w.truth().base[0]
+    for _ in range(100):  # brakes off, no command since: the base stays at rest
+        w.command_torque(g)
+        w.step()
+    assert w.truth().base[0] == pytest.approx(x_release, abs=1e-9)
+    assert w.command_base(v0, 0.0, 0.0, t_odom=w.t)  # the next command drives it again
+    run(0.5, torque=True)
+    assert w.truth().v_b[0] > 0.1 and w.base_held_for_arm == 1
+
+
+def test_a_brake_request_before_the_silence_latches_too_and_starting_braked_does_not():
+    """Brakes requested by the arm, then silence: the watchdog finds them on and latches them (no trip counted), and
+    the base is held. A plant that has never heard a torque (it starts braked) holds no base."""
+    w = PlantWorld(scenario(), Q0)
+    w.run(0.2)
+    assert w.command_base(0.2, 0.0, 0.0)  # no arm yet: the base drives
+    w.run(0.5)
+    assert w.truth().v_b[0] > 0.15
+    g = puma560.gravity(Q0)
+    w.command_torque(g)
+    w.command_torque(g, brake=True)
+    x = w.truth().base[0]
+    w.run(1.0)
+    assert abs(w.truth().v_b[0]) < 1e-3 and w.truth().base[0] - x < 0.1  # held, not 0.2 m on
+    assert w.watchdog_trips == 0 and w.counters()["base_held_for_arm"] == 1
+    w.command_torque(g, brake=True)  # a brake request feeds the watchdog, ends no latch
+    assert not w.command_base(0.2, 0.0, 0.0) and w.counters()["cmd_held"] == 1
