@@ -5,7 +5,8 @@ and its 1 kHz step integrates the lost second in a burst, one tick every 30 us o
 (``common.node.Stall``). The links plant -> arm and arm -> plant take 0.15 ms each, so in the burst the arm's answer
 to a joint state reaches the plant 10 plant ticks after that state: beyond the PID's delay margin (8 to 9 ticks).
 The robot is judged in plant time, so the burst's states are stale however fresh their stamps, the answers to
-them are refused, and the gripper stays near its reference.
+them are refused, and the gripper stays near its reference. Stalled 3 s while the base moves, the base does not carry
+the braked arm away: the plant's drive interlock brings it to rest once the watchdog has latched the brakes.
 
 The excursion: the largest ||r_g,true - r_dg|| over every plant tick from 1 s before the stall to 2 s after it
 ends, r_dg the latest reference the arm published; bounded by 0.10 m, and its z part by the steady z error (the
@@ -49,39 +50,52 @@ class ExcursionPlant(PlantNode):
 
     ref = None  #: the monitor's gripper_ref slot
     log: list
+    base_log: list  #: (plant time [s], x, y [m] of the base, its speed [m/s], brakes on), every tick
 
     def step(self) -> None:
         super().step()
+        w = self.world
         msg = self.ref.value if self.ref is not None else None
         if isinstance(msg, GripperRef):
-            self.log.append((self.world.t, *(self.world.truth().r_g - msg.r_dg)))
+            self.log.append((w.t, *(w.truth().r_g - msg.r_dg)))
+        x, y, _ = w.base.pose_at(w.t)
+        self.base_log.append((w.t, x, y, w.base.speed, w.arm.braked))
 
 
-def run_stalled(name: str, round_trip: int = 20, stall: bool = True, arm_trusts_stamps: bool = False
-                ) -> tuple[np.ndarray, dict]:
-    """``name``'s scenario with the plant stalled STALL_S at T_STALL, the arm's answers in the burst ``round_trip``
+def run_stalled(name: str, round_trip: int = 20, stall: bool = True, arm_trusts_stamps: bool = False,
+                stall_s: float = STALL_S, base_after_s: float | None = None) -> tuple[np.ndarray, dict]:
+    """``name``'s scenario with the plant stalled ``stall_s`` at T_STALL, the arm's answers in the burst ``round_trip``
     plant ticks late; rows (plant time, e_x, e_y, e_z) and the plant's counters. ``arm_trusts_stamps``: an arm that
-    judges its joint states by reception alone (no plant time): the plant must defend itself."""
+    judges its joint states by reception alone (no plant time): the plant must defend itself. ``base_after_s``: the
+    base node stalled too, from T_STALL to ``base_after_s`` after the plant's stall ends (the host held both up), so
+    no command of it, to rest or to move, reaches the plant before or during the burst: the plant's burst runs on
+    the last command of before the stall."""
     sc = load(SCENARIOS / f"{name}.toml")
     clock = VirtualClock()
     link = Link(delay=round_trip * BURST_TICK_S / 2)
     hub = InMemoryBus(clock, links={"plant/joint_state": link, "arm/joint_torque": link})
     plant = ExcursionPlant(clock, hub.view("plant"), sc, initial_q(sc))
-    plant.log = []
+    plant.log, plant.base_log = [], []
     plant.ref = hub.view("monitor").latest("arm/gripper_ref")
     arm = make_node("arm", clock, hub.view("arm"), sc)
     if arm_trusts_stamps:
         arm.plant_time = arm._js_fresh.plant = arm._odom_fresh.plant = Trusting()  # type: ignore[attr-defined]
     nodes = [plant, arm, make_node("base", clock, hub.view("base"), sc)]
-    stalls = {"plant": [Stall(T_STALL, STALL_S, BURST_TICK_S)]} if stall else None
-    run_virtual(clock, nodes, T_END, stalls=stalls)
+    stalls = {"plant": [Stall(T_STALL, stall_s, BURST_TICK_S)]} if stall else {}
+    if base_after_s is not None:
+        stalls["base"] = [Stall(T_STALL, stall_s + base_after_s, BURST_TICK_S)]
+    run_virtual(clock, nodes, T_END - STALL_S + stall_s, stalls=stalls)
+    BASE_LOGS[name, stall_s, base_after_s] = np.array(plant.base_log, dtype=float)
     return np.array(plant.log), plant.world.counters()
 
 
-def excursion(rows: np.ndarray) -> tuple[float, float, float]:
+BASE_LOGS: dict[tuple, np.ndarray] = {}  #: the base's rows (ExcursionPlant.base_log) of each run_stalled
+
+
+def excursion(rows: np.ndarray, stall_s: float = STALL_S) -> tuple[float, float, float]:
     """(excursion [m], its z part [m], the steady z error [m]) of the rows of :func:`run_stalled`."""
     t, e = rows[:, 0], rows[:, 1:]
-    window = (t >= T_STALL - 1.0) & (t <= T_STALL + STALL_S + 2.0)
+    window = (t >= T_STALL - 1.0) & (t <= T_STALL + stall_s + 2.0)
     before = (t >= T_STALL - 1.0) & (t < T_STALL)
     return (float(np.linalg.norm(e[window], axis=1).max()), float(np.abs(e[window, 2]).max()),
             float(np.abs(e[before, 2]).max()))
@@ -103,6 +117,38 @@ def test_a_plant_stalled_one_second_and_caught_up_keeps_the_gripper_near_its_ref
     if arm_trusts_stamps:  # the arm answered the burst: the plant refused the answers itself
         assert counters["torque_stale"] > 500
     assert counters["braked"] == 0  # and tracks again
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("name", ["paper", "tracking"])
+def test_across_a_3s_plant_stall_the_base_does_not_carry_the_braked_arm_away(name):
+    """The plant stalled 3 s (twice the base's 1.5 s command timeout) while the base moves, the base node held up
+    0.3 s longer (no command of it, to rest or to move, reaches the plant before or in the burst: the burst runs on
+    the last command of before the stall). In the burst the watchdog brakes the arm and latches; the drive interlock
+    brings the base to rest: from the stall it travels at most v_0 T_w (the silence before the latch) plus its
+    braking distance v_0 tau_b + v_0^2 / (2 a_max), and stays at rest while braked. Before the interlock the base
+    kept its last command 1.5 s of plant time: paper 35.0 mm (allowed 5.8 mm), tracking 45.7 mm (7.9 mm), excursion
+    30.6 and 44.8 mm; with it 4.6 and 6.0 mm, excursion 16.1 and 4.7 mm."""
+    stall_s = 3.0
+    rows, counters = run_stalled(name, 20, stall_s=stall_s, base_after_s=0.3)
+    b = BASE_LOGS[name, stall_s, 0.3]
+    t = b[:, 0]
+    p = load(SCENARIOS / f"{name}.toml").params
+    i0 = int(np.searchsorted(t, T_STALL))
+    v0 = b[i0, 3]
+    assert v0 > 0.02, f"{name}: the base is not moving at the stall ({v0:.3f} m/s): the test would test nothing"
+    T_w, tau_b, a_max = p.safety.torque_timeout_s, p.plant.base_lag_s, p.plant.base_accel_max
+    allowed = v0 * (T_w + tau_b) + v0 ** 2 / (2.0 * a_max)
+    braked = b[:, 4] > 0.5
+    end = i0 + int(np.argmin(braked[i0:] | (t[i0:] < T_STALL + 0.5)))  # the first tick after the stall unbraked
+    travel = float(np.hypot(b[end, 1] - b[i0, 1], b[end, 2] - b[i0, 2]))
+    assert travel <= allowed + 1e-4, (f"{name}: the base went {travel * 1000:.1f} mm while the arm was braked "
+                                      f"(v_0 {v0:.3f} m/s; allowed {allowed * 1000:.1f} mm)")
+    assert t[end] > T_STALL + stall_s - 0.01  # braked through the burst
+    assert counters["base_held_for_arm"] == 1 and counters["braked"] == 0 and counters["base_held"] == 0
+    assert b[-1, 3] > 0.01, f"{name}: the base never moved again after the stall"  # fresh commands drive it
+    ex, ex_z, steady_z = excursion(rows, stall_s)
+    assert ex <= EXCURSION_MAX and ex_z <= steady_z + Z_MARGIN
 
 
 if __name__ == "__main__":  # docs/safety.md: PYTHONPATH=. python tests/sim_plant/test_stall_closed_loop.py
