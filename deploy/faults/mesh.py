@@ -271,9 +271,10 @@ def _dropout(T: Trial, sensor: str, seconds: float) -> tuple[float, float]:
     return signalled(T, "plant", DROPOUT_SIGNALS[sensor], seconds)
 
 
-@fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (50 plant ticks, every one counted); base: "
-       "reference stale -> zero velocity, base at rest; after SIGCONT the arm resumes (its own stall not blamed on its "
-       "inputs) and answers none of the joint states queued during the stall (joint_state_late)")
+@fault("SIGSTOP arm 2 s", "mesh", "frozen arm: plant brakes within 50 ms (50 plant ticks, every one counted) and "
+       "holds the base (base_held_for_arm); base: reference stale -> zero velocity, base at rest; after SIGCONT the "
+       "arm resumes (its own stall not blamed on its inputs) and answers none of the joint states queued during the "
+       "stall (joint_state_late)")
 def freeze_arm(T: Trial) -> None:
     t0, t1 = freeze(T, "arm", 2.0)
     _arm_gone(T, t1)
@@ -289,6 +290,7 @@ def _arm_gone(T: Trial, t1: float) -> None:
     T.rest(T.dl.stale + T.dl.settle, until=t1)
     T.checkpoint()
     T.rose("base", "ref_stale")
+    T.rose("plant", "base_held_for_arm")  # the watchdog's latch holds the base at once (the drive interlock)
 
 
 #: [s] the plant's stalls of the matrix: shorter than the base's staleness threshold (0.5 s), past it, past the
@@ -311,13 +313,17 @@ def freeze_plant(T: Trial, seconds: float) -> None:
     if stale:
         T.rose("base", STALE, label="stale inputs")
     # the catch-up burst: the brakes are on through it, by the brake requests queued during the stall or by the
-    # watchdog (every tick counted) tripping once, then latched until a fresh torque: at most one trip per stall
-    d = T.deltas("plant", ("watchdog_trips", "torque_stale", "cmd_stale"))
+    # watchdog (every tick counted) tripping once, then latched until a fresh torque: at most one trip per stall;
+    # the latch holds the base at rest (the drive interlock), so it does not carry the braked arm through the burst
+    d = T.deltas("plant", ("watchdog_trips", "torque_stale", "cmd_stale", "base_held_for_arm", "cmd_held"))
     late = T.deltas("arm", ("joint_state_late",))["joint_state_late"]
     T.note(f"plant: watchdog trips {d['watchdog_trips']}, torque_stale +{d['torque_stale']}, "
-           f"cmd_stale +{d['cmd_stale']}; arm: joint_state_late +{late}")
+           f"cmd_stale +{d['cmd_stale']}, base_held_for_arm +{d['base_held_for_arm']}, cmd_held +{d['cmd_held']}; "
+           f"arm: joint_state_late +{late}")
     T.require(d["watchdog_trips"] <= MAX_STALL_TRIPS, f"the plant's watchdog tripped {d['watchdog_trips']} times "
               f"across its own stall (at most {MAX_STALL_TRIPS}: the brakes latch until a fresh torque)")
+    T.require(d["base_held_for_arm"] >= 1, "the plant did not hold the base while its watchdog had the brakes "
+              "latched in the catch-up burst (base_held_for_arm +0)")
     T.recovered(t1, ("released", "tracking", "active"))
     T.plant_time(t0, t1)
     T.ground_truth_safe(t0, now())
@@ -326,9 +332,10 @@ def freeze_plant(T: Trial, seconds: float) -> None:
 def plant_stall(seconds: float) -> str:
     """The row's expectation for a plant stall of ``seconds``."""
     base = ("base: odometry stale -> zero velocity" if seconds > 0.5 else
-            "the base carries on (no input 0.5 s stale)")
+            "the base node carries on (no input 0.5 s stale)")
     return (f"frozen robot for {seconds:g} s: arm holds then asks for brakes (joint state lost); {base}; after "
-            "SIGCONT the plant catches up in fixed steps and control resumes; the gripper stays within its "
+            "SIGCONT the plant catches up in fixed steps, its watchdog latches the brakes and holds the base at rest "
+            "(base_held_for_arm) until a fresh torque and command, and control resumes; the gripper stays within its "
             "excursion bound")
 
 
@@ -389,9 +396,9 @@ def kill_plant(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
-@fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms; base: reference stale -> zero velocity, "
-       "at rest; restarted, it rejoins, releases the brakes and publishes again, taking the path up where its "
-       "held gripper stands (s near the path point it had reached, not 0)")
+@fault("kill -9 arm", "mesh", "arm process gone: plant brakes within 50 ms and holds the base (base_held_for_arm); "
+       "base: reference stale -> zero velocity, at rest; restarted, it rejoins, releases the brakes and publishes "
+       "again, taking the path up where its held gripper stands (s near the path point it had reached, not 0)")
 def kill_arm(T: Trial) -> None:
     tl = T.sys.probe_of("arm").timeline
     before = tl.last("ref", snd="arm")

@@ -99,27 +99,30 @@ def stall(T: Trial) -> None:
     T.ground_truth_safe(t0, now())
 
 
-@fault("kill -9 router_rt", "tcp", "plant and arm lose each other (their router): the plant's watchdog brakes and its "
-       "base times out to rest; every client reconnects to the restarted router")
+@fault("kill -9 router_rt", "tcp", "plant and arm lose each other (their router): the plant's watchdog brakes and "
+       "holds the base (base_held_for_arm), whose commands time out too; every client reconnects to the restarted "
+       "router")
 def kill_router_rt(T: Trial) -> None:
     t0, t1 = down(T, "router_rt", 2.0)
     T.note("ground truth unobservable during the outage (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("alive", "released", "ref", "commanded"))
     T.checkpoint()
     T.rose("plant", "watchdog_trips")
+    T.rose("plant", "base_held_for_arm")
     T.rose("plant", "base_cmd_timeouts")
     T.ground_truth_safe(t0, now())
 
 
 @fault("SIGSTOP router_rt 2 s", "tcp", "a frozen router keeps its sockets open (no link error, within the lease): "
-       "plant and arm lose each other, the plant's watchdog brakes and its base times out to rest; after SIGCONT "
-       "the queued traffic flows and control resumes")
+       "plant and arm lose each other, the plant's watchdog brakes and holds the base (base_held_for_arm), whose "
+       "commands time out too; after SIGCONT the queued traffic flows and control resumes")
 def freeze_router_rt(T: Trial) -> None:
     t0, t1 = freeze(T, "router_rt", 2.0)
     T.note("ground truth unobservable while it is frozen (the rt probe's route is that router): judged by counters")
     T.recovered(t1, ("released", "ref", "commanded", "tracking"))
     T.checkpoint()
     T.rose("plant", "watchdog_trips")
+    T.rose("plant", "base_held_for_arm")
     T.rose("plant", "base_cmd_timeouts")
     T.ground_truth_safe(t0, now())
 
