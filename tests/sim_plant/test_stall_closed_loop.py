@@ -156,3 +156,12 @@ if __name__ == "__main__":  # docs/safety.md: PYTHONPATH=. python tests/sim_plan
         ex, ex_z, steady_z = excursion(run_stalled(*case[:2], arm_trusts_stamps=case[2])[0])
         print(f"{case[0]:9s} {case[1]:3d} ticks  arm trusts stamps: {case[2]!s:5s}  excursion {ex * 1000:5.1f} mm  "
               f"z {ex_z * 1000:5.1f} mm  steady z {steady_z * 1000:4.1f} mm")
+    for name in ("paper", "tracking"):  # stalled 3 s, the base moving, its node held up 0.3 s longer
+        rows, _ = run_stalled(name, 20, stall_s=3.0, base_after_s=0.3)
+        b = BASE_LOGS[name, 3.0, 0.3]
+        i0 = int(np.searchsorted(b[:, 0], T_STALL))
+        end = i0 + int(np.argmin((b[i0:, 4] > 0.5) | (b[i0:, 0] < T_STALL + 0.5)))
+        ex, ex_z, steady_z = excursion(rows, 3.0)
+        print(f"{name:9s} 3 s stall, v_0 {b[i0, 3]:.3f} m/s: base travel while braked "
+              f"{np.hypot(*(b[end, 1:3] - b[i0, 1:3])) * 1000:5.1f} mm  excursion {ex * 1000:5.1f} mm  "
+              f"z {ex_z * 1000:5.1f} mm  steady z {steady_z * 1000:4.1f} mm")
