@@ -8,16 +8,25 @@ heading drift that grows with distance is not such a rotation, so b_theta is obs
 heading, wherever the base moves relative to the landmark.
 
 Motion (an odometry increment u = (dx, dy, dtheta): the motion between two odometry poses in the frame of
-the first, d = |(dx, dy)|):
+the first, d = |(dx, dy)|; :func:`motion`):
 
 .. math:: p' = p + (1 - b_s) R(\\theta) (dx, dy)^T,\\quad \\theta' = \\theta + d\\theta - b_\\theta d,\\quad
           b' = b
 
     P' = F P F^T + G Q G^T + Q_b,   F = df/dx,  G = df/du,
-    Q = diag(s_0^2 + (q_s d)^2, s_0^2 + (q_s d)^2, s_th^2 + (q_th d)^2),  Q_b = diag(0, 0, 0, w_s d, w_th d)^2
+    Q = diag(q_p, q_p, s_th^2 + (q_th d)^2),  q_p = s_0^2 + (q_s d)^2 + r_s^2 d,  Q_b = diag(0, 0, 0, w_s d, w_th d)^2
 
-with s_0 [m], s_th [rad] the odometry's white noise per increment, q_s [-], q_th [rad/m] the unmodelled
-error per metre, w_s, w_th the random walk of the systematic errors per metre.
+with s_0 [m], s_th [rad] the odometry's random walk per increment (its velocity noise integrated over one),
+q_s [-], q_th [rad/m] the unmodelled error per metre, r_s [m/sqrt(m)] a random walk of the position per metre
+travelled (wheel slip: bursts of over-read, which add up like a random walk in the distance), w_s, w_th the random
+walk of the systematic errors per metre.
+
+The odometry's read noise (white noise on each pose it reports, o_pos [m], o_th [rad]) is not integrated: the
+increments between two reads telescope, so it never accumulates in the state. Modelled as process noise it would
+grow the heading's variance with every increment and let the landmark fits turn the heading, which one point
+landmark does not see (the rotation about it); it is a measurement error instead, the offset of the pose the
+filter predicts from the odometry's read at that instant, added to each measurement's noise:
+R' = R + H diag(o_pos^2, o_pos^2, o_th^2) H^T (:func:`read_noise`).
 
 Measurement (``base_host.landmarks``: z = h(x) + v, v ~ N(0, R)):
 
@@ -44,8 +53,8 @@ from base_host.landmarks import wrap
 class EkfNoise:
     """Noise model of :class:`PoseEkf` (module docstring)."""
 
-    s_0: float = 0.0002  #: [m] odometry white noise per increment
-    s_th: float = 0.0002  #: [rad] odometry heading white noise per increment
+    s_0: float = 0.0002  #: [m] odometry random walk per increment (position)
+    s_th: float = 0.0002  #: [rad] odometry random walk per increment (heading)
     q_s: float = 0.003  #: [-] unmodelled odometry error per metre
     q_th: float = 0.001  #: [rad/m] unmodelled heading error per metre
     w_s: float = 0.0005  #: [1/sqrt(m)] random walk of b_s per metre
@@ -54,6 +63,38 @@ class EkfNoise:
     p0_th: float = 0.002  #: [rad] initial heading std
     p0_s: float = 0.01  #: [-] initial std of b_s
     p0_bth: float = 0.005  #: [rad/m] initial std of b_theta
+    r_s: float = 0.0  #: [m/sqrt(m)] random walk of the position per metre travelled (wheel slip)
+    o_pos: float = 0.0  #: [m] the odometry's read noise on its position (not integrated: in each measurement's R)
+    o_th: float = 0.0  #: [rad] the same on its heading
+
+
+def motion(x: np.ndarray, u: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x' = f(x, u) of the module docstring ("Motion") and its Jacobians F = df/dx (5, 5), G = df/du (5, 3), for the
+    state ``x`` = (x, y, theta, b_s, b_theta) and the increment ``u`` = (dx, dy, dtheta) [m, m, rad]:
+
+    .. math:: p' = p + (1 - b_s) R(\\theta) (dx, dy)^T,\\quad \\theta' = \\theta + d\\theta - b_\\theta d
+    """
+    dx, dy, dth = u
+    x0, y0, th, bs, bth = (float(v) for v in x)
+    d = math.hypot(dx, dy)
+    c, s = math.cos(th), math.sin(th)
+    k = 1.0 - bs
+    wx, wy = c * dx - s * dy, s * dx + c * dy  # R(theta) (dx, dy)
+    x2 = np.array([x0 + k * wx, y0 + k * wy, th + dth - bth * d, bs, bth])
+    F = np.eye(5)
+    F[0, 2], F[1, 2] = -k * wy, k * wx
+    F[0, 3], F[1, 3] = -wx, -wy
+    F[2, 4] = -d
+    G = np.zeros((5, 3))
+    G[0, 0], G[0, 1], G[1, 0], G[1, 1] = k * c, -k * s, k * s, k * c
+    G[2, 2] = 1.0
+    return x2, F, G
+
+
+def read_noise(H: np.ndarray, o_pos: float, o_th: float) -> np.ndarray:
+    """H diag(o_pos^2, o_pos^2, o_th^2) H^T: the odometry's read noise (module docstring) as seen by a measurement
+    with pose Jacobian ``H`` (m, 3); o_pos [m], o_th [rad]."""
+    return (H * np.array([o_pos**2, o_pos**2, o_th**2])) @ H.T
 
 
 class PoseEkf:
@@ -83,30 +124,20 @@ class PoseEkf:
         dx, dy, dth = (float(v) for v in u)
         if not all(math.isfinite(v) for v in (dx, dy, dth)):
             return
-        n = self.noise
-        x, y, th, bs, bth = self.x
+        nz = self.noise
         d = math.hypot(dx, dy)
-        c, s = math.cos(th), math.sin(th)
-        k = 1.0 - bs
-        wx, wy = c * dx - s * dy, s * dx + c * dy  # R(theta) (dx, dy)
-        self.x = np.array([x + k * wx, y + k * wy, th + dth - bth * d, bs, bth])
-        F = np.eye(5)
-        F[0, 2], F[1, 2] = -k * wy, k * wx
-        F[0, 3], F[1, 3] = -wx, -wy
-        F[2, 4] = -d
-        G = np.zeros((5, 3))
-        G[0, 0], G[0, 1], G[1, 0], G[1, 1] = k * c, -k * s, k * s, k * c
-        G[2, 2] = 1.0
-        q_p = n.s_0**2 + (n.q_s * d) ** 2
-        Q = np.diag([q_p, q_p, n.s_th**2 + (n.q_th * d) ** 2])
-        Qb = np.diag([0.0, 0.0, 0.0, n.w_s**2 * d, n.w_th**2 * d])
+        self.x, F, G = motion(self.x, (dx, dy, dth))
+        q_p = nz.s_0**2 + (nz.q_s * d) ** 2 + nz.r_s**2 * d
+        Q = np.diag([q_p, q_p, nz.s_th**2 + (nz.q_th * d) ** 2])
+        Qb = np.diag([0.0, 0.0, 0.0, nz.w_s**2 * d, nz.w_th**2 * d])
         self.P = F @ self.P @ F.T + G @ Q @ G.T + Qb
         self.P = 0.5 * (self.P + self.P.T)
 
     def update(self, nu: np.ndarray, H3: np.ndarray, R: np.ndarray) -> bool:
         """Fuse a measurement with innovation ``nu`` (m,), pose Jacobian ``H3`` (m, 3), noise ``R`` (m, m);
         False (state unchanged) when S is singular or the result is not finite."""
-        H = np.zeros((H3.shape[0], 5))
+        n = self.x.shape[0]
+        H = np.zeros((H3.shape[0], n))
         H[:, :3] = H3
         S = H @ self.P @ H.T + R
         try:
@@ -114,7 +145,7 @@ class PoseEkf:
         except np.linalg.LinAlgError:
             return False
         x = self.x + K @ nu
-        IKH = np.eye(5) - K @ H
+        IKH = np.eye(n) - K @ H
         P = IKH @ self.P @ IKH.T + K @ R @ K.T
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
             return False

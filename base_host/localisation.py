@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from base_host.ekf import EkfNoise, PoseEkf, increment
+from base_host.ekf import EkfNoise, PoseEkf, increment, read_noise
 from base_host.landmarks import (
     Map,
     Match,
@@ -76,6 +76,13 @@ MAX_HELD = 4  #: scans held at most while waiting for the odometry sample after 
 GLOBAL_EVERY_S = 1.0  #: [s] global localisation is tried on one scan in this long at most
 GLOBAL_INLIERS = 0.5  #: [-] share of a scan's points a global match must put on the map's surfaces
 GLOBAL_STEP = (0.02, 0.01)  #: [m, rad] global_match's grid: the std of the pose it sets
+
+
+def ekf_noise(L: LocalisationParams) -> EkfNoise:
+    """The filter's odometry noise model from ``[localisation]`` (``odom_walk``, ``odom_slip``, ``odom_read``; the
+    filter's other noise terms keep :class:`~base_host.ekf.EkfNoise`'s values)."""
+    return EkfNoise(s_0=float(L.odom_walk[0]), s_th=float(L.odom_walk[1]), r_s=float(L.odom_slip),
+                    o_pos=float(L.odom_read[0]), o_th=float(L.odom_read[1]))
 
 
 def interpolate(a: tuple[float, float, float], b: tuple[float, float, float], f: float) -> tuple[float, float, float]:
@@ -102,7 +109,7 @@ class Localiser:
     def __init__(self, lmap: Map, L: LocalisationParams, range_min: float, max_gap: float) -> None:
         self.lmap, self.L, self.range_min, self.max_gap = lmap, L, range_min, max_gap
         self.ekf: PoseEkf | None = None
-        self.noise = EkfNoise()
+        self.noise = ekf_noise(L)
         self.counts: Counter[str] = Counter()
         self._odom: tuple[float, tuple[float, float, float]] | None = None  #: (stamp, pose) of the last sample
         self._held: list[tuple[float, Scan]] = []
@@ -241,6 +248,8 @@ class Localiser:
                 nu = m.z - h
                 nu[1] = wrap(float(nu[1]))
             R = m.R * L.r_inflate + (self._floor_circle if m.kind == "circle" else self._floor_wall)
+            if self.noise.o_pos or self.noise.o_th:
+                R = R + read_noise(H, self.noise.o_pos, self.noise.o_th)
             if not self._check(m, nu, H, R):
                 continue
             if self.ekf.update(nu, H, R):

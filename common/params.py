@@ -284,6 +284,13 @@ class LocalisationParams:
     nis_window: int = 10  #: [-] a landmark's consistency is judged over its last this many measurements (1 s)
     nis_max: float = 6.0  #: [-] map_mismatch when the full window's mean d^2 (each clipped at the gate) exceeds this
     #: (consistent: about 2; chi-square of 2 x 10 dof beyond 99.999 %, as consecutive d^2 are correlated)
+    # the filter's odometry noise model (base_host.ekf, "Motion"; docs/sensors.md, "Localisation under realistic
+    # odometry"): the defaults are the ideal odometry's (white read noise modelled as a random walk per increment)
+    odom_walk: tuple[float, float] = (0.0002, 0.0002)  #: [m, rad] the odometry's random walk per increment
+    #: (position, heading: s_0, s_th)
+    odom_slip: float = 0.0  #: [m/sqrt(m)] random walk of the position per metre travelled (wheel slip: r_s)
+    odom_read: tuple[float, float] = (0.0, 0.0)  #: [m, rad] the odometry's read noise (position, heading), not
+    #: integrated: added to each landmark measurement's noise (o_pos, o_th)
     start_search: tuple[float, float] = (0.0, 0.0)  #: [m, rad] global localisation: the start is known only within
     #: this distance and heading of the odometry's; the scans are matched to the map over that region before any
     #: estimate goes out (base_host.landmarks.global_match); (0, 0): the odometry's start is the truth's
@@ -291,8 +298,10 @@ class LocalisationParams:
     def __post_init__(self) -> None:
         _positive(self, "range_noise", "segment_gap", "min_points", "rms_max", "gate", "r_inflate", "stale_s",
                   "jump_m", "jump_rad", "assoc_m", "assoc_rad", "nis_window", "nis_max")
-        _non_negative(self, "start_search", "r_floor_m", "r_floor_rad")
+        _non_negative(self, "start_search", "r_floor_m", "r_floor_rad", "odom_walk", "odom_slip", "odom_read")
         _length(self, 2, "start_search")
+        _length(self, 2, "odom_walk")
+        _length(self, 2, "odom_read")
         if self.start_search[0] > 1.0 or self.start_search[1] > 0.5:
             raise ParamError(f"LocalisationParams.start_search must be at most (1 m, 0.5 rad), got {self.start_search}")
         if int(self.min_points) != self.min_points or self.min_points < 3:
