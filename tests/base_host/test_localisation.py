@@ -339,7 +339,7 @@ def drifting_odometry(truth: np.ndarray, scale=0.01, drift=0.002) -> np.ndarray:
     return np.array(out)
 
 
-def run_filter(cast, obstacles, truth, odom, noise=0.005, outliers=0.0, mapped=None, t_scan=None):
+def run_filter(cast, obstacles, truth, odom, noise=0.005, outliers=0.0, mapped=None, t_scan=None, L=L):
     """Feed 5 Hz odometry and 10 Hz scans (from the truth) to a Localiser; returns it and the estimates."""
     loc = Localiser(landmark_map(tuple(obstacles if mapped is None else mapped)), L, 0.05, 0.5)
     rng = np.random.default_rng(11)
