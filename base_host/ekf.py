@@ -26,7 +26,9 @@ increments between two reads telescope, so it never accumulates in the state. Mo
 grow the heading's variance with every increment and let the landmark fits turn the heading, which one point
 landmark does not see (the rotation about it); it is a measurement error instead, the offset of the pose the
 filter predicts from the odometry's read at that instant, added to each measurement's noise:
-R' = R + H diag(o_pos^2, o_pos^2, o_th^2) H^T (:func:`read_noise`).
+R' = R + H diag(o_pos^2, o_pos^2, o_th^2) H^T (:func:`read_noise`). The terms are ``[localisation]`` keys
+(``odom_walk`` = (s_0, s_th), ``odom_slip`` = r_s, ``odom_read`` = (o_pos, o_th); ``base_host.localisation.ekf_noise``),
+their values and the measurements behind them in docs/sensors.md, "Localisation under realistic odometry".
 
 Measurement (``base_host.landmarks``: z = h(x) + v, v ~ N(0, R)):
 
