@@ -29,10 +29,11 @@ import numpy as np
 from common.obstacles import CircleObstacle, WallObstacle
 from common.scenario import Scenario
 
-#: [m] "nominal", "as nominal": the spread of nominal ``tracking``'s true error over seeds 1 to 6 on main before the
-#: localisation's consistency tests (docs/experiment.md, "Beyond the paper: robustness"): max 11.4 to 12.7 mm,
-#: RMS 1.65 to 1.99 mm; a row is within it when its max and RMS are at most the spread's top
-NOMINAL_MAX, NOMINAL_RMS = 0.0127, 0.00199
+#: [m] "unchanged", "as nominal": within the spread of nominal ``tracking``'s true error over seeds 1 to 6 (max 11.37
+#: to 12.75 mm, RMS 1.648 to 1.993 mm; seed 4's max, seed 2's RMS; `remanip robustness --rows nominal --seeds 1-6`,
+#: the same figures as before the localisation's consistency tests): a row is within it when its max and its RMS are
+#: at most the spread's top
+NOMINAL_MAX, NOMINAL_RMS = 0.01275, 0.001993
 SETTLED_S = 5.0  #: [s] the unknown start: the estimate within 5 mm by then, and the error as nominal after it
 WITHIN_M = 0.005  #: [m] "the estimate within 5 mm of the truth"
 START_ERROR = (0.1414, 0.1414, 0.1)  #: [m, m, rad] 0.2 m (diagonal) and 0.1 rad off
@@ -83,14 +84,14 @@ ROWS: tuple[Row, ...] = (
 )
 #: each row's requirement (landmarks on), in words
 REQUIREMENTS = {
-    "nominal": f"unchanged: within the spread of seeds 1-6 (max <= {NOMINAL_MAX * 1e3:.1f} mm, "
-               f"RMS <= {NOMINAL_RMS * 1e3:.2f} mm)",
+    "nominal": f"unchanged: within the spread of seeds 1-6 (max <= {NOMINAL_MAX * 1e3:.2f} mm, "
+               f"RMS <= {NOMINAL_RMS * 1e3:.3f} mm)",
     "realistic": "max <= 15 mm, RMS <= 3 mm",
     "off3": "RMS <= 1.05 x landmarks off; map_mismatch raised",
     "off10": "RMS <= 1.05 x landmarks off; map_mismatch raised",
     "post": "max <= 15 mm",
-    "start": f"estimate within 5 mm by 5 s; from 5 s as nominal: within its spread (max <= {NOMINAL_MAX * 1e3:.1f} "
-             f"mm, RMS <= {NOMINAL_RMS * 1e3:.2f} mm)",
+    "start": f"estimate within 5 mm by 5 s; from 5 s as nominal: within its spread (max <= {NOMINAL_MAX * 1e3:.2f} "
+             f"mm, RMS <= {NOMINAL_RMS * 1e3:.3f} mm)",
     "start1": "(one point landmark cannot pin the heading: expected not met; shown for what the robot does)",
 }
 

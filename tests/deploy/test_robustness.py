@@ -40,16 +40,16 @@ def test_the_unknown_start_needs_the_fix_in_time_and_nominal_figures_after_it():
 
 
 def test_nominal_means_within_the_spread_of_nominal_seeds_not_a_round_number():
-    """"unchanged" and "as nominal" are nominal tracking's spread over seeds 1-6 (max 12.7 mm, RMS 1.99 mm), and the
+    """"unchanged" and "as nominal" are nominal tracking's spread over seeds 1-6 (max 12.75 mm, RMS 1.993 mm), and the
     requirement says so with the figures."""
-    assert rb.verdicts([res("nominal", 1, True, mx=0.0126, rms=0.00198)])["nominal"] is True
+    assert rb.verdicts([res("nominal", 1, True, mx=0.01275, rms=0.001993)])["nominal"] is True
     assert rb.verdicts([res("nominal", 1, True, mx=0.0126, rms=0.00201)])["nominal"] is False
     start = res("start", 1, True, mx=0.17, rms=0.012, t5=0.2, mx5=0.0126, rms5=0.0019)
     assert rb.verdicts([start])["start"] is True
     assert rb.verdicts([{**start, "max_settled": 0.0128}])["start"] is False
     for key in ("nominal", "start"):
         req = rb.REQUIREMENTS[key]
-        assert "12.7 mm" in req and "1.99 mm" in req and "spread" in req
+        assert "12.75 mm" in req and "1.993 mm" in req and "spread" in req
 
 
 def test_the_figures_come_from_the_recorded_error_the_estimate_and_the_alarm():
