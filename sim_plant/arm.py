@@ -32,7 +32,9 @@ from common import puma560
 from common.errors import ParamError
 from common.params import PlantParams
 
-STOP_RELEASE = 1e-6  #: [rad] a joint leaves its stop once this far inside the limit
+#: [rad] a joint leaves its stop once this far inside the limit: a new entry after less is not a new hit (the
+#: reaction of another joint's inelastic stop lifts a held joint some 20 urad off its own, then it settles back)
+STOP_RELEASE = 1e-3
 _F64 = np.dtype(np.float64)  #: (``dtype is _F64`` is ~2x cheaper than ``dtype == np.float64``)
 
 

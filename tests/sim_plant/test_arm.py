@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from common import puma560
@@ -184,6 +184,7 @@ def test_joint_stop_holds_the_limit_and_counts_hits():
 @given(st.lists(st.sampled_from([-1.0, 1.0]), min_size=6, max_size=6),
        st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6))
 @settings(max_examples=25, deadline=None)
+@example(sign=[-1.0] * 6, qfrac=[-1.0, 0.75, 0.0, 0.0, 0.0, 0.0])  # joint 3's stop lifted joint 1 20 urad off its own
 def test_full_torque_into_the_limits_ends_on_the_stops_at_rest(sign, qfrac):
     """Full torque (tau_max, above gravity and Coulomb friction on every joint) towards a limit, from anywhere:
     every joint reaches the stop it is driven to, enters it once (no bounce) and stays there at rest."""
