@@ -59,7 +59,11 @@ added, so a stale state stamped fresh (the plant's catch-up burst after its own 
   reaching, and the IK would refuse it at 65 Hz for good);
 - so does the arm when the *plant* restarts (a joint state of a newer incarnation of its sender, ``plant_restart``):
   the robot is back at its start pose, its gripper near p(0), and the reference it held stands metres away
-  (kept, it would leave the base crawling towards it and the IK refusing for seconds);
+  (kept, it would leave the base crawling towards it and the IK refusing for seconds). The restart is taken at the
+  first joint state of the new incarnation, before the PID answers it: set-points = measured q, and the PID's
+  integral starts at the gravity torque there less the feed-forward (``JointPID.reset``), so the first torque, the
+  one that releases the new robot's brakes, holds it still. The old robot's set-points (up to 2 rad away in joint 1
+  once the base has turned) and integral would drive it at saturated torques until the next Cartesian step;
 - resuming to track after the brakes, and once after the IK has refused the command for ``RESEED_AFTER_S``
   (the base pose jumped, e.g. a restarted plant is back at its start pose), the command restarts from the
   measured pose (set-points = measured q), counted as ``reseed``; refused for ``BLOCKED_AFTER_S``, the arm is
@@ -168,8 +172,7 @@ class ArmNode(Node):
         self.r_g_cmd: np.ndarray | None = None  #: [m] commanded wrist centre r_g,cmd, world frame
         self.q_set: list[float] | None = None  #: [rad] joint set-points of the PID
         self.tau_ff: list[float] | None = None  #: [N m] gravity feed-forward at q_set
-        if self.arm.gravity_ff:
-            gravity(np.zeros(6))  # loads Pinocchio and builds the model here, not in the first Cartesian step
+        gravity(np.zeros(6))  # loads Pinocchio and builds the model here, not in a 1 kHz answer (ff, plant restart)
         #: the PID's set-points between Cartesian steps (``ArmParams.joint_ff``; None: q_set as a 65 Hz staircase)
         self.ramp = SetPointRamp(self.dt_cart) if self.arm.joint_ff else None
         self.e_norm = 0.0  #: [m] ||r_dg - r_g,est|| of the last Cartesian step
@@ -218,6 +221,7 @@ class ArmNode(Node):
             # stalled, the plant's catch-up burst after its own): not answered (docs/safety.md)
             self.count("joint_state_late")
             return
+        self._plant_restart(msg)  # a new robot: its first answer must not be the old robot's command
         self._last_js_seq = msg.seq
         if self.q_set is None:
             self.q_set = q  # the first command holds the measured pose
@@ -363,7 +367,9 @@ class ArmNode(Node):
     def _plant_restart(self, js: JointState) -> None:
         """A joint state from a newer incarnation of a sender already heard (the bus's judgement, ``Slot.restarts``):
         the robot was restarted (at its start pose): the path is taken up anew where the gripper stands (as by a
-        restarted arm), the command restarts from the measured pose; counted ``plant_restart``."""
+        restarted arm), the command restarts from the measured pose, and the PID's integral from the torque that
+        holds the arm there (:meth:`_hold`); counted ``plant_restart``. Checked at every joint state the PID answers
+        (the first of a new robot is answered from its own pose) and at every Cartesian step."""
         restarts = self.js.restarts
         if restarts == self._js_restarts:
             return
@@ -372,6 +378,15 @@ class ArmNode(Node):
         self._taken_up = False
         self.ik_block.reset()
         self._reseed(js)
+        self._hold(js.q)
+
+    def _hold(self, q: np.ndarray) -> None:
+        """Start the PID's integral at g(q) - tau_ff [N m], the gravity torque at the measured pose ``q`` [rad] less
+        the feed-forward already given (with ``gravity_ff``, g(q_set) = g(q): then 0): on a zero error the next
+        torque is g(q), which holds the arm still (``JointPID.reset``). The integral the old robot built up held
+        another pose, with another load."""
+        ff = self.tau_ff if self.tau_ff is not None else _ZERO6
+        self.pid.reset(hold=[g - f for g, f in zip(gravity(q).tolist(), ff)])
 
     def _reseed(self, js: JointState) -> None:
         """Restart the Cartesian command from the measured pose: set-points = measured q, r_g,cmd from them."""

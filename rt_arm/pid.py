@@ -69,9 +69,16 @@ class JointPID:
         """Gains from ``ArmParams``, actuator limits from ``PlantParams.tau_max``, dt = 1 / pid_hz."""
         return cls(arm.kp, arm.ki, arm.kd, arm.i_max, plant.tau_max, 1.0 / pid_hz)
 
-    def reset(self) -> None:
-        """Clear the integral terms."""
-        self.integral = [0.0] * self._n
+    def reset(self, hold: Sequence[float] | None = None) -> None:
+        """Clear the integral terms; with ``hold`` [N m], start them at it instead, clamped to +-i_max: the next
+        step on a zero error and velocity then outputs hold (+ tau_ff), a bumpless start on a torque chosen to hold
+        the arm (the gravity torque, on a restarted robot)."""
+        if hold is None:
+            self.integral = [0.0] * self._n
+            return
+        if len(hold) != self._n:
+            raise ParamError(f"JointPID.reset: hold must have {self._n} values, got {len(hold)}")
+        self.integral = [min(max(float(h), -m), m) for h, m in zip(hold, self.i_max)]
 
     def step(self, q_set: Sequence[float], q: Sequence[float], dq: Sequence[float],
              tau_ff: Sequence[float] | None = None, integrate: bool = True,
