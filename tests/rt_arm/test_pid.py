@@ -233,3 +233,17 @@ def test_the_delay_margin_is_8_to_9_ticks_and_K_is_at_most_half_of_it():
     assert 2 * K <= 8 and K * 0.001 <= TORQUE_AGE_LIMIT_S
     with pytest.raises(ParamError, match="torque_age_max_s"):
         Safety(torque_age_max_s=0.006)
+
+
+def test_reset_can_start_the_integral_at_a_holding_torque():
+    """JointPID.reset(hold): a bumpless start (the arm on a restarted plant): on a zero error the first torque is
+    ``hold``, clamped to i_max; reset() clears it."""
+    pid = _pid(kp=[100.0] * 6, kd=[1.0] * 6)
+    hold = [0.0, 3.0, -1.0, 0.5, 9.0, -9.0]
+    pid.reset(hold=hold)
+    tau = pid.step([0.2] * 6, [0.2] * 6, [0.0] * 6)
+    np.testing.assert_allclose(tau, [0.0, 3.0, -1.0, 0.5, 5.0, -5.0])  # i_max = 5 N m
+    pid.reset()
+    assert pid.integral == [0.0] * 6
+    with pytest.raises(ParamError, match="6 values"):
+        pid.reset(hold=[1.0])
