@@ -1,0 +1,230 @@
+"""Reproduction for finding 20: after a peer is stopped for about the lease, does its subscriber hear it again?
+
+Three processes with remanip's own Zenoh mesh (common.zenoh_config: peers, each listening on its own loopback port
+and connecting to the others', the low-latency transport, lease 3 s): a "plant" publishing ``js`` at 1 kHz, an
+"arm" answering every ``js`` with a ``tau``, and a "base" that only listens to ``js`` (the probe's role). This
+parent SIGSTOPs the plant for ``--stop-for`` seconds, lets it go on, and prints, per 0.5 s, what the arm heard of
+the plant, what the plant heard of the arm, and what the base heard of the plant:
+
+    python docs/repro/zenoh_lease_stall.py --stop-for 3.0 --runs 5
+    python docs/repro/zenoh_lease_stall.py --stop-for 2.5 3.0 3.5 5 --runs 5 --bus remanip   # ZenohBus, not raw
+
+``--bus raw`` (default) opens plain zenoh sessions with the config of :func:`common.zenoh_config.zenoh_config`;
+``--bus remanip`` runs the same roles over :class:`common.zenoh_bus.ZenohBus` (its liveliness tokens, its seq
+rules, and whatever it does about a silent peer). A run is DEAF when, from 2 s after SIGCONT on, some stream
+that flowed before the stop has an empty 0.5 s bin (``--settle``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+ROLES = ("plant", "arm", "base", "telemetry")  #: the mesh of common.zenoh_config.MESH_NODES, in its port order
+
+
+def _endpoints(args, role: str) -> tuple[list[str], list[str]]:
+    """``role``'s listen and connect endpoints: remanip's mesh (``--dial both``: every member dials every other), or
+    ``--dial one``: each pair dialled by one side only (the later member dials the earlier ones)."""
+    from common.zenoh_config import mesh_endpoints
+
+    listen, connect = mesh_endpoints(role, nodes=ROLES, port=args.port)
+    if args.dial == "one":
+        k = ROLES.index(role)
+        connect = [c for c in connect if int(c.rsplit(":", 1)[1]) - args.port < k]
+    return listen, connect
+
+
+def _session(args, role: str):
+    import zenoh
+
+    from common.zenoh_config import zenoh_config
+
+    listen, connect = _endpoints(args, role)
+    overrides = {"transport/link/tx/lease": args.lease} if args.lease else None
+    return zenoh.open(zenoh_config(None, listen, connect, overrides))
+
+
+def _watch(session, tokens: str, events: list) -> list:
+    """Log the session's transport events and the liveliness tokens under ``tokens`` into ``events``; returns
+    the undeclare functions."""
+    import zenoh
+
+    def on_transport(ev) -> None:
+        events.append((time.monotonic(), f"transport {ev.kind} {str(ev.transport.zid)[:6]}"))
+
+    def on_token(sample: zenoh.Sample) -> None:
+        events.append((time.monotonic(), f"token {sample.kind} {str(sample.key_expr).rsplit('/', 1)[-1]}"))
+
+    tl = session.info.declare_transport_events_listener(on_transport)
+    al = session.liveliness().declare_subscriber(tokens, on_token, history=True)
+    return [tl.undeclare, al.undeclare]
+
+
+def child(args) -> None:
+    """One role: count what it hears per 0.5 s bin (from its own start), print the bins as JSON at the end."""
+    role = args.role
+    t0 = time.monotonic()
+    n = int((args.seconds + 2.0) / 0.5)
+    bins: dict[str, list[int]] = {}
+    hears = {"plant": "tau", "arm": "js", "base": "js", "telemetry": "js"}[role]
+    bins[hears] = [0] * n
+    events: list[tuple[float, str]] = []
+
+    def count(_topic: str) -> None:
+        i = int((time.monotonic() - t0) / 0.5)
+        if 0 <= i < n:
+            bins[hears][i] += 1
+
+    if args.bus == "raw":
+        import zenoh
+
+        s = _session(args, role)
+        pubs = {}
+        if role == "plant":
+            pubs["js"] = s.declare_publisher("repro/js", express=True)
+        if role == "arm":
+            pubs["tau"] = s.declare_publisher("repro/tau", express=True)
+
+        def on(sample: zenoh.Sample) -> None:
+            count(hears)
+            if role == "arm":
+                pubs["tau"].put(b"t")
+
+        sub = s.declare_subscriber(f"repro/{hears}", on)
+        token = s.liveliness().declare_token(f"repro/alive/{role}")
+        watch = _watch(s, "repro/alive/*", events)
+        put = (lambda: pubs["js"].put(b"j" * 64)) if role == "plant" else None
+        close = [sub.undeclare, token.undeclare, *watch, *(p.undeclare for p in pubs.values()),
+                 s.close]
+    else:
+        import numpy as np
+
+        from common.clock import WallClock
+        from common.messages import JointState, JointTorque
+        from common.zenoh_bus import ZenohBus
+
+        listen, connect = _endpoints(args, role)
+        bus = ZenohBus(WallClock(), role, robot="repro", listen=listen, connect=connect,
+                       overrides={"transport/link/tx/lease": args.lease} if args.lease else None)
+        topic = {"js": "plant/joint_state", "tau": "arm/joint_torque"}
+        if role == "plant":
+            pub_js = bus.publisher(topic["js"])
+            q = np.zeros(6)
+            put = lambda: pub_js.put(JointState(q=q, dq=q))  # noqa: E731
+        else:
+            put = None
+        if role == "arm":
+            pub_tau = bus.publisher(topic["tau"])
+
+        def on_msg(msg) -> None:
+            count(hears)
+            if role == "arm":
+                pub_tau.put(JointTorque(tau=np.zeros(6), js_seq=msg.seq))
+
+        bus.subscribe(topic[hears], on_msg)
+        close = [*_watch(bus.session, "remanip/repro/alive/*", events), bus.close]
+    events.append((time.monotonic(), f"zid {str((s if args.bus == 'raw' else bus.session).info.zid())[:6]}"))
+    print("ready", flush=True)
+    if put is None:
+        time.sleep(args.seconds + 1.0)
+    else:
+        period, t = 1e-3, time.monotonic()
+        end = t + args.seconds
+        while t < end:
+            put()
+            t += period
+            d = t - time.monotonic()
+            if d > 0:
+                time.sleep(d)
+            elif d < -0.1 and not args.burst:  # back from a stop: no catch-up burst, carry on from now
+                t = time.monotonic()
+        events.append((time.monotonic(), "last put"))
+        time.sleep(1.0)
+    print(json.dumps({"t0": t0, "bins": bins, "events": events}), flush=True)
+    for c in close:
+        try:
+            c()
+        except Exception:
+            pass
+
+
+def one_run(args, stop_for: float) -> dict:
+    from common.zenoh_config import free_port
+
+    port = free_port(span=len(ROLES))
+    base = [sys.executable, os.path.abspath(__file__), "--port", str(port), "--seconds", str(args.seconds),
+            "--bus", args.bus, "--lease", str(args.lease), "--dial", args.dial, *(["--burst"] if args.burst else [])]
+    procs = {}
+    for role in ("arm", "base", "telemetry", "plant"):  # the plant last: its stream starts once the others listen
+        procs[role] = subprocess.Popen([*base, "--role", role], stdout=subprocess.PIPE, text=True)
+        assert procs[role].stdout.readline().strip() == "ready", f"{role} did not start"
+    time.sleep(args.stop_at)
+    t_stop = time.monotonic()
+    os.kill(procs["plant"].pid, signal.SIGSTOP)
+    time.sleep(stop_for)
+    os.kill(procs["plant"].pid, signal.SIGCONT)
+    t_cont = time.monotonic()
+    out = {}
+    for role, p in procs.items():
+        line = p.stdout.readline()
+        p.wait(timeout=30)
+        out[role] = json.loads(line)
+    verdict = {}
+    for role, streams in (("arm", "js"), ("plant", "tau"), ("base", "js"), ("telemetry", "js")):
+        t0, bins = out[role]["t0"], out[role]["bins"][streams]
+        end = max(t for t, what in out["plant"]["events"] if what == "last put") - 0.25
+        after = [bins[i] for i in range(len(bins))
+                 if t_cont + args.settle <= t0 + i * 0.5 and t0 + (i + 1) * 0.5 <= end]
+        before = [bins[i] for i in range(len(bins)) if t0 + i * 0.5 >= t_stop - 1.0 and t0 + (i + 1) * 0.5 <= t_stop]
+        verdict[f"{role} hears {streams}"] = {"before": before, "after": after,
+                                              "ok": bool(after) and min(after) > 0}
+    lines = []
+    if args.events or not all(x["ok"] for x in verdict.values()):
+        lines = [f"    {role}: {t - t_stop:+7.3f} s {what}" for role in ROLES for t, what in out[role]["events"]]
+    return verdict, lines
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--stop-for", type=float, nargs="+", default=[3.0], help="SIGSTOP the plant for [s] (default 3)")
+    p.add_argument("--runs", type=int, default=3, help="runs per stop length (default 3)")
+    p.add_argument("--bus", choices=("raw", "remanip"), default="raw", help="plain zenoh sessions or ZenohBus")
+    p.add_argument("--dial", choices=("both", "one"), default="both", help="both: every pair dialled by both sides "
+                   "(remanip's mesh); one: by the later member only")
+    p.add_argument("--lease", type=int, default=0, help="override transport/link/tx/lease [ms] (0: the profile's)")
+    p.add_argument("--stop-at", type=float, default=1.5, help="SIGSTOP at [s] after all started (default 1.5)")
+    p.add_argument("--settle", type=float, default=2.0, help="judge from [s] after SIGCONT (default 2)")
+    p.add_argument("--seconds", type=float, default=0.0, help="the plant's publishing time [s] (0: stop + 5 s)")
+    p.add_argument("--burst", action="store_true", help="the plant catches up the missed puts back to back (the "
+                   "real plant's catch-up), instead of carrying on from now")
+    p.add_argument("--events", action="store_true", help="print each role's transport and token events (always for "
+                   "a deaf run)")
+    p.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    p.add_argument("--role", choices=ROLES, default=None, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.role:
+        return child(args)
+    tally: dict[float, list[bool]] = {}
+    given = args.seconds
+    for stop_for in args.stop_for:
+        args.seconds = given or args.stop_at + stop_for + args.settle + 3.0
+        for k in range(args.runs):
+            v, lines = one_run(args, stop_for)
+            ok = all(x["ok"] for x in v.values())
+            tally.setdefault(stop_for, []).append(ok)
+            print(f"stop {stop_for:.2f} s run {k + 1}: {'ok' if ok else 'DEAF'} "
+                  + "; ".join(f"{name}: before {x['before']} after {x['after']}" for name, x in v.items()),
+                  flush=True)
+            if lines:
+                print("\n".join(lines), flush=True)
+    for stop_for, oks in tally.items():
+        print(f"stop {stop_for:.2f} s: deaf in {oks.count(False)} of {len(oks)} runs")
+
+
+if __name__ == "__main__":
+    main()
