@@ -131,7 +131,7 @@ def child(args) -> None:
     events.append((time.monotonic(), f"zid {str((s if args.bus == 'raw' else bus.session).info.zid())[:6]}"))
     print("ready", flush=True)
     if put is None:
-        time.sleep(args.seconds + 1.0)
+        time.sleep(args.seconds + 3.0)  # outlasts the plant's stream (started after this one, stopped on the way)
     else:
         period, t = 1e-3, time.monotonic()
         end = t + args.seconds
@@ -145,6 +145,7 @@ def child(args) -> None:
                 t = time.monotonic()
         events.append((time.monotonic(), "last put"))
         time.sleep(1.0)
+    events.append((time.monotonic(), "end"))
     print(json.dumps({"t0": t0, "bins": bins, "events": events}), flush=True)
     for c in close:
         try:
@@ -177,7 +178,8 @@ def one_run(args, stop_for: float) -> dict:
     verdict = {}
     for role, streams in (("arm", "js"), ("plant", "tau"), ("base", "js"), ("telemetry", "js")):
         t0, bins = out[role]["t0"], out[role]["bins"][streams]
-        end = max(t for t, what in out["plant"]["events"] if what == "last put") - 0.25
+        end = min(max(t for t, what in out[r]["events"] if what == w) for r, w in (("plant", "last put"),
+                                                                                 (role, "end"))) - 0.25
         after = [bins[i] for i in range(len(bins))
                  if t_cont + args.settle <= t0 + i * 0.5 and t0 + (i + 1) * 0.5 <= end]
         before = [bins[i] for i in range(len(bins)) if t0 + i * 0.5 >= t_stop - 1.0 and t0 + (i + 1) * 0.5 <= t_stop]
