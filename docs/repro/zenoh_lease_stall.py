@@ -1,18 +1,27 @@
-"""Reproduction for finding 20: after a peer is stopped for about the lease, does its subscriber hear it again?
+"""Reproduction for finding 20 (docs/reliability.md): after a peer is stopped for about the lease, is it heard again?
 
-Three processes with remanip's own Zenoh mesh (common.zenoh_config: peers, each listening on its own loopback port
-and connecting to the others', the low-latency transport, lease 3 s): a "plant" publishing ``js`` at 1 kHz, an
-"arm" answering every ``js`` with a ``tau``, and a "base" that only listens to ``js`` (the probe's role). This
-parent SIGSTOPs the plant for ``--stop-for`` seconds, lets it go on, and prints, per 0.5 s, what the arm heard of
-the plant, what the plant heard of the arm, and what the base heard of the plant:
+Four processes on remanip's own Zenoh mesh (common.zenoh_config: peers, each listening on its own loopback port and
+connecting to every other one's, the low-latency transport, lease 3 s, keep-alive 0.75 s): a "plant" publishing
+``js`` at 1 kHz, an "arm" answering every ``js`` with a ``tau``, a "base" and a "telemetry" that only listen to
+``js``. This parent SIGSTOPs the plant for ``--stop-for`` seconds, lets it go on, and prints, per 0.5 s, what each
+heard: the arm and the others of the plant, the plant of the arm. A run is DEAF when, from ``--settle`` (2 s) after
+SIGCONT to the end of the plant's stream, some stream has an empty 0.5 s bin; a deaf run also prints every role's
+transport and liveliness-token events, on one time line (seconds from the SIGSTOP):
 
-    python docs/repro/zenoh_lease_stall.py --stop-for 3.0 --runs 5
-    python docs/repro/zenoh_lease_stall.py --stop-for 2.5 3.0 3.5 5 --runs 5 --bus remanip   # ZenohBus, not raw
+    python docs/repro/zenoh_lease_stall.py --stop-for 3.0 --runs 10 --bus remanip --burst
+    python docs/repro/zenoh_lease_stall.py --stop-for 2.5 2.9 3.0 3.1 3.5 5 --runs 3     # plain zenoh sessions
+    RUST_LOG=zenoh_transport=debug python docs/repro/zenoh_lease_stall.py ...            # zenoh's own log, stderr
 
-``--bus raw`` (default) opens plain zenoh sessions with the config of :func:`common.zenoh_config.zenoh_config`;
-``--bus remanip`` runs the same roles over :class:`common.zenoh_bus.ZenohBus` (its liveliness tokens, its seq
-rules, and whatever it does about a silent peer). A run is DEAF when, from 2 s after SIGCONT on, some stream
-that flowed before the stop has an empty 0.5 s bin (``--settle``).
+``--bus raw`` (default) opens plain zenoh sessions with :func:`common.zenoh_config.zenoh_config`; ``--bus remanip``
+runs the roles over :class:`common.zenoh_bus.ZenohBus` (its liveliness tokens, its seq rules). ``--burst``: the plant
+catches up its missed puts back to back, as the real plant's catch-up does. ``--dial one``: each pair of the mesh is
+dialled by one side only, for comparison. Measured 2026-12-23 (eclipse-zenoh 1.10.2, 2 cores, load 2 to 3):
+
+- raw, three roles, no burst, stops 2.9 / 3.0 / 3.1 s: deaf in 0 of 9;
+- remanip, four roles, burst, 3.0 s: deaf in 1 of 22 (the plant heard no ``tau`` again, for good; the arm heard
+  ``js``; both tokens seen both ways; the arm re-dialled the plant every 1 s, each dial a transport opened and closed
+  within 1 ms); 2.95 and 3.05 s: not judged (a window error of that version, since mended);
+- remanip, four roles, burst, ``--dial one``, 3.0 s: deaf in 0 of 6 (too few to tell from the default).
 """
 from __future__ import annotations
 
@@ -67,6 +76,9 @@ def _watch(session, tokens: str, events: list) -> list:
 
 def child(args) -> None:
     """One role: count what it hears per 0.5 s bin (from its own start), print the bins as JSON at the end."""
+    import zenoh
+
+    zenoh.init_log_from_env_or("error")  # RUST_LOG=zenoh_transport=debug shows each link opened, refused, closed
     role = args.role
     t0 = time.monotonic()
     n = int((args.seconds + 2.0) / 0.5)
@@ -171,10 +183,12 @@ def one_run(args, stop_for: float) -> dict:
     os.kill(procs["plant"].pid, signal.SIGCONT)
     t_cont = time.monotonic()
     out = {}
+    logs: dict[str, list[str]] = {}
     for role, p in procs.items():
-        line = p.stdout.readline()
-        p.wait(timeout=30)
-        out[role] = json.loads(line)
+        text, _ = p.communicate(timeout=30)
+        lines = text.splitlines()  # zenoh's own log (init_log_from_env_or) writes to stdout too: the last line is ours
+        out[role] = json.loads(lines[-1])
+        logs[role] = lines[:-1]
     verdict = {}
     for role, streams in (("arm", "js"), ("plant", "tau"), ("base", "js"), ("telemetry", "js")):
         t0, bins = out[role]["t0"], out[role]["bins"][streams]
@@ -188,6 +202,7 @@ def one_run(args, stop_for: float) -> dict:
     lines = []
     if args.events or not all(x["ok"] for x in verdict.values()):
         lines = [f"    {role}: {t - t_stop:+7.3f} s {what}" for role in ROLES for t, what in out[role]["events"]]
+    lines += [f"    {role} (zenoh log): {x}" for role in ROLES for x in logs[role]]
     return verdict, lines
 
 
