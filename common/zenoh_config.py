@@ -4,20 +4,32 @@ The default deployment (docs/design.md, "Zenoh deployment") is a **loopback mesh
 
 - every process is a Zenoh peer, multicast scouting is off, nothing listens beyond 127.0.0.1;
 - each known node owns one port, ``port + k`` for the k-th name of :data:`MESH_NODES`
-  (plant, arm, base, telemetry from :data:`DEFAULT_PORT` on, by default), listens on it and
-  connects to the ports of all the others;
+  (plant, arm, base, telemetry from :data:`DEFAULT_PORT` on, by default) and listens on it; each pair of
+  members is linked by **one dial**, the later member's: node k connects to the ports of nodes 0 .. k-1
+  (the plant dials nobody, the telemetry bridge dials the three control nodes);
 - a process that is not in the mesh (a monitor, a fault injector, a test) listens on
   nothing and connects to every mesh port.
 
 Why a mesh rather than one hub that everyone connects to: Zenoh peers do not forward
 between other peers, so a hub would need gossip to introduce the others to each other,
 and a process that restarts while the hub is down finds nobody (measured: a restarted
-peer stayed alone until the hub came back). In the mesh every link is configured at
-both ends, so whichever process restarts, both sides retry the link (connect retry
-starts at 100 ms, backs off to 1 s) and the system heals in about a second whatever the
-start or restart order. A node's port being taken is a clear error at open time (two
-plants started by mistake), not a silent split. Gossip stays on (single hop) so that an
-extra process connected to one node learns the others.
+peer stayed alone until the hub came back). In the mesh every pair has its own link, so
+whichever process restarts, the pair's dialler retries it (Zenoh re-dials a configured endpoint of a
+transport that closes; connect retry starts at 100 ms, backs off to 1 s) and the system heals in about
+a second whatever the start or restart order. A node's port being taken is a clear error at open time
+(two plants started by mistake), not a silent split. Gossip stays on (single hop), but a session of
+this profile does not *autoconnect* to the peers it learns of: that would dial the pair a second time
+(below). A process outside the mesh connects to every member itself; one joining with Zenoh's defaults
+(:data:`JOINER`) still autoconnects to the others.
+
+Why one dial per pair (docs/reliability.md, finding 20): the low-latency transport carries one link,
+so when both members dial each other one dial wins and the other is refused ("Received a close message
+in response to an OpenSyn"), and the loser re-dials every second for as long as the link lives. A
+refused re-dial that meets the link's own close and reopen (a peer stopped for about the lease) left
+one direction of the pair dead for good, with both liveliness tokens still seen: reproduced with
+``docs/repro/zenoh_lease_stall.py``. With one dial per pair nothing is refused and nothing re-dials a
+live link. Gossip's autoconnect would dial a learnt peer again (after a stop on the lease the plant
+re-dialled the base and the telemetry bridge that dial it): it is off.
 
 The lease is 3 s (keep-alive every 0.75 s): a process that dies without closing its
 socket (SIGKILL closes it; a frozen or unplugged one does not) is declared gone, and its
@@ -83,6 +95,7 @@ LOOPBACK_PEER: dict[str, Any] = {
     "scouting/multicast/enabled": False,
     "scouting/gossip/enabled": True,
     "scouting/gossip/multihop": False,
+    "scouting/gossip/autoconnect": {"router": [], "peer": []},  # dial only the configured endpoints (finding 20)
     "connect/retry": {"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2},
     "connect/exit_on_failure": False,
     "listen/exit_on_failure": True,
@@ -118,14 +131,15 @@ def mesh_endpoints(node: str, nodes: Sequence[str] = MESH_NODES, port: int = DEF
                    host: str = LOOPBACK) -> tuple[list[str], list[str]]:
     """``(listen, connect)`` endpoints of ``node`` in the mesh of ``nodes`` starting at ``port``.
 
-    A member listens on ``port + index`` and connects to every other member; a
-    non-member listens on nothing and connects to every member.
+    A member listens on ``port + index`` and connects to the members before it (one dial per pair, the later
+    member's: module docstring); a non-member listens on nothing and connects to every member.
     """
     if len(set(nodes)) != len(nodes):
         raise BusError(f"mesh node names must be unique, got {list(nodes)}")
     ports = {n: port + k for k, n in enumerate(nodes)}
     listen = [tcp(host, ports[node])] if node in ports else []
-    connect = [tcp(host, p) for n, p in ports.items() if n != node]
+    before = list(nodes).index(node) if node in ports else len(nodes)
+    connect = [tcp(host, ports[n]) for n in nodes[:before]]
     return listen, connect
 
 

@@ -37,14 +37,14 @@ ROLES = ("plant", "arm", "base", "telemetry")  #: the mesh of common.zenoh_confi
 
 
 def _endpoints(args, role: str) -> tuple[list[str], list[str]]:
-    """``role``'s listen and connect endpoints: remanip's mesh (``--dial both``: every member dials every other), or
-    ``--dial one``: each pair dialled by one side only (the later member dials the earlier ones)."""
-    from common.zenoh_config import mesh_endpoints
+    """``role``'s listen and connect endpoints: ``--dial mesh``, remanip's mesh (common.zenoh_config.mesh_endpoints:
+    one dial per pair, the later member's); ``--dial both``, the mesh as it was before finding 20's fix, every
+    member dialling every other one."""
+    from common.zenoh_config import mesh_endpoints, tcp
 
     listen, connect = mesh_endpoints(role, nodes=ROLES, port=args.port)
-    if args.dial == "one":
-        k = ROLES.index(role)
-        connect = [c for c in connect if int(c.rsplit(":", 1)[1]) - args.port < k]
+    if args.dial == "both":
+        connect = [tcp("127.0.0.1", args.port + k) for k, n in enumerate(ROLES) if n != role]
     return listen, connect
 
 
@@ -199,6 +199,8 @@ def one_run(args, stop_for: float) -> dict:
         before = [bins[i] for i in range(len(bins)) if t0 + i * 0.5 >= t_stop - 1.0 and t0 + (i + 1) * 0.5 <= t_stop]
         verdict[f"{role} hears {streams}"] = {"before": before, "after": after,
                                               "ok": bool(after) and min(after) > 0}
+    refused = sum("in response to an OpenSyn" in x for r in ROLES for x in logs[r])
+    verdict["refused dials"] = {"before": [], "after": [refused], "ok": True}
     lines = []
     if args.events or not all(x["ok"] for x in verdict.values()):
         lines = [f"    {role}: {t - t_stop:+7.3f} s {what}" for role in ROLES for t, what in out[role]["events"]]
@@ -211,8 +213,8 @@ def main() -> None:
     p.add_argument("--stop-for", type=float, nargs="+", default=[3.0], help="SIGSTOP the plant for [s] (default 3)")
     p.add_argument("--runs", type=int, default=3, help="runs per stop length (default 3)")
     p.add_argument("--bus", choices=("raw", "remanip"), default="raw", help="plain zenoh sessions or ZenohBus")
-    p.add_argument("--dial", choices=("both", "one"), default="both", help="both: every pair dialled by both sides "
-                   "(remanip's mesh); one: by the later member only")
+    p.add_argument("--dial", choices=("mesh", "both"), default="mesh", help="mesh: remanip's mesh (one dial per "
+                   "pair); both: every pair dialled by both its members (the mesh before finding 20's fix)")
     p.add_argument("--lease", type=int, default=0, help="override transport/link/tx/lease [ms] (0: the profile's)")
     p.add_argument("--stop-at", type=float, default=1.5, help="SIGSTOP at [s] after all started (default 1.5)")
     p.add_argument("--settle", type=float, default=2.0, help="judge from [s] after SIGCONT (default 2)")
@@ -222,6 +224,7 @@ def main() -> None:
     p.add_argument("--events", action="store_true", help="print each role's transport and token events (always for "
                    "a deaf run)")
     p.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
+    os.environ.setdefault("RUST_LOG", "error")  # the children's zenoh log: a refused dial is an error line
     p.add_argument("--role", choices=ROLES, default=None, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.role:

@@ -33,6 +33,7 @@ CHILD = Path(__file__).with_name("zenoh_child.py")
 JS = "plant/joint_state"
 KEYS = ["mode", "listen/endpoints", "connect/endpoints", "listen/exit_on_failure", "connect/exit_on_failure",
         "connect/retry", "scouting/multicast/enabled", "scouting/gossip/enabled", "scouting/gossip/multihop",
+        "scouting/gossip/autoconnect",
         "transport/link/tx/lease", "transport/link/tx/keep_alive", "transport/unicast/lowlatency",
         "transport/unicast/qos/enabled"]
 
@@ -68,7 +69,16 @@ def test_shipped_peer_profile_is_the_built_in_default():
 def test_mesh_endpoints():
     listen, connect = mesh_endpoints("arm", port=9000)
     assert listen == ["tcp/127.0.0.1:9001"]
-    assert connect == ["tcp/127.0.0.1:9000", "tcp/127.0.0.1:9002", "tcp/127.0.0.1:9003"]
+    assert connect == ["tcp/127.0.0.1:9000"]  # one dial per pair, the later member's (finding 20)
+    assert mesh_endpoints("plant", port=9000) == (["tcp/127.0.0.1:9000"], [])
+    assert mesh_endpoints("telemetry", port=9000)[1] == ["tcp/127.0.0.1:9000", "tcp/127.0.0.1:9001",
+                                                          "tcp/127.0.0.1:9002"]
+    dials = {(n, c) for n in MESH_NODES for c in mesh_endpoints(n, port=9000)[1]}
+    ports = {n: f"tcp/127.0.0.1:{9000 + k}" for k, n in enumerate(MESH_NODES)}
+    for a in MESH_NODES:  # every pair linked, by exactly one of its two members
+        for b in MESH_NODES:
+            if a < b:
+                assert ((a, ports[b]) in dials) != ((b, ports[a]) in dials), (a, b)
     listen, connect = mesh_endpoints("monitor", port=9000)
     assert listen == [] and len(connect) == len(MESH_NODES)
     with pytest.raises(BusError):
