@@ -14,14 +14,17 @@ transport and liveliness-token events, on one time line (seconds from the SIGSTO
 
 ``--bus raw`` (default) opens plain zenoh sessions with :func:`common.zenoh_config.zenoh_config`; ``--bus remanip``
 runs the roles over :class:`common.zenoh_bus.ZenohBus` (its liveliness tokens, its seq rules). ``--burst``: the plant
-catches up its missed puts back to back, as the real plant's catch-up does. ``--dial one``: each pair of the mesh is
-dialled by one side only, for comparison. Measured 2026-12-23 (eclipse-zenoh 1.10.2, 2 cores, load 2 to 3):
+catches up its missed puts back to back, as the real plant's catch-up does. ``--dial both``: every member dials every
+other one, the mesh as it was before finding 20's fix (``--dial mesh``, the default, is the system's: one dial per
+pair). Each run also counts the dials zenoh refused ("in response to an OpenSyn": the pair was already linked).
+Measured 2026-12-23 (eclipse-zenoh 1.10.2, 2 cores, load 2 to 3), before the fix (pairs dialled both ways):
 
-- raw, three roles, no burst, stops 2.9 / 3.0 / 3.1 s: deaf in 0 of 9;
-- remanip, four roles, burst, 3.0 s: deaf in 1 of 22 (the plant heard no ``tau`` again, for good; the arm heard
+- raw, three roles, no burst, stops 2.9 / 3.0 / 3.1 s: dead in 0 of 9;
+- remanip, four roles, burst, 3.0 s: dead in 1 of 26 (the plant heard no ``tau`` again, for good; the arm heard
   ``js``; both tokens seen both ways; the arm re-dialled the plant every 1 s, each dial a transport opened and closed
-  within 1 ms); 2.95 and 3.05 s: not judged (a window error of that version, since mended);
-- remanip, four roles, burst, ``--dial one``, 3.0 s: deaf in 0 of 6 (too few to tell from the default).
+  within 1 ms); every member logged a refused dial a second per pair it lost at the start.
+
+After it: no refused dial, and the stop heard again (tests/common/test_zenoh_lease.py runs this rig).
 """
 from __future__ import annotations
 
