@@ -59,6 +59,7 @@ def elbow_above_line(q) -> bool:
 
 @settings(max_examples=300, deadline=None)
 @given(joint_vectors)
+@example(q=np.array((0.0, 0.0, 1.625, 1.0, 6.103515625e-05, 0.0)))
 def test_round_trip_over_joint_limits(q):
     T = P.forward(q)
     try:
@@ -70,8 +71,12 @@ def test_round_trip_over_joint_limits(q):
     assert np.all(S >= LO) and np.all(S <= HI)
     for s in S:
         assert np.abs(P.forward(s) - T).max() < 1e-9
-    # q itself is among them, up to 2 pi; near q5 = 0 only q4 + q6 is well conditioned
-    D = wrapped(S - q) if abs(math.sin(q[4])) > 1e-6 else wrapped(S[:, [0, 1, 2, 4]] - q[[0, 1, 2, 4]])
+    # q itself is among them, up to 2 pi; near q5 = 0 only q4 + q6 is well conditioned: q4 and q6 alone carry the
+    # rounding of the pose over |sin q5| (q5 = 6.1e-5 gave them 1.0e-8), so within 1e-3 of it the sum is compared
+    if abs(math.sin(q[4])) > 1e-3:
+        D = wrapped(S - q)
+    else:
+        D = np.column_stack([wrapped(S[:, [0, 1, 2, 4]] - q[[0, 1, 2, 4]]), wrapped(S[:, 3] + S[:, 5] - q[3] - q[5])])
     assert np.abs(D).max(axis=1).min() < 1e-8
 
 
