@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
 from pathlib import Path
 
 from common.errors import ScenarioError
@@ -36,3 +38,19 @@ def resolve(name_or_file: str) -> Scenario:
         return load(shipped)
     raise ScenarioError("scenario", f"no shipped scenario {name_or_file!r} and no such file "
                         f"(shipped: {', '.join(names())})")
+
+
+def toml_text(v: object) -> str:
+    """``v`` written as a TOML value (what :func:`parse_value` reads back): true, 0.1, "x", [1, 2], {a = 1}."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(toml_text(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else json.dumps(k)} = {toml_text(x)}"
+                               for k, x in v.items()) + "}"
+    return str(v)  # a date or time: from_dict refuses it before this is shown

@@ -43,6 +43,7 @@ import numpy as np
 
 from deploy.report import excursion as ex
 from deploy.report.progress import Progress
+from deploy.scenarios import toml_text
 from deploy.soak.analysis import analyse
 
 #: [s] a gripper reference or ground truth older than this at a progress sample: the sample counts as faulted
@@ -77,28 +78,17 @@ class SoakOptions:
 
 # ---------------------------------------------------------------- scenario with overrides
 
-def _toml_value(v: object) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {v!r} as a TOML value")
-
 
 def toml_dumps(d: dict) -> str:
     """The TOML text of a scenario-shaped map (top-level keys, tables, arrays of tables)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or
+    lines = [f"{k} = {toml_text(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or
              (isinstance(v, list) and not (v and isinstance(v[0], dict)))]
     for k, v in d.items():
         if isinstance(v, dict):
-            lines += ["", f"[{k}]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())]
+            lines += ["", f"[{k}]", *(f"{kk} = {toml_text(vv)}" for kk, vv in v.items())]
         elif isinstance(v, list) and v and isinstance(v[0], dict):
             for item in v:
-                lines += ["", f"[[{k}]]", *(f"{kk} = {_toml_value(vv)}" for kk, vv in item.items())]
+                lines += ["", f"[[{k}]]", *(f"{kk} = {toml_text(vv)}" for kk, vv in item.items())]
     return "\n".join(lines) + "\n"
 
 

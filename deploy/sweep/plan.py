@@ -14,7 +14,6 @@ import copy
 import dataclasses
 import hashlib
 import itertools
-import json
 import re
 import tomllib
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from typing import Any
 
 from common.errors import ScenarioError
 from common.scenario import Scenario, from_dict
+from deploy.scenarios import toml_text
 from deploy.telemetry.recording import scenario_to_dict
 
 #: keys --set does not take: the seed is a dimension of its own (--seeds)
@@ -245,22 +245,6 @@ def plan_variants(variants: list[Variant], seeds: tuple[int, ...], overrides: li
         raise ScenarioError("--scenario", f"two runs would share the id {dup!r} (a plan's variant named as a "
                             "scenario of the same sweep?)")
     return runs
-
-
-def toml_text(v: Any) -> str:
-    """``v`` written as a TOML value (what :func:`parse_value` reads back): true, 0.1, "x", [1, 2], {a = 1}."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_text(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k if re.fullmatch(r'[A-Za-z0-9_-]+', k) else json.dumps(k)} = {toml_text(x)}"
-                               for k, x in v.items()) + "}"
-    return str(v)  # a date or time: from_dict refuses it before this is shown
 
 
 #: the keys of a plan file
