@@ -35,11 +35,13 @@ def _long(config: pytest.Config) -> bool:
 def _print_matrix(request):
     yield
     tr = request.config.pluginmanager.get_plugin("terminalreporter")
-    if ROWS and tr is not None:
-        tr.write_line("")
-        tr.write_line(f"fault matrix ({sum(r.ok for r in ROWS)} of {len(ROWS)} rows hold):")
-        for line in matrix(ROWS).splitlines():
-            tr.write_line(line)
+    cm = request.config.pluginmanager.get_plugin("capturemanager")
+    if ROWS and tr is not None and cm is not None:
+        with cm.global_and_fixture_disabled():  # a teardown's output is captured (and dropped) otherwise
+            tr.write_line("")
+            tr.write_line(f"fault matrix ({sum(r.ok for r in ROWS)} of {len(ROWS)} rows hold):")
+            for line in matrix(ROWS).splitlines():
+                tr.write_line(line)
 
 
 class Systems:
