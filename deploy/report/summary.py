@@ -121,14 +121,14 @@ def pose_error(data: Data, entity: str) -> tuple[np.ndarray, np.ndarray] | None:
     return t, np.hypot(v[:, 0] - np.interp(t, tb, b[:, 0]), v[:, 1] - np.interp(t, tb, b[:, 1]))
 
 
-def t_within(data: Data, entity: str, bound: float) -> float | None:
-    """[s] the first time, from the truth's first sample, that the pose ``entity`` comes within ``bound`` [m] of
-    the true base (:func:`pose_error`); None when it never does or is not recorded (no estimate published)."""
-    pe = pose_error(data, entity)
+def t_within(pe: tuple[np.ndarray, np.ndarray] | None, t0: float, bound: float) -> float | None:
+    """[s] the first time, from ``t0`` [s] (the truth's first sample), that a pose error series ``pe`` (t, e [m]:
+    :func:`pose_error`) comes within ``bound`` [m]; None when it never does or there is none (no estimate
+    published)."""
     if pe is None:
         return None
     ok = np.flatnonzero(pe[1] <= bound)
-    return float(pe[0][ok[0]] - data["state/base"][0][0]) if len(ok) else None
+    return float(pe[0][ok[0]] - t0) if len(ok) else None
 
 
 #: the base's health gauge of the localisation's map_mismatch alarm (base_host.node, 1 Hz)
@@ -227,8 +227,9 @@ def summarise(data: Data, scenario: Scenario, wall_seconds: float) -> dict[str, 
         out[f"{name}_error_rms"] = float(np.sqrt(np.mean(e**2))) if e is not None else None
         out[f"{name}_error_max"] = float(e.max()) if e is not None else None
         out[f"{name}_error_final"] = float(e[-1]) if e is not None else None
-
-    out["t_pose_est_within_5mm"] = t_within(data, "state/base_est", WITHIN_M)
+        if name == "pose_est":  # its series once, for the time it comes within 5 mm too
+            t0 = float(data["state/base"][0][0]) if pe is not None else 0.0
+            out["t_pose_est_within_5mm"] = t_within(pe, t0, WITHIN_M)
     out["map_mismatch_s"] = map_mismatch_s(data, scenario)
 
     C = _series(data, "metrics/C")
