@@ -7,6 +7,20 @@ least ``range_max`` means no return. The steps, all vectorised numpy:
 
 1. range filtering: a return counts when ``B.range_min <= r < range_max`` (closer ones are
    self-hits of the robot's own body);
+   with ``B.isolated_filter``, a return is kept only where at least ``SUPPORT_MIN`` (2) of the rays within
+   ``SUPPORT_RAYS`` (2) of it have a return within ``B.cluster_gap`` of it (:func:`supported`). A real surface
+   up to 8 m away puts its neighbouring rays within 14 cm of each other (0.5-degree steps), so each of its returns
+   has two such neighbours, one dropout between them or not, and at its edge the two inside it. A spurious short
+   return (dust, a reflection: docs/sensors.md) lands at a random range on its own ray, and its neighbours are
+   nowhere near it. A pair of them on neighbouring rays confirm each other once each: not enough. Without the
+   filter, two spurious returns within ``cluster_gap`` of each other, however many rays apart, make a cluster,
+   and one a few centimetres from the base centre is the strongest obstacle the field can see. In
+   ``tracking-realistic`` that happened a few base ticks a run, and each time the base jolted and the gripper
+   error spiked to 10 to 17 mm (docs/sensors.md, "What the base's obstacle perception assumes"). The filter also drops
+   an object that only two rays see (a 0.1 m post more than 4 to 6 m away), which is far outside any field's reach.
+   ``paper.toml``: off (the paper's laser is ideal). On an ideal scan the filter moves no obstacle's closest
+   point; at most it drops the last return of a surface seen at grazing incidence, whose neighbours are more
+   than ``cluster_gap`` apart. ``tracking`` is unchanged to the last digit;
 2. clustering: consecutive returns (in ray order, skipping rays without return) belong to one
    obstacle while the Euclidean gap between them is at most ``B.cluster_gap`` [m]; a scan covering
    the full revolution wraps around (the last cluster and the first one merge across +-pi);
@@ -48,6 +62,11 @@ from common.params import BaseParams
 TWO_PI = 2.0 * math.pi
 #: [-] half-width, in rays, of the window whose mean range is an obstacle's distance
 WINDOW_RAYS = 2
+#: [-] a return is confirmed by returns on rays at most this many rays away (:func:`supported`): 2, so that one
+#: dropout between two rays of a surface (docs/sensors.md) does not isolate them
+SUPPORT_RAYS = 2
+#: [-] confirmations a return needs: 2, so that two spurious returns on neighbouring rays do not keep each other
+SUPPORT_MIN = 2
 
 
 class Perception(NamedTuple):
@@ -86,6 +105,27 @@ def scan_fault(scan: Scan) -> str:
     return ""
 
 
+def supported(x: np.ndarray, y: np.ndarray, ok: np.ndarray, gap: float, full_turn: bool,
+              reach: int = SUPPORT_RAYS, need: int = SUPPORT_MIN) -> np.ndarray:
+    """Which returns their neighbours confirm (module docstring, 1): ``x``, ``y`` [m] the points of every ray
+    (ray order, base frame), ``ok`` which rays have a return; True where at least ``need`` rays j with
+    1 <= |i - j| <= ``reach`` (wrapping round a ``full_turn``) have a return within ``gap`` [m] of return i."""
+    n = x.size
+    out = np.zeros(n, dtype=int)
+    for k in range(1, reach + 1):
+        if k >= n:
+            break
+        for sh in (k, -k):
+            xj, yj, okj = np.roll(x, sh), np.roll(y, sh), np.roll(ok, sh)
+            if not full_turn:  # no neighbour across the ends of a partial scan
+                if sh > 0:
+                    okj[:sh] = False
+                else:
+                    okj[sh:] = False
+            out += okj & (np.hypot(x - xj, y - yj) <= gap)
+    return (out >= need) & ok
+
+
 def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseParams) -> Perception:
     """Obstacles of ``scan`` seen from base ``pose`` = (x, y, theta) [m, m, rad] (module docstring)."""
     fault = scan_fault(scan)
@@ -94,7 +134,12 @@ def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseP
     r = np.asarray(scan.ranges, dtype=float)
     n = r.size
     step = float(scan.angle_step)
-    valid = np.flatnonzero((r >= B.range_min) & (r < float(scan.range_max)))
+    ok = (r >= B.range_min) & (r < float(scan.range_max))
+    full_turn = n * abs(step) >= TWO_PI - 0.5 * abs(step)
+    if B.isolated_filter and ok.any():
+        aa = float(scan.angle_min) + step * np.arange(n)
+        ok = supported(r * np.cos(aa), r * np.sin(aa), ok, B.cluster_gap, full_turn)
+    valid = np.flatnonzero(ok)
     if valid.size == 0:
         return _none()
     rv = r[valid]
@@ -105,7 +150,6 @@ def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseP
     breaks = np.hypot(np.diff(xb), np.diff(yb)) > B.cluster_gap
     labels = np.concatenate(([0], np.cumsum(breaks)))
     k = int(labels[-1]) + 1
-    full_turn = n * abs(step) >= TWO_PI - 0.5 * abs(step)
     if full_turn and k > 1 and math.hypot(xb[-1] - xb[0], yb[-1] - yb[0]) <= B.cluster_gap:
         labels[labels == k - 1] = 0
         k -= 1

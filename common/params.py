@@ -242,6 +242,8 @@ class BaseParams:
     cluster_gap: float = 0.15  #: [m] consecutive returns farther apart start a new obstacle
     min_cluster_points: int = 2  #: [-] smaller clusters are noise
     range_min: float = 0.05  #: [m] returns closer than this are ignored (self-hits)
+    #: drop a return no neighbouring ray confirms (a spurious short return: base_host.perception; paper.toml: off)
+    isolated_filter: bool = True
     closest_band: float = 0.02  #: [m] ~4x range noise: returns this near a cluster's shortest set its bearing
     deadlock_tol: float = 0.05  #: [m/s] anti-deadlock tolerance band on ||v_ba + v_bo|| and V_max - ||v_ba||
     boundary_side: int = 1  #: +1: follow the obstacle boundary counter-clockwise; -1: clockwise (when geometry ties)

@@ -44,6 +44,7 @@ class Row(NamedTuple):
 ROWS: tuple[Row, ...] = (
     Row("nominal", "nominal `tracking`"),
     Row("realistic", "`tracking-realistic`"),
+    Row("room", "`tracking-realistic` in a room: disc + far wall, mapped"),
     Row("off3", "landmark 3 cm off its mapped place"),
     Row("off10", "landmark 10 cm off its mapped place"),
     Row("post", "unmapped post beside the landmark"),
@@ -55,6 +56,7 @@ REQUIREMENTS = {
     "nominal": f"unchanged: within the spread of seeds 1-6 (max <= {NOMINAL_MAX * 1e3:.2f} mm, "
                f"RMS <= {NOMINAL_RMS * 1e3:.3f} mm)",
     "realistic": "max <= 15 mm, RMS <= 3 mm",
+    "room": "(beyond the issue) as `tracking-realistic`: max <= 15 mm, RMS <= 3 mm",
     "off3": "RMS <= 1.05 x landmarks off; map_mismatch raised",
     "off10": "RMS <= 1.05 x landmarks off; map_mismatch raised",
     "post": "max <= 15 mm",
@@ -107,7 +109,7 @@ def verdicts(results: list[dict[str, Any]]) -> dict[str, bool | None]:
         if key == "nominal":
             out[key] = _and(_all([r["max"] for r in on], lambda v: v <= NOMINAL_MAX),
                             _all([r["rms"] for r in on], lambda v: v <= NOMINAL_RMS))
-        elif key in ("realistic",):
+        elif key in ("realistic", "room"):
             out[key] = _and(_all([r["max"] for r in on], lambda v: v <= 0.015),
                             _all([r["rms"] for r in on], lambda v: v <= 0.003))
         elif key in ("off3", "off10"):

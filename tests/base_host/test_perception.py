@@ -1,5 +1,6 @@
 """Laser perception on synthetic scans: closest points, walls, clustering, wrap-around, bad scans."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -7,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from base_host.perception import perceive, scan_fault
+from base_host.perception import perceive, scan_fault, supported
 from common.messages import Scan
 from common.obstacles import CircleObstacle, WallObstacle
 from common.params import BaseParams
@@ -165,3 +166,96 @@ def test_cluster_gap_separates_and_joins():
     r[140:150] = 1.0  # 0.26 m further round: another
     seen = perceive(Scan(-math.pi, step, r, 8.0), (0.0, 0.0, 0.0), B)
     assert sorted(seen.sizes.tolist()) == [10, 18]
+
+
+UNFILTERED = dataclasses.replace(B, isolated_filter=False)
+
+
+def _empty_scan(n=720):
+    return Scan(-math.pi, 2 * math.pi / n, np.full(n, 8.0), 8.0)
+
+
+def test_two_spurious_returns_near_the_base_are_no_obstacle():
+    """Two short returns 40 rays apart at 0.15 m (5 cm apart: one cluster): without the filter the nearest
+    obstacle, 15 cm from the base centre; with it, nothing (neither is confirmed by a neighbouring ray)."""
+    sc = _empty_scan()
+    sc.ranges[300] = sc.ranges[340] = 0.15
+    assert perceive(sc, (0.0, 0.0, 0.0), UNFILTERED).d == pytest.approx(0.15, abs=0.01)
+    seen = perceive(sc, (0.0, 0.0, 0.0), B)
+    assert seen.fault == "" and seen.r_ob is None and seen.d == math.inf
+
+
+def test_a_pair_of_neighbouring_spurious_returns_confirm_each_other_once_not_enough():
+    sc = _empty_scan()
+    sc.ranges[300], sc.ranges[301] = 0.40, 0.42
+    assert perceive(sc, (0.0, 0.0, 0.0), UNFILTERED).sizes.tolist() == [2]
+    assert perceive(sc, (0.0, 0.0, 0.0), B).r_ob is None
+
+
+def test_supported_keeps_a_surface_through_one_dropout_and_its_edges():
+    """A surface of 10 rays at 1 m with a dropout inside: every return kept, the edges too (two inner
+    neighbours); a lone return and a partial scan's neighbours across its ends are not confirmations."""
+    n = 720
+    a = -math.pi + 2 * math.pi / n * np.arange(n)
+    r = np.full(n, 8.0)
+    r[100:110] = 1.0
+    r[104] = 8.0  # a dropout
+    r[400] = 2.0  # alone
+    ok = r < 8.0
+    keep = supported(r * np.cos(a), r * np.sin(a), ok, 0.15, True)
+    assert keep[100:110].tolist() == ok[100:110].tolist()
+    assert not keep[400]
+    # the ends of a full turn are neighbours; of a partial scan they are not
+    r2 = np.full(n, 8.0)
+    r2[[0, 1, n - 1]] = 1.0
+    ok2 = r2 < 8.0
+    x2, y2 = r2 * np.cos(a), r2 * np.sin(a)
+    assert supported(x2, y2, ok2, 0.15, True)[[0, 1, n - 1]].all()
+    assert not supported(x2, y2, ok2, 0.15, False)[[0, 1, n - 1]].any()
+
+
+@fixture_ok
+@given(st.floats(-2, 2), st.floats(-2, 2), st.floats(-math.pi, math.pi), st.floats(0.3, 3.0),
+       st.floats(-math.pi, math.pi), st.floats(0.05, 0.5), st.booleans(), st.sampled_from([0.0, 0.005]))
+def test_on_an_ideal_scan_the_filter_drops_nothing(cast, x, y, th, gap, bearing, radius, wall, noise):
+    """A disc or a wall 0.3 m (the base's radius: nothing outside the robot is nearer) to 3 m from the base
+    centre, ideal laser (with and without range noise): the same obstacles at the same
+    closest points with the filter as without it (why paper and tracking are unchanged); at most the last return
+    of a surface seen at grazing incidence, its neighbours more than cluster_gap apart, is dropped."""
+    c = (x + (gap + radius) * math.cos(bearing), y + (gap + radius) * math.sin(bearing))
+    obs = WallObstacle(c, (c[0] + 1.5, c[1] + 0.5), 0.1) if wall else CircleObstacle(c, radius)
+    if obs.distance(np.array([x, y])) < 0.3:
+        return
+    sc = cast((x, y, th), [obs], noise=noise)
+    on, off = perceive(sc, (x, y, th), B), perceive(sc, (x, y, th), UNFILTERED)
+    assert len(on.sizes) == len(off.sizes) and np.all(off.sizes - on.sizes <= 2)
+    assert np.array_equal(on.points, off.points)
+
+
+def test_realistic_laser_spurious_returns_no_longer_make_obstacles():
+    """The plant's own laser with docs/sensors.md's realism (10 % dropouts, 2 % spurious short returns, mixed
+    pixels), a disc at (1.2, -0.15), 2000 scans from the base's band beside it: without the filter the nearest
+    obstacle is more than 5 cm closer than the disc in dozens of scans (51 when written); with it in none, and
+    the disc itself is never lost: within the field's reach (0.6 m) it is seen within 5 cm in every scan."""
+    from sim_plant.sensors import Laser, LaserRealism, noise_streams
+
+    disc = CircleObstacle((1.2, -0.15), 0.1)
+    short = {True: 0, False: 0}
+    lost = 0
+    for seed in range(20):
+        g = noise_streams(seed)
+        laser = Laser((disc,), 720, 8.0, 0.005, g[1], LaserRealism(0.10, 0.02, 0.5, g[3]))
+        rng = np.random.default_rng(seed)
+        for _ in range(100):
+            x, y = float(rng.uniform(0.0, 2.4)), float(rng.uniform(-0.9, -0.45))
+            sc = Scan(laser.angle_min, laser.angle_step, laser.scan(x, y, 0.0), 8.0)
+            d_true = disc.distance(np.array([x, y]))
+            for filt, params in ((True, B), (False, UNFILTERED)):
+                seen = perceive(sc, (x, y, 0.0), params)
+                if seen.d < d_true - 0.05:
+                    short[filt] += 1
+                elif filt and d_true < 0.6 and not seen.d < d_true + 0.05:
+                    lost += 1
+    assert short[False] >= 20, short  # the defect the filter removes is there to remove
+    assert short[True] == 0, short
+    assert lost == 0
