@@ -4,10 +4,25 @@ in a process shell of deploy.run.process: signals, the parent's death, the ready
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import threading
+import time
 from pathlib import Path
 
 from deploy.bag.record import DRAIN_S, BagWriter, ZenohRecorder
+
+#: [s] longest the recorder waits for the subscriber's undeclare, then for the bus's close, on its way out
+CLOSE_S = 3.0
+
+
+def _bounded(fn, seconds: float) -> bool:
+    """Run ``fn()`` in a daemon thread; whether it returned within ``seconds`` (a Zenoh close that hangs must not
+    keep the recording from being finished, nor the process from exiting)."""
+    t = threading.Thread(target=fn, daemon=True)
+    t.start()
+    t.join(seconds)
+    return not t.is_alive()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,25 +60,30 @@ def main(argv: list[str] | None = None) -> int:
     writer = BagWriter(a.out, a.robot, "run", "monotonic", scenario_to_dict(sc))
     rec = ZenohRecorder(bus.session, writer)
     barrier = ReadyBarrier(bus, a.robot, name)
-    say(name, f"recording remanip/{a.robot}/** to {a.out} (pid {__import__('os').getpid()})")
+    say(name, f"recording remanip/{a.robot}/** to {a.out} (pid {os.getpid()})")
     try:
         while not stopper.event.is_set():
             stopper.event.wait(DRAIN_S)
             rec.drain()
     finally:
-        rec.close()
-        barrier.close()
-        writer.close()
-        bus.close()
+        t_stop = time.monotonic()
+        say(name, f"stopping ({stopper.signal or 'error'}): {rec.queued} messages queued, {writer.n} written")
+        if not _bounded(rec.close, CLOSE_S):  # the subscriber: undeclared, what it queued written
+            say(name, f"the subscriber's undeclare did not return within {CLOSE_S:g} s: closing the file without it")
+            rec.drain()
+        writer.close()  # the file is whole from here on, whatever the bus's close does
+        t_file = time.monotonic()
+        if not _bounded(lambda: (barrier.close(), bus.close()), CLOSE_S):
+            say(name, f"the bus did not close within {CLOSE_S:g} s; {a.out} is complete: exiting now")
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(0)
     missed = sum(writer.missed.values())
     say(name, f"stopped by {stopper.signal}: {writer.n} messages, {missed} seq numbers missed "
         f"({', '.join(f'{t} {n}' for t, n in sorted(writer.missed.items())) or 'none'}); "
-        f"{a.out.stat().st_size / 1e6:.1f} MB")
+        f"{a.out.stat().st_size / 1e6:.1f} MB; file closed {t_file - t_stop:.2f} s after the signal, the bus "
+        f"{time.monotonic() - t_file:.2f} s after that")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 if __name__ == "__main__":

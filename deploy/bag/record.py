@@ -176,6 +176,11 @@ class ZenohRecorder:
 
         self._sub = session.declare_subscriber(prefix + "**", on_sample)
 
+    @property
+    def queued(self) -> int:
+        """Messages received and not yet written."""
+        return len(self._queue)
+
     def drain(self) -> int:
         """Write what the subscriber queued; returns how many."""
         q = self._queue

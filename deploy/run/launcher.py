@@ -8,9 +8,9 @@ runs out, on Ctrl-C / SIGTERM, or when one of them dies (unless the restart poli
 
 Stop order, by the stages of :data:`deploy.run.topology.STAGE`: arm and base first (their final safe commands:
 brakes, zero velocity), then the plant (brakes, base to rest), then the telemetry bridge (it flushes and closes the
-.rrd), then routers. Each stage gets SIGTERM, then SIGKILL after ``stop_timeout``; leftovers in a child's process
-group are killed too. Then ``summary.json`` is written from the recording
-(:func:`deploy.report.summary.finish_recording`).
+.rrd) and the gateway, then the bus recorder alone (it closes ``bus.mcap``), then routers. Each stage gets SIGTERM,
+then SIGKILL after ``stop_timeout``; leftovers in a child's process group are killed too. Then ``summary.json`` is
+written from the recording (:func:`deploy.report.summary.finish_recording`).
 
 While it runs, the launcher keeps a run file (:mod:`deploy.run.runfile`) from which the tools that join a
 running system (``remanip telemetry``, ``topic``, ``top``, ``fault inject``) take its ports.

@@ -45,9 +45,12 @@ RT_HOST, LINUX_HOST = hosted("rt"), hosted("linux")  #: the two-host profile (co
 HOST_OF = {**HOST, "router_rt": "rt", "router_linux": "linux", "gateway": "linux"}
 #: how a child runs the remanip command line (the console script may not be on PATH)
 CLI = [sys.executable, "-c", "from deploy.cli import app; app(prog_name='remanip')"]
-#: stop order: the controllers' final safe commands first, then the plant, the recorder, the routers
-STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "gateway": 2}
-ROUTER_STAGE = 3
+#: stop order: the controllers' final safe commands first, then the plant, the telemetry bridge and the gateway, the
+#: bus recorder alone (it records the others' last messages, and finishes its file with the CPU to itself: in CI it
+#: once shared the stage with the telemetry bridge's flush at SCHED_FIFO and was killed with the file unfinished),
+#: the routers
+STAGE = {"arm": 0, "base": 0, "plant": 1, "telemetry": 2, "gateway": 2, "recorder": 3}
+ROUTER_STAGE = 4
 #: SCHED_FIFO priority of the routers with --rt: they carry the 1 kHz loop in the two-host and secured profiles;
 #: unprioritised on a loaded machine they dropped 7 to 59 % of what a late joiner subscribed to, and the arm
 #: answered a fraction of the joint states (docs/reliability.md, "A late joiner got nothing"); below the loops
@@ -163,7 +166,7 @@ def _children(opts: RunOptions, bus_of: dict[str, BusOptions]) -> list[Spec]:
         from deploy.bag.record import recorder_argv
 
         specs.append(Spec("recorder", recorder_argv(Path(opts.record) / "bus.mcap", opts.scenario_arg, opts.seed,
-                                                    bus_of["plant"].argv()), "recorder", STAGE["telemetry"]))
+                                                    bus_of["plant"].argv()), "recorder", STAGE["recorder"]))
     if tele is not None:
         rt = ["--rt", "--rt-priority", str(RT_PRIORITY["telemetry"])] if opts.rt else []
         specs.append(Spec("telemetry", CLI + ["telemetry", "--scenario", opts.scenario_arg,

@@ -19,12 +19,14 @@ def test_tracking_beats_paper_mode_in_its_own_figure(tmp_path):
     paper, tracking = resolve("paper"), resolve("tracking")
     arm = paper.params.arm
     assert not (arm.odometry_compensation or arm.feedforward or arm.joint_ff), "paper.toml: the paper's controller"
-    # the same experiment: only the controllers' switches differ (the arm's, the base's heading control, and the
-    # laser localisation), nothing of the robot, the path or the constants
+    # the same experiment: only the controllers' switches differ (the arm's, the base's heading control and its
+    # perception's isolated-return filter, and the laser localisation), nothing of the robot, the path or the
+    # constants
     assert (paper.path, paper.obstacles, paper.base_start, paper.seed) == \
         (tracking.path, tracking.obstacles, tracking.base_start, tracking.seed)
     assert not paper.params.base.heading_control and tracking.params.base.heading_control
-    same_base = dataclasses.replace(tracking.params.base, heading_control=False)
+    assert not paper.params.base.isolated_filter and tracking.params.base.isolated_filter
+    same_base = dataclasses.replace(tracking.params.base, heading_control=False, isolated_filter=False)
     assert (paper.params.paper, paper.params.rates, paper.params.plant, paper.params.base) == \
         (tracking.params.paper, tracking.params.rates, tracking.params.plant, same_base)
     cmp = compare(paper, tracking, tmp_path)
