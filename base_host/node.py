@@ -137,7 +137,8 @@ class BaseNode(Node):
         self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
         if L.landmarks:
-            self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s)
+            self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s,
+                                 scenario.odom_start)
             self._pose_pub = self.publisher("base/pose_est")
             self.bus.subscribe("plant/scan", self._receive)
             self.bus.subscribe("plant/odom", self._receive)
