@@ -130,6 +130,7 @@ class Localiser:
                  start: tuple[float, float, float] | None = None) -> None:
         self.lmap, self.L, self.range_min, self.max_gap = lmap, L, range_min, max_gap
         self.start = start  #: [m, m, rad] the pose the odometry started from (module docstring, "A late start")
+        self._drift: tuple[np.ndarray, np.ndarray] | None = None  #: (b_s, b_theta) and their covariance to start from
         self.ekf: PoseEkf | None = None
         self.noise = ekf_noise(L)
         self.counts: Counter[str] = Counter()
@@ -143,6 +144,12 @@ class Localiser:
         self._floor_wall = np.diag([L.r_floor_m, L.r_floor_rad]) ** 2  #: added to a wall's R
         self.localised = not any(v > 0 for v in L.start_search)  #: the filter knows where it is (global search done)
         self._t_global = -math.inf  #: [s] stamp of the last global localisation tried
+
+    def carry_drift(self, old: "Localiser") -> None:
+        """Start from ``old``'s estimate of the odometry's systematic errors (b_s, b_theta, their covariance): the
+        same wheels after a plant restart (base_host.node), where the pose and its correction start anew."""
+        if old.ekf is not None:
+            self._drift = (old.ekf.x[3:].copy(), old.ekf.P[3:, 3:].copy())
 
     @property
     def mismatch(self) -> bool:
@@ -208,6 +215,8 @@ class Localiser:
                 noise = replace(noise, p0_pos=float(self.L.late_start[0]), p0_th=float(self.L.late_start[1]))
                 self.counts["late_start"] += 1
             self.ekf = PoseEkf(pose, noise)
+            if self._drift is not None:  # the robot's own odometry errors, learned by a filter before this one
+                self.ekf.x[3:], self.ekf.P[3:, 3:] = self._drift
             self._odom = (stamp, pose)
             self._held = [(t, s) for t, s in self._held if t >= stamp]
             return self._estimate(pose) if self.localised else None

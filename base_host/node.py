@@ -30,6 +30,15 @@ estimates with none fused since the previous one, a silent laser included; ``loc
 pushed out of the full inbox unfused, a stalled node; ``loc_map_mismatch``: raises of the alarm that the laser
 disagrees with the map, ``loc_map_mismatch_active``: 1 while it stands, base_host.localisation "Consistency").
 
+A plant restart (odometry or a scan of a newer incarnation of the plant than the filter's): the new robot stands
+at the scenario's start pose and its odometry starts there again, so the filter, its drift terms and the
+correction belong to a world that is gone. Applied to the new odometry, the old correction put the believed base
+6 mm from where it stood for the first half second (``tests/sim_plant/test_restart_closed_loop.py``). The
+localisation starts anew: a new filter at the start pose, its counts carried on, and the drift terms b_s and
+b_theta carried over (the same wheels); a new correction (raw odometry until its first estimate). Counted
+``loc_plant_restart``. The arm does the same with its correction at
+its own ``plant_restart``.
+
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
 the arm coordination, r_dgb = r_dg - r_b; with ``ArmParams.odometry_compensation`` (x, y, theta) is the pose the
 arm's predictor gives between odometry samples (``common.estimator``), so arm and base act on the same estimate.
@@ -135,10 +144,12 @@ class BaseNode(Node):
         self.loc: Localiser | None = None  #: the laser localisation (``[localisation] landmarks``)
         self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
         self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
+        self._loc_inc: int | None = None  #: the plant incarnation the filter's inputs are from (None: none yet)
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
+        self._new_localiser = lambda: Localiser(landmark_map(scenario.obstacles), L, self.B.range_min,
+                                                self.safety.odom_stale_s, scenario.odom_start)
         if L.landmarks:
-            self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s,
-                                 scenario.odom_start)
+            self.loc = self._new_localiser()
             self._pose_pub = self.publisher("base/pose_est")
             self.bus.subscribe("plant/scan", self._receive)
             self.bus.subscribe("plant/odom", self._receive)
@@ -162,6 +173,20 @@ class BaseNode(Node):
             return
         while inbox:
             msg = inbox.popleft()
+            inc = int(getattr(msg, "inc", 0))
+            if self._loc_inc is None:
+                self._loc_inc = inc
+            elif inc > self._loc_inc:  # the plant restarted (module docstring): its old world is gone
+                self._loc_inc = inc
+                old, loc = loc, self._new_localiser()
+                loc.counts = old.counts
+                loc.carry_drift(old)
+                self.loc = loc
+                L = self.loc.L
+                self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
+                self.count("loc_plant_restart")
+            elif inc < self._loc_inc:
+                continue  # a late input of the old plant (the bus drops those before they get here)
             if isinstance(msg, Scan):
                 loc.scan(msg, msg.stamp)
                 continue

@@ -368,13 +368,18 @@ class ArmNode(Node):
         """A joint state from a newer incarnation of a sender already heard (the bus's judgement, ``Slot.restarts``):
         the robot was restarted (at its start pose): the path is taken up anew where the gripper stands (as by a
         restarted arm), the command restarts from the measured pose, and the PID's integral from the torque that
-        holds the arm there (:meth:`_hold`); counted ``plant_restart``. Checked at every joint state the PID answers
-        (the first of a new robot is answered from its own pose) and at every Cartesian step."""
+        holds the arm there (:meth:`_hold`); the laser localisation's correction, the old robot's odometry drift,
+        is dropped (raw odometry until the base's new filter sends one); counted ``plant_restart``. Checked at every
+        joint state the PID answers (the first of a new robot is answered from its own pose) and at every Cartesian
+        step."""
         restarts = self.js.restarts
         if restarts == self._js_restarts:
             return
         self._js_restarts = restarts
         self.count("plant_restart")
+        if self.correction is not None:  # the old robot's drift correction: of a world that is gone
+            c = self.correction
+            self.correction = Correction(c.stale_s, c.jump_m, c.jump_rad, c.first)
         self._taken_up = False
         self.ik_block.reset()
         self._reseed(js)

@@ -106,3 +106,50 @@ def test_a_restarted_plant_is_released_onto_a_torque_that_holds_it(tmp_path):
     assert len(e) > 0.9 * AFTER_S * plant.world.scenario.params.rates.plant_hz  # the new robot's references, paired
     ez = np.abs(e[:, 2]).max()
     assert ez < 1e-3, f"z excursion {ez * 1e3:.1f} mm after the restart"
+
+
+@pytest.mark.timeout(120)
+def test_after_a_plant_restart_base_and_arm_drop_the_old_robots_drift_correction(tmp_path):
+    """Killed at 30 s (the base 3 m under way: its odometry centimetres off, which the laser localisation's
+    correction removes) and restarted 2 s later at the start pose, where the new odometry is the truth again. The
+    old correction applied to the new odometry put the believed base 5.8 to 6.2 mm off for the first half second
+    (2 to 3 mm after it, when written); the base's localisation starts anew (``loc_plant_restart``, the drift terms
+    carried over) and the arm drops its correction, so from 0.1 s on both believe the base within 2 mm of where it
+    stands (0.2 to 1.3 mm when written)."""
+    t_kill = 30.0
+    sc = load(write_scenario(tmp_path))
+    clock = VirtualClock()
+    hub = InMemoryBus(clock)
+    old = make_node("plant", clock, hub.view("plant"), sc)
+    arm = make_node("arm", clock, hub.view("arm"), sc)
+    base = make_node("base", clock, hub.view("base"), sc)
+    new: list[PlantNode] = []
+    drift: list[float] = []
+    seen: list[tuple[float, float]] = []  #: (base's error, arm's error) [m] of the believed base position, 0.1 s apart
+
+    def restart() -> None:
+        o = base._odom.value
+        truth = old.world.truth().base
+        drift.append(float(np.hypot(o.x - truth[0], o.y - truth[1])))
+        p = PlantNode(clock, hub.view("plant"), sc, initial_q(sc))
+        new.append(p)
+        start_virtual(clock, [p])
+
+    def look() -> None:
+        now, o = clock.now(), base._odom.value
+        truth = new[0].world.truth().base
+        odom = (o.x, o.y, o.theta)
+        errs = [float(np.hypot(*(np.array(c.apply(odom, now)[:2]) - truth[:2]))) for c in (base.correction,
+                                                                                          arm.correction)]
+        seen.append((errs[0], errs[1]))
+
+    clock.call_at(t_kill + DOWN_S, restart)
+    for k in range(20):
+        clock.call_at(t_kill + DOWN_S + 0.1 + 0.1 * k, look)
+    run_virtual(clock, [old, arm, base], t_kill + DOWN_S + 3.0, stalls={"plant": [Stall(t_kill, 1e6)]})
+    assert arm.counters["plant_restart"] == 1
+    assert base.counters["loc_plant_restart"] == 1
+    assert base.loc.ekf is not None and base.loc.ekf.x[3] > 0.003  # the old filter's scale error b_s, carried over
+    assert drift[0] > 0.01  # the old robot's odometry was off: a correction worth dropping
+    worst = np.array(seen).max(axis=0)
+    assert worst[0] < 0.002 and worst[1] < 0.002, (worst, drift)
