@@ -30,13 +30,13 @@ estimates with none fused since the previous one, a silent laser included; ``loc
 pushed out of the full inbox unfused, a stalled node; ``loc_map_mismatch``: raises of the alarm that the laser
 disagrees with the map, ``loc_map_mismatch_active``: 1 while it stands, base_host.localisation "Consistency").
 
-A plant restart (odometry or a scan of a newer incarnation of the plant than the filter's): the new robot stands
-at the scenario's start pose and its odometry starts there again, so the filter, its drift terms and the
-correction belong to a world that is gone. Applied to the new odometry, the old correction put the believed base
-6 mm from where it stood for the first half second (``tests/sim_plant/test_restart_closed_loop.py``). The
-localisation starts anew: a new filter at the start pose, its counts carried on, and the drift terms b_s and
-b_theta carried over (the same wheels); a new correction (raw odometry until its first estimate). Counted
-``loc_plant_restart``. The arm does the same with its correction at
+A plant restart (odometry or a scan of another incarnation of the plant than the filter's, which the bus accepted as
+its sender's restart): the new robot stands at the scenario's start pose and its odometry starts there again, so
+the filter's pose and the correction belong to a world that is gone. Applied to the new odometry, the old
+correction put the believed base 6 mm from where it stood for the first half second
+(``tests/sim_plant/test_restart_closed_loop.py``). The localisation starts anew: a new filter at the start pose,
+its counts carried on, and the drift terms b_s and b_theta carried over (the same wheels); a new correction (raw
+odometry until its first estimate). Counted ``loc_plant_restart``. The arm does the same with its correction at
 its own ``plant_restart``.
 
 Frames: r_b = (x, y, 0) + Rz(theta) (mount_xy, 0) is the joint-1 axis at shoulder height and drives
@@ -176,7 +176,8 @@ class BaseNode(Node):
             inc = int(getattr(msg, "inc", 0))
             if self._loc_inc is None:
                 self._loc_inc = inc
-            elif inc > self._loc_inc:  # the plant restarted (module docstring): its old world is gone
+            elif inc != self._loc_inc:  # the plant restarted (module docstring): its old world is gone (the bus has
+                # judged the stream: what arrives here is accepted, a late copy of an old incarnation never does)
                 self._loc_inc = inc
                 old, loc = loc, self._new_localiser()
                 loc.counts = old.counts
@@ -185,8 +186,6 @@ class BaseNode(Node):
                 L = self.loc.L
                 self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
                 self.count("loc_plant_restart")
-            elif inc < self._loc_inc:
-                continue  # a late input of the old plant (the bus drops those before they get here)
             if isinstance(msg, Scan):
                 loc.scan(msg, msg.stamp)
                 continue
