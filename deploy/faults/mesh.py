@@ -383,7 +383,8 @@ def kill_base(T: Trial) -> None:
 
 @fault("kill -9 plant", "mesh", "robot gone: arm asks for brakes (joint state lost), base: odometry stale -> zero "
        "velocity; restarted (at the scenario's start pose), the arm takes the path up where the gripper now stands "
-       "(plant_restart) and control resumes")
+       "(plant_restart), the base's localisation starts anew at the new robot's odometry (loc_plant_restart) and "
+       "control resumes")
 def kill_plant(T: Trial) -> None:
     t0, t1 = down(T, "plant", 2.0)
     T.base_zero()
@@ -393,6 +394,7 @@ def kill_plant(T: Trial) -> None:
     T.recovered(t1, ("alive", "released", "tracking", "active"))
     T.checkpoint()
     T.rose("arm", "plant_restart")
+    T.rose("base", "loc_plant_restart")
     T.ground_truth_safe(t0, now())
 
 
