@@ -40,28 +40,19 @@ sets the filter's pose, with the grid's resolution as its uncertainty (``global_
 (``global_ambiguous``: one point landmark never pins the rotation about it). Until then the arm and the base run on
 their raw odometry.
 
-A late start (``start`` given: the pose the odometry started from): a filter whose first odometry sample is not at
-that pose (beyond ``LATE_TOL_M`` or ``LATE_TOL_RAD``) starts after the base has moved, a restarted base process:
-the odometry has drifted by then, by as much as the robot has travelled times its errors, and what the filter
-believed before is gone. It starts with the prior ``late_start`` (m, rad) on the pose instead of the 2 mm of a
-start at the known pose (``late_start`` count). With the narrow prior the first landmark innovations were
-centimetres against millimetres: a false ``map_mismatch`` on a map that is right, and the estimate left at the
-drifted odometry (docs/reliability.md, "A restarted base forgot where it was").
-
 Counters (``counts``): ``scans`` fused or coasted, ``coast`` scans without a landmark, ``estimates`` published,
 ``estimates_coast`` those with no landmark fused since the previous one (the filter coasted over that odometry
 period: scans without a landmark, or no scan at all, a silent laser), ``matched`` landmark measurements fused,
 ``update_refused`` measurements the filter refused (singular or non-finite), ``scan_late`` scans older than the
 last odometry sample, ``scan_unpaired`` scans dropped for want of odometry
-(held more than ``MAX_HELD`` or across an odometry gap longer than ``max_gap``), ``scan_fault`` malformed scans,
-``late_start`` a start away from the odometry's start pose.
+(held more than ``MAX_HELD`` or across an odometry gap longer than ``max_gap``), ``scan_fault`` malformed scans.
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter, deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -94,17 +85,6 @@ def ekf_noise(L: LocalisationParams) -> EkfNoise:
                     o_pos=float(L.odom_read[0]), o_th=float(L.odom_read[1]))
 
 
-#: [m], [rad] a first odometry sample farther than this from the odometry's start pose: a late start (module
-#: docstring); well above the odometry's read noise (0.5 mm, 0.5 mrad), well below a drift worth a wider prior
-LATE_TOL_M, LATE_TOL_RAD = 0.01, 0.01
-
-
-def late_start(pose: tuple[float, float, float], start: tuple[float, float, float]) -> bool:
-    """Whether the odometry ``pose`` (x, y, theta) is away from its ``start`` (module docstring, "A late start")."""
-    return (math.hypot(pose[0] - start[0], pose[1] - start[1]) > LATE_TOL_M
-            or abs(wrap(pose[2] - start[2])) > LATE_TOL_RAD)
-
-
 def interpolate(a: tuple[float, float, float], b: tuple[float, float, float], f: float) -> tuple[float, float, float]:
     """The pose a fraction ``f`` in [0, 1] of the way from ``a`` to ``b`` (heading along the shorter turn)."""
     return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), a[2] + f * wrap(b[2] - a[2]))
@@ -126,10 +106,8 @@ class LandmarkCheck:
 class Localiser:
     """Scans and odometry -> the filtered pose (module docstring). ``lmap``: the landmark map."""
 
-    def __init__(self, lmap: Map, L: LocalisationParams, range_min: float, max_gap: float,
-                 start: tuple[float, float, float] | None = None) -> None:
+    def __init__(self, lmap: Map, L: LocalisationParams, range_min: float, max_gap: float) -> None:
         self.lmap, self.L, self.range_min, self.max_gap = lmap, L, range_min, max_gap
-        self.start = start  #: [m, m, rad] the pose the odometry started from (module docstring, "A late start")
         self._drift: tuple[np.ndarray, np.ndarray] | None = None  #: (b_s, b_theta) and their covariance to start from
         self.ekf: PoseEkf | None = None
         self.noise = ekf_noise(L)
@@ -210,11 +188,7 @@ class Localiser:
         if not all(math.isfinite(v) for v in pose):
             return None
         if self._odom is None or self.ekf is None:  # the first odometry is the start pose
-            noise = self.noise
-            if self.start is not None and late_start(pose, self.start):
-                noise = replace(noise, p0_pos=float(self.L.late_start[0]), p0_th=float(self.L.late_start[1]))
-                self.counts["late_start"] += 1
-            self.ekf = PoseEkf(pose, noise)
+            self.ekf = PoseEkf(pose, self.noise)
             if self._drift is not None:  # the robot's own odometry errors, learned by a filter before this one
                 self.ekf.x[3:], self.ekf.P[3:, 3:] = self._drift
             self._odom = (stamp, pose)

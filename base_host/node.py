@@ -147,7 +147,7 @@ class BaseNode(Node):
         self._loc_inc: int | None = None  #: the plant incarnation the filter's inputs are from (None: none yet)
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
         self._new_localiser = lambda: Localiser(landmark_map(scenario.obstacles), L, self.B.range_min,
-                                                self.safety.odom_stale_s, scenario.odom_start)
+                                                self.safety.odom_stale_s)
         if L.landmarks:
             self.loc = self._new_localiser()
             self._pose_pub = self.publisher("base/pose_est")

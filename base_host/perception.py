@@ -18,9 +18,10 @@ least ``range_max`` means no return. The steps, all vectorised numpy:
    ``tracking-realistic`` that happened a few base ticks a run, and each time the base jolted and the gripper
    error spiked to 10 to 17 mm (docs/sensors.md, "What the base's obstacle perception assumes"). The filter also drops
    an object that only two rays see (a 0.1 m post more than 4 to 6 m away), which is far outside any field's reach.
-   ``paper.toml``: off (the paper's laser is ideal). On an ideal scan the filter moves no obstacle's closest
-   point; at most it drops the last return of a surface seen at grazing incidence, whose neighbours are more
-   than ``cluster_gap`` apart. ``tracking`` is unchanged to the last digit;
+   ``paper.toml``: off (the paper's laser is ideal). On an ideal scan the filter moves no closest point of an
+   obstacle within 1.2 m, twice the field's reach; it drops only returns at the far end of a surface seen at
+   grazing incidence, whose neighbours are more than ``cluster_gap`` apart (farther off, at 3 m, that can move a
+   small grazing cluster's closest point by a few centimetres). ``tracking`` is unchanged to the last digit;
 2. clustering: consecutive returns (in ray order, skipping rays without return) belong to one
    obstacle while the Euclidean gap between them is at most ``B.cluster_gap`` [m]; a scan covering
    the full revolution wraps around (the last cluster and the first one merge across +-pi);

@@ -293,9 +293,6 @@ class LocalisationParams:
     odom_slip: float = 0.0  #: [m/sqrt(m)] random walk of the position per metre travelled (wheel slip: r_s)
     odom_read: tuple[float, float] = (0.0, 0.0)  #: [m, rad] the odometry's read noise (position, heading), not
     #: integrated: added to each landmark measurement's noise (o_pos, o_th)
-    #: [m, rad] prior std of the pose for a filter that starts away from the odometry's start pose (a restarted base:
-    #: base_host.localisation, "A late start")
-    late_start: tuple[float, float] = (0.05, 0.03)
     start_search: tuple[float, float] = (0.0, 0.0)  #: [m, rad] global localisation: the start is known only within
     #: this distance and heading of the odometry's; the scans are matched to the map over that region before any
     #: estimate goes out (base_host.landmarks.global_match); (0, 0): the odometry's start is the truth's
@@ -305,8 +302,6 @@ class LocalisationParams:
                   "jump_m", "jump_rad", "assoc_m", "assoc_rad", "nis_window", "nis_max")
         _non_negative(self, "start_search", "r_floor_m", "r_floor_rad", "odom_walk", "odom_slip", "odom_read")
         _length(self, 2, "start_search")
-        _positive(self, "late_start")
-        _length(self, 2, "late_start")
         _length(self, 2, "odom_walk")
         _length(self, 2, "odom_read")
         if self.start_search[0] > 1.0 or self.start_search[1] > 0.5:

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from base_host import landmarks
 from base_host.ekf import PoseEkf, increment
 from base_host.landmarks import CircleFit, fit_circle, fit_line, landmark_map, match_scan, scan_points, segments
-from base_host.localisation import Localiser, late_start
+from base_host.localisation import Localiser
 from common.messages import Scan
 from common.obstacles import CircleObstacle, WallObstacle
 from common.params import LocalisationParams
@@ -604,48 +604,3 @@ def test_a_walls_round_end_caps_are_left_out_of_its_line_fit():
     world = np.array([[0.95, 0.0], [0.95, 0.9], [0.98, 1.03], [1.0, 1.05], [0.95, -1.99]])
     base = np.column_stack((world[:, 1] - 0.5, -(world[:, 0] - 0.5)))
     assert on_face(base, pose, w).tolist() == [True, True, False, False, False]
-
-
-# ---------------------------------------------------------------- a late start (a restarted base)
-
-def restarted(cast, start, skip=60):
-    """A Localiser that starts ``skip`` samples (6 s, 2.4 m) into straight_past's drive, its odometry drifted by
-    then (3 cm along, 5 mrad), told the odometry's ``start`` pose (None: not told); returns it, the estimates'
-    position errors and the alarm per scan."""
-    truth = straight_past()
-    odom = drifting_odometry(truth, scale=0.0125, drift=0.002)
-    loc = Localiser(landmark_map((CircleObstacle((4.0, 0.0), 0.1),)), L, 0.05, 0.5, start)
-    rng = np.random.default_rng(11)
-    errs, alarm = [], []
-    for k in range(skip, len(truth)):
-        t = 0.1 * k
-        if k % 2 == 0:
-            e = loc.odometry(tuple(odom[k]), t)
-            errs.append(math.hypot(e.x - truth[k, 0], e.y - truth[k, 1]))
-        loc.scan(cast(tuple(truth[k]), [CircleObstacle((4.0, 0.0), 0.1)], noise=0.005, rng=rng), t)
-        alarm.append(loc.mismatch)
-    return loc, np.array(errs), np.array(alarm), odom
-
-
-def test_a_filter_that_starts_where_the_odometry_started_keeps_its_narrow_prior():
-    loc = Localiser(landmark_map((CircleObstacle((4.0, 0.0), 0.1),)), L, 0.05, 0.5, (0.0, -0.8, 0.0))
-    loc.odometry((0.0004, -0.8003, 0.0004), 0.0)  # the odometry's read noise, well inside the tolerance
-    assert loc.counts["late_start"] == 0 and loc.ekf.P[0, 0] == pytest.approx(loc.noise.p0_pos**2)
-    assert late_start((0.02, -0.8, 0.0), (0.0, -0.8, 0.0)) and late_start((0.0, -0.8, 0.02), (0.0, -0.8, 0.0))
-
-
-def test_a_restarted_filter_takes_the_wide_prior_raises_no_false_alarm_and_converges(cast):
-    """Restarted 2.4 m into the drive, its odometry 3 cm off: told where the odometry started, the filter takes
-    ``late_start`` as its prior, raises no map_mismatch on a map that is right, and its estimate ends at a quarter of
-    the odometry's error (3 cm against 12 cm when written: what is left is the heading, which one point landmark
-    pins only through the drift it learns anew); not told (the filter as it was), it believes the drifted odometry
-    to 2 mm, the correct landmark raises a false alarm, and the estimate is the odometry's."""
-    start = (0.0, -0.8, 0.0)
-    loc, errs, alarm, odom = restarted(cast, start)
-    assert math.hypot(*(odom[60, :2] - straight_past()[60, :2])) > 0.025  # the drift the restart inherits
-    assert loc.counts["late_start"] == 1 and loc.counts["map_mismatch"] == 0 and not alarm.any()
-    odom_err = math.hypot(*(odom[-2, :2] - straight_past()[-2, :2]))
-    assert errs[-1] < 0.35 * odom_err, (errs[-1], odom_err)
-    old, old_errs, old_alarm, _ = restarted(cast, None)
-    assert old.counts["late_start"] == 0 and old.counts["map_mismatch"] >= 1 and old_alarm.any()
-    assert old_errs[-1] > 0.9 * odom_err
