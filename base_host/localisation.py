@@ -123,11 +123,15 @@ class Localiser:
         self.localised = not any(v > 0 for v in L.start_search)  #: the filter knows where it is (global search done)
         self._t_global = -math.inf  #: [s] stamp of the last global localisation tried
 
-    def carry_drift(self, old: "Localiser") -> None:
-        """Start from ``old``'s estimate of the odometry's systematic errors (b_s, b_theta, their covariance): the
-        same wheels after a plant restart (base_host.node), where the pose and its correction start anew."""
-        if old.ekf is not None:
-            self._drift = (old.ekf.x[3:].copy(), old.ekf.P[3:, 3:].copy())
+    def restarted(self) -> "Localiser":
+        """A new filter for a new world (a plant restart, base_host.node): the same map and parameters, the pose from
+        the next odometry sample on; its counts carried on, and this filter's estimate of the odometry's systematic
+        errors (b_s, b_theta, their covariance) to start from: the same wheels."""
+        new = Localiser(self.lmap, self.L, self.range_min, self.max_gap)
+        new.counts = self.counts
+        if self.ekf is not None:
+            new._drift = (self.ekf.x[3:].copy(), self.ekf.P[3:, 3:].copy())
+        return new
 
     @property
     def mismatch(self) -> bool:

@@ -146,10 +146,8 @@ class BaseNode(Node):
         self._inbox: deque[Odom | Scan] = deque()  #: scans and odometry for the localisation, in arrival order
         self._loc_inc: int | None = None  #: the plant incarnation the filter's inputs are from (None: none yet)
         self.inbox_dropped = 0  #: inputs the full inbox pushed out unfused (``loc_inbox_dropped``)
-        self._new_localiser = lambda: Localiser(landmark_map(scenario.obstacles), L, self.B.range_min,
-                                                self.safety.odom_stale_s)
         if L.landmarks:
-            self.loc = self._new_localiser()
+            self.loc = Localiser(landmark_map(scenario.obstacles), L, self.B.range_min, self.safety.odom_stale_s)
             self._pose_pub = self.publisher("base/pose_est")
             self.bus.subscribe("plant/scan", self._receive)
             self.bus.subscribe("plant/odom", self._receive)
@@ -179,12 +177,8 @@ class BaseNode(Node):
             elif inc != self._loc_inc:  # the plant restarted (module docstring): its old world is gone (the bus has
                 # judged the stream: what arrives here is accepted, a late copy of an old incarnation never does)
                 self._loc_inc = inc
-                old, loc = loc, self._new_localiser()
-                loc.counts = old.counts
-                loc.carry_drift(old)
-                self.loc = loc
-                L = self.loc.L
-                self.correction = Correction(L.stale_s, L.jump_m, L.jump_rad, L.start_search)
+                loc = self.loc = loc.restarted()
+                self.correction.reset()
                 self.count("loc_plant_restart")
             if isinstance(msg, Scan):
                 loc.scan(msg, msg.stamp)

@@ -75,6 +75,11 @@ class Correction:
         self.T, self.t_rx = T, t_rx
         return True
 
+    def reset(self) -> None:
+        """Forget the accepted correction (a new world: the plant restarted): raw odometry until the next one, judged
+        as the first."""
+        self.T, self.t_rx = self.IDENTITY, None
+
     def raw(self, now: float) -> bool:
         """Whether the correction is missing or stale at ``now`` [s]: the raw odometry is used."""
         return self.t_rx is None or now - self.t_rx > self.stale_s

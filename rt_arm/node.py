@@ -378,8 +378,7 @@ class ArmNode(Node):
         self._js_restarts = restarts
         self.count("plant_restart")
         if self.correction is not None:  # the old robot's drift correction: of a world that is gone
-            c = self.correction
-            self.correction = Correction(c.stale_s, c.jump_m, c.jump_rad, c.first)
+            self.correction.reset()
         self._taken_up = False
         self.ik_block.reset()
         self._reseed(js)

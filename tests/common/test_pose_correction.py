@@ -61,3 +61,19 @@ def test_the_first_correction_may_be_as_far_off_as_the_start_search_and_later_on
     assert c.offer(msg((1.2, 0.1, 0.12), (1.0, 0.0, 0.0), seq=2), 1.2)  # 22 cm and 0.12 rad: the search's
     assert not c.offer(msg((1.3, 0.1, 0.12), (1.0, 0.0, 0.0), seq=3), 1.4)  # then 10 cm on is a jump
     assert c.offer(msg((1.22, 0.1, 0.12), (1.0, 0.0, 0.0), seq=4), 1.6)
+
+
+
+def test_reset_forgets_the_correction_and_judges_the_next_one_as_the_first():
+    """A plant restart: the old world's 4 cm correction is dropped (raw odometry at once, not after stale_s), and
+    the new world's first estimate, 3 cm from its raw odometry and 7 cm from the old correction, is judged against
+    the raw odometry: taken after the reset, refused without it."""
+    new_world = msg((-0.03, -0.6, 0.0), (0.0, -0.6, 0.0), seq=2)
+    kept = Correction(1.0, 0.05, 0.05)
+    assert kept.offer(msg((1.04, 0.0, 0.0), (1.0, 0.0, 0.0)), 1.0)
+    assert not kept.offer(new_world, 1.2)
+    c = Correction(1.0, 0.05, 0.05)
+    assert c.offer(msg((1.04, 0.0, 0.0), (1.0, 0.0, 0.0)), 1.0) and not c.raw(1.1)
+    c.reset()
+    assert c.raw(1.1) and c.apply((0.0, -0.6, 0.0), 1.1) == (0.0, -0.6, 0.0)
+    assert c.offer(new_world, 1.2) and c.apply((0.0, -0.6, 0.0), 1.3)[0] == pytest.approx(-0.03)
