@@ -136,17 +136,19 @@ def perceive(scan: Scan, pose: tuple[float, float, float] | np.ndarray, B: BaseP
     n = r.size
     step = float(scan.angle_step)
     ok = (r >= B.range_min) & (r < float(scan.range_max))
+    if not ok.any():
+        return _none()
     full_turn = n * abs(step) >= TWO_PI - 0.5 * abs(step)
-    if B.isolated_filter and ok.any():
-        aa = float(scan.angle_min) + step * np.arange(n)
-        ok = supported(r * np.cos(aa), r * np.sin(aa), ok, B.cluster_gap, full_turn)
+    a_all = float(scan.angle_min) + step * np.arange(n)  # every ray's angle and point, once
+    c_all, s_all = np.cos(a_all), np.sin(a_all)
+    x_all, y_all = r * c_all, r * s_all
+    if B.isolated_filter:
+        ok = supported(x_all, y_all, ok, B.cluster_gap, full_turn)
     valid = np.flatnonzero(ok)
     if valid.size == 0:
         return _none()
-    rv = r[valid]
-    a = float(scan.angle_min) + step * valid
-    ca, sa = np.cos(a), np.sin(a)
-    xb, yb = rv * ca, rv * sa
+    rv, a, ca, sa = r[valid], a_all[valid], c_all[valid], s_all[valid]
+    xb, yb = x_all[valid], y_all[valid]
     # 2. clusters of consecutive returns
     breaks = np.hypot(np.diff(xb), np.diff(yb)) > B.cluster_gap
     labels = np.concatenate(([0], np.cumsum(breaks)))

@@ -171,22 +171,18 @@ def test_cluster_gap_separates_and_joins():
 UNFILTERED = dataclasses.replace(B, isolated_filter=False)
 
 
-def _empty_scan(n=720):
-    return Scan(-math.pi, 2 * math.pi / n, np.full(n, 8.0), 8.0)
-
-
-def test_two_spurious_returns_near_the_base_are_no_obstacle():
+def test_two_spurious_returns_near_the_base_are_no_obstacle(cast):
     """Two short returns 40 rays apart at 0.15 m (5 cm apart: one cluster): without the filter the nearest
     obstacle, 15 cm from the base centre; with it, nothing (neither is confirmed by a neighbouring ray)."""
-    sc = _empty_scan()
+    sc = cast((0.0, 0.0, 0.0), [])  # an empty room: every ray at range_max
     sc.ranges[300] = sc.ranges[340] = 0.15
     assert perceive(sc, (0.0, 0.0, 0.0), UNFILTERED).d == pytest.approx(0.15, abs=0.01)
     seen = perceive(sc, (0.0, 0.0, 0.0), B)
     assert seen.fault == "" and seen.r_ob is None and seen.d == math.inf
 
 
-def test_a_pair_of_neighbouring_spurious_returns_confirm_each_other_once_not_enough():
-    sc = _empty_scan()
+def test_a_pair_of_neighbouring_spurious_returns_confirm_each_other_once_not_enough(cast):
+    sc = cast((0.0, 0.0, 0.0), [])
     sc.ranges[300], sc.ranges[301] = 0.40, 0.42
     assert perceive(sc, (0.0, 0.0, 0.0), UNFILTERED).sizes.tolist() == [2]
     assert perceive(sc, (0.0, 0.0, 0.0), B).r_ob is None
