@@ -171,7 +171,7 @@ class BaseNode(Node):
             return
         while inbox:
             msg = inbox.popleft()
-            inc = int(getattr(msg, "inc", 0))
+            inc = msg.inc
             if self._loc_inc is None:
                 self._loc_inc = inc
             elif inc != self._loc_inc:  # the plant restarted (module docstring): its old world is gone (the bus has
